@@ -1,0 +1,271 @@
+"""Bricks, wall segments and structures.
+
+A *structure* is a set of straight wall *segments*; each segment holds rows (*layers*) of
+bricks laid along it. A brick is described by its segment, its layer (0 = the bottom row,
+lying on the ground or on the segment's support) and the distance ``start_m`` from the
+segment origin to the brick's start. Its world pose follows from the segment geometry.
+
+Frames and units: the local NED frame of :mod:`planner.geometry`, metres and radians. A
+segment's ``origin`` is the point at the base of the wall (on top of its support, if any)
+where the segment starts; the segment runs along ``heading_rad`` (0 = north, pi/2 = east).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+from planner.errors import StructureError
+from planner.geometry import Ned, Pose
+
+__all__ = ["BrickType", "Brick", "Segment", "Structure", "BRICK_HEIGHT_M", "BRICK_WIDTH_M", "EPS_M"]
+
+BRICK_HEIGHT_M = 0.20
+"""Height of every brick (MBZIRC 2020 section: 0.20 x 0.20 m)."""
+BRICK_WIDTH_M = 0.20
+"""Width (wall thickness) of every brick, metres."""
+EPS_M = 1e-6
+"""Geometric tolerance in metres."""
+
+
+class BrickType(enum.Enum):
+    """The four MBZIRC 2020 brick types; the value is the brick length in metres."""
+
+    RED = 0.30
+    GREEN = 0.60
+    BLUE = 1.20
+    ORANGE = 1.80
+
+    @property
+    def length_m(self) -> float:
+        return self.value
+
+    @classmethod
+    def parse(cls, name: str) -> BrickType:
+        """The type named ``name`` (case-insensitive), or :class:`KeyError`."""
+        try:
+            return cls[name.strip().upper()]
+        except KeyError:
+            raise KeyError(name) from None
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    """A straight wall segment.
+
+    ``origin`` is the base point where the segment starts (local NED metres; its ``down_m``
+    is the height of the base, e.g. -1.7 for a 1.7 m support), ``heading_rad`` the direction
+    the segment runs in (0 = north, clockwise), ``length_m`` its length.
+    """
+
+    id: int
+    origin: Ned
+    heading_rad: float
+    length_m: float
+
+    def point_at(self, along_m: float, height_m: float = 0.0) -> Ned:
+        """The point ``along_m`` metres along the segment, ``height_m`` above its base."""
+        return Ned(
+            self.origin.north_m + along_m * math.cos(self.heading_rad),
+            self.origin.east_m + along_m * math.sin(self.heading_rad),
+            self.origin.down_m - height_m,
+        )
+
+    @property
+    def midpoint(self) -> Ned:
+        """The base midpoint of the segment."""
+        return self.point_at(self.length_m / 2.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Brick:
+    """One brick of a structure.
+
+    ``start_m``/``end_m`` are measured along the segment from its origin (metres),
+    ``layer`` counts rows from the base (0 = bottom), ``pose`` is the brick centre in local
+    NED metres with the segment heading as yaw.
+    """
+
+    id: int
+    type: BrickType
+    segment: int
+    layer: int
+    start_m: float
+    pose: Pose
+
+    @property
+    def length_m(self) -> float:
+        return self.type.length_m
+
+    @property
+    def end_m(self) -> float:
+        return self.start_m + self.type.length_m
+
+    @property
+    def centre_m(self) -> float:
+        """Distance along the segment to the brick centre, metres."""
+        return self.start_m + self.type.length_m / 2.0
+
+    @property
+    def bottom_m(self) -> float:
+        """Height of the brick's underside above its segment base, metres."""
+        return self.layer * BRICK_HEIGHT_M
+
+    @property
+    def top_m(self) -> float:
+        """Height of the brick's top above its segment base, metres."""
+        return (self.layer + 1) * BRICK_HEIGHT_M
+
+
+@dataclass(frozen=True)
+class Structure:
+    """A structure to build: segments, bricks, the stock area and per-segment safe points.
+
+    ``stock`` is where UAVs pick bricks (a point on the ground, local NED), ``safe_points``
+    maps each segment id to the approach point a UAV flies to before placing on that segment,
+    ``gripper_length_m`` is the length of the UAV gripper used by constraint 3 (a brick cannot
+    be placed next to a column that is at least this much higher than the brick's top).
+    Build instances with :meth:`Structure.build`, which derives poses and validates.
+    """
+
+    name: str
+    segments: tuple[Segment, ...]
+    bricks: tuple[Brick, ...]
+    stock: Ned
+    safe_points: Mapping[int, Ned]
+    gripper_length_m: float = 0.30
+    _by_id: dict[int, Brick] = field(default_factory=dict, repr=False, compare=False)
+    _segments_by_id: dict[int, Segment] = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self._by_id.update({b.id: b for b in self.bricks})
+        self._segments_by_id.update({s.id: s for s in self.segments})
+
+    # -- construction -------------------------------------------------------------------
+    @classmethod
+    def build(
+        cls,
+        name: str,
+        segments: Iterable[Segment],
+        bricks: Iterable[tuple[int, BrickType, int, int, float]],
+        *,
+        stock: Ned,
+        safe_points: Mapping[int, Ned] | None = None,
+        gripper_length_m: float = 0.30,
+        safe_point_offset_m: float = 2.0,
+        source: str | None = None,
+    ) -> Structure:
+        """Build and validate a structure.
+
+        ``bricks`` yields ``(id, type, segment_id, layer, start_m)`` tuples; the poses are
+        derived from the segments. Missing safe points are placed ``safe_point_offset_m``
+        metres from the segment midpoint, on the side facing the stock, 1 m above the wall.
+        Raises :class:`StructureError` naming the brick and the rule on any inconsistency.
+        """
+        segs = tuple(segments)
+        seg_ids = [s.id for s in segs]
+        if len(set(seg_ids)) != len(seg_ids):
+            raise StructureError("segment ids must be unique", rule="duplicate-segment", source=source)
+        for s in segs:
+            if s.length_m <= 0:
+                raise StructureError(f"segment {s.id} has non-positive length", rule="format", source=source)
+        by_seg = {s.id: s for s in segs}
+        if gripper_length_m <= 0:
+            raise StructureError("gripper_length_m must be positive", rule="format", source=source)
+        built: list[Brick] = []
+        seen: set[int] = set()
+        for bid, btype, seg_id, layer, start in bricks:
+            if bid in seen:
+                raise StructureError("duplicate brick id", rule="duplicate-id", brick=bid, source=source)
+            seen.add(bid)
+            seg = by_seg.get(seg_id)
+            if seg is None:
+                raise StructureError(f"unknown segment {seg_id}", rule="unknown-segment", brick=bid, source=source)
+            if layer < 0:
+                raise StructureError("layer must be >= 0", rule="format", brick=bid, source=source)
+            end = start + btype.length_m
+            if start < -EPS_M or end > seg.length_m + EPS_M:
+                raise StructureError(
+                    f"spans {start:.3f}-{end:.3f} m but segment {seg_id} is {seg.length_m:.3f} m long",
+                    rule="outside-segment", brick=bid, source=source,
+                )
+            c = seg.point_at(start + btype.length_m / 2.0, (layer + 0.5) * BRICK_HEIGHT_M)
+            built.append(Brick(bid, btype, seg_id, layer, float(start), Pose(c.north_m, c.east_m, c.down_m, seg.heading_rad)))
+        _check_rows(built, source)
+        sp = dict(safe_points or {})
+        for s in segs:
+            if s.id not in sp:
+                sp[s.id] = _default_safe_point(s, built, stock, safe_point_offset_m)
+        return cls(name, segs, tuple(built), stock, sp, gripper_length_m)
+
+    # -- queries ------------------------------------------------------------------------
+    def brick(self, brick_id: int) -> Brick:
+        """The brick with id ``brick_id`` (KeyError if unknown)."""
+        return self._by_id[brick_id]
+
+    def segment(self, segment_id: int) -> Segment:
+        return self._segments_by_id[segment_id]
+
+    def safe_point(self, brick: Brick) -> Ned:
+        """The approach point for placing ``brick`` (its segment's safe point)."""
+        return self.safe_points[brick.segment]
+
+    @property
+    def base_middle(self) -> Ned:
+        """The middle point of the wall's base: length-weighted mean of segment midpoints."""
+        total = sum(s.length_m for s in self.segments)
+        n = sum(s.midpoint.north_m * s.length_m for s in self.segments) / total
+        e = sum(s.midpoint.east_m * s.length_m for s in self.segments) / total
+        d = sum(s.midpoint.down_m * s.length_m for s in self.segments) / total
+        return Ned(n, e, d)
+
+    def __len__(self) -> int:
+        return len(self.bricks)
+
+
+def _check_rows(bricks: list[Brick], source: str | None) -> None:
+    """Overlap and support checks (constraint 1 as a static property of the design)."""
+    rows: dict[tuple[int, int], list[Brick]] = {}
+    for b in bricks:
+        rows.setdefault((b.segment, b.layer), []).append(b)
+    for row in rows.values():
+        row.sort(key=lambda b: (b.start_m, b.id))
+        for a, b in zip(row, row[1:]):
+            if b.start_m < a.end_m - EPS_M:
+                raise StructureError(
+                    f"overlaps brick {a.id} in segment {b.segment}, layer {b.layer}",
+                    rule="overlap", brick=b.id, source=source,
+                )
+    for (seg, layer), row in rows.items():
+        if layer == 0:
+            continue
+        below = rows.get((seg, layer - 1), [])
+        for b in row:
+            covered = b.start_m
+            for s in below:  # sorted by start
+                if s.end_m <= covered + EPS_M:
+                    continue
+                if s.start_m > covered + EPS_M:
+                    break
+                covered = s.end_m
+                if covered >= b.end_m - EPS_M:
+                    break
+            if covered < b.end_m - EPS_M:
+                raise StructureError(
+                    f"is not fully supported by layer {layer - 1} of segment {seg} "
+                    f"(support ends at {covered:.3f} m, brick spans {b.start_m:.3f}-{b.end_m:.3f} m)",
+                    rule="unsupported", brick=b.id, source=source,
+                )
+
+
+def _default_safe_point(seg: Segment, bricks: list[Brick], stock: Ned, offset_m: float) -> Ned:
+    mid = seg.midpoint
+    normal = (-math.sin(seg.heading_rad), math.cos(seg.heading_rad))
+    to_stock = (stock.north_m - mid.north_m, stock.east_m - mid.east_m)
+    if normal[0] * to_stock[0] + normal[1] * to_stock[1] < 0:
+        normal = (-normal[0], -normal[1])
+    top_layers = [b.layer for b in bricks if b.segment == seg.id]
+    height = (max(top_layers) + 1) * BRICK_HEIGHT_M if top_layers else 0.0
+    return Ned(mid.north_m + offset_m * normal[0], mid.east_m + offset_m * normal[1], mid.down_m - height - 1.0)

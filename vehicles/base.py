@@ -1,0 +1,114 @@
+"""The vehicle interface: what the mission runtime needs from a UAV, and nothing more.
+
+Every backend (the in-process :class:`vehicles.simulated.SimulatedVehicle`, the pymavlink
+and MAVSDK adapters) implements :class:`Vehicle`. Mission code holds a ``Vehicle`` and never
+knows which one it has. Positions are local NED metres (see :mod:`planner.geometry`), times
+are mission seconds of the vehicle's :class:`vehicles.clock.Clock`.
+
+Contract of the pick-and-place actions (paper section III):
+
+- :meth:`Vehicle.fly_to` flies to a point and returns when the vehicle is there (judged from
+  position telemetry, never from a command acknowledgement). Flight always succeeds unless
+  the vehicle is lost.
+- :meth:`Vehicle.pick` is one grasp attempt at the stock: descend, grab, climb back to the
+  altitude it started from. It returns ``True`` if the brick is held.
+- :meth:`Vehicle.place` is one release attempt: fly over the brick's slot, descend to its
+  pose, release, climb back. It returns ``True`` if the brick is now on the wall; on
+  ``False`` the brick is still in the gripper.
+- Any of them raises :class:`VehicleLost` when the vehicle stops answering (crash, link
+  loss). Backend errors (pymavlink, MAVSDK) never leak out of an adapter.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+from planner.errors import SkymasonError
+from planner.geometry import Ned
+from planner.structure import Brick
+
+__all__ = ["Vehicle", "Health", "VehicleError", "VehicleLost", "CommandRejected"]
+
+
+class VehicleError(SkymasonError):
+    """A vehicle could not do what it was asked."""
+
+    def __init__(self, uav_id: int, message: str):
+        self.uav_id = uav_id
+        super().__init__(f"UAV {uav_id}: {message}")
+
+
+class VehicleLost(VehicleError):
+    """The vehicle stopped answering (crash, outage, link loss): its current action is void."""
+
+
+class CommandRejected(VehicleError):
+    """The autopilot refused a command (e.g. arming denied)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Health:
+    """A snapshot of a vehicle's health.
+
+    ``last_heard_s`` is the mission time (seconds) of the last sign of life; ``position`` is
+    the last known local NED position in metres, ``battery_pct`` 0-100 or ``None``.
+    """
+
+    uav_id: int
+    alive: bool
+    armed: bool
+    position: Ned | None
+    last_heard_s: float
+    battery_pct: float | None = None
+    holding_brick: bool = False
+
+
+class Vehicle(abc.ABC):
+    """One UAV. ``uav_id`` is 1..N and equals the vehicle's MAVLink system id."""
+
+    uav_id: int
+
+    @abc.abstractmethod
+    async def start(self) -> None:
+        """Connect, arm and take off to a safe altitude if needed. Idempotent."""
+
+    @abc.abstractmethod
+    async def fly_to(self, target: Ned) -> None:
+        """Fly to ``target`` (local NED metres); return on arrival. Raises :class:`VehicleLost`."""
+
+    @abc.abstractmethod
+    async def pick(self, brick: Brick, stock: Ned) -> bool:
+        """One grasp attempt of ``brick`` at the stock point ``stock`` below the vehicle."""
+
+    @abc.abstractmethod
+    async def place(self, brick: Brick) -> bool:
+        """One release attempt of the held brick at ``brick.pose``; ``True`` if it is placed."""
+
+    @abc.abstractmethod
+    async def observe_site(self) -> frozenset[int]:
+        """The ids of the bricks the vehicle sees placed on the structure (its sensors)."""
+
+    @abc.abstractmethod
+    async def health(self) -> Health:
+        """A health snapshot; never raises for a lost vehicle (``alive`` is then ``False``)."""
+
+    @property
+    @abc.abstractmethod
+    def position(self) -> Ned:
+        """Last known local NED position, metres."""
+
+    async def drop(self) -> None:
+        """Let go of a held brick that has nowhere to go (its slot is already filled)."""
+
+    async def land(self) -> None:
+        """Go home and land at the end of the mission (default: stay)."""
+
+    async def close(self) -> None:
+        """Release the link; the vehicle object is not used afterwards."""
+
+    async def __aenter__(self) -> Vehicle:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
