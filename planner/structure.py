@@ -136,6 +136,7 @@ class Structure:
     stock: Ned
     safe_points: Mapping[int, Ned]
     gripper_length_m: float = 0.30
+    extra_dependencies: tuple[tuple[int, int], ...] = ()
     _by_id: dict[int, Brick] = field(default_factory=dict, repr=False, compare=False)
     _segments_by_id: dict[int, Segment] = field(default_factory=dict, repr=False, compare=False)
 
@@ -155,6 +156,7 @@ class Structure:
         safe_points: Mapping[int, Ned] | None = None,
         gripper_length_m: float = 0.30,
         safe_point_offset_m: float = 2.0,
+        extra_dependencies: Iterable[tuple[int, int]] = (),
         source: str | None = None,
     ) -> Structure:
         """Build and validate a structure.
@@ -162,6 +164,7 @@ class Structure:
         ``bricks`` yields ``(id, type, segment_id, layer, start_m)`` tuples; the poses are
         derived from the segments. Missing safe points are placed ``safe_point_offset_m``
         metres from the segment midpoint, on the side facing the stock, 1 m above the wall.
+        ``extra_dependencies`` are expert-given edges ``(i, j)``: brick i must come after j.
         Raises :class:`StructureError` naming the brick and the rule on any inconsistency.
         """
         segs = tuple(segments)
@@ -198,7 +201,12 @@ class Structure:
         for s in segs:
             if s.id not in sp:
                 sp[s.id] = _default_safe_point(s, built, stock, safe_point_offset_m)
-        return cls(name, segs, tuple(built), stock, sp, gripper_length_m)
+        extra = tuple((int(i), int(j)) for i, j in extra_dependencies)
+        for i, j in extra:
+            for x in (i, j):
+                if x not in seen:
+                    raise StructureError(f"dependency ({i}, {j}) names an unknown brick", rule="unknown-brick", brick=x, source=source)
+        return cls(name, segs, tuple(built), stock, sp, gripper_length_m, extra)
 
     # -- queries ------------------------------------------------------------------------
     def brick(self, brick_id: int) -> Brick:

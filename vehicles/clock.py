@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 
 __all__ = ["Clock"]
 
@@ -66,6 +66,11 @@ class Clock:
     async def sleep_until(self, t: float) -> None:
         """Sleep until mission time ``t`` (seconds); returns at once if already past."""
         await self.sleep(t - self.now())
+
+    def call_at(self, t: float, callback: Callable[..., object], *args: object) -> asyncio.TimerHandle:
+        """Schedule ``callback(*args)`` at mission time ``t`` seconds."""
+        loop = self._bind()
+        return loop.call_at(self._t0 + t / self.speedup, callback, *args)
 
     def to_loop_seconds(self, seconds: float) -> float:
         """Convert a mission duration to loop (wall or virtual) seconds."""

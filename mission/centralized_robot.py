@@ -1,0 +1,66 @@
+"""The robot life cycle of the communication-based strategy (paper Fig. 5).
+
+A robot asks the planner for a task, executes the pick-and-place (Fig. 6), notifies the
+planner, and repeats until it is sent home. ``Wait`` replies are slept through and counted
+as waiting time. A lost vehicle is reported to the planner through the link (the ground
+station noticed the silence) and the robot ends.
+"""
+
+from __future__ import annotations
+
+from planner.messages import Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
+from planner.structure import Structure
+from mission.events import EventLog
+from mission.metrics import UavStats
+from mission.pick_and_place import Delivery, GateAnswer, deliver, fetch
+from mission.planner_link import PlannerLink
+from vehicles.base import Vehicle, VehicleLost
+from vehicles.clock import Clock
+
+__all__ = ["run_centralized_robot"]
+
+
+async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: Structure, clock: Clock,
+                                log: EventLog, stats: UavStats, *, hover_m: float = 2.0) -> UavStats:
+    uav = vehicle.uav_id
+    try:
+        await vehicle.start()
+        while True:
+            reply = await link.send(TaskRequest(uav=uav, position=vehicle.position))
+            if isinstance(reply, GoHome):
+                log.emit(clock.now(), uav, "go_home")
+                stats.finished_s = clock.now()
+                await vehicle.land()
+                return stats
+            if isinstance(reply, Wait):
+                t = clock.now()
+                log.emit(t, uav, "wait")
+                await clock.sleep(reply.retry_after_s)
+                stats.waiting_s += clock.now() - t
+                continue
+            assert isinstance(reply, Task)
+            brick = structure.brick(reply.brick)
+            log.emit(clock.now(), uav, "assigned", brick.id, risky=reply.risky,
+                     expected_done_s=round(reply.expected_done_s, 3))
+            await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
+
+            async def gate() -> tuple[GateAnswer, float]:
+                r = await link.send(PlaceCheck(uav=uav, brick=brick.id))
+                if isinstance(r, Go):
+                    return GateAnswer.GO, 0.0
+                if isinstance(r, Hold):
+                    return GateAnswer.HOLD, r.retry_after_s
+                assert isinstance(r, Closed)
+                return GateAnswer.CLOSED, 0.0
+
+            outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+            if outcome is Delivery.PLACED:
+                await link.send(Placed(uav=uav, brick=brick.id))
+            else:
+                await link.send(Dropped(uav=uav, brick=brick.id))
+    except VehicleLost as exc:
+        stats.lost = True
+        stats.finished_s = clock.now()
+        log.emit(clock.now(), uav, "crashed", reason=str(exc))
+        await link.send(Lost(uav=uav))
+        return stats

@@ -1,0 +1,165 @@
+"""The ``skymason`` command line.
+
+``skymason run``      fly a mission (simulated by default) and report its metrics;
+``skymason graph``    print or draw a structure's assembly graph;
+``skymason experiment table1``  reproduce the paper's Table I by Monte Carlo.
+
+UAVs are numbered 1..N everywhere, as their MAVLink system ids. User errors print one line
+(``skymason: error: ...``) and exit with status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from planner.errors import SkymasonError
+from planner.heuristics import heuristic_names
+from mission.config import MissionConfig, parse_crash, parse_outage
+
+__all__ = ["main", "build_parser"]
+
+
+def _add_mission_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--structure", default="icuas2020",
+                   help="built-in name (icuas2020, mbzirc2020), 'gen:segments=S,layers=L,length=M,seed=K' or a .yaml/.toml file (default: icuas2020)")
+    p.add_argument("--uavs", type=int, default=3, help="number of UAVs, numbered 1..N (default: 3)")
+    p.add_argument("--strategy", choices=["centralized", "decentralized"], default="centralized",
+                   help="allocation strategy (default: centralized)")
+    p.add_argument("--heuristic", default="h3", help=f"brick choice heuristic: {', '.join(heuristic_names())} (default: h3)")
+    p.add_argument("--risky", action=argparse.BooleanOptionalAction, default=True,
+                   help="allow risky allocations (default: on)")
+    p.add_argument("--fail-prob", type=float, default=0.25, metavar="P", help="pick/place failure probability (default: 0.25)")
+    p.add_argument("--seed", type=int, default=0, help="random seed; same seed, same run (default: 0)")
+    p.add_argument("--crash", action="append", default=[], metavar="UAV@SECONDS", help="UAV crashes for good at that time (repeatable)")
+    p.add_argument("--outage", action="append", default=[], metavar="UAV@SECONDS:DURATION",
+                   help="UAV stops at SECONDS for DURATION seconds (repeatable)")
+    p.add_argument("--speed", type=float, default=2.0, metavar="M_S", help="cruise speed, m/s (default: 2.0)")
+    p.add_argument("--pick-s", type=float, default=4.0, help="duration of one pick attempt, s (default: 4)")
+    p.add_argument("--place-s", type=float, default=4.0, help="duration of one place attempt, s (default: 4)")
+    p.add_argument("--fault-margin", type=float, default=30.0, metavar="S",
+                   help="overrun past a task's completion belief before its UAV is presumed failed, s (default: 30)")
+    p.add_argument("--wait", type=float, default=1.0, metavar="S", help="retry delay of wait/hold replies, s (default: 1)")
+
+
+def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
+    kw = dict(
+        structure=a.structure, uavs=a.uavs, strategy=a.strategy, heuristic=a.heuristic, risky=a.risky,
+        fail_prob=a.fail_prob, seed=a.seed, crashes=tuple(parse_crash(c) for c in a.crash),
+        outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
+        place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait,
+    )
+    kw.update(over)
+    return MissionConfig(**kw)  # type: ignore[arg-type]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="skymason", description="Cooperative brick construction with a team of UAVs.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="fly a mission and report its metrics")
+    _add_mission_options(run)
+    run.add_argument("--events", metavar="FILE", help="write the event log as JSON Lines to FILE")
+    run.add_argument("--json", action="store_true", help="print one JSON summary object")
+    run.set_defaults(func=cmd_run)
+
+    graph = sub.add_parser("graph", help="print or draw a structure's assembly graph")
+    graph.add_argument("--structure", default="icuas2020")
+    graph.add_argument("--json", action="store_true", help='print {"bricks": [...], "edges": [[i, j], ...]}')
+    graph.add_argument("--out", default=None, metavar="PNG", help="picture file (default: <structure>-graph.png)")
+    graph.set_defaults(func=cmd_graph)
+
+    exp = sub.add_parser("experiment", help="Monte Carlo experiments of the paper's section VI")
+    exp.add_argument("name", choices=["table1"], help="table1: heuristics h0-h3 without and h3 with risky allocations")
+    exp.add_argument("--structure", default="icuas2020")
+    exp.add_argument("--uavs", type=int, default=3)
+    exp.add_argument("--runs", type=int, default=100, help="missions per row (default: 100)")
+    exp.add_argument("--fail-prob", type=float, default=0.25)
+    exp.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    exp.add_argument("--json", action="store_true")
+    exp.set_defaults(func=cmd_experiment)
+    return parser
+
+
+def cmd_run(a: argparse.Namespace) -> int:
+    from mission.runner import simulate
+
+    cfg = _config(a)
+    cfg.validate()
+    stream = open(a.events, "w", encoding="utf-8") if a.events else None
+    try:
+        result = simulate(cfg, events=stream)
+    finally:
+        if stream:
+            stream.close()
+    if a.json:
+        print(json.dumps(result.summary()))
+    else:
+        print(format_summary(result))
+    return 0 if result.complete else 1
+
+
+def format_summary(result) -> str:  # type: ignore[no-untyped-def]
+    s = result.summary()
+    mk = "incomplete" if s["makespan_s"] is None else f"{s['makespan_s']:.1f} s"
+    eff = "-" if s["efficiency"] is None else f"{100 * s['efficiency']:.0f}%"
+    lines = [
+        f"skymason: {s['structure']} with {s['uavs']} UAVs, {s['strategy']} (seed {s['seed']})",
+        f"  global execution time  {mk}   ({s['end_reason']})",
+        f"  lower bound            {s['lower_bound_s']:.1f} s   (efficiency {eff})",
+        f"  average active ratio   {100 * s['active_ratio']:.1f}%",
+        f"  bricks placed          {s['placed']}/{s['bricks']}",
+        f"  dropped bricks         {s['dropped_bricks']}",
+        f"  re-allocations         {s['reallocations']}",
+        "",
+        "  UAV  active s  waiting s  ratio  picks(fail)  places(fail)  dropped  state",
+    ]
+    for u in s["per_uav"]:
+        ratio = "-" if u["active_ratio"] is None else f"{100 * u['active_ratio']:.0f}%"
+        state = "lost" if u["lost"] else "home"
+        lines.append(f"  {u['uav']:>3}  {u['active_s']:>8.1f}  {u['waiting_s']:>9.1f}  {ratio:>5}  "
+                     f"{u['picks']:>5}({u['pick_fails']:>3})  {u['places']:>6}({u['place_fails']:>3})  {u['dropped']:>7}  {state}")
+    return "\n".join(lines)
+
+
+def cmd_graph(a: argparse.Namespace) -> int:
+    from planner.assembly_graph import AssemblyGraph
+    from planner.library import load_structure
+
+    g = AssemblyGraph(load_structure(a.structure))
+    if a.json:
+        print(json.dumps(g.to_json()))
+        return 0
+    from mission.drawing import draw_graph
+
+    out = a.out or f"{g.structure.name.replace(':', '_').replace(',', '_').replace('=', '')}-graph.png"
+    draw_graph(g, out)
+    print(f"{g.structure.name}: {len(g.structure.bricks)} bricks, {g.graph.number_of_edges()} edges -> {out}")
+    return 0
+
+
+def cmd_experiment(a: argparse.Namespace) -> int:
+    from mission.experiments import format_table, table1
+
+    rows = table1(a.structure, uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, jobs=a.jobs or None,
+                  progress=not a.json)
+    print(json.dumps(rows) if a.json else format_table(rows))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SkymasonError as exc:
+        print(f"skymason: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

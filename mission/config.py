@@ -1,0 +1,102 @@
+"""Mission configuration: what to build, with how many UAVs, which strategy, which faults."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from planner.errors import SkymasonError
+from planner.structure import Structure
+
+__all__ = ["MissionConfig", "CrashSpec", "OutageSpec", "ConfigError", "parse_crash", "parse_outage"]
+
+
+class ConfigError(SkymasonError, ValueError):
+    """A mission option is out of range or malformed."""
+
+
+@dataclass(frozen=True, slots=True)
+class CrashSpec:
+    """UAV ``uav`` (1..N) crashes for good at mission time ``at_s``."""
+
+    uav: int
+    at_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class OutageSpec:
+    """UAV ``uav`` stops at ``at_s`` for ``duration_s`` seconds, then resumes."""
+
+    uav: int
+    at_s: float
+    duration_s: float
+
+
+def parse_crash(text: str) -> CrashSpec:
+    """``UAV@SECONDS``, e.g. ``2@60``.
+
+    >>> parse_crash("2@60.5")
+    CrashSpec(uav=2, at_s=60.5)
+    """
+    m = re.fullmatch(r"\s*(\d+)\s*@\s*([0-9.]+)\s*", text)
+    if not m:
+        raise ConfigError(f"bad crash {text!r}: expected UAV@SECONDS, e.g. 2@60")
+    return CrashSpec(int(m[1]), float(m[2]))
+
+
+def parse_outage(text: str) -> OutageSpec:
+    """``UAV@SECONDS:DURATION``, e.g. ``1@30:45``.
+
+    >>> parse_outage("1@30:45")
+    OutageSpec(uav=1, at_s=30.0, duration_s=45.0)
+    """
+    m = re.fullmatch(r"\s*(\d+)\s*@\s*([0-9.]+)\s*:\s*([0-9.]+)\s*", text)
+    if not m:
+        raise ConfigError(f"bad outage {text!r}: expected UAV@SECONDS:DURATION, e.g. 1@30:45")
+    return OutageSpec(int(m[1]), float(m[2]), float(m[3]))
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Everything a mission run depends on. Same config (and seed), same run.
+
+    Times are mission seconds, speeds metres per second. ``structure`` is a built-in name,
+    a ``gen:...`` spec, a file path or a :class:`~planner.structure.Structure`.
+    """
+
+    structure: str | Structure = "icuas2020"
+    uavs: int = 3
+    strategy: str = "centralized"
+    heuristic: str = "h3"
+    risky: bool = True
+    fail_prob: float = 0.25
+    seed: int = 0
+    crashes: tuple[CrashSpec, ...] = ()
+    outages: tuple[OutageSpec, ...] = ()
+    cruise_speed_m_s: float = 2.0
+    pick_s: float = 4.0
+    place_s: float = 4.0
+    wait_s: float = 1.0
+    fault_margin_s: float = 30.0
+    link_timeout_s: float = 3.0
+    link_latency_s: float = 0.0
+    max_mission_s: float | None = None
+    # communication-less strategy (issue 4)
+    threshold_s: float = 5.0
+    partition: str = "metis"
+    policy: str = "uniform"
+    options: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        if self.uavs < 1:
+            raise ConfigError("need at least one UAV")
+        if not 0.0 <= self.fail_prob < 1.0:
+            raise ConfigError(f"failure probability must be in [0, 1), got {self.fail_prob}")
+        for c in self.crashes:
+            if not 1 <= c.uav <= self.uavs:
+                raise ConfigError(f"crash names UAV {c.uav}, but UAVs are numbered 1..{self.uavs}")
+        for o in self.outages:
+            if not 1 <= o.uav <= self.uavs:
+                raise ConfigError(f"outage names UAV {o.uav}, but UAVs are numbered 1..{self.uavs}")
+        if self.strategy not in ("centralized", "decentralized"):
+            raise ConfigError(f"unknown strategy {self.strategy!r}: centralized or decentralized")

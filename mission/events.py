@@ -1,0 +1,57 @@
+"""The mission event log: one JSON object per event, written as JSON Lines.
+
+Every event has ``t`` (mission seconds), ``uav`` (1..N, or ``null`` for mission-wide
+events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``reason``,
+``attempt``...). Event names:
+
+``mission_start``, ``assigned``, ``wait``, ``pick_ok``, ``pick_fail``, ``at_wall``, ``hold``,
+``place_ok``, ``place_fail``, ``dropped``, ``reallocated``, ``crashed``, ``go_home``,
+``observe`` (communication-less), ``done`` (the structure is complete), ``mission_end``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ["EventLog", "EVENT_NAMES"]
+
+EVENT_NAMES = frozenset({
+    "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
+    "place_fail", "dropped", "reallocated", "crashed", "go_home", "observe", "done", "mission_end",
+})
+
+
+class EventLog:
+    """An append-only list of events, optionally streamed to a file as they happen."""
+
+    def __init__(self, stream: IO[str] | None = None) -> None:
+        self.records: list[dict[str, Any]] = []
+        self._stream = stream
+
+    def emit(self, t: float, uav: int | None, event: str, brick: int | None = None, **extra: Any) -> None:
+        if event not in EVENT_NAMES:
+            raise ValueError(f"unknown event name {event!r}")
+        rec = {"t": round(t, 6), "uav": uav, "event": event, "brick": brick}
+        if extra:
+            rec.update(extra)
+        self.records.append(rec)
+        if self._stream is not None:
+            self._stream.write(json.dumps(rec) + "\n")
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        return iter(self.records)
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def of(self, event: str) -> list[dict[str, Any]]:
+        return [r for r in self.records if r["event"] == event]
+
+    def to_jsonl(self) -> str:
+        return "".join(json.dumps(r) + "\n" for r in self.records)
+
+    def write(self, path: str | Path) -> None:
+        Path(path).write_text(self.to_jsonl(), encoding="utf-8")

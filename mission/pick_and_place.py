@@ -1,0 +1,105 @@
+"""The pick-and-place flow of paper Fig. 6, shared by both strategies.
+
+``fetch`` flies to the stock and picks until a grasp succeeds; ``deliver`` flies to the safe
+point and then asks a *gate* (the planner's answer in the centralized strategy, the observed
+wall in the communication-less one) whether to place, hold, or drop; places are retried
+until one succeeds. Time spent in actions counts as *active*, time spent holding or waiting
+as *waiting* (:class:`~mission.metrics.UavStats`).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Awaitable, Callable
+
+from planner.durations import stock_hover
+from planner.structure import Brick, Structure
+from mission.events import EventLog
+from mission.metrics import UavStats
+from vehicles.base import Vehicle
+from vehicles.clock import Clock
+
+__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "Delivery"]
+
+
+class GateAnswer(enum.Enum):
+    GO = "go"
+    HOLD = "hold"
+    CLOSED = "closed"
+
+
+class Delivery(enum.Enum):
+    PLACED = "placed"
+    DROPPED = "dropped"
+    ABANDONED = "abandoned"
+
+
+Gate = Callable[[], Awaitable[tuple[GateAnswer, float]]]
+"""Returns (answer, hold seconds)."""
+
+
+async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clock, log: EventLog,
+                stats: UavStats, hover_m: float = 2.0) -> None:
+    """Fly to the stock and pick ``brick`` until a grasp succeeds."""
+    t0 = clock.now()
+    uav = vehicle.uav_id
+    try:
+        await vehicle.fly_to(stock_hover(structure, hover_m))
+        attempt = 1
+        while True:
+            ok = await vehicle.pick(brick, structure.stock)
+            stats.picks += 1
+            if ok:
+                log.emit(clock.now(), uav, "pick_ok", brick.id, attempt=attempt)
+                break
+            stats.pick_fails += 1
+            log.emit(clock.now(), uav, "pick_fail", brick.id, attempt=attempt)
+            attempt += 1
+        await vehicle.fly_to(structure.safe_point(brick))
+        log.emit(clock.now(), uav, "at_wall", brick.id)
+    finally:
+        stats.active_s += clock.now() - t0
+
+
+async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log: EventLog, stats: UavStats,
+                  *, give_up: Callable[[float], bool] | None = None) -> Delivery:
+    """At the wall with ``brick``: ask ``gate`` before each place attempt.
+
+    ``GO`` places (retrying failed releases, asking the gate again before each retry),
+    ``HOLD`` waits the given seconds, ``CLOSED`` drops the brick (its slot is filled).
+    ``give_up(waited_s)`` may end a hold early (communication-less threshold): the brick is
+    kept and ``ABANDONED`` returned.
+    """
+    uav = vehicle.uav_id
+    attempt = 1
+    held_since: float | None = None
+    while True:
+        answer, hold_s = await gate()
+        if answer is GateAnswer.CLOSED:
+            await vehicle.drop()
+            stats.dropped += 1
+            log.emit(clock.now(), uav, "dropped", brick.id)
+            return Delivery.DROPPED
+        if answer is GateAnswer.HOLD:
+            now = clock.now()
+            if held_since is None:
+                held_since = now
+                log.emit(now, uav, "hold", brick.id)
+            if give_up is not None and give_up(now - held_since):
+                return Delivery.ABANDONED
+            await clock.sleep(hold_s)
+            stats.waiting_s += clock.now() - now
+            continue
+        held_since = None
+        t0 = clock.now()
+        try:
+            ok = await vehicle.place(brick)
+        finally:
+            stats.active_s += clock.now() - t0
+        stats.places += 1
+        if ok:
+            log.emit(clock.now(), uav, "place_ok", brick.id, attempt=attempt)
+            return Delivery.PLACED
+        stats.place_fails += 1
+        log.emit(clock.now(), uav, "place_fail", brick.id, attempt=attempt)
+        attempt += 1

@@ -1,0 +1,69 @@
+"""The radio between robots and the centralized planner.
+
+Robots ``await link.send(message)`` and get the planner's reply; the link stamps each
+message with the mission time, runs the (sans-IO) planner, logs re-allocations, and arms a
+timer at the planner's next fault-detection deadline so a silent robot is noticed even when
+nobody else speaks. ``latency_s`` models a one-way radio delay each way.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from planner.centralized import CentralizedPlanner
+from planner.messages import Placed, Reply, RobotMessage
+from mission.events import EventLog
+from vehicles.clock import Clock
+
+__all__ = ["PlannerLink"]
+
+
+class PlannerLink:
+    def __init__(self, planner: CentralizedPlanner, clock: Clock, log: EventLog, *, latency_s: float = 0.0) -> None:
+        self.planner = planner
+        self.clock = clock
+        self.log = log
+        self.latency_s = latency_s
+        self._logged = 0
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_at: float | None = None
+        self.messages = 0
+        self.completed_s: float | None = None
+
+    async def send(self, msg: RobotMessage) -> Reply:
+        if self.latency_s:
+            await self.clock.sleep(self.latency_s)
+        self.messages += 1
+        now = self.clock.now()
+        reply = self.planner.handle(msg, now)
+        self._after()
+        if isinstance(msg, Placed) and self.completed_s is None and self.planner.complete:
+            self.completed_s = now
+            self.log.emit(now, None, "done")
+        if self.latency_s:
+            await self.clock.sleep(self.latency_s)
+        return reply
+
+    def _after(self) -> None:
+        log = self.planner.stats.reallocation_log
+        while self._logged < len(log):
+            r = log[self._logged]
+            self.log.emit(r.t_s, r.uav, "reallocated", r.brick, reason=r.reason)
+            self._logged += 1
+        dl = self.planner.next_deadline()
+        if dl != self._timer_at:
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = self.clock.call_at(dl, self._on_deadline) if dl is not None else None
+            self._timer_at = dl
+
+    def _on_deadline(self) -> None:
+        self._timer = None
+        self._timer_at = None
+        self.planner.check(self.clock.now())
+        self._after()
+
+    def close(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None

@@ -1,0 +1,179 @@
+"""Run a mission: build the planner, the robots and (by default) simulated vehicles.
+
+:func:`run_mission` is the asyncio entry point: it runs on whatever loop is running, so the
+same code runs on a :class:`~mission.virtual_time.VirtualTimeLoop` (Monte Carlo, tests) and
+on the wall clock against MAVLink vehicles (pass ``vehicles`` and a ``clock``).
+:func:`simulate` is the synchronous convenience for simulated runs on virtual time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import IO
+
+from planner.assembly_graph import AssemblyGraph
+from planner.centralized import CentralizedPlanner
+from planner.durations import DurationModel
+from planner.geometry import Ned
+from planner.library import load_structure
+from planner.structure import Structure
+from mission.centralized_robot import run_centralized_robot
+from mission.config import MissionConfig
+from mission.events import EventLog
+from mission.metrics import MissionResult, UavStats
+from mission.planner_link import PlannerLink
+from mission.virtual_time import VirtualTimeLoop
+from vehicles.base import Vehicle
+from vehicles.clock import Clock
+from vehicles.simulated import Outage, SimulatedSite, SimulatedVehicle
+
+__all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point"]
+
+
+@dataclass
+class Prepared:
+    """The parts of a mission that do not change between runs of the same structure."""
+
+    structure: Structure
+    graph: AssemblyGraph
+    model: DurationModel
+
+
+_PREPARED: dict[tuple, Prepared] = {}
+
+
+def prepare(cfg: MissionConfig) -> Prepared:
+    """Load the structure, build its graph and the duration model (cached per structure)."""
+    model = DurationModel(cfg.cruise_speed_m_s, cfg.pick_s, cfg.place_s, cfg.fail_prob)
+    if isinstance(cfg.structure, Structure):
+        s = cfg.structure
+        return Prepared(s, AssemblyGraph(s), model)
+    key = (cfg.structure,)
+    p = _PREPARED.get(key)
+    if p is None:
+        s = load_structure(cfg.structure)
+        p = _PREPARED[key] = Prepared(s, AssemblyGraph(s), model)
+        if len(_PREPARED) > 16:
+            _PREPARED.pop(next(iter(_PREPARED)))
+    return Prepared(p.structure, p.graph, model)
+
+
+def spawn_point(structure: Structure, uav: int, n: int) -> Ned:
+    """Where simulated UAV ``uav`` (1..n) starts: on the ground 3 m behind the stock, 2 m apart."""
+    st = structure.stock
+    return Ned(st.north_m - 3.0, st.east_m + 2.0 * (uav - (n + 1) / 2.0), st.down_m)
+
+
+def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock) -> tuple[SimulatedSite, list[Vehicle]]:
+    site = SimulatedSite(prep.structure, prep.graph)
+    crash = {c.uav: c.at_s for c in cfg.crashes}
+    outages: dict[int, list[Outage]] = {}
+    for o in cfg.outages:
+        outages.setdefault(o.uav, []).append(Outage(o.at_s, o.duration_s))
+    vehicles: list[Vehicle] = []
+    for k in range(1, cfg.uavs + 1):
+        vehicles.append(SimulatedVehicle(
+            k, site, clock, start=spawn_point(prep.structure, k, cfg.uavs),
+            rng=random.Random(f"{cfg.seed}/vehicle/{k}"),
+            cruise_speed_m_s=cfg.cruise_speed_m_s, pick_s=cfg.pick_s, place_s=cfg.place_s,
+            fail_prob=cfg.fail_prob, approach_m=prep.model.approach_m, crash_at_s=crash.get(k),
+            outages=outages.get(k, ()), link_timeout_s=cfg.link_timeout_s,
+        ))
+    return site, vehicles
+
+
+async def run_mission(
+    cfg: MissionConfig,
+    *,
+    vehicles: Sequence[Vehicle] | None = None,
+    clock: Clock | None = None,
+    log: EventLog | None = None,
+    prepared: Prepared | None = None,
+) -> MissionResult:
+    """Run one mission to its end and return its metrics.
+
+    Without ``vehicles``, a simulated fleet (seeded by ``cfg.seed``, with ``cfg``'s faults)
+    is built. Vehicles must be numbered 1..N by ``uav_id``.
+    """
+    cfg.validate()
+    prep = prepared or prepare(cfg)
+    clock = clock or Clock()
+    clock.start()
+    log = log if log is not None else EventLog()
+    site = None
+    if vehicles is None:
+        site, vehicles = simulated_fleet(cfg, prep, clock)
+    ids = sorted(v.uav_id for v in vehicles)
+    if ids != list(range(1, len(ids) + 1)):
+        raise ValueError(f"vehicles must be numbered 1..N, got {ids}")
+    n = len(vehicles)
+    lower = prep.graph.lower_bound_s(prep.model, n)
+    limit = cfg.max_mission_s if cfg.max_mission_s is not None else 20.0 * lower + 600.0
+    stats = {v.uav_id: UavStats(v.uav_id) for v in vehicles}
+    log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy, seed=cfg.seed)
+
+    if cfg.strategy == "centralized":
+        planner = CentralizedPlanner(
+            prep.graph, prep.model, heuristic=cfg.heuristic, risky=cfg.risky, wait_s=cfg.wait_s,
+            fault_margin_s=cfg.fault_margin_s, seed=cfg.seed,
+        )
+        link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s)
+        coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m)
+                 for v in vehicles]
+    else:
+        from mission.decentralized_robot import decentralized_coroutines
+
+        coros, link = decentralized_coroutines(cfg, prep, vehicles, clock, log, stats)
+
+    end_reason = "complete"
+    tasks = [asyncio.ensure_future(c) for c in coros]
+    try:
+        async with clock.fail_after(limit):
+            await asyncio.gather(*tasks)
+    except TimeoutError:
+        end_reason = f"time limit {limit:.0f} s reached"
+    finally:
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        link.close()
+
+    placed_times = [r["t"] for r in log.records if r["event"] == "place_ok"]
+    placed = len({r["brick"] for r in log.records if r["event"] == "place_ok"})
+    complete = placed == len(prep.structure.bricks)
+    if not complete and end_reason == "complete":
+        end_reason = "all UAVs lost" if all(s.lost for s in stats.values()) else "incomplete"
+    result = MissionResult(
+        structure=prep.structure.name,
+        strategy=cfg.strategy,
+        uavs=n,
+        bricks=len(prep.structure.bricks),
+        placed=placed,
+        complete=complete,
+        makespan_s=max(placed_times) if complete else None,
+        lower_bound_s=lower,
+        reallocations=link.reallocations if hasattr(link, "reallocations") else planner.stats.reallocations,
+        dropped_bricks=sum(s.dropped for s in stats.values()),
+        per_uav=[stats[k] for k in sorted(stats)],
+        seed=cfg.seed,
+        end_reason=end_reason,
+    )
+    log.emit(clock.now(), None, "mission_end", complete=complete, reason=end_reason)
+    if site is not None:
+        result.extra["premature_placements"] = sum(p.premature for p in site.placed.values())
+    return result
+
+
+def simulate(cfg: MissionConfig, *, loop: VirtualTimeLoop | None = None, events: IO[str] | None = None,
+             log: EventLog | None = None) -> MissionResult:
+    """Run ``cfg`` on simulated vehicles and virtual time (milliseconds for a 300 s mission)."""
+    own = loop is None
+    lp = loop or VirtualTimeLoop()
+    try:
+        return lp.run_until_complete(run_mission(cfg, log=log if log is not None else EventLog(events)))
+    finally:
+        if own:
+            lp.close()

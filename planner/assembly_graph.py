@@ -1,0 +1,218 @@
+"""The assembly graph: a DAG of dependencies between bricks (paper section II).
+
+Convention (the paper's): an edge ``(b_i, b_j)`` means *b_i depends on b_j*, i.e. b_i can only
+be placed after b_j. A brick is *feasible* once all its out-neighbours are placed (eq. 2).
+
+How the three constraints of section II-A become edges (``constraint`` edge attribute, a
+set, since one edge can come from several constraints):
+
+1. **Support.** A brick in layer l > 0 depends on every brick of layer l - 1 of its segment
+   whose span overlaps its own (by more than 1 µm). Layer 0 lies on the ground or on the
+   segment support and has no support dependency. That the overlaps cover the whole brick is
+   checked when the structure is built (rule ``unsupported``).
+2. **No holes; rows grow from the centre.** A *row* is a maximal run of touching bricks in
+   one segment and layer (a gap splits a row in two). Its *central brick* is the brick whose
+   centre is closest to the row's midpoint; when the midpoint falls on a joint, the brick on
+   the segment-origin side of the joint. Every other brick of the row depends on its
+   neighbour toward the central brick, so a row is always one contiguous run growing from
+   its centre, and a hole can never be left behind.
+3. **Gripper-length height steps.** With gripper length g and brick height h, let
+   k = ceil(g / h). A brick b' in layer l + k that touches or overlaps b's span (b in layer l)
+   would leave a step of k·h >= g next to b, too deep for the gripper to reach b, so b'
+   depends on b. Higher layers follow through support, so layer l + k is enough.
+
+Expert constraints given with the structure (``extra_dependencies``) are added as edges with
+constraint ``0``. A cycle is reported as a :class:`~planner.errors.StructureError`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Collection, Iterable, Mapping
+
+import networkx as nx
+
+from planner.durations import DurationModel
+from planner.errors import StructureError
+from planner.structure import BRICK_HEIGHT_M, EPS_M, Brick, Structure
+
+__all__ = ["AssemblyGraph", "central_brick"]
+
+
+def central_brick(row: list[Brick]) -> Brick:
+    """The central brick of a row of touching bricks sorted by ``start_m``.
+
+    >>> from planner.library import icuas2020
+    >>> w = icuas2020()
+    >>> row = sorted((b for b in w.bricks if b.segment == 1 and b.layer == 0), key=lambda b: b.start_m)
+    >>> [b.type.name for b in row], central_brick(row).start_m
+    (['GREEN', 'BLUE', 'BLUE', 'GREEN'], 0.6)
+    """
+    mid = (row[0].start_m + row[-1].end_m) / 2.0
+    return min(row, key=lambda b: (round(abs(b.centre_m - mid), 6), b.start_m))
+
+
+class AssemblyGraph:
+    """The assembly graph of a structure, plus the queries the planners need.
+
+    ``graph`` is a networkx ``DiGraph`` over brick ids; ``deps[b]`` (N_G(b)) and
+    ``dependents[b]`` are tuples for fast iteration.
+    """
+
+    def __init__(self, structure: Structure, *, source: str | None = None) -> None:
+        self.structure = structure
+        g = nx.DiGraph()
+        g.add_nodes_from(b.id for b in structure.bricks)
+
+        def edge(i: int, j: int, c: int) -> None:
+            if g.has_edge(i, j):
+                g.edges[i, j]["constraint"].add(c)
+            else:
+                g.add_edge(i, j, constraint={c})
+
+        rows: dict[tuple[int, int], list[Brick]] = {}
+        for b in structure.bricks:
+            rows.setdefault((b.segment, b.layer), []).append(b)
+        for r in rows.values():
+            r.sort(key=lambda b: b.start_m)
+        # constraint 1: support
+        for (seg, layer), row in rows.items():
+            below = rows.get((seg, layer - 1), ())
+            for b in row:
+                for s in below:
+                    if min(b.end_m, s.end_m) - max(b.start_m, s.start_m) > EPS_M:
+                        edge(b.id, s.id, 1)
+        # constraint 2: contiguous runs grow from their central brick
+        for row in rows.values():
+            for run in _runs(row):
+                c = run.index(central_brick(run))
+                for i in range(c):
+                    edge(run[i].id, run[i + 1].id, 2)
+                for i in range(c + 1, len(run)):
+                    edge(run[i].id, run[i - 1].id, 2)
+        # constraint 3: no step of a gripper length or more next to a brick still to place
+        k = max(1, math.ceil(structure.gripper_length_m / BRICK_HEIGHT_M - 1e-9))
+        for (seg, layer), row in rows.items():
+            above = rows.get((seg, layer + k), ())
+            for b in row:
+                for u in above:
+                    if u.start_m <= b.end_m + EPS_M and u.end_m >= b.start_m - EPS_M:
+                        edge(u.id, b.id, 3)
+        for i, j in structure.extra_dependencies:
+            edge(i, j, 0)
+        if not nx.is_directed_acyclic_graph(g):
+            cycle = nx.find_cycle(g)
+            path = " -> ".join(str(u) for u, _ in cycle) + f" -> {cycle[0][0]}"
+            raise StructureError(f"dependency cycle {path}", rule="cycle", brick=cycle[0][0], source=source)
+        self.graph = g
+        self.height_step_layers = k
+        self.deps: dict[int, tuple[int, ...]] = {n: tuple(sorted(g.successors(n))) for n in g}
+        self.dependents: dict[int, tuple[int, ...]] = {n: tuple(sorted(g.predecessors(n))) for n in g}
+
+    # -- eq. 2 ------------------------------------------------------------------------------
+    def is_feasible(self, brick: int, placed: Collection[int]) -> bool:
+        """True if every dependency of ``brick`` is in ``placed`` (N_G(b) ⊆ C)."""
+        return all(d in placed for d in self.deps[brick])
+
+    def feasible(self, placed: Collection[int]) -> set[int]:
+        """V_feasible (eq. 2) restricted to bricks not yet placed."""
+        return {b for b in self.deps if b not in placed and self.is_feasible(b, placed)}
+
+    def violated_constraints(self, brick: int, placed: Collection[int]) -> set[int]:
+        """Which constraints (1, 2, 3; 0 = expert) placing ``brick`` now would violate."""
+        out: set[int] = set()
+        for d in self.deps[brick]:
+            if d not in placed:
+                out |= self.graph.edges[brick, d]["constraint"]
+        return out
+
+    # -- orders and paths -------------------------------------------------------------------
+    def topological_order(self) -> list[int]:
+        """A placement order respecting every dependency (dependencies first; Kahn's
+        algorithm, ties broken by brick id so the order is deterministic)."""
+        return list(nx.lexicographical_topological_sort(self.graph.reverse(copy=False)))
+
+    def layers(self) -> list[list[int]]:
+        """Bricks grouped in generations: each can be placed once the previous ones are."""
+        return [sorted(gen) for gen in nx.topological_generations(self.graph.reverse(copy=False))]
+
+    def conn(self, brick: int) -> set[int]:
+        """conn_G(b) (eq. 8): every brick reachable from ``brick``, i.e. all it depends on."""
+        return nx.descendants(self.graph, brick)
+
+    def conn_set(self, bricks: Iterable[int]) -> set[int]:
+        """conn_G(A) (eq. 9): the union of conn_G(b) over ``bricks``."""
+        out: set[int] = set()
+        for b in bricks:
+            if b not in out:
+                out |= nx.descendants(self.graph, b)
+        return out
+
+    def is_order_valid(self, order: Iterable[int]) -> bool:
+        """True if each brick in ``order`` comes after all its dependencies."""
+        seen: set[int] = set()
+        for b in order:
+            if not self.is_feasible(b, seen):
+                return False
+            seen.add(b)
+        return True
+
+    def critical_path(self, model: DurationModel) -> tuple[list[int], float]:
+        """The longest dependency chain and its expected duration in seconds.
+
+        A chain b_1 -> ... -> b_k (b_k placed first) costs one whole pick-and-place of b_k
+        plus one *place* for each later brick: while a brick is being placed, the UAV that
+        will place the next one can already fly and pick (a risky allocation), so counting
+        a whole task per brick would overstate the bound. Returns ``(bricks in placement
+        order, seconds)``.
+        """
+        s = self.structure
+        task = {b.id: model.task_s(s, b) for b in s.bricks}
+        h = nx.DiGraph()
+        sink = -1
+        for u, v in self.graph.edges:
+            h.add_edge(u, v, w=model.expected_place_s)
+        for b in self.graph.nodes:
+            h.add_edge(b, sink, w=task[b])
+        path = nx.dag_longest_path(h, weight="w")
+        length = sum(h.edges[a, b]["w"] for a, b in zip(path, path[1:]))
+        chain = [b for b in path if b != sink]
+        return list(reversed(chain)), length
+
+    def total_work_s(self, model: DurationModel) -> float:
+        """Sum of the expected pick-and-place durations of every brick, seconds."""
+        s = self.structure
+        return sum(model.task_s(s, b) for b in s.bricks)
+
+    def lower_bound_s(self, model: DurationModel, n_uavs: int) -> float:
+        """max(critical path, total work / n) in expected seconds: no schedule of ``n_uavs``
+        UAVs does better on average. A lucky run (few failed grasps) may beat it."""
+        if n_uavs < 1:
+            raise ValueError("n_uavs must be >= 1")
+        return max(self.critical_path(model)[1], self.total_work_s(model) / n_uavs)
+
+    def to_json(self) -> dict:
+        """``{"bricks": [...], "edges": [[i, j], ...]}`` as printed by ``skymason graph --json``."""
+        bricks = [
+            {
+                "id": b.id, "type": b.type.name.lower(), "length_m": b.length_m, "segment": b.segment,
+                "layer": b.layer, "start_m": round(b.start_m, 6), "end_m": round(b.end_m, 6),
+                "height_m": round(b.bottom_m, 6), "top_m": round(b.top_m, 6),
+                "pose_ned": [round(b.pose.north_m, 6), round(b.pose.east_m, 6), round(b.pose.down_m, 6)],
+                "yaw_rad": round(b.pose.yaw_rad, 6),
+            }
+            for b in self.structure.bricks
+        ]
+        edges = sorted([u, v] for u, v in self.graph.edges)
+        constraints = {f"{u},{v}": sorted(self.graph.edges[u, v]["constraint"]) for u, v in self.graph.edges}
+        return {"structure": self.structure.name, "bricks": bricks, "edges": edges, "edge_constraints": constraints}
+
+
+def _runs(row: list[Brick]) -> list[list[Brick]]:
+    runs: list[list[Brick]] = [[row[0]]] if row else []
+    for a, b in zip(row, row[1:]):
+        if b.start_m <= a.end_m + EPS_M:
+            runs[-1].append(b)
+        else:
+            runs.append([b])
+    return runs

@@ -1,0 +1,320 @@
+"""The centralized, communication-based planner (paper section IV, Algorithms 1 and 2).
+
+A sans-IO state machine: it never reads a clock, sleeps or does I/O. The caller feeds it the
+robots' messages with the current mission time and gets one reply per message
+(:meth:`CentralizedPlanner.handle`), and calls :meth:`CentralizedPlanner.check` at
+:meth:`CentralizedPlanner.next_deadline` for fault detection.
+
+Task states (section III): *closed* (placed, the set C(t)), *assigned* (A(t)) and *open*
+(O(t)). On a :class:`~planner.messages.TaskRequest` the planner classifies open tasks
+(eq. 3):
+
+- safe S(t) = open tasks whose dependencies are all closed (eq. 4);
+- N(t) = open tasks whose dependencies are closed or assigned, minus S(t) (eq. 6);
+- risky R(t, r) = the tasks of N(t) whose assigned dependencies are all believed done
+  before robot r would be ready to place them (Algorithm 2).
+
+Safe tasks are always preferred (cautious policy); among a class the heuristic chooses.
+With ``risky=False`` only safe tasks are allocated.
+
+Completion-time beliefs ct(r, b): a task assigned at t_a to a robot at p is believed ready
+to place at t_a + until_place(p, b) and done one expected place later, or one expected
+place after its last assigned dependency is done, whichever is later. A task still not
+reported done ``fault_margin_s`` seconds after its belief marks its robot as failed: the
+task is re-opened (a *re-allocation*). A robot marked failed that speaks again is taken
+back; if the brick it carries was placed meanwhile it is told :class:`Closed` and drops it.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+
+from planner.assembly_graph import AssemblyGraph
+from planner.durations import DurationModel
+from planner.errors import PlannerError
+from planner.geometry import Ned
+from planner.heuristics import Heuristic, make_heuristic
+from planner.messages import (
+    Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Reply, RobotMessage, Task,
+    TaskRequest, Wait,
+)
+
+__all__ = ["CentralizedPlanner", "Assignment", "Reallocation", "PlannerStats"]
+
+
+@dataclass(slots=True)
+class Assignment:
+    """A task in A(t): who holds it and what the planner believes about it (mission s)."""
+
+    brick: int
+    uav: int
+    risky: bool
+    assigned_s: float
+    ready_s: float  # believed time the robot is at the slot, ready to place
+
+
+@dataclass(frozen=True, slots=True)
+class Reallocation:
+    """A task taken from ``uav`` at ``t_s`` (``reason``: ``overrun`` or ``lost``)."""
+
+    brick: int
+    uav: int
+    t_s: float
+    reason: str
+
+
+@dataclass(slots=True)
+class PlannerStats:
+    requests: int = 0
+    safe_tasks: int = 0
+    risky_tasks: int = 0
+    waits: int = 0
+    reallocations: int = 0
+    dropped: int = 0
+    reallocation_log: list[Reallocation] = field(default_factory=list)
+
+
+class CentralizedPlanner:
+    """Algorithms 1-2 over an :class:`AssemblyGraph`.
+
+    ``heuristic`` is a name (``h0``..``h3`` or a registered one) or a :class:`Heuristic`;
+    ``seed`` drives h0. ``wait_s`` is the retry delay of Wait/Hold replies, ``fault_margin_s``
+    the overrun (seconds past the completion belief) after which a robot is presumed failed.
+    """
+
+    def __init__(
+        self,
+        graph: AssemblyGraph,
+        model: DurationModel,
+        *,
+        heuristic: str | Heuristic = "h3",
+        risky: bool = True,
+        wait_s: float = 1.0,
+        fault_margin_s: float = 30.0,
+        seed: int = 0,
+    ) -> None:
+        self.graph = graph
+        self.structure = graph.structure
+        self.model = model
+        self.rng = random.Random(seed)
+        self.heuristic = make_heuristic(heuristic, self.structure, self.rng) if isinstance(heuristic, str) else heuristic
+        self.risky_enabled = risky
+        self.wait_s = wait_s
+        self.fault_margin_s = fault_margin_s
+        self.stats = PlannerStats()
+        self.closed: set[int] = set()
+        self.assigned: dict[int, Assignment] = {}
+        self.task_of: dict[int, int] = {}  # uav -> brick
+        self.failed: set[int] = set()
+        self.lost: set[int] = set()
+        deps = graph.deps
+        self._deps = deps
+        self._dependents = graph.dependents
+        self._missing_c = {b: len(d) for b, d in deps.items()}  # deps not closed
+        self._missing_ca = dict(self._missing_c)  # deps neither closed nor assigned
+        self._safe: set[int] = {b for b, n in self._missing_c.items() if n == 0}
+        self._near: set[int] = set()
+        self._until_place_cache: dict[tuple[int, Ned], float] = {}
+
+    # -- queries ----------------------------------------------------------------------------
+    @property
+    def open(self) -> set[int]:
+        """O(t): neither closed nor assigned."""
+        return set(self._deps) - self.closed - set(self.assigned)
+
+    @property
+    def complete(self) -> bool:
+        return len(self.closed) == len(self._deps)
+
+    def safe_set(self) -> set[int]:
+        """S(t) (eq. 4)."""
+        return set(self._safe)
+
+    def near_set(self) -> set[int]:
+        """N(t) (eq. 6)."""
+        return set(self._near)
+
+    def done_belief(self, brick: int) -> float:
+        """ct(r, b) for an assigned brick: believed completion time (mission s); ``inf``
+        while one of its dependencies is open (nobody is bringing it)."""
+        memo: dict[int, float] = {}
+        return self._done(brick, memo)
+
+    def _done(self, brick: int, memo: dict[int, float]) -> float:
+        if brick in self.closed:
+            return -math.inf
+        if brick in memo:
+            return memo[brick]
+        a = self.assigned.get(brick)
+        if a is None:
+            return math.inf
+        t = a.ready_s
+        for d in self._deps[brick]:
+            if d not in self.closed:
+                t = max(t, self._done(d, memo))
+        memo[brick] = t + self.model.expected_place_s
+        return memo[brick]
+
+    def risky_set(self, uav: int, position: Ned, now: float) -> set[int]:
+        """R(t, r) (Algorithm 2) for robot ``uav`` at ``position``."""
+        out: set[int] = set()
+        memo: dict[int, float] = {}
+        for b in self._near:
+            t_plc = now + self._until_place(b, position)
+            if all(d in self.closed or self._done(d, memo) < t_plc for d in self._deps[b]):
+                out.add(b)
+        return out
+
+    def _until_place(self, brick: int, position: Ned) -> float:
+        return self.model.until_place_s(self.structure, self.structure.brick(brick), position)
+
+    # -- the protocol -----------------------------------------------------------------------
+    def handle(self, msg: RobotMessage, now: float) -> Reply:
+        """Process one robot message at mission time ``now`` (s) and return the reply."""
+        self.check(now)
+        if isinstance(msg, Lost):
+            self._mark_failed(msg.uav, now, "lost")
+            self.lost.add(msg.uav)
+            return Ack()
+        self._heard_from(msg.uav)
+        if isinstance(msg, TaskRequest):
+            return self._request(msg, now)
+        if isinstance(msg, PlaceCheck):
+            return self._place_check(msg)
+        if isinstance(msg, Placed):
+            self._placed(msg.uav, msg.brick)
+            return Ack()
+        if isinstance(msg, Dropped):
+            self.stats.dropped += 1
+            if self.task_of.get(msg.uav) == msg.brick:
+                self._release(msg.brick)
+            return Ack()
+        raise PlannerError(f"unknown message {msg!r}")
+
+    def _request(self, msg: TaskRequest, now: float) -> Reply:
+        """Algorithm 1."""
+        self.stats.requests += 1
+        uav = msg.uav
+        if uav in self.task_of:
+            # A robot asking again gives its task up (it was told Closed, or restarted).
+            self._release(self.task_of[uav])
+        if self.complete:
+            return GoHome()
+        if self._safe:
+            b = self.heuristic.choose(self._safe)
+            risky = False
+        elif self.risky_enabled and self._near:
+            r = self.risky_set(uav, msg.position, now)
+            if not r:
+                self.stats.waits += 1
+                return Wait(retry_after_s=self.wait_s)
+            b = self.heuristic.choose(r)
+            risky = True
+        else:
+            self.stats.waits += 1
+            return Wait(retry_after_s=self.wait_s)
+        ready = now + self._until_place(b, msg.position)
+        self._assign(b, Assignment(b, uav, risky, now, ready))
+        if risky:
+            self.stats.risky_tasks += 1
+        else:
+            self.stats.safe_tasks += 1
+        return Task(brick=b, risky=risky, expected_done_s=self.done_belief(b))
+
+    def _place_check(self, msg: PlaceCheck) -> Reply:
+        b = msg.brick
+        if b in self.closed:
+            return Closed()
+        if self._missing_c[b] == 0:
+            return Go()
+        return Hold(retry_after_s=self.wait_s)
+
+    def _placed(self, uav: int, b: int) -> None:
+        if b in self.closed:
+            raise PlannerError(f"UAV {uav} reports brick {b} placed, but it was already closed")
+        if self._missing_c[b] != 0:
+            raise PlannerError(f"UAV {uav} reports brick {b} placed before its dependencies")
+        was_assigned = b in self.assigned
+        if was_assigned:
+            a = self.assigned.pop(b)
+            if self.task_of.get(a.uav) == b:
+                del self.task_of[a.uav]
+        if self.task_of.get(uav) == b:
+            del self.task_of[uav]
+        self._safe.discard(b)
+        self._near.discard(b)
+        self.closed.add(b)
+        for d in self._dependents[b]:
+            self._missing_c[d] -= 1
+            if not was_assigned:
+                self._missing_ca[d] -= 1
+            if d in self.closed or d in self.assigned:
+                continue
+            if self._missing_c[d] == 0:
+                self._safe.add(d)
+                self._near.discard(d)
+            elif self._missing_ca[d] == 0:
+                self._near.add(d)
+
+    def _assign(self, b: int, a: Assignment) -> None:
+        self._safe.discard(b)
+        self._near.discard(b)
+        self.assigned[b] = a
+        self.task_of[a.uav] = b
+        for d in self._dependents[b]:
+            self._missing_ca[d] -= 1
+            if d not in self.closed and d not in self.assigned and self._missing_ca[d] == 0 and self._missing_c[d] > 0:
+                self._near.add(d)
+
+    def _release(self, b: int) -> None:
+        """Move an assigned task back to O(t)."""
+        a = self.assigned.pop(b, None)
+        if a is None:
+            return
+        if self.task_of.get(a.uav) == b:
+            del self.task_of[a.uav]
+        for d in self._dependents[b]:
+            self._missing_ca[d] += 1
+            self._near.discard(d)
+        if self._missing_c[b] == 0:
+            self._safe.add(b)
+        elif self._missing_ca[b] == 0:
+            self._near.add(b)
+
+    def _heard_from(self, uav: int) -> None:
+        if uav in self.lost:
+            raise PlannerError(f"UAV {uav} was reported lost and cannot rejoin the mission")
+        self.failed.discard(uav)
+
+    def _mark_failed(self, uav: int, now: float, reason: str) -> None:
+        self.failed.add(uav)
+        b = self.task_of.get(uav)
+        if b is not None:
+            self._release(b)
+            r = Reallocation(b, uav, now, reason)
+            self.stats.reallocations += 1
+            self.stats.reallocation_log.append(r)
+
+    # -- fault detection --------------------------------------------------------------------
+    def next_deadline(self) -> float | None:
+        """The earliest mission time at which :meth:`check` may presume a robot failed."""
+        memo: dict[int, float] = {}
+        t = min((self._done(b, memo) for b in self.assigned), default=math.inf)
+        return None if math.isinf(t) else t + self.fault_margin_s
+
+    def check(self, now: float) -> list[Reallocation]:
+        """Presume failed every robot whose task overran its belief by ``fault_margin_s``."""
+        out = []
+        while self.assigned:
+            memo: dict[int, float] = {}
+            late = [a for b, a in self.assigned.items() if self._done(b, memo) + self.fault_margin_s <= now]
+            if not late:
+                break
+            for a in late:
+                before = self.stats.reallocations
+                self._mark_failed(a.uav, now, "overrun")
+                if self.stats.reallocations > before:
+                    out.append(self.stats.reallocation_log[-1])
+        return out

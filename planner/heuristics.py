@@ -1,0 +1,107 @@
+"""Heuristics that pick one brick among candidates (paper section VI-A), by name.
+
+A heuristic is built for a structure by a factory registered under a name. Built-ins:
+
+``h0``  random choice (uniform, from the planner's seeded generator): the baseline;
+``h1``  closest to the middle point of the wall's base (3-D distance, so lower first);
+``h2``  closest to the central vertical line through that point (horizontal distance);
+``h3``  position and length: horizontal distance to the central line minus the brick
+        length, so longer bricks close to the centre come first.
+
+Scores are "lower is better"; ties are broken by brick id so choices are deterministic.
+Add your own with :func:`register_heuristic`.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Protocol
+
+from planner.errors import UnknownHeuristicError
+from planner.structure import Structure
+
+__all__ = ["Heuristic", "ScoreHeuristic", "RandomHeuristic", "make_heuristic", "register_heuristic", "heuristic_names"]
+
+
+class Heuristic(Protocol):
+    """Picks the best of a non-empty collection of candidate brick ids."""
+
+    name: str
+
+    def choose(self, candidates: Iterable[int]) -> int: ...
+
+
+@dataclass
+class ScoreHeuristic:
+    """A heuristic given by a static score per brick (lower is better)."""
+
+    name: str
+    score: dict[int, float]
+
+    def choose(self, candidates: Iterable[int]) -> int:
+        score = self.score
+        return min(candidates, key=lambda b: (score[b], b))
+
+
+@dataclass
+class RandomHeuristic:
+    """h0: a uniformly random candidate, from a seeded generator."""
+
+    name: str
+    rng: random.Random
+
+    def choose(self, candidates: Iterable[int]) -> int:
+        c = sorted(candidates)
+        return c[self.rng.randrange(len(c))]
+
+
+HeuristicFactory = Callable[[Structure, random.Random], Heuristic]
+_REGISTRY: dict[str, HeuristicFactory] = {}
+
+
+def register_heuristic(name: str, factory: HeuristicFactory) -> None:
+    """Register ``factory(structure, rng) -> Heuristic`` under ``name``."""
+    _REGISTRY[name] = factory
+
+
+def heuristic_names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def make_heuristic(name: str, structure: Structure, rng: random.Random | None = None) -> Heuristic:
+    """The heuristic registered as ``name`` for ``structure``.
+
+    >>> from planner.library import icuas2020
+    >>> w = icuas2020()
+    >>> h3 = make_heuristic("h3", w)
+    >>> w.brick(h3.choose(b.id for b in w.bricks if b.layer == 0)).type.name
+    'BLUE'
+    """
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise UnknownHeuristicError(f"unknown heuristic {name!r}; choose one of {', '.join(heuristic_names())}") from None
+    return factory(structure, rng or random.Random(0))
+
+
+def _h1(s: Structure, rng: random.Random) -> Heuristic:
+    m = s.base_middle
+    return ScoreHeuristic("h1", {b.id: b.pose.position.distance_to(m) for b in s.bricks})
+
+
+def _h2(s: Structure, rng: random.Random) -> Heuristic:
+    m = s.base_middle
+    return ScoreHeuristic("h2", {b.id: b.pose.position.horizontal_distance_to(m) for b in s.bricks})
+
+
+def _h3(s: Structure, rng: random.Random) -> Heuristic:
+    m = s.base_middle
+    return ScoreHeuristic("h3", {b.id: b.pose.position.horizontal_distance_to(m) - b.length_m for b in s.bricks})
+
+
+register_heuristic("h0", lambda s, rng: RandomHeuristic("h0", rng))
+register_heuristic("h1", _h1)
+register_heuristic("h2", _h2)
+register_heuristic("h3", _h3)

@@ -1,0 +1,223 @@
+"""Built-in structures, the parametric wall generator, and :func:`load_structure`.
+
+Built-ins:
+
+``icuas2020``
+    The L-shaped wall of Umili et al. (ICUAS 2020), Fig. 1. The figure is not in our copy of
+    the paper, so this is a reconstruction (see the README): two segments at a right angle,
+    3.6 m running east and 2.4 m running north from its end, three staggered layers of mixed
+    MBZIRC bricks, 26 bricks in all, stock 8 m south of the wall.
+``mbzirc2020``
+    The MBZIRC 2020 Challenge 2 UAV wall: four 4.0 m segments on 1.7 m supports laid out as
+    a zig-zag, two layers; segments 1-3 hold 4 red, 2 green and 1 blue brick per layer
+    (3.6 m), segment 4 two orange bricks per layer; 46 bricks.
+
+Generated walls: ``gen:segments=S,layers=L,length=M,seed=K[,mix=red:1/green:1/...]`` (see
+:func:`generate_wall`), up to tens of thousands of bricks.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+
+from planner.errors import StructureError
+from planner.geometry import Ned
+from planner.structure import BrickType, Segment, Structure
+
+__all__ = ["BUILTINS", "icuas2020", "mbzirc2020", "generate_wall", "load_structure", "rows_to_bricks"]
+
+R, G, B, O = BrickType.RED, BrickType.GREEN, BrickType.BLUE, BrickType.ORANGE
+
+
+def rows_to_bricks(
+    rows: Iterable[tuple[int, int, float, Sequence[BrickType]]], first_id: int = 1
+) -> list[tuple[int, BrickType, int, int, float]]:
+    """Expand rows ``(segment, layer, start_m, [types...])`` of touching bricks into brick tuples.
+
+    Ids are given in order from ``first_id``.
+
+    >>> rows_to_bricks([(1, 0, 0.0, [BrickType.RED, BrickType.GREEN])])
+    [(1, <BrickType.RED: 0.3>, 1, 0, 0.0), (2, <BrickType.GREEN: 0.6>, 1, 0, 0.3)]
+    """
+    out = []
+    bid = first_id
+    for seg, layer, start, types in rows:
+        x = start
+        for t in types:
+            out.append((bid, t, seg, layer, round(x, 6)))
+            bid += 1
+            x += t.length_m
+    return out
+
+
+def icuas2020() -> Structure:
+    """The paper's L-shaped wall (reconstruction of Fig. 1; 26 bricks, 3 layers)."""
+    east = math.pi / 2
+    segments = [
+        Segment(1, Ned(0.0, 0.0, 0.0), east, 3.6),
+        # Runs north from the east end of segment 1, starting just past its 0.2 m thickness.
+        Segment(2, Ned(0.1, 3.5, 0.0), 0.0, 2.4),
+    ]
+    rows = [
+        (1, 0, 0.0, [G, B, B, G]),
+        (1, 1, 0.0, [R, B, G, B, R]),
+        (1, 2, 0.0, [G, B, B, G]),
+        (2, 0, 0.0, [R, G, G, G, R]),
+        (2, 1, 0.0, [G, B, G]),
+        (2, 2, 0.0, [R, G, G, G, R]),
+    ]
+    return Structure.build("icuas2020", segments, rows_to_bricks(rows), stock=Ned(-8.0, 1.8, 0.0))
+
+
+def mbzirc2020() -> Structure:
+    """The MBZIRC 2020 Challenge 2 UAV wall (46 bricks on 1.7 m supports, zig-zag)."""
+    support = -1.7
+    segments = []
+    pos = Ned(0.0, 0.0, support)
+    for i in range(4):
+        heading = math.radians(60.0 if i % 2 == 0 else 120.0)
+        seg = Segment(i + 1, pos, heading, 4.0)
+        segments.append(seg)
+        pos = seg.point_at(4.0 + 0.5)  # 0.5 m gap between the supports
+    small = [[R, R, G, B, G, R, R], [G, R, R, B, R, R, G]]
+    rows = []
+    for seg in (1, 2, 3):
+        for layer in (0, 1):
+            rows.append((seg, layer, 0.2, small[layer]))
+    for layer in (0, 1):
+        rows.append((4, layer, 0.2, [O, O]))
+    return Structure.build("mbzirc2020", segments, rows_to_bricks(rows), stock=Ned(-8.0, 7.0, 0.0))
+
+
+def _parse_mix(mix: str | Mapping[str, float] | None) -> dict[BrickType, float]:
+    if mix is None:
+        return {R: 1.0, G: 1.0, B: 1.0, O: 0.5}
+    if isinstance(mix, str):
+        items: dict[str, float] = {}
+        for part in mix.split("/"):
+            name, _, w = part.partition(":")
+            items[name] = float(w or 1.0)
+        mix = items
+    out = {}
+    for name, w in mix.items():
+        try:
+            out[BrickType.parse(name)] = float(w)
+        except KeyError:
+            raise StructureError(f"unknown brick type {name!r} in mix", rule="unknown-type") from None
+    if not out or all(w <= 0 for w in out.values()):
+        raise StructureError("brick mix has no positive weight", rule="format")
+    return out
+
+
+def generate_wall(
+    segments: int = 3,
+    layers: int = 4,
+    segment_length_m: float = 4.0,
+    mix: str | Mapping[str, float] | None = None,
+    seed: int = 0,
+    *,
+    zigzag: bool = False,
+    gap_m: float = 0.5,
+) -> Structure:
+    """A random wall: ``segments`` straight segments of ``segment_length_m`` metres, each with
+    ``layers`` full rows filled by bricks drawn from ``mix`` (type name -> weight).
+
+    Every row spans the same extent (the longest multiple of 0.3 m that fits), so every
+    brick is fully supported. Segments are laid end to end eastwards (or as a zig-zag),
+    ``gap_m`` apart. Same arguments, same wall.
+
+    >>> w = generate_wall(segments=2, layers=3, seed=1)
+    >>> len({b.layer for b in w.bricks}), len(w.segments)
+    (3, 2)
+    """
+    if segments < 1 or layers < 1 or segment_length_m < 0.3:
+        raise StructureError("generated walls need >= 1 segment, >= 1 layer, length >= 0.3 m", rule="format")
+    rng = random.Random(seed)
+    weights = _parse_mix(mix)
+    units = {t: round(t.length_m / 0.3) for t in weights}
+    row_units = int(segment_length_m / 0.3 + 1e-9)
+    offset = (segment_length_m - row_units * 0.3) / 2.0
+    segs = []
+    pos = Ned(0.0, 0.0, 0.0)
+    for i in range(segments):
+        heading = math.radians(90.0 if not zigzag else (60.0 if i % 2 == 0 else 120.0))
+        seg = Segment(i + 1, pos, heading, segment_length_m)
+        segs.append(seg)
+        pos = seg.point_at(segment_length_m + gap_m)
+    types = list(weights)
+    w = [weights[t] for t in types]
+    rows = []
+    for seg in segs:
+        for layer in range(layers):
+            left = row_units
+            row: list[BrickType] = []
+            while left > 0:
+                fits = [(t, wt) for t, wt in zip(types, w) if units[t] <= left and wt > 0]
+                if not fits:
+                    row.append(R)  # 0.3 m always fits the remainder
+                    left -= 1
+                    continue
+                t = rng.choices([f[0] for f in fits], [f[1] for f in fits])[0]
+                row.append(t)
+                left -= units[t]
+            rows.append((seg.id, layer, round(offset, 6), row))
+    mid = Ned(
+        (segs[0].origin.north_m + pos.north_m) / 2.0,
+        (segs[0].origin.east_m + pos.east_m) / 2.0,
+        0.0,
+    )
+    stock = Ned(mid.north_m - 8.0, mid.east_m, 0.0)
+    name = f"gen:segments={segments},layers={layers},length={segment_length_m:g},seed={seed}"
+    return Structure.build(name, segs, rows_to_bricks(rows), stock=stock)
+
+
+BUILTINS = {"icuas2020": icuas2020, "mbzirc2020": mbzirc2020}
+
+
+def _parse_gen(spec: str) -> Structure:
+    args: dict[str, str] = {}
+    body = spec[len("gen:"):]
+    for part in filter(None, body.split(",")):
+        k, sep, v = part.partition("=")
+        if not sep:
+            raise StructureError(f"bad generator option {part!r} (expected key=value)", rule="format", source=spec)
+        args[k.strip()] = v.strip()
+    known = {"segments", "layers", "length", "seed", "mix", "zigzag"}
+    unknown = set(args) - known
+    if unknown:
+        raise StructureError(f"unknown generator option(s) {sorted(unknown)}; known: {sorted(known)}", rule="format", source=spec)
+    try:
+        return generate_wall(
+            segments=int(args.get("segments", 3)),
+            layers=int(args.get("layers", 4)),
+            segment_length_m=float(args.get("length", 4.0)),
+            mix=args.get("mix"),
+            seed=int(args.get("seed", 0)),
+            zigzag=args.get("zigzag", "false").lower() in ("1", "true", "yes"),
+        )
+    except ValueError as exc:
+        raise StructureError(f"bad generator value: {exc}", rule="format", source=spec) from None
+
+
+def load_structure(spec: str | Path) -> Structure:
+    """A structure from a built-in name, a ``gen:...`` spec, or a YAML/TOML file path.
+
+    Raises :class:`StructureError` with the brick and the rule on an invalid structure.
+    """
+    s = str(spec)
+    if s in BUILTINS:
+        return BUILTINS[s]()
+    if s.startswith("gen:"):
+        return _parse_gen(s)
+    path = Path(s)
+    if path.suffix.lower() in (".yaml", ".yml", ".toml", ".json") or path.exists():
+        from planner.structure_file import read_structure_file
+
+        return read_structure_file(path)
+    raise StructureError(
+        f"unknown structure {s!r}: use one of {sorted(BUILTINS)}, 'gen:segments=..,layers=..', or a .yaml/.toml file",
+        rule="unknown-structure",
+    )

@@ -1,0 +1,190 @@
+"""An in-process simulated vehicle and the simulated construction site.
+
+:class:`SimulatedVehicle` is a first-class :class:`~vehicles.base.Vehicle` backend, not a
+test hack: the mission runtime drives it exactly as it drives a MAVLink vehicle. It models
+
+- kinematics: straight flights at ``cruise_speed_m_s`` (metres per second, 3-D distance);
+- pick and place: ``pick_s`` / ``place_s`` seconds per attempt (descend, grip or release,
+  climb), each failing with probability ``fail_prob`` drawn from a seeded generator;
+- faults: a crash at mission time ``crash_at_s`` (permanent: the current action never ends;
+  the link notices ``link_timeout_s`` later and raises :class:`~vehicles.base.VehicleLost`),
+  and outages ``(start_s, duration_s)`` during which the vehicle is frozen (actions in
+  progress are delayed by the overlap, as a UAV that stops and resumes).
+
+:class:`SimulatedSite` is the physical wall they share: a slot holds one brick; a release over
+a filled slot fails. It records every placement, so tests can check that no brick is placed
+twice or before its dependencies.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+from planner.assembly_graph import AssemblyGraph
+from planner.durations import slot_approach
+from planner.geometry import Ned
+from planner.structure import Brick, Structure
+from vehicles.base import Health, Vehicle, VehicleLost
+from vehicles.clock import Clock
+
+__all__ = ["SimulatedSite", "SimulatedVehicle", "Placement", "Outage"]
+
+
+@dataclass(frozen=True, slots=True)
+class Placement:
+    brick: int
+    uav: int
+    t_s: float
+    premature: bool  # placed before one of its dependencies (must never happen)
+
+
+@dataclass(frozen=True, slots=True)
+class Outage:
+    """The vehicle is frozen from ``start_s`` for ``duration_s`` mission seconds."""
+
+    start_s: float
+    duration_s: float
+
+    @property
+    def end_s(self) -> float:
+        return self.start_s + self.duration_s
+
+
+class SimulatedSite:
+    """The simulated wall: which slots hold a brick, and the history of placements."""
+
+    def __init__(self, structure: Structure, graph: AssemblyGraph | None = None) -> None:
+        self.structure = structure
+        self.graph = graph or AssemblyGraph(structure)
+        self.placed: dict[int, Placement] = {}
+        self.rejected: list[tuple[int, int, float]] = []  # (brick, uav, t): slot already filled
+
+    def try_place(self, brick: int, uav: int, t_s: float) -> bool:
+        """Put ``brick`` in its slot; ``False`` if the slot is already filled."""
+        if brick in self.placed:
+            self.rejected.append((brick, uav, t_s))
+            return False
+        premature = not self.graph.is_feasible(brick, self.placed)
+        self.placed[brick] = Placement(brick, uav, t_s, premature)
+        return True
+
+    def placed_ids(self) -> frozenset[int]:
+        return frozenset(self.placed)
+
+    @property
+    def complete(self) -> bool:
+        return len(self.placed) == len(self.structure.bricks)
+
+
+class SimulatedVehicle(Vehicle):
+    """A kinematic UAV with a failing gripper (see the module docstring)."""
+
+    def __init__(
+        self,
+        uav_id: int,
+        site: SimulatedSite,
+        clock: Clock,
+        *,
+        start: Ned,
+        rng: random.Random,
+        cruise_speed_m_s: float = 2.0,
+        pick_s: float = 4.0,
+        place_s: float = 4.0,
+        fail_prob: float = 0.25,
+        approach_m: float = 1.0,
+        crash_at_s: float | None = None,
+        outages: Iterable[Outage] = (),
+        link_timeout_s: float = 3.0,
+    ) -> None:
+        self.uav_id = uav_id
+        self.site = site
+        self.clock = clock
+        self.rng = rng
+        self.cruise_speed_m_s = cruise_speed_m_s
+        self.pick_s = pick_s
+        self.place_s = place_s
+        self.fail_prob = fail_prob
+        self.approach_m = approach_m
+        self.crash_at_s = crash_at_s
+        self.outages: Sequence[Outage] = sorted(outages, key=lambda o: o.start_s)
+        self.link_timeout_s = link_timeout_s
+        self._position = start
+        self._holding = False
+        self._crashed = False
+        self._last_heard = 0.0
+
+    # -- time with faults -------------------------------------------------------------------
+    def _finish_time(self, start: float, duration: float) -> float:
+        """When an action of ``duration`` s started at ``start`` ends, outages included."""
+        cur, left = start, duration
+        for o in self.outages:
+            if o.end_s <= cur:
+                continue
+            if o.start_s >= cur + left:
+                break
+            left -= max(0.0, o.start_s - cur)
+            cur = o.end_s
+        return cur + left
+
+    async def _spend(self, duration: float) -> None:
+        if self._crashed:
+            raise VehicleLost(self.uav_id, "crashed")
+        now = self.clock.now()
+        end = self._finish_time(now, duration)
+        if self.crash_at_s is not None and self.crash_at_s < end:
+            await self.clock.sleep_until(self.crash_at_s)
+            self._crashed = True
+            self._last_heard = self.crash_at_s
+            await self.clock.sleep(self.link_timeout_s)
+            raise VehicleLost(self.uav_id, f"no heartbeat for {self.link_timeout_s:g} s (crashed at {self.crash_at_s:g} s)")
+        await self.clock.sleep_until(end)
+        self._last_heard = end
+
+    def _in_outage(self, t: float) -> bool:
+        return any(o.start_s <= t < o.end_s for o in self.outages)
+
+    # -- the Vehicle interface ----------------------------------------------------------------
+    async def start(self) -> None:
+        if self._crashed:
+            raise VehicleLost(self.uav_id, "crashed")
+
+    @property
+    def position(self) -> Ned:
+        return self._position
+
+    async def fly_to(self, target: Ned) -> None:
+        await self._spend(self._position.distance_to(target) / self.cruise_speed_m_s)
+        self._position = target
+
+    async def pick(self, brick: Brick, stock: Ned) -> bool:
+        await self._spend(self.pick_s)
+        self._holding = self.rng.random() >= self.fail_prob
+        return self._holding
+
+    async def place(self, brick: Brick) -> bool:
+        approach = slot_approach(brick, self.approach_m)
+        if self._position != approach:
+            await self.fly_to(approach)
+        await self._spend(self.place_s)
+        if self.rng.random() < self.fail_prob:
+            return False
+        if not self.site.try_place(brick.id, self.uav_id, self.clock.now()):
+            return False
+        self._holding = False
+        return True
+
+    async def drop(self) -> None:
+        self._holding = False
+
+    async def observe_site(self) -> frozenset[int]:
+        if self._crashed:
+            raise VehicleLost(self.uav_id, "crashed")
+        return self.site.placed_ids()
+
+    async def health(self) -> Health:
+        now = self.clock.now()
+        alive = not self._crashed and not self._in_outage(now)
+        return Health(self.uav_id, alive, not self._crashed, self._position, now if alive else self._last_heard,
+                      None, self._holding)
