@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from planner.assembly_graph import AssemblyGraph
@@ -117,6 +118,28 @@ class CentralizedPlanner:
         self._safe: set[int] = {b for b, n in self._missing_c.items() if n == 0}
         self._near: set[int] = set()
         self._until_place_cache: dict[tuple[int, Ned], float] = {}
+
+    def resume(self, closed: Iterable[int], assigned: Mapping[int, tuple[int, float]] = {}, now: float = 0.0) -> None:
+        """Start from a known state: ``closed`` bricks are on the wall, ``assigned`` maps a
+        brick to ``(uav, ready_s)``, the believed time its robot is ready to place it.
+
+        For resuming a mission (e.g. after a ground-station restart) and for tests.
+        Raises :class:`PlannerError` if a closed or assigned brick's dependencies are not
+        all closed (or closed/assigned for an assigned one).
+        """
+        if self.closed or self.assigned:
+            raise PlannerError("resume() must be called on a fresh planner")
+        todo = set(closed)
+        for b in self.graph.topological_order():
+            if b in todo:
+                if self._missing_c[b]:
+                    missing = [d for d in self._deps[b] if d not in self.closed]
+                    raise PlannerError(f"cannot resume with brick {b} closed: it depends on open brick(s) {missing}")
+                self._placed(0, b)
+        for b, (uav, ready) in assigned.items():
+            if b in self.closed or any(d not in self.closed and d not in self.assigned for d in self._deps[b]):
+                raise PlannerError(f"cannot resume with brick {b} assigned: it is closed or depends on an open brick")
+            self._assign(b, Assignment(b, uav, self._missing_c[b] > 0, now, ready))
 
     # -- queries ----------------------------------------------------------------------------
     @property

@@ -1,0 +1,141 @@
+import pytest
+
+from planner.assembly_graph import AssemblyGraph
+from planner.centralized import CentralizedPlanner
+from planner.durations import DurationModel
+from planner.errors import PlannerError, UnknownHeuristicError
+from planner.geometry import Ned
+from planner.library import icuas2020
+from planner.messages import Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
+from tests.helpers import G, R, wall
+
+MODEL = DurationModel()
+
+
+def fig4():
+    """Paper Fig. 4: layer 0 = [G G G G] (1..4), layer 1 = [R G G G R] (5..9), layer 2 = [G G G G].
+    Closed: 2, 3 and 7; brick 1 is assigned and believed closed at 20 s."""
+    s = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [R, G, G, G, R]), (2, 0.0, [G, G, G, G])])
+    g = AssemblyGraph(s)
+    p = CentralizedPlanner(g, MODEL, heuristic="h3")
+    p.resume(closed={2, 3, 7}, assigned={1: (1, 20.0 - MODEL.expected_place_s)})
+    return s, g, p
+
+
+def test_fig4_classification_one_safe_one_risky():
+    s, g, p = fig4()
+    assert p.done_belief(1) == pytest.approx(20.0)
+    assert p.safe_set() == {4}
+    assert p.near_set() == {6}
+    far = Ned(-30.0, 1.2, -2.0)  # this robot cannot be ready to place before 20 s
+    assert MODEL.until_place_s(s, s.brick(6), far) > 20.0
+    assert p.risky_set(2, far, 0.0) == {6}
+    near = s.stock  # from the stock it would be ready before brick 1 is on the wall
+    assert MODEL.until_place_s(s, s.brick(6), near) < 20.0
+    assert p.risky_set(2, near, 0.0) == set()
+
+
+def test_safe_is_preferred_then_risky_then_wait():
+    s, g, p = fig4()
+    far = Ned(-30.0, 1.2, -2.0)
+    t = p.handle(TaskRequest(uav=2, position=far), 0.0)
+    assert t == Task(brick=4, risky=False, expected_done_s=pytest.approx(p.done_belief(4)))
+    t = p.handle(TaskRequest(uav=3, position=far), 0.0)
+    assert isinstance(t, Task) and t.brick == 6 and t.risky
+    # brick 6's belief waits for brick 1 (20 s) then one place
+    assert t.expected_done_s >= 20.0 + MODEL.expected_place_s - 1e-9
+    assert isinstance(p.handle(TaskRequest(uav=4, position=far), 0.0), Wait)
+
+
+def test_no_risky_mode_only_allocates_safe():
+    s = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [R, G, G, G, R])])
+    p = CentralizedPlanner(AssemblyGraph(s), MODEL, risky=False)
+    p.resume(closed={2, 3, 7}, assigned={1: (1, 1.0)})
+    assert p.handle(TaskRequest(uav=2, position=Ned(-90, 0, -2)), 0.0).brick == 4
+    assert isinstance(p.handle(TaskRequest(uav=3, position=Ned(-90, 0, -2)), 0.0), Wait)
+
+
+def test_place_check_hold_go_closed_and_completion():
+    s, g, p = fig4()
+    far = Ned(-30.0, 1.2, -2.0)
+    p.handle(TaskRequest(uav=2, position=far), 0.0)  # 4
+    p.handle(TaskRequest(uav=3, position=far), 0.0)  # 6 (risky)
+    assert isinstance(p.handle(PlaceCheck(uav=3, brick=6), 15.0), Hold)
+    assert p.handle(Placed(uav=1, brick=1), 18.0) == Ack()
+    assert p.handle(PlaceCheck(uav=3, brick=6), 19.0) == Go()
+    p.handle(Placed(uav=3, brick=6), 23.0)
+    assert p.handle(PlaceCheck(uav=9, brick=6), 24.0) == Closed()
+    with pytest.raises(PlannerError, match="already closed"):
+        p.handle(Placed(uav=2, brick=6), 25.0)
+
+
+def test_go_home_when_complete():
+    s = wall([(0, 0.0, [G])])
+    p = CentralizedPlanner(AssemblyGraph(s), MODEL)
+    t = p.handle(TaskRequest(uav=1, position=s.stock), 0.0)
+    p.handle(Placed(uav=1, brick=t.brick), 10.0)
+    assert p.complete
+    assert p.handle(TaskRequest(uav=1, position=s.stock), 11.0) == GoHome()
+
+
+def test_overrun_presumes_failure_and_reallocates():
+    s = icuas2020()
+    p = CentralizedPlanner(AssemblyGraph(s), MODEL, fault_margin_s=30.0)
+    t = p.handle(TaskRequest(uav=1, position=s.stock), 0.0)
+    deadline = p.next_deadline()
+    assert deadline == pytest.approx(t.expected_done_s + 30.0)
+    assert p.check(deadline - 0.1) == []
+    [r] = p.check(deadline)
+    assert (r.brick, r.uav, r.reason) == (t.brick, 1, "overrun")
+    assert 1 in p.failed and t.brick in p.open
+    # another robot gets the re-opened brick, places it; the late one is told Closed
+    t2 = p.handle(TaskRequest(uav=2, position=s.stock), deadline)
+    assert t2.brick == t.brick
+    p.handle(Placed(uav=2, brick=t2.brick), deadline + 20)
+    assert p.handle(PlaceCheck(uav=1, brick=t.brick), deadline + 21) == Closed()
+    assert 1 not in p.failed  # it spoke again
+    p.handle(Dropped(uav=1, brick=t.brick), deadline + 21)
+    assert p.stats.dropped == 1 and p.stats.reallocations == 1
+
+
+def test_late_robot_may_still_place_an_unplaced_reallocated_brick():
+    s = icuas2020()
+    p = CentralizedPlanner(AssemblyGraph(s), MODEL, fault_margin_s=5.0)
+    t = p.handle(TaskRequest(uav=1, position=s.stock), 0.0)
+    p.check(p.next_deadline())
+    t2 = p.handle(TaskRequest(uav=2, position=s.stock), 100.0)
+    assert t2.brick == t.brick
+    assert p.handle(PlaceCheck(uav=1, brick=t.brick), 101.0) == Go()
+    p.handle(Placed(uav=1, brick=t.brick), 105.0)
+    assert t.brick in p.closed and t.brick not in p.assigned
+    assert p.handle(PlaceCheck(uav=2, brick=t.brick), 110.0) == Closed()
+
+
+def test_lost_robot_task_is_reallocated_at_once():
+    s = icuas2020()
+    p = CentralizedPlanner(AssemblyGraph(s), MODEL)
+    t = p.handle(TaskRequest(uav=3, position=s.stock), 0.0)
+    p.handle(Lost(uav=3), 5.0)
+    assert t.brick in p.open and p.stats.reallocation_log[-1].reason == "lost"
+    with pytest.raises(PlannerError, match="lost"):
+        p.handle(TaskRequest(uav=3, position=s.stock), 6.0)
+
+
+def test_heuristics_by_name():
+    s = icuas2020()
+    g = AssemblyGraph(s)
+    with pytest.raises(UnknownHeuristicError, match="h0, h1, h2, h3"):
+        CentralizedPlanner(g, MODEL, heuristic="h9")
+    # h0 is seeded: the same seed gives the same choices
+    picks = []
+    for _ in range(2):
+        p = CentralizedPlanner(g, MODEL, heuristic="h0", seed=42)
+        picks.append([p.handle(TaskRequest(uav=u, position=s.stock), 0.0) for u in (1, 2)])
+    assert picks[0] == picks[1]
+
+
+def test_resume_rejects_inconsistent_state():
+    s = wall([(0, 0.0, [G, G, G, G])])
+    p = CentralizedPlanner(AssemblyGraph(s), MODEL)
+    with pytest.raises(PlannerError, match="depends on open"):
+        p.resume(closed={4})

@@ -1,0 +1,46 @@
+import json
+import subprocess
+import sys
+
+from mission.cli import main
+
+
+def test_run_json_summary(capsys):
+    assert main(["run", "--json", "--seed", "4"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert {"makespan_s", "active_ratio", "bricks", "placed", "dropped_bricks", "reallocations", "lower_bound_s"} <= set(s)
+    assert s["bricks"] == s["placed"] == 26 and s["uavs"] == 3 and s["strategy"] == "centralized"
+
+
+def test_run_human_table_and_faults(capsys, tmp_path):
+    ev = tmp_path / "e.jsonl"
+    assert main(["run", "--crash", "2@50", "--outage", "1@20:10", "--no-risky", "--heuristic", "h1",
+                 "--fail-prob", "0.1", "--events", str(ev)]) == 0
+    out = capsys.readouterr().out
+    assert "global execution time" in out and "average active ratio" in out and "lost" in out
+    events = [json.loads(l) for l in ev.read_text().splitlines()]
+    assert any(e["event"] == "crashed" and e["uav"] == 2 for e in events)
+
+
+def test_graph_json(capsys):
+    assert main(["graph", "--structure", "mbzirc2020", "--json"]) == 0
+    g = json.loads(capsys.readouterr().out)
+    assert len(g["bricks"]) == 46
+    b = g["bricks"][0]
+    assert {"id", "type", "segment", "layer", "start_m", "end_m", "height_m"} <= set(b)
+    ids = {b["id"] for b in g["bricks"]}
+    assert all(i in ids and j in ids for i, j in g["edges"])
+
+
+def test_graph_png(tmp_path, capsys):
+    out = tmp_path / "g.png"
+    assert main(["graph", "--structure", "icuas2020", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_user_errors_have_no_traceback():
+    for args in (["run", "--structure", "nope"], ["run", "--crash", "9@1"], ["run", "--crash", "x"],
+                 ["run", "--heuristic", "h7"]):
+        p = subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2, (args, p.stderr)
+        assert p.stderr.startswith("skymason: error:") and "Traceback" not in p.stderr

@@ -1,0 +1,155 @@
+import asyncio
+import json
+import time
+from collections import Counter
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from planner.assembly_graph import AssemblyGraph
+from planner.library import load_structure
+from mission.config import ConfigError, CrashSpec, MissionConfig, OutageSpec
+from mission.events import EventLog
+from mission.runner import simulate
+from mission.virtual_time import VirtualDeadlock, VirtualTimeLoop, run_virtual
+
+
+def placements(log: EventLog) -> list[int]:
+    return [r["brick"] for r in log if r["event"] == "place_ok"]
+
+
+def check_order(structure: str, order: list[int]) -> None:
+    g = AssemblyGraph(load_structure(structure))
+    assert Counter(order) == Counter(list(g.deps)), "every brick placed exactly once"
+    assert g.is_order_valid(order), "no brick placed before its dependencies"
+
+
+def test_default_mission_places_every_brick_once_in_order():
+    log = EventLog()
+    r = simulate(MissionConfig(), log=log)
+    assert r.complete and r.placed == r.bricks == 26
+    check_order("icuas2020", placements(log))
+    assert r.extra["premature_placements"] == 0
+    assert r.makespan_s >= r.lower_bound_s * 0.8
+    assert 0.0 < r.active_ratio <= 1.0
+    assert {e["event"] for e in log} >= {"mission_start", "assigned", "pick_ok", "place_ok", "go_home", "done"}
+
+
+def test_event_log_is_json_lines_with_required_fields(tmp_path):
+    f = tmp_path / "events.jsonl"
+    with f.open("w") as s:
+        simulate(MissionConfig(seed=3), events=s)
+    lines = f.read_text().splitlines()
+    assert lines
+    for line in lines:
+        rec = json.loads(line)
+        assert {"t", "uav", "event", "brick"} <= set(rec)
+    ts = [json.loads(l)["t"] for l in lines]
+    assert ts == sorted(ts)
+    uavs = {json.loads(l)["uav"] for l in lines} - {None}
+    assert uavs == {1, 2, 3}
+
+
+def test_same_seed_same_event_log():
+    a, b, c = EventLog(), EventLog(), EventLog()
+    simulate(MissionConfig(seed=11, heuristic="h0"), log=a)
+    simulate(MissionConfig(seed=11, heuristic="h0"), log=b)
+    simulate(MissionConfig(seed=12, heuristic="h0"), log=c)
+    assert a.to_jsonl() == b.to_jsonl()
+    assert a.to_jsonl() != c.to_jsonl()
+
+
+@pytest.mark.parametrize("crash_at", [5.0, 40.0, 60.0, 120.0])
+def test_one_of_three_crashing_the_others_finish(crash_at):
+    log = EventLog()
+    r = simulate(MissionConfig(crashes=(CrashSpec(2, crash_at),), seed=1), log=log)
+    assert r.complete
+    check_order("icuas2020", placements(log))
+    assert [e["uav"] for e in log.of("crashed")] == [2]
+    assert r.per_uav[1].lost and not r.per_uav[0].lost and not r.per_uav[2].lost
+    assert all(e["uav"] != 2 or e["t"] <= crash_at for e in log.of("place_ok"))
+
+
+def test_crash_holding_a_task_is_reallocated():
+    log = EventLog()
+    r = simulate(MissionConfig(crashes=(CrashSpec(1, 10.0),), seed=0), log=log)
+    assert r.complete and r.reallocations >= 1
+    assert log.of("reallocated")[0]["uav"] == 1
+
+
+def test_long_outage_overruns_and_reallocates_then_rejoins():
+    log = EventLog()
+    r = simulate(MissionConfig(outages=(OutageSpec(1, 8.0, 80.0),), seed=2, fault_margin_s=20.0), log=log)
+    assert r.complete
+    check_order("icuas2020", placements(log))
+    re = log.of("reallocated")
+    assert re and re[0]["uav"] == 1 and re[0]["reason"] == "overrun"
+    # UAV 1 comes back and works again after its outage
+    assert any(e["uav"] == 1 and e["t"] > 88.0 for e in log.of("place_ok") + log.of("dropped"))
+
+
+def test_dropped_brick_when_late_uav_finds_its_slot_filled():
+    # a short margin makes the planner re-allocate UAV 1's brick during its outage; whoever
+    # arrives second finds the slot filled and drops its brick
+    drops = 0
+    for seed in range(10):
+        r = simulate(MissionConfig(outages=(OutageSpec(1, 12.0, 25.0),), seed=seed, fault_margin_s=3.0))
+        assert r.complete
+        drops += r.dropped_bricks
+    assert drops >= 1
+
+
+def test_all_uavs_lost_ends_incomplete():
+    r = simulate(MissionConfig(uavs=2, crashes=(CrashSpec(1, 30.0), CrashSpec(2, 31.0))))
+    assert not r.complete and r.makespan_s is None and r.end_reason == "all UAVs lost"
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ConfigError, match="1..3"):
+        simulate(MissionConfig(crashes=(CrashSpec(4, 1.0),)))
+    with pytest.raises(ConfigError):
+        simulate(MissionConfig(fail_prob=1.0))
+
+
+def test_virtual_time_is_fast():
+    t = time.perf_counter()
+    r = simulate(MissionConfig())
+    assert r.makespan_s > 100.0  # a ~3 minute mission...
+    assert time.perf_counter() - t < 10.0  # ...in (much) less than real time, even on a loaded machine
+
+
+def test_virtual_loop_detects_deadlock():
+    async def stuck():
+        await asyncio.Event().wait()
+
+    with pytest.raises(VirtualDeadlock):
+        run_virtual(stuck())
+
+
+def test_missions_can_share_one_loop():
+    loop = VirtualTimeLoop()
+    try:
+        a = simulate(MissionConfig(seed=5), loop=loop)
+        b = simulate(MissionConfig(seed=5), loop=loop)
+    finally:
+        loop.close()
+    assert a.summary() == b.summary()
+
+
+@settings(max_examples=25, deadline=None)
+@given(segments=st.integers(1, 3), layers=st.integers(1, 4), seed=st.integers(0, 1000), uavs=st.integers(1, 5),
+       heuristic=st.sampled_from(["h0", "h1", "h2", "h3"]), risky=st.booleans())
+def test_property_missions_on_generated_walls(segments, layers, seed, uavs, heuristic, risky):
+    spec = f"gen:segments={segments},layers={layers},length=3.0,seed={seed}"
+    log = EventLog()
+    r = simulate(MissionConfig(structure=spec, uavs=uavs, heuristic=heuristic, risky=risky, seed=seed), log=log)
+    assert r.complete
+    check_order(spec, placements(log))
+    assert r.extra["premature_placements"] == 0
+
+
+def test_mbzirc_wall_with_more_uavs():
+    log = EventLog()
+    r = simulate(MissionConfig(structure="mbzirc2020", uavs=6), log=log)
+    assert r.complete
+    check_order("mbzirc2020", placements(log))
