@@ -117,7 +117,9 @@ class CentralizedPlanner:
         self._missing_ca = dict(self._missing_c)  # deps neither closed nor assigned
         self._safe: set[int] = {b for b, n in self._missing_c.items() if n == 0}
         self._near: set[int] = set()
-        self._until_place_cache: dict[tuple[int, Ned], float] = {}
+        self._place_s = model.expected_place_s
+        self._version = 0  # bumped on every change of C(t) or A(t)
+        self._deadline_cache: tuple[int, float | None] = (-1, None)
 
     def resume(self, closed: Iterable[int], assigned: Mapping[int, tuple[int, float]] = {}, now: float = 0.0) -> None:
         """Start from a known state: ``closed`` bricks are on the wall, ``assigned`` maps a
@@ -177,8 +179,8 @@ class CentralizedPlanner:
         for d in self._deps[brick]:
             if d not in self.closed:
                 t = max(t, self._done(d, memo))
-        memo[brick] = t + self.model.expected_place_s
-        return memo[brick]
+        memo[brick] = t = t + self._place_s
+        return t
 
     def risky_set(self, uav: int, position: Ned, now: float) -> set[int]:
         """R(t, r) (Algorithm 2) for robot ``uav`` at ``position``."""
@@ -269,6 +271,7 @@ class CentralizedPlanner:
         self._safe.discard(b)
         self._near.discard(b)
         self.closed.add(b)
+        self._version += 1
         for d in self._dependents[b]:
             self._missing_c[d] -= 1
             if not was_assigned:
@@ -286,6 +289,7 @@ class CentralizedPlanner:
         self._near.discard(b)
         self.assigned[b] = a
         self.task_of[a.uav] = b
+        self._version += 1
         for d in self._dependents[b]:
             self._missing_ca[d] -= 1
             if d not in self.closed and d not in self.assigned and self._missing_ca[d] == 0 and self._missing_c[d] > 0:
@@ -296,6 +300,7 @@ class CentralizedPlanner:
         a = self.assigned.pop(b, None)
         if a is None:
             return
+        self._version += 1
         if self.task_of.get(a.uav) == b:
             del self.task_of[a.uav]
         for d in self._dependents[b]:
@@ -323,13 +328,21 @@ class CentralizedPlanner:
     # -- fault detection --------------------------------------------------------------------
     def next_deadline(self) -> float | None:
         """The earliest mission time at which :meth:`check` may presume a robot failed."""
+        version, cached = self._deadline_cache
+        if version == self._version:
+            return cached
         memo: dict[int, float] = {}
         t = min((self._done(b, memo) for b in self.assigned), default=math.inf)
-        return None if math.isinf(t) else t + self.fault_margin_s
+        dl = None if math.isinf(t) else t + self.fault_margin_s
+        self._deadline_cache = (self._version, dl)
+        return dl
 
     def check(self, now: float) -> list[Reallocation]:
         """Presume failed every robot whose task overran its belief by ``fault_margin_s``."""
-        out = []
+        out: list[Reallocation] = []
+        dl = self.next_deadline()
+        if dl is None or dl > now:
+            return out
         while self.assigned:
             memo: dict[int, float] = {}
             late = [a for b, a in self.assigned.items() if self._done(b, memo) + self.fault_margin_s <= now]

@@ -55,13 +55,14 @@ class Clock:
 
     def now(self) -> float:
         """Mission seconds since :meth:`start` (or since first use)."""
-        loop = self._bind()
+        loop = self._loop
+        if loop is None:
+            loop = self._bind()
         return (loop.time() - self._t0) * self.speedup
 
     async def sleep(self, seconds: float) -> None:
         """Sleep ``seconds`` mission seconds."""
-        self._bind()
-        await asyncio.sleep(max(0.0, seconds) / self.speedup)
+        await asyncio.sleep(seconds / self.speedup if seconds > 0 else 0)
 
     async def sleep_until(self, t: float) -> None:
         """Sleep until mission time ``t`` (seconds); returns at once if already past."""
