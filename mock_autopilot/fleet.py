@@ -1,0 +1,221 @@
+"""A fleet of mock vehicles on loopback UDP, as an async context manager.
+
+>>> async def demo():                                     # doctest: +SKIP
+...     async with MockFleet(n=3, speedup=10, fail_prob=0.25, seed=1) as fleet:
+...         url = fleet.connection_strings[0]             # 'udpin:127.0.0.1:PORT' (pymavlink)
+...         murl = fleet.mavsdk_connection_strings[0]     # 'udpin://127.0.0.1:PORT' (MAVSDK 4)
+...         fleet.crash(2); fleet.outage(3, duration_s=5.0)
+
+Layout: UAV ``k`` (1..n) is MAVLink system ``k``, component 1. Its socket is bound to
+``host:vehicle_port`` (``bind_port_base + k - 1``, or a free port when ``bind_port_base`` is 0,
+the default) and it sends to ``host:client_port``: ``client_port_base + k - 1`` (PX4 SITL uses
+14540 + k - 1), or free ports chosen for you when ``client_port_base`` is ``None`` (the default,
+for tests). The client *listens* there (pymavlink ``udpin:``, MAVSDK ``udpin://``); the vehicle
+replies to whichever address last sent to it.
+
+With ``shared_port=True`` every vehicle sends to the one client port ``client_ports[0]`` and the
+fleet behaves like one MAVLink bus: a datagram reaching any vehicle socket is given to all
+vehicles (each keeps what is addressed to it), so a client that replies to just one of the
+source addresses (pymavlink's ``udpin``) still reaches every vehicle.
+
+Spawn: UAV ``k`` boots on the ground at local NED ``SpawnLayout.position(k)`` = ``(north_m,
+east_m + spacing_m * (k - 1), 0)``, by default a line eastwards from the site origin, 3 m
+apart. HOME_POSITION of every vehicle is the single site origin ``home``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from mock_autopilot.errors import ConfigError
+from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin
+from mock_autopilot.gripper import GripperTolerances
+from mock_autopilot.site import Site
+from mock_autopilot.udp import SimClock, VehicleEndpoint, free_udp_ports
+from mock_autopilot.vehicle import MockVehicle, VehicleConfig
+
+__all__ = ["MockFleet", "SpawnLayout", "DEFAULT_CLIENT_PORT_BASE", "DEFAULT_VEHICLE_PORT_BASE"]
+
+DEFAULT_CLIENT_PORT_BASE = 14540
+"""Where PX4 SITL instance k sends: 14540 + k - 1 (the CLI default)."""
+DEFAULT_VEHICLE_PORT_BASE = 18570
+"""Where PX4 SITL instance k listens: 18570 + k - 1 (the CLI default)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SpawnLayout:
+    """Spawn points: UAV k on the ground at ``(north_m, east_m + spacing_m * (k - 1), 0)`` (local NED metres)."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    spacing_m: float = 3.0
+
+    def position(self, k: int) -> tuple[float, float, float]:
+        return (self.north_m, self.east_m + self.spacing_m * (k - 1), 0.0)
+
+
+class MockFleet:
+    """``n`` mock vehicles sharing one :class:`Site`, one sim clock and one site origin.
+
+    Times are sim seconds (``speedup`` sim seconds per wall second). ``crashes`` maps UAV k to
+    the sim time of its crash, ``outages`` lists ``(k, start_s, duration_s)``. ``packet_loss_pct``
+    applies to each link in both directions. ``vehicle_options`` are passed on to every
+    :class:`~mock_autopilot.vehicle.VehicleConfig`.
+    """
+
+    def __init__(
+        self,
+        n: int = 1,
+        *,
+        site: Site | None = None,
+        autopilot: str = "px4",
+        speedup: float = 1.0,
+        fail_prob: float = 0.0,
+        packet_loss_pct: float = 0.0,
+        seed: int = 0,
+        shared_port: bool = False,
+        host: str = "127.0.0.1",
+        client_port_base: int | None = None,
+        bind_port_base: int = 0,
+        home: GeoOrigin | tuple[float, float, float] = DEFAULT_HOME,
+        spawn: SpawnLayout = SpawnLayout(),
+        horizontal_speed_m_s: float = 2.0,
+        climb_rate_m_s: float = 1.0,
+        descent_rate_m_s: float = 1.0,
+        gripper: GripperTolerances | None = None,
+        crashes: Mapping[int, float] | None = None,
+        outages: Iterable[tuple[int, float, float]] = (),
+        max_wall_rate_hz: float = 50.0,
+        **vehicle_options: Any,
+    ):
+        if not (isinstance(n, int) and 1 <= n <= 250):
+            raise ConfigError(f"a fleet has 1..250 vehicles, got {n!r}")
+        if not (math.isfinite(speedup) and speedup > 0):
+            raise ConfigError(f"speedup must be a positive number, got {speedup!r}")
+        for port_base, what in ((client_port_base, "client port base"), (bind_port_base, "vehicle port base")):
+            if port_base is not None and not (0 <= port_base and port_base + n - 1 <= 65535):
+                raise ConfigError(f"{what} {port_base} leaves no room for {n} ports below 65536")
+        self.n = n
+        self.site = site if site is not None else Site([], (0.0, 0.0, 0.0))
+        self.speedup = float(speedup)
+        self.shared_port = shared_port
+        self.host = host
+        self._client_port_base = client_port_base
+        self._bind_port_base = bind_port_base
+        crashes = dict(crashes or {})
+        outage_map: dict[int, list[tuple[float, float]]] = {}
+        for k, start, dur in outages:
+            outage_map.setdefault(int(k), []).append((float(start), float(dur)))
+        for k in list(crashes) + list(outage_map):
+            if not 1 <= k <= n:
+                raise ConfigError(f"fault for UAV {k}, but the fleet has UAVs 1..{n}")
+        self.configs = [
+            VehicleConfig(
+                system_id=k, autopilot=autopilot, spawn=spawn.position(k), home=GeoOrigin(*home),
+                horizontal_speed_m_s=horizontal_speed_m_s, climb_rate_m_s=climb_rate_m_s, descent_rate_m_s=descent_rate_m_s,
+                fail_prob=fail_prob, packet_loss_pct=packet_loss_pct, seed=seed, speedup=speedup,
+                max_wall_rate_hz=max_wall_rate_hz, gripper=gripper or GripperTolerances(),
+                crash_at_s=crashes.get(k), outages=tuple(outage_map.get(k, ())), **vehicle_options,
+            )
+            for k in range(1, n + 1)
+        ]
+        self.vehicles: list[MockVehicle] = []
+        self.endpoints: list[VehicleEndpoint] = []
+        self.client_ports: list[int] = []
+        self.clock: SimClock | None = None
+
+    # -- lifecycle ----------------------------------------------------------------------
+    async def start(self) -> MockFleet:
+        """Bind the sockets and start the vehicles (sim time 0 is now)."""
+        if self.clock is not None:
+            return self
+        self.clock = SimClock(self.speedup)
+        n = self.n
+        if self._client_port_base is None:
+            ports = free_udp_ports(1 if self.shared_port else n, self.host)
+        else:
+            ports = [self._client_port_base] if self.shared_port else [self._client_port_base + i for i in range(n)]
+        self.client_ports = [ports[0]] * n if self.shared_port else ports
+        bus = self._bus if self.shared_port else None
+        try:
+            for k, cfg in enumerate(self.configs, start=1):
+                v = MockVehicle(cfg, self.site, now_s=0.0)
+                bind_port = self._bind_port_base + k - 1 if self._bind_port_base else 0
+                ep = VehicleEndpoint(v, self.clock, bind=(self.host, bind_port), remote=(self.host, self.client_ports[k - 1]), on_datagram=bus)
+                self.vehicles.append(v)
+                self.endpoints.append(ep)
+                await ep.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _bus(self, _ep: VehicleEndpoint, data: bytes, addr: tuple) -> None:
+        for ep in self.endpoints:
+            ep.feed(data, addr)
+
+    def close(self) -> None:
+        """Close every socket (idempotent)."""
+        for ep in self.endpoints:
+            ep.close()
+
+    async def __aenter__(self) -> MockFleet:
+        return await self.start()
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+        await asyncio.sleep(0)
+
+    # -- addresses ----------------------------------------------------------------------
+    @property
+    def connection_strings(self) -> list[str]:
+        """pymavlink connection strings, one per UAV: ``udpin:HOST:CLIENT_PORT`` (the client listens)."""
+        return [f"udpin:{self.host}:{p}" for p in self.client_ports]
+
+    @property
+    def mavsdk_connection_strings(self) -> list[str]:
+        """MAVSDK 4 connection URLs, one per UAV: ``udpin://HOST:CLIENT_PORT``."""
+        return [f"udpin://{self.host}:{p}" for p in self.client_ports]
+
+    @property
+    def vehicle_addresses(self) -> list[tuple[str, int]]:
+        """``(host, port)`` each vehicle's socket is bound to (for ``udpout:`` clients)."""
+        return [ep.local_address for ep in self.endpoints]
+
+    # -- access and faults --------------------------------------------------------------
+    def vehicle(self, k: int) -> MockVehicle:
+        """UAV ``k`` (1-based, = system id)."""
+        if not 1 <= k <= len(self.vehicles):
+            raise ConfigError(f"no UAV {k}: the fleet has UAVs 1..{len(self.vehicles)}")
+        return self.vehicles[k - 1]
+
+    def now_s(self) -> float:
+        """Current sim time, seconds."""
+        if self.clock is None:
+            raise ConfigError("the fleet is not started")
+        return self.clock.now()
+
+    def crash(self, k: int) -> None:
+        """Crash UAV ``k`` now: it falls, loses its brick and stays silent for good."""
+        v = self.vehicle(k)
+        v.crash(self.now_s())
+        self.endpoints[k - 1].poke()
+
+    def outage(self, k: int, duration_s: float) -> None:
+        """Silence UAV ``k`` for ``duration_s`` sim seconds from now (it keeps flying)."""
+        v = self.vehicle(k)
+        v.start_outage(self.now_s(), duration_s)
+        self.endpoints[k - 1].poke()
+
+    async def sleep_sim(self, seconds: float) -> None:
+        """Sleep ``seconds`` of sim time."""
+        await asyncio.sleep(seconds / self.speedup)
+
+    def __repr__(self) -> str:
+        return f"MockFleet(n={self.n}, speedup={self.speedup}, ports={self.client_ports}, site={self.site!r})"
+
+

@@ -1,0 +1,175 @@
+"""The server side of the MAVLink mission protocol, sans-IO.
+
+Handles upload (MISSION_COUNT -> MISSION_REQUEST_INT ... MISSION_ITEM_INT -> MISSION_ACK),
+download (MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT/MISSION_REQUEST ->
+MISSION_ITEM_INT/MISSION_ITEM, final MISSION_ACK) and MISSION_CLEAR_ALL, for every mission type
+(mission, fence, rally are stored alike; only the mission is flown). Legacy float MISSION_ITEM
+uploads are accepted too. Messages go in decoded (pymavlink objects) and come out as message
+objects built with the vehicle's :class:`pymavlink` ``MAVLink`` encoder; no I/O, no clock:
+``now_s`` is the vehicle's sim time, and the item re-request timeout is given in sim seconds.
+
+Mission items are kept as received (``MISSION_ITEM_INT`` units: ``x``/``y`` are degrees * 1e7
+for global frames, metres * 1e4 for local frames; ``z`` metres).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+__all__ = ["MissionItem", "MissionServer", "GLOBAL_FRAMES", "RELATIVE_ALT_FRAMES", "LOCAL_FRAMES"]
+
+GLOBAL_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT})
+"""Frames whose altitude is AMSL."""
+RELATIVE_ALT_FRAMES = frozenset({
+    mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+})
+"""Frames whose altitude is above home (terrain frames are treated alike: the ground is flat)."""
+LOCAL_FRAMES = frozenset({mavlink2.MAV_FRAME_LOCAL_NED})
+_FLOAT_XY_FRAMES = GLOBAL_FRAMES | RELATIVE_ALT_FRAMES
+
+
+@dataclass(slots=True)
+class MissionItem:
+    """One stored mission item in MISSION_ITEM_INT form."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = 0
+
+    @classmethod
+    def from_message(cls, msg: Any) -> MissionItem:
+        """From a decoded MISSION_ITEM_INT or (legacy, float) MISSION_ITEM."""
+        x, y = msg.x, msg.y
+        if msg.get_type() == "MISSION_ITEM":
+            if msg.frame in _FLOAT_XY_FRAMES:
+                x, y = round(x * 1e7), round(y * 1e7)
+            else:
+                x, y = round(x * 1e4), round(y * 1e4)
+        return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
+                   msg.param3, msg.param4, int(x), int(y), float(msg.z), getattr(msg, "mission_type", 0) or 0)
+
+    def has_position(self) -> bool:
+        """True if x/y give a position (not both zero/NaN-like)."""
+        return self.frame in (_FLOAT_XY_FRAMES | LOCAL_FRAMES) and not (self.x == 0 and self.y == 0)
+
+
+@dataclass(slots=True)
+class _Upload:
+    peer: tuple[int, int]
+    mission_type: int
+    count: int
+    items: list[MissionItem] = field(default_factory=list)
+    deadline: float = math.inf
+    retries: int = 0
+
+
+class MissionServer:
+    """Mission storage and transfer state of one vehicle.
+
+    ``mav`` is the vehicle's pymavlink ``MAVLink`` object, used only to build messages.
+    ``timeout_s`` is how long (sim seconds) to wait for an item before re-requesting it,
+    ``max_retries`` how many re-requests before the upload is abandoned.
+    After a call, ``changed`` is ``True`` if the stored *mission* (type 0) was replaced or cleared.
+    """
+
+    def __init__(self, mav: Any, *, timeout_s: float, max_retries: int = 5):
+        self.mav = mav
+        self.timeout_s = timeout_s
+        self.max_retries = max_retries
+        self.lists: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self._upload: _Upload | None = None
+        self.changed = False
+
+    @property
+    def items(self) -> list[MissionItem]:
+        """The stored mission (type MAV_MISSION_TYPE_MISSION)."""
+        return self.lists[0]
+
+    def deadline(self) -> float:
+        """Sim time at which :meth:`poll` has something to do (``inf`` if never)."""
+        return self._upload.deadline if self._upload else math.inf
+
+    def upload_in_progress(self) -> bool:
+        return self._upload is not None
+
+    # -- input ----------------------------------------------------------------------------
+    def handle(self, msg: Any, src: tuple[int, int], now_s: float) -> list[Any]:
+        """Process one mission message from ``src`` = (system, component); returns messages to send."""
+        t = msg.get_type()
+        mtype = getattr(msg, "mission_type", 0) or 0
+        mav = self.mav
+        if t == "MISSION_COUNT":
+            if msg.count == 0:
+                self._store(mtype, [])
+                self._upload = None
+                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
+            self._upload = _Upload(src, mtype, msg.count, deadline=now_s + self.timeout_s)
+            return [mav.mission_request_int_encode(src[0], src[1], 0, mtype)]
+        if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            up = self._upload
+            if up is None or up.mission_type != mtype:
+                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_DENIED, mtype)] if up is None and msg.seq > 0 else []
+            expected = len(up.items)
+            if msg.seq == expected:
+                up.items.append(MissionItem.from_message(msg))
+                up.retries = 0
+                up.deadline = now_s + self.timeout_s
+                if len(up.items) == up.count:
+                    for i, item in enumerate(up.items):
+                        item.seq = i
+                    self._store(mtype, up.items)
+                    self._upload = None
+                    return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
+            return [mav.mission_request_int_encode(src[0], src[1], len(up.items), mtype)]
+        if t == "MISSION_REQUEST_LIST":
+            return [mav.mission_count_encode(src[0], src[1], len(self.lists.get(mtype, ())), mtype)]
+        if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            items = self.lists.get(mtype, [])
+            if not 0 <= msg.seq < len(items):
+                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_INVALID_SEQUENCE, mtype)]
+            it = items[msg.seq]
+            if t == "MISSION_REQUEST_INT":
+                return [mav.mission_item_int_encode(src[0], src[1], it.seq, it.frame, it.command, it.current, it.autocontinue,
+                                                    it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype)]
+            scale = 1e-7 if it.frame in _FLOAT_XY_FRAMES else 1e-4
+            return [mav.mission_item_encode(src[0], src[1], it.seq, it.frame, it.command, it.current, it.autocontinue,
+                                            it.param1, it.param2, it.param3, it.param4, it.x * scale, it.y * scale, it.z, mtype)]
+        if t == "MISSION_CLEAR_ALL":
+            types = list(self.lists) if mtype == mavlink2.MAV_MISSION_TYPE_ALL else [mtype]
+            for k in types:
+                self._store(k, [])
+            self._upload = None
+            return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
+        return []  # MISSION_ACK closing a download: nothing to do
+
+    def poll(self, now_s: float) -> list[Any]:
+        """Re-request the awaited item after a timeout; abandon the upload after ``max_retries``."""
+        up = self._upload
+        if up is None or now_s < up.deadline:
+            return []
+        if up.retries >= self.max_retries:
+            self._upload = None
+            return [self.mav.mission_ack_encode(up.peer[0], up.peer[1], mavlink2.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)]
+        up.retries += 1
+        up.deadline = now_s + self.timeout_s
+        return [self.mav.mission_request_int_encode(up.peer[0], up.peer[1], len(up.items), up.mission_type)]
+
+    def _store(self, mtype: int, items: list[MissionItem]) -> None:
+        self.lists[mtype] = items
+        if mtype == 0:
+            self.changed = True

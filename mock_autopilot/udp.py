@@ -1,0 +1,171 @@
+"""Thin asyncio UDP driver around a sans-IO :class:`~mock_autopilot.vehicle.MockVehicle`.
+
+Each vehicle owns one UDP socket bound to its local address. It replies to whatever address
+last sent it a datagram; before it has heard anything it sends to its default remote (the
+client port, 14540 + k - 1 like PX4 SITL). Timing uses the event loop's clock through
+:class:`SimClock`: sim seconds = (wall seconds since start) x speedup. The vehicle is ticked
+with ``loop.call_at`` at its own ``next_deadline()`` (no task, no busy loop; at least
+:data:`MIN_WALL_TICK_S` apart).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+from collections.abc import Callable
+
+from mock_autopilot.errors import ConfigError
+from mock_autopilot.vehicle import MockVehicle
+
+__all__ = ["SimClock", "VehicleEndpoint", "free_udp_ports", "MIN_WALL_TICK_S"]
+
+MIN_WALL_TICK_S = 0.002
+"""Shortest wall-clock gap between two ticks of one vehicle, seconds."""
+
+
+class SimClock:
+    """Sim time = (loop time - start) x ``speedup``, in seconds; shared by a fleet."""
+
+    def __init__(self, speedup: float = 1.0, *, loop: asyncio.AbstractEventLoop | None = None):
+        if not (math.isfinite(speedup) and speedup > 0):
+            raise ConfigError(f"speedup must be a positive number, got {speedup!r}")
+        self.speedup = float(speedup)
+        self.loop = loop or asyncio.get_running_loop()
+        self.t0 = self.loop.time()
+
+    def now(self) -> float:
+        """Current sim time, seconds."""
+        return (self.loop.time() - self.t0) * self.speedup
+
+    def wall_time(self, sim_s: float) -> float:
+        """Loop time at which sim time reaches ``sim_s``."""
+        return self.t0 + sim_s / self.speedup
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, on_datagram: Callable[[bytes, tuple], None]):
+        self.on_datagram = on_datagram
+
+    def datagram_received(self, data: bytes, addr: tuple) -> None:
+        self.on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.: the client is not up yet
+        pass
+
+
+class VehicleEndpoint:
+    """One vehicle on one UDP socket.
+
+    ``bind`` is the local ``(host, port)`` (port 0 = any free port), ``remote`` the default
+    destination. ``on_datagram`` replaces the default input path (the fleet uses it to make a
+    shared-port fleet a bus: a datagram reaching any vehicle socket is fed to every vehicle).
+    """
+
+    def __init__(self, vehicle: MockVehicle, clock: SimClock, *, bind: tuple[str, int], remote: tuple[str, int],
+                 on_datagram: Callable[[VehicleEndpoint, bytes, tuple], None] | None = None):
+        self.vehicle = vehicle
+        self.clock = clock
+        self.bind = bind
+        self.remote = remote
+        self.default_remote = remote
+        self._on_datagram = on_datagram
+        self.transport: asyncio.DatagramTransport | None = None
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_when = math.inf
+        self.datagrams_in = 0
+        self.datagrams_out = 0
+
+    async def start(self) -> None:
+        loop = self.clock.loop
+        try:
+            transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self._received), local_addr=self.bind)
+        except OSError as exc:
+            raise ConfigError(f"UAV {self.vehicle.system_id}: cannot bind UDP {self.bind[0]}:{self.bind[1]}: {exc.strerror or exc}") from None
+        self.transport = transport  # type: ignore[assignment]
+        self._reschedule()
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """The bound ``(host, port)`` of the vehicle's socket."""
+        assert self.transport is not None, "endpoint not started"
+        host, port = self.transport.get_extra_info("sockname")[:2]
+        return host, port
+
+    def _received(self, data: bytes, addr: tuple) -> None:
+        if self._on_datagram is not None:
+            self._on_datagram(self, data, addr)
+        else:
+            self.feed(data, addr)
+
+    def feed(self, data: bytes, addr: tuple) -> None:
+        """Give the vehicle one datagram from ``addr`` (which becomes its reply address)."""
+        self.datagrams_in += 1
+        self.remote = (addr[0], addr[1])
+        self._send(self.vehicle.receive_bytes(data, self.clock.now()))
+        self._reschedule()
+
+    def poke(self) -> None:
+        """Tick now (after a programmatic change such as a fault) and reschedule."""
+        self._send(self.vehicle.tick(self.clock.now()))
+        self._reschedule(force=True)
+
+    def _send(self, datagrams: list[bytes]) -> None:
+        t = self.transport
+        if t is None or not datagrams:
+            return
+        remote = self.remote
+        for d in datagrams:
+            try:
+                t.sendto(d, remote)
+            except OSError:
+                pass
+        self.datagrams_out += len(datagrams)
+
+    def _on_timer(self) -> None:
+        self._timer = None
+        self._timer_when = math.inf
+        if self.transport is None:
+            return
+        self._send(self.vehicle.tick(self.clock.now()))
+        self._reschedule()
+
+    def _reschedule(self, force: bool = False) -> None:
+        if self.transport is None:
+            return
+        deadline = self.vehicle.next_deadline()
+        if math.isinf(deadline):
+            if self._timer is not None and force:
+                self._timer.cancel()
+                self._timer, self._timer_when = None, math.inf
+            return
+        loop = self.clock.loop
+        when = max(self.clock.wall_time(deadline), loop.time() + MIN_WALL_TICK_S)
+        if self._timer is not None:
+            if self._timer_when <= when + 1e-4 and not force:
+                return
+            self._timer.cancel()
+        self._timer = loop.call_at(when, self._on_timer)
+        self._timer_when = when
+
+    def close(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None
+
+
+def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:
+    """``count`` distinct UDP ports that were free on ``host`` a moment ago (bound together, then released)."""
+    socks = []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind((host, 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
