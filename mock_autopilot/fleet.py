@@ -57,6 +57,15 @@ class SpawnLayout:
     def position(self, k: int) -> tuple[float, float, float]:
         return (self.north_m, self.east_m + self.spacing_m * (k - 1), 0.0)
 
+    @classmethod
+    def behind_stock(cls, stock: tuple[float, float, float], n: int, *, back_m: float = 3.0, spacing_m: float = 2.0) -> SpawnLayout:
+        """A line ``back_m`` south of the stock, centred on it, ``spacing_m`` apart.
+
+        Same rule as ``mission.runner.spawn_point``: UAV k at
+        ``(stock_n - back_m, stock_e + spacing_m * (k - (n + 1) / 2))``.
+        """
+        return cls(stock[0] - back_m, stock[1] - spacing_m * (n - 1) / 2.0, spacing_m)
+
 
 class MockFleet:
     """``n`` mock vehicles sharing one :class:`Site`, one sim clock and one site origin.

@@ -1,0 +1,177 @@
+"""Command line of the mock autopilot: ``python -m mock_autopilot`` / ``skymason mock-autopilot``.
+
+Starts a fleet like N PX4 SITL instances: UAV k is system k, listens on
+``--bind-port-base + k - 1`` (18570 + k - 1) and sends to ``--target-host:--target-port + k - 1``
+(127.0.0.1:14540 + k - 1), or to ``--target-port`` alone with ``--shared-port``. Runs until
+``--duration`` wall seconds have passed, or until SIGINT/SIGTERM; exits 0 then, 2 on bad input.
+
+Faults: ``--crash K@T`` (UAV K crashes at sim second T), ``--outage K@T:D`` (UAV K is silent
+from sim second T for D sim seconds), both repeatable; ``--packet-loss PCT``, ``--fail-prob P``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import signal
+import sys
+from collections.abc import Sequence
+
+from mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError
+from mock_autopilot.fleet import DEFAULT_CLIENT_PORT_BASE, DEFAULT_VEHICLE_PORT_BASE, MockFleet, SpawnLayout
+from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin
+from mock_autopilot.gripper import GripperTolerances
+from mock_autopilot.site import Site, site_from_structure
+
+__all__ = ["main", "build_parser", "parse_crash", "parse_outage", "load_site", "fleet_from_args"]
+
+
+def parse_crash(spec: str) -> tuple[int, float]:
+    """``"K@T"`` -> ``(K, T)``: UAV K crashes at sim second T."""
+    try:
+        k, t = spec.split("@")
+        uav, at = int(k), float(t)
+    except ValueError:
+        raise FaultSpecError(f"--crash expects K@T (UAV number @ sim seconds), e.g. 2@30, got {spec!r}") from None
+    if uav < 1 or at < 0:
+        raise FaultSpecError(f"--crash {spec!r}: UAV numbers start at 1 and times are >= 0")
+    return uav, at
+
+
+def parse_outage(spec: str) -> tuple[int, float, float]:
+    """``"K@T:D"`` -> ``(K, T, D)``: UAV K is silent from sim second T for D sim seconds."""
+    try:
+        k, rest = spec.split("@")
+        t, d = rest.split(":")
+        uav, at, dur = int(k), float(t), float(d)
+    except ValueError:
+        raise FaultSpecError(f"--outage expects K@T:D (UAV @ start : duration, sim seconds), e.g. 1@10:5, got {spec!r}") from None
+    if uav < 1 or at < 0 or dur <= 0:
+        raise FaultSpecError(f"--outage {spec!r}: UAV numbers start at 1, start >= 0, duration > 0")
+    return uav, at, dur
+
+
+def _floats(spec: str, n: int, what: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in spec.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != n:
+        raise ConfigError(f"{what} expects {n} comma-separated numbers, got {spec!r}")
+    return vals
+
+
+def load_site(spec: str) -> Site:
+    """The site of structure ``spec`` (a ``planner.library`` name or file), or an empty site for ``"none"``."""
+    if spec.lower() == "none":
+        return Site([], (0.0, 0.0, 0.0))
+    try:
+        from planner.library import load_structure  # lazy: the mock does not need the planner otherwise
+    except ImportError as exc:
+        raise SiteError(f"cannot load structure {spec!r}: planner.library is not available ({exc}); use --structure none") from None
+    try:
+        structure = load_structure(spec)
+    except MockAutopilotError:
+        raise
+    except Exception as exc:  # planner errors carry their own clear message
+        raise SiteError(f"cannot load structure {spec!r}: {exc}") from None
+    return site_from_structure(structure)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="mock-autopilot",
+        description="SITL-style multicopter emulator speaking MAVLink 2 over UDP (PX4 or ArduPilot flavour).",
+    )
+    p.add_argument("--vehicles", "-n", type=int, default=1, metavar="N", help="number of UAVs (system ids 1..N)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4", help="heartbeat/mode flavour")
+    p.add_argument("--speedup", type=float, default=1.0, metavar="K", help="sim seconds per wall second (like SITL's speed factor)")
+    p.add_argument("--fail-prob", type=float, default=0.0, metavar="P", help="gripper failure probability per grab/release")
+    p.add_argument("--packet-loss", type=float, default=0.0, metavar="PCT", help="percent of datagrams dropped per direction")
+    p.add_argument("--seed", type=int, default=0, help="seed of the gripper and link random streams")
+    p.add_argument("--structure", default="icuas2020", metavar="SPEC", help="planner structure name or file for the site; 'none' = empty site")
+    p.add_argument("--shared-port", action="store_true", help="all vehicles send to --target-port (one client port)")
+    p.add_argument("--target-host", default="127.0.0.1", help="client host (default 127.0.0.1)")
+    p.add_argument("--target-port", type=int, default=DEFAULT_CLIENT_PORT_BASE, metavar="PORT", help="client port of UAV 1; UAV k uses PORT + k - 1 (default 14540)")
+    p.add_argument("--bind-port-base", type=int, default=DEFAULT_VEHICLE_PORT_BASE, metavar="PORT", help="local port of UAV 1 (k: PORT + k - 1; 0 = any free port; default 18570)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S wall seconds (default: run until Ctrl-C)")
+    p.add_argument("--crash", action="append", default=[], metavar="K@T", help="UAV K crashes at sim second T (repeatable)")
+    p.add_argument("--outage", action="append", default=[], metavar="K@T:D", help="UAV K silent from sim second T for D seconds (repeatable)")
+    p.add_argument("--home", default=None, metavar="LAT,LON,ALT", help=f"site origin (default {DEFAULT_HOME.lat_deg},{DEFAULT_HOME.lon_deg},{DEFAULT_HOME.alt_m})")
+    p.add_argument("--spawn", default=None, metavar="N,E", help="local NED spawn of UAV 1 (default: 3 m behind the stock, centred, like the simulator)")
+    p.add_argument("--spawn-spacing", type=float, default=None, metavar="M", help="eastward distance between spawn points (default 2 m behind the stock, 3 m otherwise)")
+    p.add_argument("--speed", type=float, default=2.0, metavar="M_S", help="horizontal speed, m/s")
+    p.add_argument("--climb-rate", type=float, default=1.0, metavar="M_S", help="climb and descent rate, m/s")
+    p.add_argument("--stock-radius", type=float, default=1.0, metavar="M", help="grab radius around the stock point, metres")
+    p.add_argument("--max-wall-rate", type=float, default=50.0, metavar="HZ", help="cap on any stream's wall-clock rate")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    return p
+
+
+def fleet_from_args(args: argparse.Namespace) -> MockFleet:
+    """The (unstarted) fleet the parsed command line describes."""
+    n = args.vehicles
+    site = load_site(args.structure)
+    crashes = dict(parse_crash(c) for c in args.crash)
+    outages = [parse_outage(o) for o in args.outage]
+    home = GeoOrigin(*_floats(args.home, 3, "--home")) if args.home else DEFAULT_HOME
+    if args.spawn:
+        north, east = _floats(args.spawn, 2, "--spawn")
+        spawn = SpawnLayout(north, east, 3.0 if args.spawn_spacing is None else args.spawn_spacing)
+    elif site.slots:
+        spawn = SpawnLayout.behind_stock(site.stock, n, spacing_m=2.0 if args.spawn_spacing is None else args.spawn_spacing)
+    else:
+        spawn = SpawnLayout(spacing_m=3.0 if args.spawn_spacing is None else args.spawn_spacing)
+    return MockFleet(
+        n, site=site, autopilot=args.autopilot, speedup=args.speedup, fail_prob=args.fail_prob,
+        packet_loss_pct=args.packet_loss, seed=args.seed, shared_port=args.shared_port, host=args.target_host,
+        client_port_base=args.target_port, bind_port_base=args.bind_port_base, home=home, spawn=spawn,
+        horizontal_speed_m_s=args.speed, climb_rate_m_s=args.climb_rate, descent_rate_m_s=args.climb_rate,
+        gripper=GripperTolerances(stock_radius_m=args.stock_radius), crashes=crashes, outages=outages,
+        max_wall_rate_hz=args.max_wall_rate,
+    )
+
+
+async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    installed = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            loop.add_signal_handler(sig, stop.set)
+            installed.append(sig)
+    try:
+        async with fleet:
+            if not quiet:
+                print(f"mock-autopilot: {fleet.n} x {fleet.configs[0].autopilot}, speedup {fleet.speedup:g}, {fleet.site!r}", flush=True)
+                for v, (host, port), cport in zip(fleet.vehicles, fleet.vehicle_addresses, fleet.client_ports):
+                    p = v.position
+                    print(f"  UAV {v.system_id}: listens {host}:{port}, sends to {fleet.host}:{cport}, "
+                          f"spawn NED ({p.north_m:.2f}, {p.east_m:.2f}, {p.down_m:.2f})", flush=True)
+            try:
+                await asyncio.wait_for(stop.wait(), timeout=duration)
+            except asyncio.TimeoutError:
+                pass
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the mock fleet; returns the exit status (0 ok, 2 bad arguments or ports)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.vehicles < 1:
+            raise ConfigError(f"--vehicles must be at least 1, got {args.vehicles}")
+        if args.duration is not None and args.duration < 0:
+            raise ConfigError(f"--duration must be >= 0 seconds, got {args.duration}")
+        fleet = fleet_from_args(args)
+        asyncio.run(_run(fleet, args.duration, args.quiet))
+    except MockAutopilotError as exc:
+        print(f"mock-autopilot: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+    return 0
