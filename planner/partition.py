@@ -89,7 +89,7 @@ __all__ = [
 ]
 
 DEFAULT_METHOD = "metis"
-"""The method :func:`make_partition` documentation and callers use by default."""
+"""The recommended method name for :func:`make_partition` (Fig. 7 case C)."""
 DEFAULT_EPS = 0.15
 """Default balance tolerance: every UAV's expected load stays <= (1 + eps) * mean load."""
 
@@ -548,6 +548,8 @@ def _metis(ctx: _Ctx, nodes: list[int], k: int, seed: int, eweight: Callable[[in
 
     if k <= 1 or len(nodes) <= 1:
         return [0] * len(nodes)
+    if k >= len(nodes):
+        return list(range(len(nodes)))
     local = {v: j for j, v in enumerate(nodes)}
     nbrs: list[dict[int, int]] = [dict() for _ in nodes]
     for (u, v), c in zip(ctx.edges, ctx.constraint):
@@ -562,9 +564,7 @@ def _metis(ctx: _Ctx, nodes: list[int], k: int, seed: int, eweight: Callable[[in
             adjncy.append(b)
             ew_list.append(d[b])
         xadj.append(len(adjncy))
-    vw = [max(1, int(round(ctx.w[v] * 10))) for v in nodes]
-    if k >= len(nodes):
-        return list(range(len(nodes)))
+    vw = [max(1, int(round(ctx.w[v] * 10))) for v in nodes]  # deciseconds
     opts = pymetis.Options(seed=int(seed) % (2**31 - 1), ufactor=ufactor)
     ew_arg = ew_list if adjncy else None
     csr = getattr(pymetis, "CSRAdjacency", None)  # pymetis >= 2025.2; xadj/adjncy before
