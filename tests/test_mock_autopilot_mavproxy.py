@@ -1,0 +1,86 @@
+"""MAVProxy (a third-party GCS, installed by pip) detects a mock vehicle and reads its parameters."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import shutil
+import sys
+
+import pytest
+
+from mock_autopilot.pytest_plugin import mock_fleet  # noqa: F401  (fixture)
+
+
+def _mavproxy() -> str | None:
+    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+    return exe if os.path.exists(exe) else shutil.which("mavproxy.py")
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("autopilot, param, value", [("px4", "MIS_TAKEOFF_ALT", "2.5"), ("ardupilot", "WPNAV_SPEED", "200")])
+async def test_mavproxy_detects_vehicle_and_reads_params(mock_fleet, tmp_path, autopilot, param, value):
+    exe = _mavproxy()
+    if exe is None:
+        pytest.skip("MAVProxy is not installed (pip install MAVProxy)")
+    fleet = await mock_fleet(1, autopilot=autopilot, speedup=5)
+    env = dict(os.environ, HOME=str(tmp_path), PYTHONUNBUFFERED="1")
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, exe, f"--master={fleet.connection_strings[0]}", "--default-modules=param,cmdlong,mode,arm,wp",
+        f"--state-basedir={tmp_path}", stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.STDOUT, env=env, cwd=str(tmp_path),
+    )
+    lines: list[str] = []
+
+    async def expect(pattern: str, timeout: float) -> re.Match:
+        rx = re.compile(pattern)
+        for line in lines:
+            if (m := rx.search(line)):
+                return m
+        async def read():
+            while True:
+                raw = await proc.stdout.readline()
+                if not raw:
+                    raise AssertionError(f"MAVProxy exited before printing {pattern!r}:\n" + "".join(lines))
+                lines.append(raw.decode(errors="replace"))
+                if (m := rx.search(lines[-1])):
+                    return m
+        try:
+            return await asyncio.wait_for(read(), timeout)
+        except asyncio.TimeoutError:
+            raise AssertionError(f"MAVProxy did not print {pattern!r} within {timeout} s:\n" + "".join(lines)) from None
+
+    async def command(text: str) -> None:
+        proc.stdin.write(text.encode() + b"\n")
+        await proc.stdin.drain()
+
+    try:
+        await expect(r"Detected vehicle 1:1", 30)
+        n = int((await expect(r"Received (\d+) parameters", 30)).group(1))
+        assert n == len(fleet.vehicle(1).params)
+        await command(f"param show {param}")
+        m = await expect(rf"{param}\s+(\S+)", 15)
+        assert float(m.group(1)) == pytest.approx(float(value))
+        await command(f"param set {param} 3")
+        deadline = asyncio.get_running_loop().time() + 10
+        while fleet.vehicle(1).params.get(param) != pytest.approx(3.0):
+            assert asyncio.get_running_loop().time() < deadline, "param set did not reach the vehicle:\n" + "".join(lines)
+            await asyncio.sleep(0.05)
+        lines.clear()
+        await command(f"param show {param}")
+        await expect(rf"{param}\s+3(\.0)?\s*$", 15)  # MAVProxy's cache took the PARAM_VALUE echo
+        if autopilot == "ardupilot":
+            await command("mode GUIDED")
+            await expect(r"GUIDED>", 15)
+            assert fleet.vehicle(1).mode.name == "GUIDED"
+        await command("arm throttle")
+        await expect(r"(?i)armed", 15)
+        deadline = asyncio.get_running_loop().time() + 5
+        while not fleet.vehicle(1).armed:
+            assert asyncio.get_running_loop().time() < deadline, "".join(lines)
+            await asyncio.sleep(0.05)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+        await asyncio.wait_for(proc.wait(), 10)
