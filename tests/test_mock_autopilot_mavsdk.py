@@ -106,3 +106,31 @@ async def test_mavsdk_connect_health_arm_takeoff_goto_gripper_mission(mock_fleet
 
         await action.land()
         assert not await first(tel.subscribe_armed(), lambda a: not a, 20)
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_with_ardupilot_flavour(mock_fleet):
+    fleet = await mock_fleet(2, autopilot="ardupilot", speedup=10, shared_port=True)
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as m:
+        await m.add_any_connection(fleet.mavsdk_connection_strings[0])
+        system = await m.first_autopilot(timeout_s=10.0)
+        assert system is not None
+        sysid = await system.get_system_id()
+        tel, action = TelemetryAsync(system), ActionAsync(system)
+        await first(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable, 10)
+        await action.arm()
+        await action.takeoff()  # MAVSDK switches to GUIDED itself
+        v = fleet.vehicle(sysid)
+        assert v.mode.name == "GUIDED"
+        await goto_local_uav(action, v, 5.0, 0.0, -3.0)
+        assert not fleet.vehicle(3 - sysid).armed  # the other vehicle on the shared port is untouched
+
+
+async def goto_local_uav(action: ActionAsync, v, n: float, e: float, d: float, timeout: float = 20.0) -> None:
+    g = ned_to_global(DEFAULT_HOME, (n, e, d))
+    await action.goto_location(g.lat_deg, g.lon_deg, g.alt_m, 0.0)
+    end = asyncio.get_running_loop().time() + timeout
+    while math.dist(tuple(v.position), (n, e, d)) > 0.05:
+        assert asyncio.get_running_loop().time() < end, f"UAV did not reach {(n, e, d)}: at {v.position}"
+        await asyncio.sleep(0.05)
