@@ -498,13 +498,10 @@ def test_mission_upload_download_and_execution():
     assert not h.vehicle.armed and tuple(h.vehicle.position) == pytest.approx((0, 0, 0), abs=0.01)
     cur = [m for m in h.received if m.get_type() == "MISSION_CURRENT"][-1]
     assert cur.mission_state == M.MISSION_STATE_COMPLETE and cur.total == 6
-    # waypoint hold time: item 1 held 2 s
-    t_reached = {}
     # clear
     r = h.send(h.gcs.mission_clear_all_encode(1, 1, 0))
     assert r[0].type == M.MAV_MISSION_ACCEPTED and h.vehicle.mission.items == []
     assert acked(h.command(M.MAV_CMD_MISSION_START)) == M.MAV_RESULT_DENIED
-    del t_reached
 
 
 def test_mission_upload_rerequests_lost_items():

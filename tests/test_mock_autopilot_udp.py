@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mock_autopilot.cli import build_parser, fleet_from_args, main, parse_crash, parse_outage
 from mock_autopilot.errors import ConfigError, FaultSpecError
-from mock_autopilot.fleet import MockFleet, SpawnLayout
+from mock_autopilot.fleet import SpawnLayout
 from mock_autopilot.geo import DEFAULT_HOME, ned_to_global
 from mock_autopilot.pytest_plugin import mavlink_client, mock_fleet  # noqa: F401  (fixtures)
 from mock_autopilot.site import Site, SiteSlot
