@@ -42,7 +42,6 @@ async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: 
             brick = structure.brick(reply.brick)
             log.emit(clock.now(), uav, "assigned", brick.id, risky=reply.risky,
                      expected_done_s=round(reply.expected_done_s, 3))
-            await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
 
             async def gate() -> tuple[GateAnswer, float]:
                 r = await link.send(PlaceCheck(uav=uav, brick=brick.id))
@@ -53,7 +52,11 @@ async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: 
                 assert isinstance(r, Closed)
                 return GateAnswer.CLOSED, 0.0
 
-            outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+            outcome = Delivery.BRICK_LOST
+            while outcome is Delivery.BRICK_LOST:
+                await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
+                outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+
             if outcome is Delivery.PLACED:
                 await link.send(Placed(uav=uav, brick=brick.id))
             else:

@@ -32,6 +32,7 @@ class Delivery(enum.Enum):
     PLACED = "placed"
     DROPPED = "dropped"
     ABANDONED = "abandoned"
+    BRICK_LOST = "brick_lost"  # a failed release let the brick fall: fetch another one
 
 
 Gate = Callable[[], Awaitable[tuple[GateAnswer, float]]]
@@ -103,3 +104,7 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
         stats.place_fails += 1
         log.emit(clock.now(), uav, "place_fail", brick.id, attempt=attempt)
         attempt += 1
+        if not (await vehicle.health()).holding_brick:
+            stats.dropped += 1
+            log.emit(clock.now(), uav, "dropped", brick.id, reason="fell on release")
+            return Delivery.BRICK_LOST

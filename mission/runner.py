@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 import random
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import IO
 
 from planner.assembly_graph import AssemblyGraph
@@ -19,6 +19,7 @@ from planner.centralized import CentralizedPlanner
 from planner.durations import DurationModel
 from planner.geometry import Ned
 from planner.library import load_structure
+from planner.partition import Partition, make_partition
 from planner.structure import Structure
 from mission.centralized_robot import run_centralized_robot
 from mission.config import MissionConfig
@@ -40,6 +41,16 @@ class Prepared:
     structure: Structure
     graph: AssemblyGraph
     model: DurationModel
+    _partitions: dict = field(default_factory=dict)
+
+    def partition(self, method: str, n: int, seed: int = 0) -> Partition:
+        """The offline partition (computed once per method, UAV count and seed: it is part
+        of the mission plan made before take-off, not of a run)."""
+        key = (method, n, seed, self.model)
+        p = self._partitions.get(key)
+        if p is None:
+            p = self._partitions[key] = make_partition(method, self.graph, self.model, n, seed=seed)
+        return p
 
 
 _PREPARED: dict[tuple, Prepared] = {}
@@ -58,7 +69,7 @@ def prepare(cfg: MissionConfig) -> Prepared:
         p = _PREPARED[key] = Prepared(s, AssemblyGraph(s), model)
         if len(_PREPARED) > 16:
             _PREPARED.pop(next(iter(_PREPARED)))
-    return Prepared(p.structure, p.graph, model)
+    return Prepared(p.structure, p.graph, model, p._partitions)
 
 
 def spawn_point(structure: Structure, uav: int, n: int) -> Ned:

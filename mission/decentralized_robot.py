@@ -1,0 +1,108 @@
+"""The robot life cycle of the communication-less strategy (paper Fig. 8).
+
+Each robot observes the construction through its own vehicle (``observe_site``), asks its
+own :class:`~planner.decentralized.CommunicationlessAgent` what to do, and executes the
+pick-and-place. No message passes between robots, nor to a planner: the only shared thing
+is the wall itself. At the wall a robot looks again: if the slot is already filled (another
+robot took the brick over), it drops its brick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
+from planner.structure import Structure
+from mission.events import EventLog
+from mission.metrics import UavStats
+from mission.pick_and_place import Delivery, GateAnswer, deliver, fetch
+from vehicles.base import Vehicle, VehicleLost
+from vehicles.clock import Clock
+
+if TYPE_CHECKING:
+    from mission.config import MissionConfig
+    from mission.runner import Prepared
+
+__all__ = ["run_decentralized_robot", "decentralized_coroutines", "NoLink"]
+
+
+class NoLink:
+    """What the communication-less strategy has instead of a planner link: nothing.
+
+    It only counts the emergent re-allocations the agents made, for the metrics."""
+
+    def __init__(self, agents: Sequence[CommunicationlessAgent]) -> None:
+        self._agents = agents
+        self.messages = 0
+
+    @property
+    def reallocations(self) -> int:
+        return sum(a.decisions["reallocated"] + a.decisions["extension"] for a in self._agents)
+
+    def close(self) -> None:
+        pass
+
+
+async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgent, structure: Structure,
+                                  clock: Clock, log: EventLog, stats: UavStats, *, observe_period_s: float = 1.0,
+                                  hover_m: float = 2.0) -> UavStats:
+    uav = vehicle.uav_id
+    graph = agent.graph
+    try:
+        await vehicle.start()
+        while True:
+            observed = await vehicle.observe_site()
+            d = agent.decide(observed, clock.now())
+            if isinstance(d, Finished):
+                log.emit(clock.now(), uav, "go_home")
+                stats.finished_s = clock.now()
+                await vehicle.land()
+                return stats
+            if isinstance(d, Observe):
+                t = clock.now()
+                await clock.sleep(observe_period_s)
+                stats.waiting_s += clock.now() - t
+                continue
+            assert isinstance(d, Execute)
+            brick = structure.brick(d.brick)
+            log.emit(clock.now(), uav, "assigned", brick.id, kind=d.kind, risky=d.kind == "risky",
+                     owner=agent.owner[brick.id])
+
+            async def gate() -> tuple[GateAnswer, float]:
+                seen = await vehicle.observe_site()
+                if brick.id in seen:
+                    return GateAnswer.CLOSED, 0.0
+                if graph.is_feasible(brick.id, seen):
+                    return GateAnswer.GO, 0.0
+                return GateAnswer.HOLD, observe_period_s
+
+            outcome = Delivery.BRICK_LOST
+            while outcome is Delivery.BRICK_LOST:
+                await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
+                outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+
+            assert outcome in (Delivery.PLACED, Delivery.DROPPED)
+    except VehicleLost as exc:
+        stats.lost = True
+        stats.finished_s = clock.now()
+        log.emit(clock.now(), uav, "crashed", reason=str(exc))
+        return stats
+
+
+def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock,
+                             log: EventLog, stats: dict[int, UavStats]) -> tuple[list, NoLink]:
+    """Partition offline, then one independent agent and robot per vehicle."""
+    part = prep.partition(cfg.partition, len(vehicles))
+    agents = [
+        CommunicationlessAgent(v.uav_id, prep.graph, part.assignment, threshold_s=cfg.threshold_s,
+                               policy=cfg.policy, heuristic=cfg.heuristic, seed=cfg.seed)
+        for v in vehicles
+    ]
+    coros = [
+        run_decentralized_robot(v, a, prep.structure, clock, log, stats[v.uav_id],
+                                observe_period_s=float(cfg.options.get("observe_period_s", 1.0)),
+                                hover_m=prep.model.hover_m)
+        for v, a in zip(vehicles, agents)
+    ]
+    return coros, NoLink(agents)

@@ -1,0 +1,215 @@
+"""The communication-less agent (paper section V-B, Algorithm 3).
+
+Each UAV runs its own :class:`CommunicationlessAgent`. It knows only the assembly graph, the
+offline partition (its own subset A_i, and which bricks belong to others) and what it
+*observes* of the construction, C(t). It never receives a message from another agent or a
+planner. Like the centralized planner it is sans-IO: the runtime calls
+:meth:`CommunicationlessAgent.decide` with the observed set of placed bricks and the mission
+time, and gets a decision back.
+
+Algorithm 3, as implemented:
+
+1. *Future construction estimate* Ĉ_i(t): start from C(t); walk the topological order and
+   add every open brick of *another* UAV that is feasible in the estimate so far (the bricks
+   others can place in the best hypothesis, never one that waits on an open brick of r_i).
+2. *Classification* of r_i's open tasks (eq. 13-16): safe S_i (dependencies in C), risky
+   R_i (dependencies in Ĉ_i, not all in C), the rest unfeasible.
+3. *Decision* between the best safe and the best risky brick (by the heuristic) with a
+   policy: ``uniform`` (the paper's: either, with probability 1/2), ``cautious`` (safe
+   first) or ``unblocking`` (the one more open bricks of other UAVs depend on).
+4. *Emergent re-allocation*: a chosen risky brick puts the agent in an observation state;
+   when it becomes feasible it is executed; after ``threshold_s`` seconds, the agent takes
+   the best safe brick if there is one, otherwise it re-allocates to itself a feasible brick
+   among the (direct or indirect) dependencies of the blocked brick, the closest one by
+   shortest path (eq. 18): it presumes the owner failed.
+5. When its own subset is done and the wall is not, the agent *extends* its cluster: it
+   watches the feasible open brick of another UAV that the owner would place last (worst
+   heuristic score) and takes it over if it is still open after ``threshold_s`` seconds.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass
+
+import networkx as nx
+
+from planner.assembly_graph import AssemblyGraph
+from planner.errors import UnknownHeuristicError
+from planner.heuristics import Heuristic, make_heuristic
+
+__all__ = ["CommunicationlessAgent", "Execute", "Observe", "Finished", "Classification", "POLICIES"]
+
+POLICIES = ("uniform", "cautious", "unblocking")
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Execute:
+    """Pick and place ``brick``. ``kind``: ``safe``, ``risky`` (own bricks), ``reallocated``
+    (eq. 18 takeover of another UAV's brick) or ``extension`` (own subset done)."""
+
+    brick: int
+    kind: str
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Observe:
+    """Keep observing the construction (``target`` is the brick waited for, if any)."""
+
+    target: int | None
+    since_s: float
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Finished:
+    """The construction is complete."""
+
+
+@dataclass(frozen=True, slots=True)
+class Classification:
+    """The agent's view at one instant: Ĉ_i(t), S_i(t), R_i(t), U_i(t) (eq. 12-16)."""
+
+    estimate: frozenset[int]
+    safe: frozenset[int]
+    risky: frozenset[int]
+    unfeasible: frozenset[int]
+
+
+class CommunicationlessAgent:
+    """Algorithm 3 for UAV ``uav`` given the offline ``assignment`` (brick -> UAV 1..n)."""
+
+    def __init__(
+        self,
+        uav: int,
+        graph: AssemblyGraph,
+        assignment: Mapping[int, int],
+        *,
+        threshold_s: float = 5.0,
+        policy: str = "uniform",
+        heuristic: str | Heuristic = "h3",
+        seed: int = 0,
+    ) -> None:
+        if policy not in POLICIES:
+            raise UnknownHeuristicError(f"unknown decision policy {policy!r}; choose one of {', '.join(POLICIES)}")
+        self.uav = uav
+        self.graph = graph
+        self.owner = dict(assignment)
+        self.mine = frozenset(b for b, u in self.owner.items() if u == uav)
+        self.threshold_s = threshold_s
+        self.policy = policy
+        self.rng = random.Random(f"{seed}/agent/{uav}")
+        self.heuristic = make_heuristic(heuristic, graph.structure, self.rng) if isinstance(heuristic, str) else heuristic
+        self._order = graph.topological_order()
+        self._deps = graph.deps
+        self._all = frozenset(self._deps)
+        self._target: int | None = None  # risky brick under observation, or extension target
+        self._target_kind: str | None = None
+        self._since = 0.0
+        self.decisions: dict[str, int] = {"safe": 0, "risky": 0, "reallocated": 0, "extension": 0}
+
+    # -- Algorithm 3, parts 1-2 -------------------------------------------------------------
+    def _feasible(self, b: int, placed: Collection[int]) -> bool:
+        return all(d in placed for d in self._deps[b])
+
+    def estimate(self, observed: Collection[int]) -> set[int]:
+        """Ĉ_i(t) as Algorithm 3 computes it."""
+        est = set(observed)
+        mine = self.mine
+        deps = self._deps
+        for b in self._order:
+            if b not in est and b not in mine and all(d in est for d in deps[b]):
+                est.add(b)
+        return est
+
+    def classify(self, observed: Collection[int]) -> Classification:
+        """S_i, R_i, U_i (eq. 13-16) of the open own tasks, with Ĉ_i."""
+        obs = set(observed)
+        est = self.estimate(obs)
+        own_open = [b for b in self.mine if b not in obs]
+        safe = {b for b in own_open if self._feasible(b, obs)}
+        risky = {b for b in own_open if b not in safe and self._feasible(b, est)}
+        unf = set(own_open) - safe - risky
+        return Classification(frozenset(est), frozenset(safe), frozenset(risky), frozenset(unf))
+
+    # -- decision ---------------------------------------------------------------------------
+    def decide(self, observed: Collection[int], now: float) -> Execute | Observe | Finished:
+        """The next decision given the observed placed bricks at mission time ``now`` (s)."""
+        obs = observed if isinstance(observed, (set, frozenset)) else set(observed)
+        if len(obs) >= len(self._all) and self._all <= obs:
+            return Finished()
+        if self._target is not None:
+            d = self._observing(obs, now)
+            if d is not None:
+                return d
+        c = self.classify(obs)
+        if not c.safe and not c.risky:
+            return self._extend(obs, now)
+        best_safe = self.heuristic.choose(c.safe) if c.safe else None
+        best_risky = self.heuristic.choose(c.risky) if c.risky else None
+        choice = self._decision(best_safe, best_risky, obs)
+        if choice == best_safe:
+            return self._execute(choice, "safe")
+        self._target, self._target_kind, self._since = choice, "risky", now
+        return Observe(target=choice, since_s=now)
+
+    def _decision(self, safe: int | None, risky: int | None, obs: Collection[int]) -> int:
+        if safe is None or risky is None:
+            return safe if risky is None else risky  # type: ignore[return-value]
+        if self.policy == "cautious":
+            return safe
+        if self.policy == "unblocking":
+            return risky if self._blocking(risky, obs) > self._blocking(safe, obs) else safe
+        return safe if self.rng.random() < 0.5 else risky
+
+    def _blocking(self, b: int, obs: Collection[int]) -> int:
+        """How many open bricks of other UAVs depend (directly) on ``b``."""
+        return sum(1 for p in self.graph.dependents[b] if p not in obs and self.owner.get(p) != self.uav)
+
+    def _observing(self, obs: Collection[int], now: float) -> Execute | Observe | None:
+        b, kind = self._target, self._target_kind
+        assert b is not None
+        if b in obs:  # someone placed it: choose again
+            self._target = None
+            return None
+        if kind == "risky":
+            if self._feasible(b, obs):
+                return self._execute(b, "risky")
+            if now - self._since < self.threshold_s:
+                return Observe(target=b, since_s=self._since)
+            safe = [x for x in self.mine if x not in obs and self._feasible(x, obs)]
+            if safe:
+                return self._execute(self.heuristic.choose(safe), "safe")
+            return self._execute(self.shortest_path_reallocation(obs, b), "reallocated")
+        # extension: take the watched brick over if its owner did not place it in time
+        if not self._feasible(b, obs):
+            self._target = None
+            return None
+        if now - self._since < self.threshold_s:
+            return Observe(target=b, since_s=self._since)
+        return self._execute(b, "extension")
+
+    def _extend(self, obs: Collection[int], now: float) -> Execute | Observe:
+        cands = [b for b in self._all if b not in obs and self._feasible(b, obs)]
+        # the brick its owner would place last: worst heuristic score
+        score = getattr(self.heuristic, "score", None)
+        if score is not None:
+            target = max(cands, key=lambda b: (score[b], b))
+        else:
+            target = max(cands)
+        self._target, self._target_kind, self._since = target, "extension", now
+        return Observe(target=target, since_s=now)
+
+    def shortest_path_reallocation(self, obs: Collection[int], blocked: int) -> int:
+        """b_reall (eq. 18): a feasible open brick among the dependencies of ``blocked``,
+        the one closest to it by shortest path (ties by heuristic, then id)."""
+        dist = nx.single_source_shortest_path_length(self.graph.graph, blocked)
+        cands = [b for b in dist if b != blocked and b not in obs and self._feasible(b, obs)]
+        best = min(dist[b] for b in cands)
+        return self.heuristic.choose([b for b in cands if dist[b] == best])
+
+    def _execute(self, b: int, kind: str) -> Execute:
+        self._target = None
+        self._target_kind = None
+        self.decisions[kind] += 1
+        return Execute(brick=b, kind=kind)

@@ -1,0 +1,264 @@
+"""A :class:`~vehicles.base.Vehicle` over MAVLink with pymavlink (asyncio-native).
+
+:class:`MavlinkVehicle` turns the pick-and-place actions into standard MAVLink command
+sequences that PX4 and ArduPilot (and skymason's mock autopilot) understand:
+
+- ``start``: wait for the heartbeat, request position telemetry, read HOME_POSITION, switch
+  to the position-hold mode of the flavour (PX4 *Hold*, ArduPilot *GUIDED*), arm
+  (COMPONENT_ARM_DISARM) and take off (NAV_TAKEOFF) to the UAV's flight altitude;
+- ``fly_to``: DO_REPOSITION (COMMAND_INT, global frame) to the target converted from local
+  NED around the site origin, re-sent every few seconds until the position telemetry
+  (GLOBAL_POSITION_INT) is within ``arrival_tolerance_m``; arrival is never taken from the ACK;
+- ``pick``: descend to ``grasp_height_m`` above the stock, DO_GRIPPER grab, climb back;
+- ``place``: fly to the approach point above the slot, descend until the gripper point is at
+  the brick's pose (``release_height_m`` above it, default 0), DO_GRIPPER release, climb back;
+- ``observe_site``: ask the vehicle for the construction state (TUNNEL site protocol of
+  :mod:`mock_autopilot.site_protocol`) and decode it;
+- ``land``: RETURN_TO_LAUNCH.
+
+The gripper's COMMAND_ACK tells the outcome: ACCEPTED = holding (grab) or placed (release);
+FAILED = not holding (grab) or still holding (release); DENIED on a release = the brick fell
+(the slot was filled, or no slot there): :attr:`Health.holding_brick` turns false and the
+mission fetches a new brick. A vehicle silent for ``link_timeout_s`` raises
+:class:`~vehicles.base.VehicleLost`; pymavlink errors never leave this module. All durations
+are mission seconds of the link's clock (scaled like the autopilot's speed factor).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mock_autopilot.geo import GeoOrigin, global_to_ned, ned_to_global
+from mock_autopilot.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler, pad_payload
+from planner.durations import slot_approach
+from planner.geometry import Ned
+from planner.structure import Brick
+from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
+from vehicles.mavlink_link import MavlinkLink, SystemState
+
+__all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED"]
+
+M = mavlink2
+PX4_HOLD = (4, 3)  # AUTO main mode, LOITER sub mode
+ARDUPILOT_GUIDED = 4
+_ACCEPTED = M.MAV_RESULT_ACCEPTED
+
+
+class MavlinkVehicle(Vehicle):
+    """UAV ``uav_id`` (= MAVLink system id) behind ``link``.
+
+    ``site_bricks`` is the structure's brick ids in order (slot order of the site protocol);
+    ``origin`` the geodetic site origin (default: the vehicle's HOME_POSITION);
+    ``flight_alt_m`` the altitude above the origin it cruises at.
+    """
+
+    def __init__(
+        self,
+        link: MavlinkLink,
+        uav_id: int,
+        *,
+        site_bricks: Sequence[int] = (),
+        origin: GeoOrigin | None = None,
+        flight_alt_m: float = 3.0,
+        arrival_tolerance_m: float = 0.2,
+        vertical_tolerance_m: float = 0.05,
+        grasp_height_m: float = 0.2,
+        release_height_m: float = 0.0,
+        approach_m: float = 1.0,
+        link_timeout_s: float = 3.0,
+        ack_timeout_s: float = 1.5,
+        resend_s: float = 4.0,
+        expected_speed_m_s: float = 2.0,
+        connect_timeout_s: float = 30.0,
+    ) -> None:
+        self.link = link
+        self.clock = link.clock
+        self.uav_id = uav_id
+        self.site_bricks = tuple(site_bricks)
+        self.origin = origin
+        self.flight_alt_m = flight_alt_m
+        self.arrival_tolerance_m = arrival_tolerance_m
+        self.vertical_tolerance_m = vertical_tolerance_m
+        self.grasp_height_m = grasp_height_m
+        self.release_height_m = release_height_m
+        self.approach_m = approach_m
+        self.link_timeout_s = link_timeout_s
+        self.ack_timeout_s = ack_timeout_s
+        self.resend_s = resend_s
+        self.expected_speed_m_s = expected_speed_m_s
+        self.connect_timeout_s = connect_timeout_s
+        self._state: SystemState = link.system(uav_id)
+        self._started = False
+        self._holding = False
+        self.flavour: str | None = None
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _check_alive(self) -> None:
+        if self.clock.now() - self._state.last_heard_s > self.link_timeout_s:
+            raise VehicleLost(self.uav_id, f"no message for {self.link_timeout_s:g} s")
+
+    async def _until(self, predicate: Callable[[SystemState], bool], timeout_s: float, what: str) -> None:
+        """Wait for ``predicate`` on the telemetry; VehicleLost on silence, VehicleError on timeout."""
+        deadline = self.clock.now() + timeout_s
+        while True:
+            self._check_alive()
+            left = deadline - self.clock.now()
+            if left <= 0:
+                raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
+            if await self.link.wait_for(self.uav_id, predicate, min(left, 0.5)):
+                return
+
+    async def _command(self, command: int, params: tuple[float, ...] = (), **kw: object) -> int:
+        ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s, **kw)  # type: ignore[arg-type]
+        if ack is None:
+            self._check_alive()
+            raise VehicleLost(self.uav_id, f"no COMMAND_ACK for command {command}")
+        return int(ack.result)
+
+    async def _require(self, command: int, params: tuple[float, ...] = (), what: str = "", **kw: object) -> None:
+        r = await self._command(command, params, **kw)
+        if r != _ACCEPTED:
+            raise CommandRejected(self.uav_id, f"{what or command} rejected (MAV_RESULT {r})")
+
+    def _ned_of(self, s: SystemState) -> Ned | None:
+        g = s.messages.get("GLOBAL_POSITION_INT")
+        if g is None or self.origin is None:
+            return None
+        n, e, d = global_to_ned(self.origin, g.lat / 1e7, g.lon / 1e7, g.alt / 1e3)
+        return Ned(n, e, d)
+
+    @property
+    def position(self) -> Ned:
+        p = self._ned_of(self._state)
+        return p if p is not None else Ned(0.0, 0.0, 0.0)
+
+    # -- the Vehicle interface ------------------------------------------------------------------
+    async def start(self) -> None:
+        if self._started:
+            return
+        # the vehicle speaks first on udpin links; wait for its heartbeat
+        if not await self.link.wait_for(self.uav_id, lambda s: s.heartbeat is not None, self.connect_timeout_s):
+            raise VehicleLost(self.uav_id, f"no heartbeat within {self.connect_timeout_s:g} s on {self.link.url}")
+        hb = self._state.heartbeat
+        self.flavour = "ardupilot" if hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
+        for msg_id, hz in ((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0), (M.MAVLINK_MSG_ID_HOME_POSITION, 1.0)):
+            await self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz))
+        if self.origin is None:
+            await self._command(M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION,))
+            await self._until(lambda s: "HOME_POSITION" in s.messages, 10.0, "HOME_POSITION")
+            h = self._state.messages["HOME_POSITION"]
+            self.origin = GeoOrigin(h.latitude / 1e7, h.longitude / 1e7, h.altitude / 1e3)
+        await self._until(lambda s: "GLOBAL_POSITION_INT" in s.messages, 10.0, "a position")
+        if self.flavour == "px4":
+            await self._require(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *PX4_HOLD), "set Hold mode")
+        else:
+            await self._require(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED), "set GUIDED mode")
+        await self._require(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm")
+        here = self.position
+        target = here.with_down(-self.flight_alt_m)
+        alt = self.origin.alt_m + self.flight_alt_m
+        if self.flavour == "px4":
+            await self._require(M.MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, math.nan, math.nan, math.nan, alt), "take off")
+        else:
+            await self._require(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, self.flight_alt_m), "take off")
+        await self._until(lambda s: (p := self._ned_of(s)) is not None and abs(p.down_m - target.down_m) < self.arrival_tolerance_m,
+                          60.0 + self.flight_alt_m * 5, "the take-off altitude")
+        self._started = True
+
+    async def fly_to(self, target: Ned) -> None:
+        if self.origin is None:
+            raise VehicleError(self.uav_id, "not started (no site origin yet)")
+        g = ned_to_global(self.origin, target)
+        tol, vtol = self.arrival_tolerance_m, self.vertical_tolerance_m
+
+        def arrived(s: SystemState) -> bool:
+            p = self._ned_of(s)
+            return p is not None and p.horizontal_distance_to(target) <= tol and abs(p.down_m - target.down_m) <= vtol
+
+        budget = 30.0 + 3.0 * self.position.distance_to(target) / self.expected_speed_m_s
+        deadline = self.clock.now() + budget
+        while True:
+            r = await self._command(
+                M.MAV_CMD_DO_REPOSITION, (-1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, 0, 0, g.alt_m),
+                use_int=True, frame=M.MAV_FRAME_GLOBAL, x=round(g.lat_deg * 1e7), y=round(g.lon_deg * 1e7),
+            )
+            if r != _ACCEPTED:
+                raise CommandRejected(self.uav_id, f"reposition rejected (MAV_RESULT {r})")
+            try:
+                await self._until(arrived, min(self.resend_s, max(0.1, deadline - self.clock.now())), "arrival")
+                return
+            except VehicleLost:
+                raise
+            except VehicleError:
+                if self.clock.now() >= deadline:
+                    raise VehicleError(self.uav_id, f"did not reach {target} within {budget:.0f} s") from None
+
+    async def _gripper(self, action: int) -> int:
+        return await self._command(M.MAV_CMD_DO_GRIPPER, (1, action))
+
+    async def pick(self, brick: Brick, stock: Ned) -> bool:
+        start = self.position
+        await self.fly_to(stock.above(self.grasp_height_m))
+        ok = await self._gripper(M.GRIPPER_ACTION_GRAB) == _ACCEPTED
+        self._holding = ok
+        await self.fly_to(start)
+        return ok
+
+    async def place(self, brick: Brick) -> bool:
+        approach = slot_approach(brick, self.approach_m)
+        await self.fly_to(approach)
+        await self.fly_to(brick.pose.position.above(self.release_height_m))
+        r = await self._gripper(M.GRIPPER_ACTION_RELEASE)
+        ok = r == _ACCEPTED
+        if r != M.MAV_RESULT_FAILED:
+            self._holding = False  # placed, or fell
+        await self.fly_to(approach)
+        return ok
+
+    async def drop(self) -> None:
+        await self._gripper(M.GRIPPER_ACTION_RELEASE)
+        self._holding = False
+
+    async def observe_site(self) -> frozenset[int]:
+        if not self.site_bricks:
+            raise VehicleError(self.uav_id, "observe_site needs the structure's brick ids (site_bricks)")
+        s = self._state
+        asm = SiteStateAssembler(self.site_bricks)
+        for attempt in range(5):
+            s.tunnel.clear()
+            self.link.send(self.link.mav.tunnel_encode(self.uav_id, 1, SITE_REQUEST_PAYLOAD_TYPE, 0, pad_payload(b"")), self.uav_id)
+
+            def got(st: SystemState) -> bool:
+                for m in st.tunnel:
+                    if m.payload_type == SITE_STATE_PAYLOAD_TYPE:
+                        asm.feed(m)
+                st.tunnel.clear()
+                return asm.complete
+
+            try:
+                await self._until(got, self.ack_timeout_s, "the site state")
+                return asm.placed_ids
+            except VehicleLost:
+                raise
+            except VehicleError:
+                continue
+        raise VehicleError(self.uav_id, "no site state after 5 requests")
+
+    async def health(self) -> Health:
+        now = self.clock.now()
+        s = self._state
+        alive = now - s.last_heard_s <= self.link_timeout_s
+        hb = s.heartbeat
+        armed = bool(hb and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        bat = s.messages.get("BATTERY_STATUS")
+        pct = None if bat is None or bat.battery_remaining < 0 else float(bat.battery_remaining)
+        return Health(self.uav_id, alive, armed, self._ned_of(s), s.last_heard_s, pct, self._holding)
+
+    async def land(self) -> None:
+        try:
+            await self._command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        except VehicleError:
+            pass

@@ -1,0 +1,314 @@
+"""An asyncio MAVLink link: pymavlink's codec over non-blocking UDP, TCP or serial.
+
+One :class:`MavlinkLink` serves any number of vehicles: incoming packets are demultiplexed by
+source system id, and each vehicle's :class:`SystemState` holds its latest telemetry and
+command acknowledgements. Nothing blocks the event loop: sockets are asyncio transports and
+pymavlink is used only as a codec (``MAVLink.parse_buffer`` and ``msg.pack``); mavutil's
+blocking ``recv_match`` is never called.
+
+Connection strings (pymavlink's spellings):
+
+``udpin:HOST:PORT`` (or ``udp:``)  listen on HOST:PORT; reply to the address each system was
+                                    last heard from (how a GCS talks to PX4 SITL on 14540);
+``udpout:HOST:PORT``                send to HOST:PORT from an ephemeral local port;
+``tcp:HOST:PORT``                   connect to a TCP server (ArduPilot SITL's 5760);
+``serial:/dev/ttyUSB0:57600`` or ``/dev/ttyUSB0,57600``   a serial port (termios, raw, 8N1).
+
+MAVLink 2 signing: pass ``signing_key`` (32 bytes) to sign every outgoing packet and, with
+``accept_unsigned=False``, to drop unsigned or badly signed incoming packets.
+
+Time: every timeout is in mission seconds of the given :class:`~vehicles.clock.Clock`, so a
+link to a mock running K times faster than real time uses the same scaled clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from planner.errors import SkymasonError
+from vehicles.clock import Clock
+
+__all__ = ["MavlinkLink", "SystemState", "LinkError", "parse_connection_string", "Endpoint", "GCS_SYSTEM_ID"]
+
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
+_SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10 us units from it
+
+
+class LinkError(SkymasonError):
+    """A link could not be opened or used (bad connection string, port in use...)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Endpoint:
+    kind: str  # "udpin", "udpout", "tcp", "serial"
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 57600
+
+
+def parse_connection_string(url: str) -> Endpoint:
+    """Parse a pymavlink-style connection string.
+
+    >>> parse_connection_string("udpin:127.0.0.1:14540")
+    Endpoint(kind='udpin', host='127.0.0.1', port=14540, device='', baud=57600)
+    >>> parse_connection_string("/dev/ttyACM0,115200").baud
+    115200
+    """
+    m = re.fullmatch(r"(udpin|udp|udpout|tcp):([^:]+):(\d+)", url.strip())
+    if m:
+        kind = "udpin" if m[1] == "udp" else m[1]
+        return Endpoint(kind, m[2], int(m[3]))
+    m = re.fullmatch(r"serial:([^:,]+)(?:[:,](\d+))?", url.strip()) or re.fullmatch(r"(/dev/[^,:]+)(?:[,:](\d+))?", url.strip())
+    if m:
+        return Endpoint("serial", device=m[1], baud=int(m[2] or 57600))
+    raise LinkError(f"bad connection string {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEVICE:BAUD")
+
+
+@dataclass
+class SystemState:
+    """What the link knows of one remote system (a vehicle). Times are mission seconds."""
+
+    system_id: int
+    last_heard_s: float = float("-inf")
+    heartbeat: Any = None
+    messages: dict[str, Any] = field(default_factory=dict)  # latest message of each type
+    address: tuple[str, int] | None = None
+    changed: asyncio.Event = field(default_factory=asyncio.Event)
+    acks: dict[int, Any] = field(default_factory=dict)  # command id -> last COMMAND_ACK
+    tunnel: list[Any] = field(default_factory=list)  # TUNNEL messages since last read
+
+
+class _Udp(asyncio.DatagramProtocol):
+    def __init__(self, link: MavlinkLink) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.link._feed(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable: peer not up yet
+        pass
+
+
+class _Stream(asyncio.Protocol):
+    def __init__(self, link: MavlinkLink) -> None:
+        self.link = link
+
+    def data_received(self, data: bytes) -> None:
+        self.link._feed(data, None)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.link._closed = True
+
+
+class MavlinkLink:
+    """One MAVLink connection shared by the vehicles behind it (see the module docstring)."""
+
+    def __init__(self, url: str, clock: Clock, *, signing_key: bytes | None = None, accept_unsigned: bool = True,
+                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID) -> None:
+        self.url = url
+        self.endpoint = parse_connection_string(url)
+        self.clock = clock
+        self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self.mav.robust_parsing = True
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise LinkError("a MAVLink 2 signing key is 32 bytes")
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.allow_unsigned_callback = (lambda mav, msgid: True) if accept_unsigned else None
+        self.systems: dict[int, SystemState] = {}
+        self._transport: Any = None
+        self._write: Callable[[bytes, tuple[str, int] | None], None] | None = None
+        self._serial_fd: int | None = None
+        self._closed = False
+        self.bad_packets = 0
+        self.packets_in = 0
+        self.packets_out = 0
+        self._any_heard = asyncio.Event()
+
+    # -- opening and closing ------------------------------------------------------------------
+    async def open(self) -> MavlinkLink:
+        loop = asyncio.get_running_loop()
+        ep = self.endpoint
+        try:
+            if ep.kind == "udpin":
+                self._transport, _ = await loop.create_datagram_endpoint(lambda: _Udp(self), local_addr=(ep.host, ep.port))
+                self._write = self._write_udpin
+            elif ep.kind == "udpout":
+                self._transport, _ = await loop.create_datagram_endpoint(lambda: _Udp(self), remote_addr=(ep.host, ep.port))
+                self._write = lambda data, addr: self._transport.sendto(data)
+            elif ep.kind == "tcp":
+                self._transport, _ = await loop.create_connection(lambda: _Stream(self), ep.host, ep.port)
+                self._write = lambda data, addr: self._transport.write(data)
+            else:
+                self._open_serial(loop)
+        except OSError as exc:
+            raise LinkError(f"cannot open {self.url}: {exc.strerror or exc}") from None
+        return self
+
+    def _open_serial(self, loop: asyncio.AbstractEventLoop) -> None:
+        import termios
+        import tty
+
+        fd = os.open(self.endpoint.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        if os.isatty(fd):
+            tty.setraw(fd)
+            attrs = termios.tcgetattr(fd)
+            speed = getattr(termios, f"B{self.endpoint.baud}", None)
+            if speed is None:
+                os.close(fd)
+                raise LinkError(f"unsupported baud rate {self.endpoint.baud}")
+            attrs[4] = attrs[5] = speed
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        self._serial_fd = fd
+        loop.add_reader(fd, self._read_serial)
+        self._write = lambda data, addr: os.write(fd, data)
+
+    def _read_serial(self) -> None:
+        assert self._serial_fd is not None
+        try:
+            data = os.read(self._serial_fd, 4096)
+        except BlockingIOError:
+            return
+        except OSError:
+            self._closed = True
+            return
+        if data:
+            self._feed(data, None)
+
+    def _write_udpin(self, data: bytes, addr: tuple[str, int] | None) -> None:
+        if addr is None:  # broadcast to every known peer
+            for a in {s.address for s in self.systems.values() if s.address}:
+                self._transport.sendto(data, a)
+        else:
+            self._transport.sendto(data, addr)
+
+    async def close(self) -> None:
+        if self._serial_fd is not None:
+            asyncio.get_running_loop().remove_reader(self._serial_fd)
+            os.close(self._serial_fd)
+            self._serial_fd = None
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+    async def __aenter__(self) -> MavlinkLink:
+        return await self.open()
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    # -- receiving ----------------------------------------------------------------------------
+    def system(self, system_id: int) -> SystemState:
+        s = self.systems.get(system_id)
+        if s is None:
+            s = self.systems[system_id] = SystemState(system_id)
+        return s
+
+    def _feed(self, data: bytes, addr: tuple[str, int] | None) -> None:
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raises MAVError (and others) on garbage: skip the datagram
+            self.bad_packets += 1
+            return
+        now = self.clock.now()
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.bad_packets += 1
+                continue
+            self.packets_in += 1
+            sysid = msg.get_srcSystem()
+            if sysid == self.mav.srcSystem:
+                continue
+            s = self.system(sysid)
+            if addr is not None:
+                s.address = addr
+            t = msg.get_type()
+            if t == "HEARTBEAT":
+                if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1 and s.heartbeat is not None:
+                    continue
+                s.heartbeat = msg
+            elif t == "COMMAND_ACK":
+                tgt = getattr(msg, "target_system", 0)
+                if tgt not in (0, self.mav.srcSystem):
+                    continue
+                s.acks[msg.command] = msg
+            elif t == "TUNNEL":
+                s.tunnel.append(msg)
+                if len(s.tunnel) > 64:
+                    del s.tunnel[:-64]
+            s.messages[t] = msg
+            s.last_heard_s = now
+            s.changed.set()
+            self._any_heard.set()
+
+    # -- sending ------------------------------------------------------------------------------
+    def send(self, msg: Any, system_id: int | None = None) -> None:
+        """Encode and send ``msg`` (a pymavlink message) to ``system_id`` (all known if None)."""
+        if self._write is None:
+            raise LinkError(f"link {self.url} is not open")
+        data = msg.pack(self.mav)
+        addr = None
+        if system_id is not None and self.endpoint.kind == "udpin":
+            addr = self.system(system_id).address
+            if addr is None:
+                return  # never heard from it: nowhere to send
+        self._write(data, addr)
+        self.packets_out += 1
+
+    async def wait_for(self, system_id: int, predicate: Callable[[SystemState], bool], timeout_s: float) -> bool:
+        """Wait until ``predicate(state)`` holds (checked on every message from the system) or
+        ``timeout_s`` mission seconds pass; returns whether it held."""
+        s = self.system(system_id)
+        if predicate(s):
+            return True
+        deadline = self.clock.now() + timeout_s
+        while True:
+            left = deadline - self.clock.now()
+            if left <= 0:
+                return predicate(s)
+            s.changed.clear()
+            try:
+                async with self.clock.fail_after(left):
+                    await s.changed.wait()
+            except TimeoutError:
+                return predicate(s)
+            if predicate(s):
+                return True
+
+    async def command(self, system_id: int, command: int, params: tuple[float, ...] = (), *, component: int = 1,
+                      timeout_s: float = 1.5, retries: int = 5, use_int: bool = False, frame: int = 0,
+                      x: int = 0, y: int = 0) -> Any:
+        """Send a command (COMMAND_LONG, or COMMAND_INT with ``use_int``) and wait for its
+        COMMAND_ACK, resending on timeout (COMMAND_LONG resends count up ``confirmation``).
+        Returns the ACK, or ``None`` if none came after all retries. Ignores IN_PROGRESS acks."""
+        s = self.system(system_id)
+        p = tuple(params) + (0.0,) * (7 - len(params))
+        for attempt in range(retries + 1):
+            s.acks.pop(command, None)
+            if use_int:
+                msg = self.mav.command_int_encode(system_id, component, frame, command, 0, 0,
+                                                  p[0], p[1], p[2], p[3], x, y, p[6])
+            else:
+                msg = self.mav.command_long_encode(system_id, component, command, attempt, *p)
+            self.send(msg, system_id)
+            ok = await self.wait_for(
+                system_id,
+                lambda st: command in st.acks and st.acks[command].result != mavlink2.MAV_RESULT_IN_PROGRESS,
+                timeout_s,
+            )
+            if ok:
+                return s.acks[command]
+        return None
