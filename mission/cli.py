@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 from planner.errors import SkymasonError
 from planner.heuristics import heuristic_names
-from mission.config import MissionConfig, parse_crash, parse_outage
+from mission.config import ConfigError, MissionConfig, parse_crash, parse_outage
 
 __all__ = ["main", "build_parser"]
 
@@ -63,7 +63,24 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mission_options(run)
     run.add_argument("--events", metavar="FILE", help="write the event log as JSON Lines to FILE")
     run.add_argument("--json", action="store_true", help="print one JSON summary object")
+    _add_backend_options(run, default="sim")
+    run.add_argument("--connect", action="append", default=[], metavar="URL",
+                     help="MAVLink connection string, one per UAV (UAV k = k-th) or one shared: udpin:HOST:PORT, "
+                          "udpout:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD (MAVSDK: udpin://HOST:PORT)")
+    run.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits (pymavlink backend)")
     run.set_defaults(func=cmd_run)
+
+    demo = sub.add_parser("demo", help="start a mock autopilot fleet and fly the mission on it over MAVLink")
+    _add_mission_options(demo)
+    _add_backend_options(demo, default="mavlink")
+    demo.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4", help="mock heartbeat flavour")
+    demo.add_argument("--packet-loss", type=float, default=0.0, metavar="PCT", help="mock packet loss per link, percent")
+    demo.add_argument("--events", metavar="FILE")
+    demo.add_argument("--json", action="store_true")
+    demo.set_defaults(func=cmd_demo, speedup_default=20.0)
+
+    sub.add_parser("mock-autopilot", help="run the SITL-style mock autopilot fleet (skymason mock-autopilot --help)",
+                   add_help=False)
 
     graph = sub.add_parser("graph", help="print or draw a structure's assembly graph")
     graph.add_argument("--structure", default="icuas2020")
@@ -83,18 +100,66 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _add_backend_options(p: argparse.ArgumentParser, default: str) -> None:
+    choices = ["sim", "mavlink", "mavsdk"] if default == "sim" else ["mavlink", "mavsdk"]
+    p.add_argument("--backend", choices=choices, default=default,
+                   help=f"vehicles: sim (in-process, virtual time), mavlink (pymavlink), mavsdk (default: {default})")
+    p.add_argument("--speedup", type=float, default=None, metavar="K",
+                   help="mission clock speed factor, to match an autopilot run K times faster than real time "
+                        "(default: 1 for run, 20 for demo)")
+
+
 def cmd_run(a: argparse.Namespace) -> int:
+    from mission.events import EventLog
     from mission.runner import simulate
+
+    cfg = _config(a)
+    cfg.validate()
+    key = None
+    if a.signing_key:
+        try:
+            key = bytes.fromhex(a.signing_key)
+        except ValueError:
+            raise ConfigError("--signing-key must be 64 hex digits (32 bytes)") from None
+    stream = open(a.events, "w", encoding="utf-8") if a.events else None
+    try:
+        if a.backend == "sim":
+            if a.connect:
+                raise ConfigError("--connect needs --backend mavlink or mavsdk")
+            result = simulate(cfg, events=stream)
+        else:
+            import asyncio
+
+            from mission.mavlink_backend import fly
+
+            result = asyncio.run(fly(cfg, a.connect, backend=a.backend, speedup=a.speedup or 1.0,
+                                     log=EventLog(stream), signing_key=key))
+    finally:
+        if stream:
+            stream.close()
+    return _report(result, a.json)
+
+
+def cmd_demo(a: argparse.Namespace) -> int:
+    import asyncio
+
+    from mission.events import EventLog
+    from mission.mavlink_backend import demo
 
     cfg = _config(a)
     cfg.validate()
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
-        result = simulate(cfg, events=stream)
+        result, _ = asyncio.run(demo(cfg, backend=a.backend, speedup=a.speedup or 20.0, autopilot=a.autopilot,
+                                     log=EventLog(stream), packet_loss_pct=a.packet_loss))
     finally:
         if stream:
             stream.close()
-    if a.json:
+    return _report(result, a.json)
+
+
+def _report(result, as_json: bool) -> int:  # type: ignore[no-untyped-def]
+    if as_json:
         print(json.dumps(result.summary()))
     else:
         print(format_summary(result))
@@ -150,6 +215,11 @@ def cmd_experiment(a: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["mock-autopilot"]:  # hand the whole command line to the mock's own parser
+        from mock_autopilot.cli import main as mock_main
+
+        return mock_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -96,8 +96,11 @@ class MavlinkVehicle(Vehicle):
         self.flavour: str | None = None
 
     # -- helpers ------------------------------------------------------------------------------
+    def _silent(self) -> bool:
+        return self.clock.now() - self._state.last_heard_s > self.link_timeout_s
+
     def _check_alive(self) -> None:
-        if self.clock.now() - self._state.last_heard_s > self.link_timeout_s:
+        if self._silent():
             raise VehicleLost(self.uav_id, f"no message for {self.link_timeout_s:g} s")
 
     async def _until(self, predicate: Callable[[SystemState], bool], timeout_s: float, what: str) -> None:
@@ -112,7 +115,8 @@ class MavlinkVehicle(Vehicle):
                 return
 
     async def _command(self, command: int, params: tuple[float, ...] = (), **kw: object) -> int:
-        ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s, **kw)  # type: ignore[arg-type]
+        ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s,
+                                      give_up=self._silent, **kw)  # type: ignore[arg-type]
         if ack is None:
             self._check_alive()
             raise VehicleLost(self.uav_id, f"no COMMAND_ACK for command {command}")

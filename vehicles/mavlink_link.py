@@ -290,13 +290,16 @@ class MavlinkLink:
 
     async def command(self, system_id: int, command: int, params: tuple[float, ...] = (), *, component: int = 1,
                       timeout_s: float = 1.5, retries: int = 5, use_int: bool = False, frame: int = 0,
-                      x: int = 0, y: int = 0) -> Any:
+                      x: int = 0, y: int = 0, give_up: Callable[[], bool] | None = None) -> Any:
         """Send a command (COMMAND_LONG, or COMMAND_INT with ``use_int``) and wait for its
         COMMAND_ACK, resending on timeout (COMMAND_LONG resends count up ``confirmation``).
-        Returns the ACK, or ``None`` if none came after all retries. Ignores IN_PROGRESS acks."""
+        Returns the ACK, or ``None`` if none came after all retries or once ``give_up()`` is
+        true (checked before each resend). Ignores IN_PROGRESS acks."""
         s = self.system(system_id)
         p = tuple(params) + (0.0,) * (7 - len(params))
         for attempt in range(retries + 1):
+            if attempt and give_up is not None and give_up():
+                return None
             s.acks.pop(command, None)
             if use_int:
                 msg = self.mav.command_int_encode(system_id, component, frame, command, 0, 0,

@@ -1,0 +1,115 @@
+"""Fly a mission on MAVLink vehicles (pymavlink or MAVSDK adapter), or on a mock fleet.
+
+``fly(cfg, urls, backend=...)`` connects UAV k (1..N) and runs the very same mission code as
+the simulated backend, on a :class:`~vehicles.clock.Clock` scaled by ``speedup`` (1 for real
+vehicles; K to match a mock or SITL running K times faster than real time).
+
+Connection strings: one per UAV (``--connect`` repeated N times, UAV k on the k-th), or a
+single pymavlink string shared by all N UAVs (demultiplexed by system id, e.g. a mock fleet in
+shared-port mode or a telemetry radio network).
+
+``demo(cfg, backend=...)`` starts an in-process mock fleet on free loopback ports with the
+structure's site and flies the mission on it: the whole MAVLink path with one command.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import asyncio
+
+from planner.errors import SkymasonError
+from mission.config import ConfigError, MissionConfig
+from mission.events import EventLog
+from mission.metrics import MissionResult
+from mission.runner import prepare, run_mission
+from vehicles.base import Vehicle
+from vehicles.clock import Clock
+
+__all__ = ["fly", "demo", "BACKENDS", "MissionSetupError"]
+
+
+class MissionSetupError(SkymasonError):
+    """A vehicle could not be connected, armed or taken off before the mission."""
+
+BACKENDS = ("mavlink", "mavsdk")
+
+
+async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site_bricks: list[int],
+                   signing_key: bytes | None, closers: list) -> list[Vehicle]:
+    if backend == "mavlink":
+        from vehicles.mavlink import MavlinkVehicle
+        from vehicles.mavlink_link import MavlinkLink
+
+        if len(urls) == 1 and n > 1:
+            link = await MavlinkLink(urls[0], clock, signing_key=signing_key).open()
+            closers.append(link.close)
+            return [MavlinkVehicle(link, k, site_bricks=site_bricks) for k in range(1, n + 1)]
+        vs: list[Vehicle] = []
+        for k, url in enumerate(urls, start=1):
+            link = await MavlinkLink(url, clock, signing_key=signing_key).open()
+            closers.append(link.close)
+            vs.append(MavlinkVehicle(link, k, site_bricks=site_bricks))
+        return vs
+    if backend == "mavsdk":
+        if len(urls) != n:
+            raise ConfigError(f"the mavsdk backend needs one --connect per UAV ({n}), got {len(urls)}")
+        from vehicles.mavsdk_vehicle import connect_mavsdk_fleet
+
+        vs = list(await connect_mavsdk_fleet(list(urls), clock, site_bricks=site_bricks))
+        closers.extend(v.close for v in vs)
+        return vs
+    raise ConfigError(f"unknown backend {backend!r}; choose sim, {', '.join(BACKENDS)}")
+
+
+async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
+              log: EventLog | None = None, signing_key: bytes | None = None) -> MissionResult:
+    """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring)."""
+    cfg.validate()
+    if not urls:
+        raise ConfigError("a MAVLink backend needs --connect URL (one per UAV, or one shared)")
+    if len(urls) not in (1, cfg.uavs):
+        raise ConfigError(f"{len(urls)} connection strings for {cfg.uavs} UAVs: give one per UAV, or one shared")
+    if cfg.crashes or cfg.outages:
+        raise ConfigError("--crash/--outage are simulated faults; inject faults in the autopilot (mock: skymason mock-autopilot --crash)")
+    prep = prepare(cfg)
+    clock = Clock(speedup)
+    closers: list = []
+    try:
+        vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key, closers)
+        # connect, arm and take off every UAV first: a vehicle that never answers is a set-up
+        # error, not a mission event; mission time starts once all are airborne
+        results = await asyncio.gather(*(v.start() for v in vehicles), return_exceptions=True)
+        failed = [(v.uav_id, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
+        if failed:
+            raise MissionSetupError("; ".join(f"{r}" for _, r in failed))
+        return await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep)
+    finally:
+        for close in reversed(closers):
+            await close()
+
+
+async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float = 20.0, autopilot: str = "px4",
+               log: EventLog | None = None, packet_loss_pct: float = 0.0) -> tuple[MissionResult, dict]:
+    """Start a mock fleet for ``cfg`` (its structure, UAV count, p, seed and faults) on free
+    loopback ports and fly the mission on it. Returns the result and the mock's own counts."""
+    from mock_autopilot.fleet import MockFleet, SpawnLayout
+    from mock_autopilot.site import site_from_structure
+
+    cfg.validate()
+    prep = prepare(cfg)
+    st = prep.structure.stock
+    site = site_from_structure(prep.structure)
+    crashes = {c.uav: c.at_s for c in cfg.crashes}
+    outages = [(o.uav, o.at_s, o.duration_s) for o in cfg.outages]
+    async with MockFleet(n=cfg.uavs, site=site, autopilot=autopilot, speedup=speedup, fail_prob=cfg.fail_prob,
+                         seed=cfg.seed, spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
+                         crashes=crashes, outages=outages, packet_loss_pct=packet_loss_pct,
+                         horizontal_speed_m_s=cfg.cruise_speed_m_s) as fleet:
+        urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
+        # the faults are the mock's now: the mission flies without simulated ones
+        result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log)
+        mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
+        result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})
+        return result, mock

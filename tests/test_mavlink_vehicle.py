@@ -1,0 +1,232 @@
+"""The pymavlink vehicle adapter against the mock autopilot, over UDP loopback."""
+
+import asyncio
+import os
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mock_autopilot.fleet import MockFleet, SpawnLayout
+from mock_autopilot.site import site_from_structure
+from planner.assembly_graph import AssemblyGraph
+from planner.library import load_structure
+from mission.config import MissionConfig
+from mission.events import EventLog
+from mission.mavlink_backend import MissionSetupError, demo, fly
+from mission.runner import run_mission
+from vehicles.base import VehicleLost
+from vehicles.clock import Clock
+from vehicles.mavlink import MavlinkVehicle
+from vehicles.mavlink_link import LinkError, MavlinkLink, parse_connection_string
+
+SPEEDUP = 30.0
+
+
+def fleet_for(structure, n, **kw):
+    st = structure.stock
+    return MockFleet(n=n, site=site_from_structure(structure), speedup=kw.pop("speedup", SPEEDUP),
+                     spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), n), **kw)
+
+
+def assert_built_once_in_order(structure, log, site):
+    order = [e["brick"] for e in log if e["event"] == "place_ok"]
+    assert sorted(order) == sorted(b.id for b in structure.bricks)
+    assert AssemblyGraph(structure).is_order_valid(order)
+    assert site.placed_brick_ids() == {b.id for b in structure.bricks}
+
+
+@pytest.mark.asyncio
+async def test_full_mission_three_mock_vehicles_over_udp():
+    s = load_structure("icuas2020")
+    log = EventLog()
+    async with fleet_for(s, 3, fail_prob=0.25, seed=3) as fleet:
+        r = await fly(MissionConfig(uavs=3), fleet.connection_strings, speedup=SPEEDUP, log=log)
+        assert r.complete, r.end_reason
+        assert_built_once_in_order(s, log, fleet.site)
+        assert r.per_uav[0].pick_fails + r.per_uav[1].pick_fails + r.per_uav[2].pick_fails > 0  # p = 0.25 on the mock
+
+
+@pytest.mark.asyncio
+async def test_one_shared_link_serves_every_vehicle_ardupilot_flavour():
+    s = load_structure("icuas2020")
+    log = EventLog()
+    async with fleet_for(s, 2, fail_prob=0.1, seed=1, shared_port=True, autopilot="ardupilot") as fleet:
+        [url] = set(fleet.connection_strings)
+        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), [url], speedup=SPEEDUP, log=log)
+        placed = [e for e in log if e["event"] == "place_ok"]
+        assert {e["uav"] for e in placed} == {1, 2}
+        assert len(placed) >= 4
+        # the time limit may cut a release whose ACK was still on its way: at most one per UAV
+        assert {e["brick"] for e in placed} <= fleet.site.placed_brick_ids()
+        assert len(fleet.site.placed_brick_ids()) <= len(placed) + 2
+
+
+@pytest.mark.asyncio
+async def test_crashed_vehicle_is_reported_lost_and_its_task_reallocated():
+    s = load_structure("icuas2020")
+    log = EventLog()
+    async with fleet_for(s, 3, fail_prob=0.0, seed=2) as fleet:
+        clock = Clock(SPEEDUP)
+        links = [await MavlinkLink(u, clock).open() for u in fleet.connection_strings]
+        vs = [MavlinkVehicle(l, k, site_bricks=[b.id for b in s.bricks]) for k, l in enumerate(links, 1)]
+        crash_at = {}
+
+        async def crash_later():
+            await clock.sleep(25.0)
+            crash_at["t"] = clock.now()
+            fleet.crash(2)
+
+        killer = asyncio.ensure_future(crash_later())
+        r = await run_mission(MissionConfig(uavs=3), vehicles=vs, clock=clock, log=log)
+        await killer
+        for l in links:
+            await l.close()
+    assert r.complete and r.per_uav[1].lost
+    [lost] = log.of("crashed")
+    assert lost["uav"] == 2
+    assert 0 <= lost["t"] - crash_at["t"] <= vs[1].link_timeout_s + 2.0  # noticed within a few (scaled) seconds
+    assert r.reallocations >= 1 and log.of("reallocated")[0]["reason"] == "lost"
+    assert_built_once_in_order(s, log, fleet.site)
+
+
+@pytest.mark.asyncio
+async def test_action_raises_vehicle_lost():
+    s = load_structure("icuas2020")
+    async with fleet_for(s, 1) as fleet:
+        clock = Clock(SPEEDUP)
+        async with MavlinkLink(fleet.connection_strings[0], clock) as link:
+            v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks])
+            await v.start()
+            fleet.crash(1)
+            with pytest.raises(VehicleLost, match="UAV 1"):
+                await v.fly_to(s.stock.above(3.0))
+            assert not (await v.health()).alive
+
+
+@pytest.mark.asyncio
+async def test_observe_site_and_gripper_through_the_adapter():
+    s = load_structure("icuas2020")
+    async with fleet_for(s, 1, fail_prob=0.0) as fleet:
+        clock = Clock(SPEEDUP)
+        async with MavlinkLink(fleet.connection_strings[0], clock) as link:
+            v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks])
+            await v.start()
+            assert await v.observe_site() == frozenset()
+            hover = s.stock.above(2.0)
+            await v.fly_to(hover)
+            assert v.position.distance_to(hover) < 0.25
+            assert await v.pick(s.brick(2), s.stock)
+            assert (await v.health()).holding_brick
+            await v.fly_to(s.safe_point(s.brick(2)))
+            assert await v.place(s.brick(2))
+            assert await v.observe_site() == {2}
+            assert fleet.site.placed_brick_ids() == {2}
+
+
+@pytest.mark.asyncio
+async def test_no_vehicle_is_a_clear_setup_error():
+    with pytest.raises(MissionSetupError, match="no heartbeat"):
+        await fly(MissionConfig(uavs=1), ["udpin:127.0.0.1:0"], speedup=100.0)
+
+
+@pytest.mark.asyncio
+async def test_demo_one_liner_and_mock_counts():
+    r, mock = await demo(MissionConfig(uavs=3, seed=4), speedup=SPEEDUP)
+    assert r.complete and mock["site_placed"] == 26 and r.extra["backend"] == "mavlink"
+
+
+def test_connection_strings():
+    assert parse_connection_string("udp:0.0.0.0:14550").kind == "udpin"
+    assert parse_connection_string("udpout:127.0.0.1:14550").port == 14550
+    assert parse_connection_string("tcp:127.0.0.1:5760").kind == "tcp"
+    assert parse_connection_string("serial:/dev/ttyUSB0:921600").baud == 921600
+    with pytest.raises(LinkError, match="bad connection string"):
+        parse_connection_string("http://x")
+
+
+def _heartbeat_bytes(sysid=1):
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    return mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(mav)
+
+
+@pytest.mark.asyncio
+async def test_serial_link_over_a_pty():
+    master, slave = os.openpty()
+    try:
+        clock = Clock()
+        async with MavlinkLink(f"serial:{os.ttyname(slave)}:57600", clock) as link:
+            # garbage and a truncated packet first: the link resynchronises on later packets
+            os.write(master, b"\x00garbage" + _heartbeat_bytes(7)[:7])
+            os.write(master, _heartbeat_bytes(7) * 3)
+            assert await link.wait_for(7, lambda s: s.heartbeat is not None, 2.0)
+            link.send(link.mav.command_long_encode(7, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0), 7)
+            await asyncio.sleep(0.05)
+            data = os.read(master, 1024)
+            m = mavlink2.MAVLink(None).parse_buffer(data)
+            assert m and m[0].get_type() == "COMMAND_LONG" and m[0].target_system == 7
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.asyncio
+async def test_tcp_link_and_command_resend():
+    """A TCP peer that ignores the first COMMAND_LONG: the link resends with confirmation 1."""
+    seen = []
+
+    async def peer(reader, writer):
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        writer.write(_heartbeat_bytes(1))
+        parser = mavlink2.MAVLink(None)
+        while data := await reader.read(1024):
+            for m in parser.parse_buffer(data) or []:
+                if m.get_type() == "COMMAND_LONG":
+                    seen.append(m.confirmation)
+                    if m.confirmation >= 1:
+                        writer.write(mav.command_ack_encode(m.command, 0, 0, 0, 255, 190).pack(mav))
+        writer.close()
+
+    server = await asyncio.start_server(peer, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    try:
+        async with MavlinkLink(f"tcp:127.0.0.1:{port}", Clock()) as link:
+            assert await link.wait_for(1, lambda s: s.heartbeat is not None, 2.0)
+            ack = await link.command(1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1,), timeout_s=0.2, retries=3)
+            assert ack is not None and ack.result == 0
+            assert seen[:2] == [0, 1]
+    finally:
+        server.close()
+        await server.wait_closed()
+
+
+@pytest.mark.asyncio
+async def test_signing_signs_outgoing_packets():
+    key = bytes(range(32))
+    master, slave = os.openpty()
+    try:
+        async with MavlinkLink(f"serial:{os.ttyname(slave)}", Clock(), signing_key=key) as link:
+            link.send(link.mav.heartbeat_encode(6, 8, 0, 0, 0))
+            await asyncio.sleep(0.05)
+            data = os.read(master, 1024)
+        assert data[2] & 0x01  # MAVLINK_IFLAG_SIGNED
+        good = mavlink2.MAVLink(None)
+        good.signing.secret_key = key
+        assert good.parse_buffer(data)[0].get_type() == "HEARTBEAT"
+        bad = mavlink2.MAVLink(None)
+        bad.signing.secret_key = bytes(32)
+        bad.robust_parsing = True
+        out = bad.parse_buffer(data) or []
+        assert not [m for m in out if m.get_type() == "HEARTBEAT"]
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.asyncio
+async def test_signed_mission_runs_on_the_mock():
+    s = load_structure("icuas2020")
+    log = EventLog()
+    async with fleet_for(s, 1) as fleet:
+        r = await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
+                      signing_key=os.urandom(32))
+    assert log.of("place_ok")
