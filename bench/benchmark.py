@@ -11,6 +11,8 @@ missions   missions per second of the full mission code (planner, robots, simula
 decisions  the centralized planner's decision latency (one TaskRequest -> reply, measured
            inside full virtual-time missions) on generated walls of ~1,000 and ~10,000
            bricks with 10 and 100 UAVs: median and p99.
+mavlink    a full mission on 10 mock vehicles (mbzirc2020) over UDP with the pymavlink
+           backend in one process: real-time factor, CPU load, CPU s per vehicle-minute.
 
 Figures are medians over repeats measured in this one run, on this machine.
 """
@@ -102,7 +104,37 @@ def bench_decisions(quick: bool) -> None:
                   f"max {s[-1]:8.1f} us   ({len(s)} decisions; whole mission simulated in {wall:.1f} s)")
 
 
-SECTIONS = {"missions": bench_missions, "decisions": bench_decisions}
+def bench_mavlink(quick: bool) -> None:
+    import asyncio
+
+    from mission.mavlink_backend import demo
+
+    n = 10
+    print(f"mavlink: full mission, mbzirc2020, {n} mock vehicles over UDP loopback, pymavlink backend; "
+          "mock fleet and mission in one process")
+    print("  (a mission clock at speedup K is K x real time by construction; what shows whether the process keeps up is\n"
+          "   its CPU load and whether the mission time stays that of the slowest run)")
+    base = None
+    seeds = (1,) if quick else (1, 2, 3)
+    for speedup in ((20.0,) if quick else (10.0, 20.0, 40.0)):
+        spans, walls, cpus = [], [], []
+        for seed in seeds:
+            cpu0, t0 = time.process_time(), time.perf_counter()
+            r, mock = asyncio.run(demo(MissionConfig(structure="mbzirc2020", uavs=n, seed=seed), speedup=speedup))
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - cpu0)
+            assert r.complete, r.end_reason
+            spans.append(r.makespan_s)
+        span, wall, cpu = statistics.median(spans), statistics.median(walls), statistics.median(cpus)
+        base = base or span
+        sim_s = wall * speedup  # connect and take-off included
+        print(f"  speedup {speedup:>3.0f}x: median mission {span:6.1f} s ({span / base:4.2f} of the first row) "
+              f"in {wall:4.1f} s wall (take-off included) = {span / wall:5.1f}x real time; CPU load "
+              f"{100 * cpu / wall:3.0f}% of one core, {cpu / (n * sim_s / 60.0):.4f} CPU s per simulated vehicle-minute "
+              f"[{len(seeds)} seeds]")
+
+
+SECTIONS = {"missions": bench_missions, "decisions": bench_decisions, "mavlink": bench_mavlink}
 
 
 def main() -> None:

@@ -91,9 +91,14 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
 
 
 async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float = 20.0, autopilot: str = "px4",
-               log: EventLog | None = None, packet_loss_pct: float = 0.0) -> tuple[MissionResult, dict]:
+               log: EventLog | None = None, packet_loss_pct: float = 0.0,
+               max_wall_rate_hz: float = 200.0) -> tuple[MissionResult, dict]:
     """Start a mock fleet for ``cfg`` (its structure, UAV count, p, seed and faults) on free
-    loopback ports and fly the mission on it. Returns the result and the mock's own counts."""
+    loopback ports and fly the mission on it. Returns the result and the mock's own counts.
+
+    ``max_wall_rate_hz`` caps each telemetry stream in wall time: position at 10 Hz of sim
+    time is 200 Hz of wall time at 20x; a lower cap saves CPU but delays arrival detection
+    (in mission time) at high speed-ups."""
     from mock_autopilot.fleet import MockFleet, SpawnLayout
     from mock_autopilot.site import site_from_structure
 
@@ -106,7 +111,7 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
     async with MockFleet(n=cfg.uavs, site=site, autopilot=autopilot, speedup=speedup, fail_prob=cfg.fail_prob,
                          seed=cfg.seed, spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
                          crashes=crashes, outages=outages, packet_loss_pct=packet_loss_pct,
-                         horizontal_speed_m_s=cfg.cruise_speed_m_s) as fleet:
+                         horizontal_speed_m_s=cfg.cruise_speed_m_s, max_wall_rate_hz=max_wall_rate_hz) as fleet:
         urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
         # the faults are the mock's now: the mission flies without simulated ones
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log)
