@@ -74,6 +74,8 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
     if cfg.crashes or cfg.outages:
         raise ConfigError("--crash/--outage are simulated faults; inject faults in the autopilot (mock: skymason mock-autopilot --crash)")
     prep = prepare(cfg)
+    if cfg.strategy == "decentralized":
+        prep.partition(cfg.partition, cfg.uavs)  # the offline plan: before any link is live
     clock = Clock(speedup)
     closers: list = []
     try:

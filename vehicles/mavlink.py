@@ -107,12 +107,14 @@ class MavlinkVehicle(Vehicle):
         """Wait for ``predicate`` on the telemetry; VehicleLost on silence, VehicleError on timeout."""
         deadline = self.clock.now() + timeout_s
         while True:
-            self._check_alive()
+            # wait first, check silence after: datagrams queued while the loop was busy
+            # elsewhere are read during the wait, so a stall of our own is not a lost vehicle
             left = deadline - self.clock.now()
-            if left <= 0:
-                raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
-            if await self.link.wait_for(self.uav_id, predicate, min(left, 0.5)):
+            if await self.link.wait_for(self.uav_id, predicate, max(0.0, min(left, 0.5))):
                 return
+            self._check_alive()
+            if deadline - self.clock.now() <= 0:
+                raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
 
     async def _command(self, command: int, params: tuple[float, ...] = (), **kw: object) -> int:
         ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s,

@@ -1,0 +1,777 @@
+"""A :class:`~vehicles.base.Vehicle` over MAVSDK 4 (the native ``libcmavsdk`` binding).
+
+:class:`MavsdkVehicle` flies the very same action sequences as the pymavlink adapter
+(:class:`vehicles.mavlink.MavlinkVehicle`), through MAVSDK plugins:
+
+- ``start``: find the system by id on its connection, subscribe to position / home / armed /
+  battery telemetry, set the position (10 Hz) and home (1 Hz) rates, take the site origin
+  from the home position (unless given), switch to the flavour's position-hold mode (PX4
+  *Hold* through ``Action.hold``, ArduPilot *GUIDED* through a raw DO_SET_MODE), arm, set the
+  take-off altitude and take off to the UAV's flight altitude;
+- ``fly_to``: ``Action.goto_location`` (DO_REPOSITION) to the target converted from local NED
+  around the site origin, re-sent every ``resend_s`` until the *position telemetry* is within
+  ``arrival_tolerance_m`` horizontally and ``vertical_tolerance_m`` vertically (never from the
+  command result);
+- ``pick``: descend to ``grasp_height_m`` above the stock, gripper grab, climb back;
+- ``place``: fly to the approach point above the slot, descend until the gripper point is at
+  the brick's pose (``release_height_m`` above it, default 0), gripper release, climb back;
+- ``observe_site``: ask for the construction state with the TUNNEL site protocol of
+  :mod:`mock_autopilot.site_protocol`, sent and received with the ``MavlinkDirect`` plugin;
+- ``land``: ``Action.return_to_launch``.
+
+The gripper: MAVSDK's ``Gripper`` plugin folds MAV_RESULT_FAILED and MAV_RESULT_DENIED into
+one ``GripperResult.FAILED``, so it cannot tell "the brick is still held" (FAILED on a
+release) from "the brick fell" (DENIED). DO_GRIPPER is therefore sent with
+``MavlinkDirect.send_command``, which returns the COMMAND_ACK itself; :func:`gripper_outcome`
+maps its MAV_RESULT exactly like the pymavlink adapter (ACCEPTED = held / placed, FAILED =
+not held / still held, DENIED on a release = the brick fell and ``holding_brick`` turns
+false). ``gripper="plugin"`` uses the Gripper plugin instead (for autopilots that only
+answer it; a DENIED release then looks like a failed one, see :func:`gripper_result_to_mav_result`).
+
+Threads and time. Every MAVSDK call runs on a small thread pool owned by the connection,
+never on the event loop: some "``_async``" entry points of the binding block their caller
+(``Action.set_takeoff_altitude_async`` on PX4 waits for the whole parameter transfer), which on
+the loop would also freeze an in-process mock autopilot. Telemetry callbacks arrive on
+MAVSDK's callback thread and are handed to the loop with ``call_soon_threadsafe``, stamped with
+the mission :class:`~vehicles.clock.Clock` there. All of this module's timeouts are mission
+seconds; MAVSDK's own (command retransmission, 0.5 s by default) are wall seconds, so the
+connection sets them with ``mavsdk_set_timeout_s`` (exported by ``libcmavsdk`` but not
+wrapped in Python) to ``ack_timeout_s / speedup`` clamped to 0.2..0.5 s. MAVSDK's heartbeat
+timeout (3 s wall) is not configurable and is not used: a vehicle silent for
+``link_timeout_s`` mission seconds raises :class:`~vehicles.base.VehicleLost` from whatever
+action it is in. MAVSDK exceptions never leave this module.
+
+Several vehicles: one :class:`MavsdkConnection` (one ``Mavsdk`` instance, its C++ threads and
+the thread pool) per connection URL; vehicles sharing a URL (a shared MAVLink bus) share it
+and are told apart by system id. :func:`connect_mavsdk_fleet` builds the vehicles of a fleet.
+:meth:`MavsdkVehicle.close` releases the subscriptions, the pool and (with its last user) the
+``Mavsdk`` instance, so nothing is left running at interpreter exit.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import ctypes
+import functools
+import json
+import logging
+import math
+import types
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from mock_autopilot.geo import GeoOrigin, global_to_ned, ned_to_global
+from mock_autopilot.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler
+from planner.durations import slot_approach
+from planner.geometry import Ned
+from planner.structure import Brick
+from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
+from vehicles.clock import Clock
+
+__all__ = [
+    "MavsdkVehicle",
+    "MavsdkConnection",
+    "connect_mavsdk_fleet",
+    "gripper_outcome",
+    "gripper_result_to_mav_result",
+    "ned_to_goto",
+    "position_to_ned",
+    "route_mavsdk_logs",
+]
+
+log = logging.getLogger(__name__)
+
+# MAVLink constants (common.xml), kept local: this module does not need pymavlink
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_GRIPPER = 211
+MAV_CMD_REQUEST_MESSAGE = 512
+MAVLINK_MSG_ID_HOME_POSITION = 242
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+GRIPPER_ACTION_RELEASE = 0
+GRIPPER_ACTION_GRAB = 1
+ARDUPILOT_GUIDED = 4
+_TUNNEL_PAYLOAD_LEN = 128
+
+_LOST_RESULTS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR", "TIMEOUT"})
+_REJECTED_RESULTS = frozenset({"DENIED", "FAILED", "UNSUPPORTED", "COMMAND_DENIED", "COMMAND_DENIED_LANDED_STATE_UNKNOWN",
+                               "COMMAND_DENIED_NOT_LANDED"})
+
+
+def _mavsdk() -> Any:
+    """The ``mavsdk`` package, imported on first use (the module imports without it)."""
+    import mavsdk
+
+    return mavsdk
+
+
+# -- pure helpers (unit-tested) -----------------------------------------------------------------
+def ned_to_goto(origin: GeoOrigin, target: Ned) -> tuple[float, float, float]:
+    """``(lat_deg, lon_deg, alt_m AMSL)`` for ``Action.goto_location`` to the local NED ``target``."""
+    g = ned_to_global(origin, target)
+    return g.lat_deg, g.lon_deg, g.alt_m
+
+
+def position_to_ned(origin: GeoOrigin, lat_deg: float, lon_deg: float, alt_m: float) -> Ned:
+    """Local NED metres of a MAVSDK ``Position`` (degrees, metres AMSL) around ``origin``."""
+    n, e, d = global_to_ned(origin, lat_deg, lon_deg, alt_m)
+    return Ned(n, e, d)
+
+
+def gripper_outcome(action: int, mav_result: int, holding_before: bool) -> tuple[bool, bool]:
+    """``(ok, holding_after)`` of a DO_GRIPPER ``action`` (0 release, 1 grab) answered ``mav_result``.
+
+    Same contract as the pymavlink adapter and the mock's gripper: a grab is ``ok`` (and the
+    brick held) only if ACCEPTED; a release is ``ok`` (brick placed, nothing held) only if
+    ACCEPTED, FAILED leaves the brick in the gripper, anything else (DENIED: the slot was
+    filled or there is none) means the brick fell.
+
+    >>> gripper_outcome(GRIPPER_ACTION_GRAB, MAV_RESULT_ACCEPTED, False)
+    (True, True)
+    >>> gripper_outcome(GRIPPER_ACTION_RELEASE, MAV_RESULT_FAILED, True)
+    (False, True)
+    >>> gripper_outcome(GRIPPER_ACTION_RELEASE, MAV_RESULT_DENIED, True)
+    (False, False)
+    """
+    ok = mav_result == MAV_RESULT_ACCEPTED
+    if action == GRIPPER_ACTION_GRAB:
+        return ok, ok
+    if action == GRIPPER_ACTION_RELEASE:
+        return ok, holding_before and mav_result == MAV_RESULT_FAILED
+    raise ValueError(f"unknown gripper action {action}")
+
+
+def gripper_result_to_mav_result(result: Any) -> int | None:
+    """The MAV_RESULT a ``mavsdk.plugins.gripper.GripperResult`` stands for, or ``None`` when no
+    ACK came (NO_SYSTEM, TIMEOUT, UNKNOWN: the vehicle may be lost).
+
+    MAVSDK reports both MAV_RESULT_FAILED and MAV_RESULT_DENIED as ``FAILED``: it is taken as
+    FAILED (the conservative reading: the brick is still held).
+    """
+    name = getattr(result, "name", str(result))
+    return {"SUCCESS": MAV_RESULT_ACCEPTED, "FAILED": MAV_RESULT_FAILED, "UNSUPPORTED": MAV_RESULT_UNSUPPORTED,
+            "BUSY": MAV_RESULT_TEMPORARILY_REJECTED}.get(name)
+
+
+def _command_long(target: int, command: int, params: Sequence[float]) -> dict[str, Any]:
+    p = list(params) + [0.0] * (7 - len(params))
+    fields: dict[str, Any] = {"target_system": target, "target_component": 1, "command": command, "confirmation": 0}
+    fields.update({f"param{i + 1}": float(v) for i, v in enumerate(p)})
+    return fields
+
+
+_MAVSDK_LOG_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
+_logs_routed = False
+
+
+def route_mavsdk_logs(logger: logging.Logger | None = None) -> None:
+    """Send MAVSDK's log lines (printed to stdout by default) to ``logger`` (``mavsdk``).
+
+    Process-wide (MAVSDK has one log sink); idempotent.
+    """
+    global _logs_routed
+    if _logs_routed:
+        return
+    target = logger or logging.getLogger("mavsdk")
+
+    def sink(level: Any, message: str, file: str | None, line: int) -> bool:
+        try:
+            target.log(_MAVSDK_LOG_LEVELS.get(int(level), logging.INFO), "%s", message)
+        except Exception:  # never raise into MAVSDK's thread
+            pass
+        return True
+
+    _mavsdk().log_subscribe(sink)
+    _logs_routed = True
+
+
+# -- the connection -----------------------------------------------------------------------------
+class MavsdkConnection:
+    """One ``Mavsdk`` instance on one connection URL (``udpin://HOST:PORT``, ``tcpout://...``,
+    ``serial:///dev/ttyUSB0:57600``...), shared by the vehicles behind it, and the thread pool
+    every blocking MAVSDK call of those vehicles runs on.
+
+    ``timeout_s`` is MAVSDK's own command/parameter timeout in *wall* seconds (``None``: keep
+    MAVSDK's default). Reference-counted: :meth:`acquire` by each vehicle, the last
+    :meth:`release` closes.
+    """
+
+    def __init__(self, url: str, *, timeout_s: float | None = None, workers: int = 4, route_logs: bool = True) -> None:
+        self.url = url
+        self.timeout_s = timeout_s
+        self._workers = workers
+        self._route_logs = route_logs
+        self._mavsdk: Any = None
+        self._executor: concurrent.futures.ThreadPoolExecutor | None = None
+        self._users = 0
+        self._closed = False
+
+    @property
+    def is_open(self) -> bool:
+        return self._mavsdk is not None and not self._closed
+
+    async def open(self) -> MavsdkConnection:
+        if self._mavsdk is not None:
+            return self
+        if self._closed:
+            raise VehicleError(0, f"connection {self.url} is closed")
+        m = _mavsdk()
+        if self._route_logs:
+            route_mavsdk_logs()
+        self._executor = concurrent.futures.ThreadPoolExecutor(self._workers, thread_name_prefix="mavsdk")
+        try:
+            cfg = m.Configuration.create_with_component_type(m.ComponentType.GROUND_STATION)
+            self._mavsdk = m.Mavsdk(cfg)
+            if self.timeout_s is not None:
+                _set_mavsdk_timeout(self._mavsdk, self.timeout_s)
+            await self.run(self._mavsdk.add_any_connection_with_handle_and_forwarding, self.url, m.ForwardingOption.OFF)
+        except Exception as exc:
+            await self._teardown()
+            self._closed = False
+            raise VehicleError(0, f"cannot open MAVSDK connection {self.url}: {exc}") from None
+        return self
+
+    async def run(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run the blocking ``fn(*args)`` on the pool; returns its result (exceptions as raised)."""
+        return await self.submit(fn, *args)
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> asyncio.Future:
+        """``fn(*args)`` on the pool, as an asyncio future whose exception is always retrieved
+        (a caller that stops waiting, e.g. on a lost vehicle, leaves no warning behind)."""
+        if self._executor is None or self._closed:
+            raise VehicleError(0, f"connection {self.url} is not open")
+        fut = asyncio.get_running_loop().run_in_executor(self._executor, functools.partial(fn, *args))
+        fut.add_done_callback(lambda f: f.cancelled() or f.exception())
+        return fut
+
+    def systems(self) -> list[Any]:
+        """The systems discovered so far (raw ``mavsdk.System`` objects); cheap, non-blocking."""
+        return self._mavsdk.get_systems() if self.is_open else []
+
+    def acquire(self) -> None:
+        self._users += 1
+
+    async def release(self) -> None:
+        self._users -= 1
+        if self._users <= 0:
+            await self.close()
+
+    async def close(self) -> None:
+        """Wait for calls in flight (bounded by MAVSDK's timeouts), then destroy the instance."""
+        if self._closed:
+            return
+        self._closed = True
+        await self._teardown()
+
+    async def _teardown(self) -> None:
+        ex, self._executor = self._executor, None
+        m, self._mavsdk = self._mavsdk, None
+        loop = asyncio.get_running_loop()
+
+        def stop() -> None:
+            if ex is not None:
+                ex.shutdown(wait=True, cancel_futures=True)
+            if m is not None:
+                m.destroy()  # unsubscribes, destroys plugins and systems, joins MAVSDK's threads
+
+        await loop.run_in_executor(None, stop)
+
+    async def __aenter__(self) -> MavsdkConnection:
+        return await self.open()
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+
+def _set_mavsdk_timeout(mavsdk_obj: Any, timeout_s: float) -> bool:
+    """``Mavsdk::set_timeout_s`` through the C symbol ``mavsdk_set_timeout_s(mavsdk_t, double)``:
+    the Python binding (``mavsdk/mavsdk.py``) does not wrap it. False if unavailable."""
+    try:
+        from mavsdk.cmavsdk_loader import _cmavsdk_lib
+
+        fn = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double)(("mavsdk_set_timeout_s", _cmavsdk_lib))
+        fn(mavsdk_obj._handle, float(timeout_s))
+        return True
+    except (AttributeError, ImportError, OSError, TypeError):
+        log.debug("mavsdk_set_timeout_s is not available: MAVSDK keeps its default timeouts")
+        return False
+
+
+# -- the vehicle ------------------------------------------------------------------------------------
+class MavsdkVehicle(Vehicle):
+    """UAV ``uav_id`` (= MAVLink system id) behind ``connection`` (a :class:`MavsdkConnection`
+    or a URL; a URL gets a connection of its own, opened by :meth:`start`).
+
+    Options as :class:`vehicles.mavlink.MavlinkVehicle` (``site_bricks`` the structure's brick
+    ids in slot order, ``origin`` the geodetic site origin, default the home position,
+    ``flight_alt_m``, tolerances, ``link_timeout_s``... all mission seconds), plus ``gripper``
+    (``"direct"``: DO_GRIPPER through MavlinkDirect, exact ACK; ``"plugin"``: the Gripper plugin).
+    """
+
+    def __init__(
+        self,
+        connection: MavsdkConnection | str,
+        uav_id: int,
+        clock: Clock,
+        *,
+        site_bricks: Sequence[int] = (),
+        origin: GeoOrigin | None = None,
+        flight_alt_m: float = 3.0,
+        arrival_tolerance_m: float = 0.2,
+        vertical_tolerance_m: float = 0.05,
+        grasp_height_m: float = 0.2,
+        release_height_m: float = 0.0,
+        approach_m: float = 1.0,
+        link_timeout_s: float = 3.0,
+        ack_timeout_s: float = 1.5,
+        resend_s: float = 4.0,
+        expected_speed_m_s: float = 2.0,
+        connect_timeout_s: float = 30.0,
+        gripper: str = "direct",
+    ) -> None:
+        if gripper not in ("direct", "plugin"):
+            raise ValueError(f"gripper must be 'direct' or 'plugin', got {gripper!r}")
+        if isinstance(connection, str):
+            connection = MavsdkConnection(connection, timeout_s=default_mavsdk_timeout(ack_timeout_s, clock))
+        self.conn = connection
+        self.conn.acquire()
+        self.clock = clock
+        self.uav_id = uav_id
+        self.site_bricks = tuple(site_bricks)
+        self.origin = origin
+        self.flight_alt_m = flight_alt_m
+        self.arrival_tolerance_m = arrival_tolerance_m
+        self.vertical_tolerance_m = vertical_tolerance_m
+        self.grasp_height_m = grasp_height_m
+        self.release_height_m = release_height_m
+        self.approach_m = approach_m
+        self.link_timeout_s = link_timeout_s
+        self.ack_timeout_s = ack_timeout_s
+        self.resend_s = resend_s
+        self.expected_speed_m_s = expected_speed_m_s
+        self.connect_timeout_s = connect_timeout_s
+        self.gripper_mode = gripper
+        self.flavour: str | None = None
+        self.home: GeoOrigin | None = None
+        self._system: Any = None
+        self._telemetry: Any = None
+        self._action: Any = None
+        self._direct: Any = None
+        self._gripper_plugin: Any = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._changed = asyncio.Event()
+        self._last_heard = float("-inf")
+        self._position: Any = None  # latest mavsdk Position
+        self._armed = False
+        self._battery_pct: float | None = None
+        self._tunnel: list[Any] = []
+        self._connected = False
+        self._holding = False
+        self._set_up = False
+        self._started = False
+        self._closed = False
+
+    # -- telemetry (MAVSDK callback thread -> loop) -------------------------------------------
+    def _post(self, handler: Callable[[Any], None]) -> Callable[[Any, Any], None]:
+        loop = self._loop
+        assert loop is not None
+
+        def callback(value: Any, _user_data: Any = None) -> None:
+            try:
+                loop.call_soon_threadsafe(handler, value)
+            except RuntimeError:  # the loop is closed: nobody is listening any more
+                pass
+
+        return callback
+
+    def _heard(self) -> None:
+        self._last_heard = self.clock.now()
+        self._changed.set()
+
+    def _on_position(self, p: Any) -> None:
+        self._position = p
+        self._heard()
+
+    def _on_home(self, h: Any) -> None:
+        if math.isfinite(h.latitude_deg) and math.isfinite(h.longitude_deg):
+            self.home = GeoOrigin(h.latitude_deg, h.longitude_deg, float(h.absolute_altitude_m))
+        self._heard()
+
+    def _on_armed(self, armed: bool) -> None:
+        self._armed = bool(armed)
+        self._heard()
+
+    def _on_battery(self, b: Any) -> None:
+        pct = b.remaining_percent
+        self._battery_pct = float(pct) if pct is not None and math.isfinite(pct) and pct >= 0 else None
+        self._heard()
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        if msg.system_id == self.uav_id:
+            self._heard()
+
+    def _on_tunnel(self, msg: Any) -> None:
+        if msg.system_id != self.uav_id:
+            return
+        try:
+            f = json.loads(msg.fields_json)
+            t = types.SimpleNamespace(payload_type=int(f["payload_type"]), payload_length=int(f["payload_length"]),
+                                      payload=bytes(f["payload"]))
+        except (ValueError, KeyError, TypeError):
+            return
+        self._tunnel.append(t)
+        if len(self._tunnel) > 64:
+            del self._tunnel[:-64]
+        self._heard()
+
+    def _on_connected(self, connected: bool) -> None:
+        self._connected = bool(connected)
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _check_alive(self) -> None:
+        if self.clock.now() - self._last_heard > self.link_timeout_s:
+            raise VehicleLost(self.uav_id, f"no telemetry for {self.link_timeout_s:g} s")
+
+    def _translate(self, exc: BaseException, what: str) -> VehicleError:
+        """A MAVSDK exception as a skymason one (VehicleLost if no answer came)."""
+        result = getattr(exc, "result", None)
+        name = getattr(result, "name", "")
+        if name in _LOST_RESULTS:
+            return VehicleLost(self.uav_id, f"{what}: no answer ({name})")
+        if name in _REJECTED_RESULTS:
+            return CommandRejected(self.uav_id, f"{what} rejected ({name})")
+        if isinstance(exc, RuntimeError) and self._closed:
+            return VehicleError(self.uav_id, f"{what}: the vehicle is closed")
+        return VehicleError(self.uav_id, f"{what} failed: {exc}")
+
+    async def _call(self, what: str, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run a blocking MAVSDK call on the connection's pool while watching for silence."""
+        if self._closed:
+            raise VehicleError(self.uav_id, f"{what}: the vehicle is closed")
+        try:
+            fut = self.conn.submit(fn, *args)
+        except VehicleError:
+            raise VehicleError(self.uav_id, f"{what}: the connection is closed") from None
+        while not fut.done():
+            if self._started or self._set_up:
+                self._check_alive()
+            try:
+                async with self.clock.fail_after(0.25):
+                    await asyncio.shield(fut)
+            except TimeoutError:
+                continue
+            except Exception:
+                break
+        exc = fut.exception()
+        if exc is not None:
+            err = self._translate(exc, what)
+            if isinstance(err, VehicleLost):
+                self._check_alive()  # silent: say so; else the ACK was lost, as pymavlink's adapter
+            raise err from None
+        return fut.result()
+
+    async def _until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Wait for ``predicate`` on the telemetry; VehicleLost on silence, VehicleError on timeout."""
+        deadline = self.clock.now() + timeout_s
+        while True:
+            if predicate():
+                return
+            self._check_alive()
+            left = deadline - self.clock.now()
+            if left <= 0:
+                raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
+            self._changed.clear()
+            try:
+                async with self.clock.fail_after(min(left, 0.5)):
+                    await self._changed.wait()
+            except TimeoutError:
+                pass
+
+    async def _command_long(self, command: int, params: Sequence[float], what: str) -> int:
+        """COMMAND_LONG through MavlinkDirect; returns the ACK's MAV_RESULT."""
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        msg = MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0, target_system_id=self.uav_id,
+                             target_component_id=1, fields_json=json.dumps(_command_long(self.uav_id, command, params)))
+        ack = await self._call(what, self._direct.send_command, msg)
+        try:
+            return int(json.loads(ack.fields_json)["result"])
+        except (ValueError, KeyError, TypeError):
+            raise VehicleLost(self.uav_id, f"{what}: no COMMAND_ACK") from None
+
+    def _ned(self) -> Ned | None:
+        p = self._position
+        if p is None or self.origin is None:
+            return None
+        return position_to_ned(self.origin, p.latitude_deg, p.longitude_deg, float(p.absolute_altitude_m))
+
+    @property
+    def position(self) -> Ned:
+        p = self._ned()
+        return p if p is not None else Ned(0.0, 0.0, 0.0)
+
+    # -- set-up ------------------------------------------------------------------------------
+    async def _find_system(self) -> Any:
+        deadline = self.clock.now() + self.connect_timeout_s
+        uav = self.uav_id
+
+        def find() -> Any:
+            for s in self.conn.systems():
+                try:
+                    if s.get_system_id() == uav and s.has_autopilot():
+                        return s
+                except RuntimeError:  # destroyed meanwhile
+                    continue
+            return None
+
+        while True:
+            s = await self.conn.run(find)
+            if s is not None:
+                return s
+            if self.clock.now() >= deadline:
+                raise VehicleLost(self.uav_id, f"no autopilot with system id {self.uav_id} within "
+                                               f"{self.connect_timeout_s:g} s on {self.conn.url}")
+            await self.clock.sleep(min(0.5, 0.05 * self.clock.speedup))
+
+    async def _setup(self) -> None:
+        """Connect, find the system, create the plugins and subscribe (once)."""
+        if self._set_up:
+            return
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.gripper import Gripper
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect
+        from mavsdk.plugins.telemetry import Telemetry
+
+        self._loop = asyncio.get_running_loop()
+        await self.conn.open()
+        system = await self._find_system()
+        self._system = system
+        run = self.conn.run
+        self._telemetry = await run(Telemetry, system)
+        self._action = await run(Action, system)
+        self._direct = await run(MavlinkDirect, system)
+        if self.gripper_mode == "plugin":
+            self._gripper_plugin = await run(Gripper, system)
+        t, d = self._telemetry, self._direct
+
+        def subscribe() -> None:
+            t.subscribe_position(self._post(self._on_position))
+            t.subscribe_home(self._post(self._on_home))
+            t.subscribe_armed(self._post(self._on_armed))
+            t.subscribe_battery(self._post(self._on_battery))
+            d.subscribe_message("HEARTBEAT", self._post(self._on_heartbeat))
+            d.subscribe_message("TUNNEL", self._post(self._on_tunnel))
+            system.subscribe_is_connected(self._post(self._on_connected))
+
+        await run(subscribe)
+        self._connected = True
+        ap = system.autopilot_type()
+        self.flavour = "ardupilot" if getattr(ap, "name", "") == "ARDUPILOT" else "px4"
+        self._set_up = True
+        # the system was just heard (discovery): the silence watchdog starts now
+        if self._last_heard == float("-inf"):
+            self._heard()
+
+    async def start(self) -> None:
+        if self._started:
+            return
+        await self._setup()
+        t = self._telemetry
+        for what, fn, hz in (("set position rate", t.set_rate_position, 10.0), ("set home rate", t.set_rate_home, 1.0)):
+            try:
+                await self._call(what, fn, hz)
+            except CommandRejected:
+                pass  # keep the autopilot's own rate
+        if self.origin is None:
+            # streamed HOME_POSITION may be slow (0.5 Hz on PX4, wall-capped on the mock): ask for it
+            deadline = self.clock.now() + 10.0
+            while self.home is None:
+                await self._command_long(MAV_CMD_REQUEST_MESSAGE, (MAVLINK_MSG_ID_HOME_POSITION,), "request home position")
+                try:
+                    await self._until(lambda: self.home is not None, min(2.0, max(0.1, deadline - self.clock.now())),
+                                      "the home position")
+                except VehicleLost:
+                    raise
+                except VehicleError:
+                    if self.clock.now() >= deadline:
+                        raise VehicleError(self.uav_id, "timed out after 10 s waiting for the home position") from None
+            self.origin = self.home
+        await self._until(lambda: self._position is not None, 10.0, "a position")
+        if self.flavour == "px4":
+            await self._call("set Hold mode", self._action.hold)
+        else:
+            r = await self._command_long(MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED), "set GUIDED mode")
+            if r != MAV_RESULT_ACCEPTED:
+                raise CommandRejected(self.uav_id, f"set GUIDED mode rejected (MAV_RESULT {r})")
+        await self._call("arm", self._action.arm)
+        home_alt = self.home.alt_m if self.home is not None else self.origin.alt_m
+        await self._call("set take-off altitude", self._action.set_takeoff_altitude,
+                         self.flight_alt_m + self.origin.alt_m - home_alt)
+        target_down = -self.flight_alt_m
+        await self._call("take off", self._action.takeoff)
+        await self._until(lambda: (p := self._ned()) is not None and abs(p.down_m - target_down) < self.arrival_tolerance_m,
+                          60.0 + self.flight_alt_m * 5, "the take-off altitude")
+        self._started = True
+
+    # -- flight ------------------------------------------------------------------------------
+    async def fly_to(self, target: Ned) -> None:
+        if self.origin is None or not self._set_up:
+            raise VehicleError(self.uav_id, "not started (no site origin yet)")
+        lat, lon, alt = ned_to_goto(self.origin, target)
+        tol, vtol = self.arrival_tolerance_m, self.vertical_tolerance_m
+
+        def arrived() -> bool:
+            p = self._ned()
+            return p is not None and p.horizontal_distance_to(target) <= tol and abs(p.down_m - target.down_m) <= vtol
+
+        budget = 30.0 + 3.0 * self.position.distance_to(target) / self.expected_speed_m_s
+        deadline = self.clock.now() + budget
+        while True:
+            await self._call("goto", self._action.goto_location, lat, lon, alt, math.nan)
+            try:
+                await self._until(arrived, min(self.resend_s, max(0.1, deadline - self.clock.now())), "arrival")
+                return
+            except VehicleLost:
+                raise
+            except VehicleError:
+                if self.clock.now() >= deadline:
+                    raise VehicleError(self.uav_id, f"did not reach {target} within {budget:.0f} s") from None
+
+    # -- gripper -----------------------------------------------------------------------------
+    async def _gripper(self, action: int) -> int:
+        """One DO_GRIPPER; returns its MAV_RESULT."""
+        what = "gripper grab" if action == GRIPPER_ACTION_GRAB else "gripper release"
+        if self.gripper_mode == "direct":
+            return await self._command_long(MAV_CMD_DO_GRIPPER, (1, action), what)
+        fn = self._gripper_plugin.grab if action == GRIPPER_ACTION_GRAB else self._gripper_plugin.release
+        try:
+            await self._call(what, fn, 1)
+            return MAV_RESULT_ACCEPTED
+        except CommandRejected:
+            return MAV_RESULT_FAILED  # FAILED or DENIED: MAVSDK does not say which
+
+    async def pick(self, brick: Brick, stock: Ned) -> bool:
+        start = self.position
+        await self.fly_to(stock.above(self.grasp_height_m))
+        ok, self._holding = gripper_outcome(GRIPPER_ACTION_GRAB, await self._gripper(GRIPPER_ACTION_GRAB), self._holding)
+        await self.fly_to(start)
+        return ok
+
+    async def place(self, brick: Brick) -> bool:
+        approach = slot_approach(brick, self.approach_m)
+        await self.fly_to(approach)
+        await self.fly_to(brick.pose.position.above(self.release_height_m))
+        r = await self._gripper(GRIPPER_ACTION_RELEASE)
+        ok, self._holding = gripper_outcome(GRIPPER_ACTION_RELEASE, r, True)
+        await self.fly_to(approach)
+        return ok
+
+    async def drop(self) -> None:
+        await self._gripper(GRIPPER_ACTION_RELEASE)
+        self._holding = False
+
+    # -- sensing -----------------------------------------------------------------------------
+    async def observe_site(self) -> frozenset[int]:
+        if not self.site_bricks:
+            raise VehicleError(self.uav_id, "observe_site needs the structure's brick ids (site_bricks)")
+        if not self._set_up:
+            raise VehicleError(self.uav_id, "not started")
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        fields = {"target_system": self.uav_id, "target_component": 1, "payload_type": SITE_REQUEST_PAYLOAD_TYPE,
+                  "payload_length": 0, "payload": [0] * _TUNNEL_PAYLOAD_LEN}
+        request = MavlinkMessage(message_name="TUNNEL", system_id=0, component_id=0, target_system_id=self.uav_id,
+                                 target_component_id=1, fields_json=json.dumps(fields))
+        asm = SiteStateAssembler(self.site_bricks)
+
+        def got() -> bool:
+            for m in self._tunnel:
+                if m.payload_type == SITE_STATE_PAYLOAD_TYPE:
+                    asm.feed(m)
+            self._tunnel.clear()
+            return asm.complete
+
+        for _attempt in range(5):
+            self._tunnel.clear()
+            await self._call("site-state request", self._direct.send_message, request)
+            try:
+                await self._until(got, self.ack_timeout_s, "the site state")
+                return asm.placed_ids
+            except VehicleLost:
+                raise
+            except VehicleError:
+                continue
+        raise VehicleError(self.uav_id, "no site state after 5 requests")
+
+    async def health(self) -> Health:
+        now = self.clock.now()
+        alive = now - self._last_heard <= self.link_timeout_s and not self._closed
+        return Health(self.uav_id, alive, self._armed, self._ned(), self._last_heard, self._battery_pct, self._holding)
+
+    async def land(self) -> None:
+        try:
+            await self._call("return to launch", self._action.return_to_launch)
+        except VehicleError:
+            pass
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._started = False
+        await self.conn.release()
+
+    def __repr__(self) -> str:
+        return f"MavsdkVehicle(uav_id={self.uav_id}, url={self.conn.url!r}, flavour={self.flavour})"
+
+
+def default_mavsdk_timeout(ack_timeout_s: float, clock: Clock) -> float:
+    """MAVSDK's wall-clock command timeout for an adapter whose ACK timeout is ``ack_timeout_s``
+    mission seconds: scaled by the clock's speed-up, clamped to 0.2..0.5 s (0.5 s is MAVSDK's
+    default, 0.2 s leaves room for a busy loopback host).
+
+    >>> default_mavsdk_timeout(1.5, Clock(20))
+    0.2
+    >>> default_mavsdk_timeout(1.5, Clock(1))
+    0.5
+    """
+    return min(0.5, max(0.2, ack_timeout_s / clock.speedup))
+
+
+async def connect_mavsdk_fleet(urls: Sequence[str], clock: Clock, *, site_bricks: Sequence[int],
+                               **opts: Any) -> list[MavsdkVehicle]:
+    """Open the MAVSDK connections of a fleet: vehicle k (1..N) is system k on ``urls[k-1]``.
+
+    Vehicles on the same URL share one connection (one ``Mavsdk`` instance). The vehicles are
+    not started (``start()`` finds, arms and takes off each). ``opts`` go to
+    :class:`MavsdkVehicle`; ``mavsdk_timeout_s`` (wall seconds) overrides
+    :func:`default_mavsdk_timeout`. Raises :class:`~vehicles.base.VehicleError` if a
+    connection cannot be opened (after closing the others).
+    """
+    timeout_s = opts.pop("mavsdk_timeout_s", None)
+    if timeout_s is None:
+        timeout_s = default_mavsdk_timeout(opts.get("ack_timeout_s", 1.5), clock)
+    conns: dict[str, MavsdkConnection] = {}
+    vehicles: list[MavsdkVehicle] = []
+    try:
+        for k, url in enumerate(urls, start=1):
+            conn = conns.get(url)
+            if conn is None:
+                conn = conns[url] = MavsdkConnection(url, timeout_s=timeout_s)
+                try:
+                    await conn.open()
+                except VehicleError as exc:
+                    raise VehicleError(k, str(exc).split(": ", 1)[-1]) from None
+            vehicles.append(MavsdkVehicle(conn, k, clock, site_bricks=site_bricks, **opts))
+    except BaseException:
+        for v in vehicles:
+            await v.close()
+        for c in conns.values():
+            await c.close()
+        raise
+    return vehicles
