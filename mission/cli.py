@@ -42,6 +42,13 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault-margin", type=float, default=30.0, metavar="S",
                    help="overrun past a task's completion belief before its UAV is presumed failed, s (default: 30)")
     p.add_argument("--wait", type=float, default=1.0, metavar="S", help="retry delay of wait/hold replies, s (default: 1)")
+    d = p.add_argument_group("communication-less strategy (--strategy decentralized)")
+    d.add_argument("--threshold", type=float, default=5.0, metavar="S",
+                   help="re-allocation threshold: how long a UAV observes a blocked risky brick before taking over (default: 5)")
+    d.add_argument("--partition", default="metis", metavar="METHOD",
+                   help=f"offline partition: {', '.join(_partition_names())} (default: metis)")
+    d.add_argument("--policy", default="uniform", metavar="NAME",
+                   help="decision between best safe and best risky brick: uniform (paper), cautious, unblocking (default: uniform)")
 
 
 def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
@@ -49,10 +56,17 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         structure=a.structure, uavs=a.uavs, strategy=a.strategy, heuristic=a.heuristic, risky=a.risky,
         fail_prob=a.fail_prob, seed=a.seed, crashes=tuple(parse_crash(c) for c in a.crash),
         outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
-        place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait,
+        place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
+        partition=a.partition, policy=a.policy,
     )
     kw.update(over)
     return MissionConfig(**kw)  # type: ignore[arg-type]
+
+
+def _partition_names() -> list[str]:
+    from planner.partition import partition_methods
+
+    return list(partition_methods())
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -87,6 +101,15 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--json", action="store_true", help='print {"bricks": [...], "edges": [[i, j], ...]}')
     graph.add_argument("--out", default=None, metavar="PNG", help="picture file (default: <structure>-graph.png)")
     graph.set_defaults(func=cmd_graph)
+
+    part = sub.add_parser("partition", help="the offline partition of the communication-less strategy (Fig. 7)")
+    part.add_argument("--structure", default="icuas2020")
+    part.add_argument("--uavs", type=int, default=3)
+    part.add_argument("--method", default="metis", help=f"{', '.join(_partition_names())} (default: metis)")
+    part.add_argument("--seed", type=int, default=0)
+    part.add_argument("--json", action="store_true", help="print the partition and its inter-dependencies as JSON")
+    part.add_argument("--out", default=None, metavar="PNG", help="picture file (default: <structure>-partition.png)")
+    part.set_defaults(func=cmd_partition)
 
     exp = sub.add_parser("experiment", help="Monte Carlo experiments of the paper's section VI")
     exp.add_argument("name", choices=["table1"], help="table1: heuristics h0-h3 without and h3 with risky allocations")
@@ -202,6 +225,43 @@ def cmd_graph(a: argparse.Namespace) -> int:
     out = a.out or f"{g.structure.name.replace(':', '_').replace(',', '_').replace('=', '')}-graph.png"
     draw_graph(g, out)
     print(f"{g.structure.name}: {len(g.structure.bricks)} bricks, {g.graph.number_of_edges()} edges -> {out}")
+    return 0
+
+
+def cmd_partition(a: argparse.Namespace) -> int:
+    from planner.assembly_graph import AssemblyGraph
+    from planner.durations import DurationModel
+    from planner.library import load_structure
+    from planner.partition import interdependencies, make_partition
+
+    if a.uavs < 1:
+        raise ConfigError("need at least one UAV")
+    g = AssemblyGraph(load_structure(a.structure))
+    model = DurationModel()
+    p = make_partition(a.method, g, model, a.uavs, seed=a.seed)
+    rep = interdependencies(g, p, model)
+    doc = {
+        "structure": g.structure.name, "uavs": a.uavs, "method": p.method,
+        "eq10": rep.eq10, "direct": rep.direct, "indirect": rep.indirect, "imbalance": round(rep.imbalance, 4),
+        "per_uav": [{"uav": u, "bricks": sorted(p.bricks_of(u)), "eq10_term": rep.eq10_terms.get(u, 0),
+                     "load_s": round(rep.loads_s.get(u, 0.0), 1)} for u in p.uavs],
+    }
+    if a.json:
+        print(json.dumps(doc))
+        return 0
+    from mission.drawing import draw_graph
+
+    out = a.out or f"{g.structure.name.replace(':', '_').replace(',', '_').replace('=', '')}-partition-{p.method}.png"
+    draw_graph(g, out, allocation=p.assignment, edges=False,
+               title=f"{g.structure.name}: {p.method} partition for {a.uavs} UAVs, eq. 10 = {rep.eq10} "
+                     f"(direct {rep.direct}, indirect {rep.indirect})")
+    print(f"{g.structure.name}, {a.uavs} UAVs, {p.method} partition")
+    print(f"  eq. 10 inter-dependencies {rep.eq10}   direct {rep.direct}   indirect {rep.indirect}   "
+          f"load imbalance {rep.imbalance:.3f}")
+    for u in doc["per_uav"]:
+        print(f"  UAV {u['uav']}: {len(u['bricks']):>4} bricks, {u['load_s']:>7.1f} s of expected work, "
+              f"eq. 10 term {u['eq10_term']}: {u['bricks'] if len(u['bricks']) <= 30 else str(u['bricks'][:30])[:-1] + ', ...]'}")
+    print(f"  picture -> {out}")
     return 0
 
 

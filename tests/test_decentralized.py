@@ -1,0 +1,168 @@
+"""The communication-less strategy: Algorithm 3 agents, observing robots, emergent re-allocation."""
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from planner.assembly_graph import AssemblyGraph
+from planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
+from planner.errors import UnknownHeuristicError
+from planner.library import load_structure
+from mission.config import CrashSpec, MissionConfig
+from mission.events import EventLog
+from mission.runner import prepare, run_mission, simulate, simulated_fleet
+from mission.virtual_time import VirtualTimeLoop
+from vehicles.clock import Clock
+from tests.helpers import G, wall
+
+# layer 0: [G G G G] = 1..4 (2 central); layer 1: [G G G G] = 5..8 (6 central)
+FIG9 = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [G, G, G, G])])
+OWNER = {1: 1, 5: 1, 2: 2, 3: 2, 6: 2, 7: 2, 4: 3, 8: 3}
+
+
+def agent(uav, **kw):
+    return CommunicationlessAgent(uav, AssemblyGraph(FIG9), OWNER, **kw)
+
+
+def test_fig9_estimate_and_classification():
+    placed = {2}
+    a1, a2, a3 = agent(1), agent(2), agent(3)
+    assert a1.graph.topological_order() == [2, 1, 3, 4, 6, 5, 7, 8]
+    # robot 1 hopes the others place everything of theirs that does not wait on its own bricks
+    c1 = a1.classify(placed)
+    assert c1.estimate == {2, 3, 4, 6, 7, 8}
+    assert (c1.safe, c1.risky, c1.unfeasible) == ({1}, set(), {5})
+    c2 = a2.classify(placed)
+    assert c2.estimate == {2, 1}
+    assert (c2.safe, c2.risky, c2.unfeasible) == ({3, 6}, set(), {7})
+    c3 = a3.classify(placed)
+    assert c3.estimate == {2, 1, 3, 6, 5, 7}
+    assert (c3.safe, c3.risky, c3.unfeasible) == (set(), {4}, {8})
+
+
+def test_risky_choice_observes_then_threshold_reallocation_on_the_shortest_path():
+    a3 = agent(3, threshold_s=5.0)
+    d = a3.decide({2}, 0.0)
+    assert d == Observe(target=4, since_s=0.0)  # only a risky candidate: observe it
+    assert a3.decide({2}, 4.9) == Observe(target=4, since_s=0.0)
+    # still blocked after the threshold: take over the feasible dependency closest to brick 4
+    assert a3.decide({2}, 5.0) == Execute(brick=3, kind="reallocated")
+    # had brick 3 been placed in time, brick 4 would have been executed
+    a3b = agent(3, threshold_s=5.0)
+    a3b.decide({2}, 0.0)
+    assert a3b.decide({2, 3}, 2.0) == Execute(brick=4, kind="risky")
+
+
+def test_decision_policies():
+    owner = dict(OWNER, **{7: 3})  # robot 3 owns 4, 7 and 8
+    placed = {2, 3}
+    mk = lambda **kw: CommunicationlessAgent(3, AssemblyGraph(FIG9), owner, **kw)
+    c = mk().classify(placed)
+    assert (c.safe, c.risky, c.unfeasible) == ({4}, {7}, {8})
+    assert mk(policy="cautious").decide(placed, 0.0) == Execute(brick=4, kind="safe")
+    picks = {type(mk(policy="uniform", seed=s).decide(placed, 0.0)).__name__ for s in range(40)}
+    assert picks == {"Execute", "Observe"}  # the paper's policy: either, with probability 1/2
+    assert mk(policy="unblocking").decide(placed, 0.0) == Execute(brick=4, kind="safe")  # a tie: safe
+    with pytest.raises(UnknownHeuristicError, match="uniform"):
+        agent(1, policy="greedy")
+
+
+def test_extension_after_own_subset_is_done():
+    a1 = agent(1, threshold_s=3.0)
+    done = {1, 2, 5}
+    d = a1.decide(done, 10.0)
+    assert isinstance(d, Observe) and OWNER[d.target] != 1
+    assert a1.decide(done, 12.0) == d
+    e = a1.decide(done, 13.0)
+    assert e == Execute(brick=d.target, kind="extension")
+    assert agent(1).decide(set(OWNER), 0.0) == Finished()
+
+
+def test_no_message_passes_between_agents():
+    """The robots' only input is the construction they observe through their own vehicle."""
+    calls = []
+
+    class Recorder:
+        def __init__(self, v):
+            self._v = v
+            self.uav_id = v.uav_id
+
+        def __getattr__(self, name):
+            attr = getattr(self._v, name)
+            if callable(attr):
+                def wrapped(*a, **k):
+                    calls.append(name)
+                    return attr(*a, **k)
+                return wrapped
+            return attr
+
+    cfg = MissionConfig(strategy="decentralized", seed=3)
+    prep = prepare(cfg)
+    loop = VirtualTimeLoop()
+    try:
+        async def go():
+            clock = Clock()
+            clock.start()
+            site, vs = simulated_fleet(cfg, prep, clock)
+            return await run_mission(cfg, vehicles=[Recorder(v) for v in vs], clock=clock, prepared=prep)
+        r = loop.run_until_complete(go())
+    finally:
+        loop.close()
+    assert r.complete
+    assert set(calls) <= {"start", "fly_to", "pick", "place", "observe_site", "drop", "health", "land"}
+    assert "observe_site" in calls
+    # the agents hold no reference to one another and get no planner
+    agents_part = prep.partition("metis", 3)
+    a = [CommunicationlessAgent(k, prep.graph, agents_part.assignment) for k in (1, 2, 3)]
+    for x in a:
+        assert not any(isinstance(v, CommunicationlessAgent) for v in vars(x).values())
+
+
+@pytest.mark.parametrize("crash_at", [0.0, 15.0, 45.0, 90.0, 140.0])
+@pytest.mark.parametrize("uav", [1, 2, 3])
+def test_survivors_complete_the_wall_when_one_crashes(uav, crash_at):
+    log = EventLog()
+    r = simulate(MissionConfig(strategy="decentralized", crashes=(CrashSpec(uav, crash_at),), seed=uav), log=log)
+    assert r.complete, r.end_reason
+    order = [e["brick"] for e in log if e["event"] == "place_ok"]
+    assert sorted(order) == sorted(OWNERS_ICUAS) and AssemblyGraph(load_structure("icuas2020")).is_order_valid(order)
+    assert r.extra["premature_placements"] == 0
+
+
+OWNERS_ICUAS = [b.id for b in load_structure("icuas2020").bricks]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_all_healthy_no_brick_placed_twice(seed):
+    log = EventLog()
+    r = simulate(MissionConfig(strategy="decentralized", seed=seed), log=log)
+    assert r.complete
+    order = [e["brick"] for e in log if e["event"] == "place_ok"]
+    assert len(order) == len(set(order)) == 26
+    assert r.reallocations >= 0 and r.dropped_bricks == sum(1 for e in log if e["event"] == "dropped")
+
+
+def test_threshold_trade_off_direction():
+    def median(th, key):
+        vals = sorted(simulate(MissionConfig(strategy="decentralized", threshold_s=th, seed=s)).summary()[key]
+                      for s in range(30))
+        return vals[len(vals) // 2]
+
+    assert median(1.0, "reallocations") >= median(10.0, "reallocations")
+    assert median(1.0, "makespan_s") <= median(10.0, "makespan_s")
+
+
+@settings(max_examples=20, deadline=None)
+@given(segments=st.integers(1, 3), layers=st.integers(1, 4), seed=st.integers(0, 500), uavs=st.integers(1, 4),
+       threshold=st.sampled_from([1.0, 5.0]), policy=st.sampled_from(["uniform", "cautious", "unblocking"]),
+       crash=st.booleans())
+def test_property_generated_walls(segments, layers, seed, uavs, threshold, policy, crash):
+    spec = f"gen:segments={segments},layers={layers},length=3.0,seed={seed}"
+    crashes = (CrashSpec(1, 20.0),) if crash and uavs > 1 else ()
+    log = EventLog()
+    r = simulate(MissionConfig(structure=spec, uavs=uavs, strategy="decentralized", threshold_s=threshold,
+                               policy=policy, seed=seed, crashes=crashes), log=log)
+    assert r.complete, r.end_reason
+    order = [e["brick"] for e in log if e["event"] == "place_ok"]
+    g = AssemblyGraph(load_structure(spec))
+    assert sorted(order) == sorted(g.deps) and g.is_order_valid(order)
+    assert r.extra["premature_placements"] == 0
