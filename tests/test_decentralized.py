@@ -53,7 +53,7 @@ def test_risky_choice_observes_then_threshold_reallocation_on_the_shortest_path(
 
 
 def test_decision_policies():
-    owner = dict(OWNER, **{7: 3})  # robot 3 owns 4, 7 and 8
+    owner = {**OWNER, 7: 3}  # robot 3 owns 4, 7 and 8
     placed = {2, 3}
     mk = lambda **kw: CommunicationlessAgent(3, AssemblyGraph(FIG9), owner, **kw)
     c = mk().classify(placed)
