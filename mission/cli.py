@@ -112,7 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     part.set_defaults(func=cmd_partition)
 
     exp = sub.add_parser("experiment", help="Monte Carlo experiments of the paper's section VI")
-    exp.add_argument("name", choices=["table1"], help="table1: heuristics h0-h3 without and h3 with risky allocations")
+    exp.add_argument("name", choices=["table1", "fig11", "partitions"],
+                     help="table1: centralized, h0-h3 without and h3 with risky allocations; fig11: communication-less, "
+                          "thresholds 1..10 s; partitions: offline partitions (Fig. 7) on eq. 10 and makespan")
     exp.add_argument("--structure", default="icuas2020")
     exp.add_argument("--uavs", type=int, default=3)
     exp.add_argument("--runs", type=int, default=100, help="missions per row (default: 100)")
@@ -268,9 +270,19 @@ def cmd_partition(a: argparse.Namespace) -> int:
 def cmd_experiment(a: argparse.Namespace) -> int:
     from mission.experiments import format_table, table1
 
-    rows = table1(a.structure, uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, jobs=a.jobs or None,
-                  progress=not a.json)
-    print(json.dumps(rows) if a.json else format_table(rows))
+    from mission import experiments as ex
+
+    kw = dict(uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, jobs=a.jobs or None, progress=not a.json)
+    if a.name == "table1":
+        rows = table1(a.structure, **kw)
+        text = format_table(rows)
+    elif a.name == "fig11":
+        rows = ex.fig11(a.structure, **kw)
+        text = ex.format_rows(rows, "threshold_s")
+    else:
+        rows = ex.partitions(a.structure, **kw)
+        text = ex.format_rows(rows, "partition")
+    print(json.dumps(rows) if a.json else text)
     return 0
 
 

@@ -104,3 +104,65 @@ def format_table(rows: list[dict[str, Any]]) -> str:
                      f"{'':<8}  {100 * r['active_ratio_median']:>6.1f}%       {paper}")
     lines.append(f"lower bound (expected durations): {rows[0]['lower_bound_s']} s; {rows[0]['runs']} runs per row, seeds 0..{rows[0]['runs'] - 1}")
     return "\n".join(lines)
+
+
+def _summ(res: list[dict[str, Any]]) -> dict[str, Any]:
+    done = [r for r in res if r["complete"]]
+    mk = _quartiles(r["makespan_s"] for r in done)
+    ar = _quartiles(r["active_ratio"] for r in res)
+    re = _quartiles(r["reallocations"] for r in res)
+    dr = _quartiles(r["dropped_bricks"] for r in res)
+    return {
+        "runs": len(res), "complete": len(done),
+        "makespan_median_s": round(mk[1], 1), "makespan_q1_s": round(mk[0], 1), "makespan_q3_s": round(mk[2], 1),
+        "active_ratio_median": round(ar[1], 3),
+        "reallocations_median": re[1], "reallocations_mean": round(statistics.fmean(r["reallocations"] for r in res), 2),
+        "dropped_median": dr[1], "dropped_mean": round(statistics.fmean(r["dropped_bricks"] for r in res), 2),
+    }
+
+
+def fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
+          thresholds: Sequence[float] = tuple(range(1, 11)), partition: str = "metis", policy: str = "uniform",
+          jobs: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
+    """Fig. 11: the communication-less strategy for re-allocation thresholds 1..10 s."""
+    rows = []
+    for th in thresholds:
+        cfgs = [MissionConfig(structure=structure, uavs=uavs, strategy="decentralized", threshold_s=float(th),
+                              partition=partition, policy=policy, fail_prob=fail_prob, seed=s) for s in range(runs)]
+        res = run_many(cfgs, jobs=jobs, progress=progress, desc=f"threshold {th:g} s")
+        rows.append({"threshold_s": float(th), **_summ(res)})
+    return rows
+
+
+def partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
+               methods: Sequence[str] = ("metis", "columns", "layered", "sparse"), threshold_s: float = 5.0,
+               jobs: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
+    """Offline partitions compared (Fig. 7 cases): eq. 10 and the makespan they lead to."""
+    from planner.assembly_graph import AssemblyGraph
+    from planner.durations import DurationModel
+    from planner.library import load_structure
+    from planner.partition import interdependencies, make_partition
+
+    g = AssemblyGraph(load_structure(structure))
+    model = DurationModel(fail_prob=fail_prob)
+    rows = []
+    for m in methods:
+        rep = interdependencies(g, make_partition(m, g, model, uavs), model)
+        cfgs = [MissionConfig(structure=structure, uavs=uavs, strategy="decentralized", threshold_s=threshold_s,
+                              partition=m, fail_prob=fail_prob, seed=s) for s in range(runs)]
+        res = run_many(cfgs, jobs=jobs, progress=progress, desc=f"partition {m}")
+        rows.append({"partition": m, "eq10": rep.eq10, "direct": rep.direct, "indirect": rep.indirect,
+                     "imbalance": round(rep.imbalance, 3), **_summ(res)})
+    return rows
+
+
+def format_rows(rows: list[dict[str, Any]], first: str) -> str:
+    """A plain table of Fig. 11 / partition rows."""
+    cols = [first] + [c for c in ("eq10", "direct", "indirect", "imbalance") if c in rows[0]] + [
+        "makespan_median_s", "makespan_q1_s", "makespan_q3_s", "active_ratio_median", "reallocations_mean",
+        "dropped_mean", "complete"]
+    head = "  ".join(f"{c:>{max(len(c), 8)}}" for c in cols)
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append("  ".join(f"{r[c]!s:>{max(len(c), 8)}}" for c in cols))
+    return "\n".join(lines)
