@@ -49,6 +49,11 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help=f"offline partition: {', '.join(_partition_names())} (default: metis)")
     d.add_argument("--policy", default="uniform", metavar="NAME",
                    help="decision between best safe and best risky brick: uniform (paper), cautious, unblocking (default: uniform)")
+    d.add_argument("--takeover", choices=["threshold", "progress"], default="threshold",
+                   help="threshold: the paper's re-allocation; progress: also require that no brick of the owner's subset "
+                        "appeared for --liveness seconds (default: threshold)")
+    d.add_argument("--liveness", type=float, default=25.0, metavar="S",
+                   help="with --takeover progress: silence of an owner's subset before it is presumed failed (default: 25)")
 
 
 def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
@@ -57,7 +62,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         fail_prob=a.fail_prob, seed=a.seed, crashes=tuple(parse_crash(c) for c in a.crash),
         outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
-        partition=a.partition, policy=a.policy,
+        partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
     kw.update(over)
     return MissionConfig(**kw)  # type: ignore[arg-type]
@@ -120,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--runs", type=int, default=100, help="missions per row (default: 100)")
     exp.add_argument("--fail-prob", type=float, default=0.25)
     exp.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    exp.add_argument("--takeover", choices=["threshold", "progress"], default="threshold", help="fig11/partitions")
     exp.add_argument("--json", action="store_true")
     exp.set_defaults(func=cmd_experiment)
     return parser
@@ -277,10 +283,10 @@ def cmd_experiment(a: argparse.Namespace) -> int:
         rows = table1(a.structure, **kw)
         text = format_table(rows)
     elif a.name == "fig11":
-        rows = ex.fig11(a.structure, **kw)
+        rows = ex.fig11(a.structure, takeover=a.takeover, **kw)
         text = ex.format_rows(rows, "threshold_s")
     else:
-        rows = ex.partitions(a.structure, **kw)
+        rows = ex.partitions(a.structure, takeover=a.takeover, **kw)
         text = ex.format_rows(rows, "partition")
     print(json.dumps(rows) if a.json else text)
     return 0

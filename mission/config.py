@@ -85,6 +85,8 @@ class MissionConfig:
     threshold_s: float = 5.0
     partition: str = "metis"
     policy: str = "uniform"
+    takeover: str = "threshold"
+    liveness_s: float = 25.0
     options: dict = field(default_factory=dict)
 
     def validate(self) -> None:

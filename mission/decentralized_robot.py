@@ -96,7 +96,8 @@ def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Seque
     part = prep.partition(cfg.partition, len(vehicles))
     agents = [
         CommunicationlessAgent(v.uav_id, prep.graph, part.assignment, threshold_s=cfg.threshold_s,
-                               policy=cfg.policy, heuristic=cfg.heuristic, seed=cfg.seed)
+                               policy=cfg.policy, heuristic=cfg.heuristic, seed=cfg.seed, takeover=cfg.takeover,
+                               liveness_s=cfg.liveness_s)
         for v in vehicles
     ]
     coros = [

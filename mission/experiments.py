@@ -123,12 +123,13 @@ def _summ(res: list[dict[str, Any]]) -> dict[str, Any]:
 
 def fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
           thresholds: Sequence[float] = tuple(range(1, 11)), partition: str = "metis", policy: str = "uniform",
-          jobs: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
+          takeover: str = "threshold", jobs: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """Fig. 11: the communication-less strategy for re-allocation thresholds 1..10 s."""
     rows = []
     for th in thresholds:
         cfgs = [MissionConfig(structure=structure, uavs=uavs, strategy="decentralized", threshold_s=float(th),
-                              partition=partition, policy=policy, fail_prob=fail_prob, seed=s) for s in range(runs)]
+                              partition=partition, policy=policy, takeover=takeover, fail_prob=fail_prob, seed=s)
+                for s in range(runs)]
         res = run_many(cfgs, jobs=jobs, progress=progress, desc=f"threshold {th:g} s")
         rows.append({"threshold_s": float(th), **_summ(res)})
     return rows
@@ -136,7 +137,7 @@ def fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_
 
 def partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
                methods: Sequence[str] = ("metis", "columns", "layered", "sparse"), threshold_s: float = 5.0,
-               jobs: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
+               takeover: str = "threshold", jobs: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """Offline partitions compared (Fig. 7 cases): eq. 10 and the makespan they lead to."""
     from planner.assembly_graph import AssemblyGraph
     from planner.durations import DurationModel
@@ -149,7 +150,7 @@ def partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, 
     for m in methods:
         rep = interdependencies(g, make_partition(m, g, model, uavs), model)
         cfgs = [MissionConfig(structure=structure, uavs=uavs, strategy="decentralized", threshold_s=threshold_s,
-                              partition=m, fail_prob=fail_prob, seed=s) for s in range(runs)]
+                              partition=m, takeover=takeover, fail_prob=fail_prob, seed=s) for s in range(runs)]
         res = run_many(cfgs, jobs=jobs, progress=progress, desc=f"partition {m}")
         rows.append({"partition": m, "eq10": rep.eq10, "direct": rep.direct, "indirect": rep.indirect,
                      "imbalance": round(rep.imbalance, 3), **_summ(res)})

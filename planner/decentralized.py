@@ -25,6 +25,15 @@ Algorithm 3, as implemented:
 5. When its own subset is done and the wall is not, the agent *extends* its cluster: it
    watches the feasible open brick of another UAV that the owner would place last (worst
    heuristic score) and takes it over if it is still open after ``threshold_s`` seconds.
+
+``takeover="threshold"`` is the paper's rule above. ``takeover="progress"`` is skymason's
+refinement, still without any message: since every agent knows the offline partition, the
+bricks it *sees appear* on the wall tell it which UAVs are still working. An owner is presumed
+failed only when none of its bricks has appeared for ``liveness_s`` seconds; a blocked risky
+brick is taken over (eq. 18) only from a presumed-failed owner, and an idle agent extends its
+cluster only into the subset of a presumed-failed owner, or of one with at least
+``steal_min_open`` open bricks left (it takes the brick that owner would place last, so the two
+rarely meet at the same slot).
 """
 
 from __future__ import annotations
@@ -39,9 +48,10 @@ from planner.assembly_graph import AssemblyGraph
 from planner.errors import UnknownHeuristicError
 from planner.heuristics import Heuristic, make_heuristic
 
-__all__ = ["CommunicationlessAgent", "Execute", "Observe", "Finished", "Classification", "POLICIES"]
+__all__ = ["CommunicationlessAgent", "Execute", "Observe", "Finished", "Classification", "POLICIES", "TAKEOVERS"]
 
 POLICIES = ("uniform", "cautious", "unblocking")
+TAKEOVERS = ("threshold", "progress")
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -89,7 +99,12 @@ class CommunicationlessAgent:
         policy: str = "uniform",
         heuristic: str | Heuristic = "h3",
         seed: int = 0,
+        takeover: str = "threshold",
+        liveness_s: float = 25.0,
+        steal_min_open: int = 3,
     ) -> None:
+        if takeover not in TAKEOVERS:
+            raise UnknownHeuristicError(f"unknown takeover rule {takeover!r}; choose one of {', '.join(TAKEOVERS)}")
         if policy not in POLICIES:
             raise UnknownHeuristicError(f"unknown decision policy {policy!r}; choose one of {', '.join(POLICIES)}")
         self.uav = uav
@@ -107,6 +122,31 @@ class CommunicationlessAgent:
         self._target_kind: str | None = None
         self._since = 0.0
         self.decisions: dict[str, int] = {"safe": 0, "risky": 0, "reallocated": 0, "extension": 0}
+        self.takeover = takeover
+        self.liveness_s = liveness_s
+        self.steal_min_open = steal_min_open
+        self._seen: set[int] = set()
+        self._last_progress: dict[int, float] = {u: 0.0 for u in set(self.owner.values())}
+
+    # -- what the wall tells about the others (takeover="progress") ---------------------------
+    def _observe_progress(self, obs: Collection[int], now: float) -> None:
+        if len(obs) != len(self._seen):
+            for b in obs:
+                if b not in self._seen:
+                    self._last_progress[self.owner[b]] = now
+            self._seen = set(obs)
+
+    def presumed_failed(self, uav: int, now: float) -> bool:
+        """True if no brick of ``uav``'s subset has appeared for ``liveness_s`` seconds."""
+        return now - self._last_progress.get(uav, 0.0) >= self.liveness_s
+
+    def _may_take(self, b: int, obs: Collection[int], now: float, *, extension: bool) -> bool:
+        if self.takeover == "threshold":
+            return True
+        j = self.owner[b]
+        if j == self.uav or self.presumed_failed(j, now):
+            return True
+        return extension and sum(1 for x, u in self.owner.items() if u == j and x not in obs) >= self.steal_min_open
 
     # -- Algorithm 3, parts 1-2 -------------------------------------------------------------
     def _feasible(self, b: int, placed: Collection[int]) -> bool:
@@ -138,6 +178,8 @@ class CommunicationlessAgent:
         obs = observed if isinstance(observed, (set, frozenset)) else set(observed)
         if len(obs) >= len(self._all) and self._all <= obs:
             return Finished()
+        if self.takeover != "threshold":
+            self._observe_progress(obs, now)
         if self._target is not None:
             d = self._observing(obs, now)
             if d is not None:
@@ -180,7 +222,10 @@ class CommunicationlessAgent:
             safe = [x for x in self.mine if x not in obs and self._feasible(x, obs)]
             if safe:
                 return self._execute(self.heuristic.choose(safe), "safe")
-            return self._execute(self.shortest_path_reallocation(obs, b), "reallocated")
+            r = self.shortest_path_reallocation(obs, b, now)
+            if r is None:  # every candidate's owner still shows progress: keep observing
+                return Observe(target=b, since_s=self._since)
+            return self._execute(r, "reallocated")
         # extension: take the watched brick over if its owner did not place it in time
         if not self._feasible(b, obs):
             self._target = None
@@ -190,23 +235,39 @@ class CommunicationlessAgent:
         return self._execute(b, "extension")
 
     def _extend(self, obs: Collection[int], now: float) -> Execute | Observe:
-        cands = [b for b in self._all if b not in obs and self._feasible(b, obs)]
+        cands = [b for b in self._all if b not in obs and self._feasible(b, obs)
+                 and self._may_take(b, obs, now, extension=True)]
+        if not cands:
+            return Observe(target=None, since_s=now)
         # the brick its owner would place last: worst heuristic score
         score = getattr(self.heuristic, "score", None)
-        if score is not None:
-            target = max(cands, key=lambda b: (score[b], b))
-        else:
-            target = max(cands)
+        order = sorted(cands, key=(lambda b: (-score[b], -b)) if score is not None else (lambda b: -b))
+        target = order[0] if self.takeover == "threshold" else self._spread(order)
         self._target, self._target_kind, self._since = target, "extension", now
         return Observe(target=target, since_s=now)
 
-    def shortest_path_reallocation(self, obs: Collection[int], blocked: int) -> int:
+    def shortest_path_reallocation(self, obs: Collection[int], blocked: int, now: float = 0.0) -> int | None:
         """b_reall (eq. 18): a feasible open brick among the dependencies of ``blocked``,
-        the one closest to it by shortest path (ties by heuristic, then id)."""
+        the one closest to it by shortest path (ties by heuristic, then id). With
+        ``takeover="progress"`` only bricks of presumed-failed owners qualify (``None`` if
+        there is none yet)."""
         dist = nx.single_source_shortest_path_length(self.graph.graph, blocked)
-        cands = [b for b in dist if b != blocked and b not in obs and self._feasible(b, obs)]
+        cands = [b for b in dist if b != blocked and b not in obs and self._feasible(b, obs)
+                 and self._may_take(b, obs, now, extension=False)]
+        if not cands:
+            return None
         best = min(dist[b] for b in cands)
-        return self.heuristic.choose([b for b in cands if dist[b] == best])
+        if self.takeover == "threshold":
+            return self.heuristic.choose([b for b in cands if dist[b] == best])
+        score = getattr(self.heuristic, "score", {})
+        return self._spread(sorted(cands, key=lambda b: (dist[b], score.get(b, 0.0), b)))
+
+    def _spread(self, ranked: list[int]) -> int:
+        """Several idle agents looking at the same candidates would all take the first one;
+        each takes the one at its own rank among the UAVs (UAV ids are known to all), so
+        they spread over different bricks."""
+        others = sorted(set(self.owner.values()) | {self.uav})
+        return ranked[others.index(self.uav) % len(ranked)]
 
     def _execute(self, b: int, kind: str) -> Execute:
         self._target = None

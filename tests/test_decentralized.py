@@ -166,3 +166,27 @@ def test_property_generated_walls(segments, layers, seed, uavs, threshold, polic
     g = AssemblyGraph(load_structure(spec))
     assert sorted(order) == sorted(g.deps) and g.is_order_valid(order)
     assert r.extra["premature_placements"] == 0
+
+
+def test_progress_takeover_drops_fewer_bricks_and_still_survives_crashes():
+    def mean_drops(takeover, crashes=()):
+        rs = [simulate(MissionConfig(strategy="decentralized", takeover=takeover, seed=s, crashes=crashes)) for s in range(20)]
+        assert all(r.complete for r in rs)
+        return sum(r.dropped_bricks for r in rs) / len(rs)
+
+    assert mean_drops("progress") < 0.5 * mean_drops("threshold")
+    assert mean_drops("progress", (CrashSpec(2, 40.0),)) < mean_drops("threshold", (CrashSpec(2, 40.0),))
+
+
+def test_progress_takeover_waits_for_a_silent_owner():
+    a3 = agent(3, threshold_s=5.0, takeover="progress", liveness_s=25.0)
+    assert a3.decide({2}, 0.0) == Observe(target=4, since_s=0.0)
+    # robot 2 (owner of brick 3) is silent, but not for long enough yet: keep observing
+    assert a3.decide({2}, 10.0) == Observe(target=4, since_s=0.0)
+    assert a3.presumed_failed(2, 25.0) and not a3.presumed_failed(2, 24.0)
+    assert a3.decide({2}, 25.0) == Execute(brick=3, kind="reallocated")
+    # an owner whose bricks keep appearing is not taken over
+    b3 = agent(3, threshold_s=5.0, takeover="progress", liveness_s=25.0)
+    b3.decide({2}, 0.0)
+    b3.decide({2, 6}, 20.0)  # brick 6 (robot 2's) appeared at 20 s
+    assert b3.decide({2, 6}, 30.0) == Observe(target=4, since_s=0.0)
