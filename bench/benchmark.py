@@ -11,6 +11,9 @@ missions   missions per second of the full mission code (planner, robots, simula
 decisions  the centralized planner's decision latency (one TaskRequest -> reply, measured
            inside full virtual-time missions) on generated walls of ~1,000 and ~10,000
            bricks with 10 and 100 UAVs: median and p99.
+decentralized  missions per second of the communication-less strategy, and the Fig. 11
+           threshold trade-off (thresholds 1..10 s: makespan, active ratio, re-allocations,
+           dropped bricks), with the paper's takeover rule and with skymason's.
 mavlink    a full mission on 10 mock vehicles (mbzirc2020) over UDP with the pymavlink
            backend in one process: real-time factor, CPU load, CPU s per vehicle-minute.
 
@@ -104,6 +107,31 @@ def bench_decisions(quick: bool) -> None:
                   f"max {s[-1]:8.1f} us   ({len(s)} decisions; whole mission simulated in {wall:.1f} s)")
 
 
+def bench_decentralized(quick: bool) -> None:
+    from mission.experiments import fig11, format_rows
+
+    n = 100 if quick else 400
+    cfgs = [MissionConfig(strategy="decentralized", seed=s) for s in range(n)]
+    simulate(cfgs[0])  # the offline partition is computed once per structure and UAV count
+    rates = []
+    loop = VirtualTimeLoop()
+    try:
+        for rep in range(3):
+            t = time.perf_counter()
+            for c in cfgs:
+                simulate(c, loop=loop)
+            rates.append(n / (time.perf_counter() - t))
+    finally:
+        loop.close()
+    print("decentralized: communication-less strategy, icuas2020, 3 UAVs, p=0.25, metis partition, uniform policy, threshold 5 s")
+    print(f"  1 process : median {statistics.median(rates):7.1f} missions/s  (runs: {', '.join(f'{x:.0f}' for x in rates)})")
+    runs = 30 if quick else 100
+    for takeover in ("threshold", "progress"):
+        print(f"  Fig. 11 trade-off, takeover={takeover}, {runs} missions per threshold (seeds 0..{runs - 1}), all UAVs healthy:")
+        rows = fig11(runs=runs, takeover=takeover)
+        print("    " + format_rows(rows, "threshold_s").replace("\n", "\n    "))
+
+
 def bench_mavlink(quick: bool) -> None:
     import asyncio
 
@@ -134,7 +162,8 @@ def bench_mavlink(quick: bool) -> None:
               f"[{len(seeds)} seeds]")
 
 
-SECTIONS = {"missions": bench_missions, "decisions": bench_decisions, "mavlink": bench_mavlink}
+SECTIONS = {"missions": bench_missions, "decisions": bench_decisions, "decentralized": bench_decentralized,
+            "mavlink": bench_mavlink}
 
 
 def main() -> None:
