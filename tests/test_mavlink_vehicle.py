@@ -230,3 +230,13 @@ async def test_signed_mission_runs_on_the_mock():
         r = await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
                       signing_key=os.urandom(32))
     assert log.of("place_ok")
+
+
+@pytest.mark.asyncio
+async def test_communication_less_strategy_over_mavlink_observes_the_mock_site():
+    log = EventLog()
+    r, mock = await demo(MissionConfig(uavs=3, seed=2, strategy="decentralized"), speedup=SPEEDUP, log=log)
+    assert r.complete and mock["site_placed"] == 26
+    order = [e["brick"] for e in log if e["event"] == "place_ok"]
+    s = load_structure("icuas2020")
+    assert sorted(order) == sorted(b.id for b in s.bricks) and AssemblyGraph(s).is_order_valid(order)
