@@ -12,7 +12,7 @@ from planner.messages import Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck
 from planner.structure import Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
-from mission.pick_and_place import Delivery, GateAnswer, deliver, fetch
+from mission.pick_and_place import Delivery, GateAnswer, pick_and_place
 from mission.planner_link import PlannerLink
 from vehicles.base import Vehicle, VehicleLost
 from vehicles.clock import Clock
@@ -52,10 +52,7 @@ async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: 
                 assert isinstance(r, Closed)
                 return GateAnswer.CLOSED, 0.0
 
-            outcome = Delivery.BRICK_LOST
-            while outcome is Delivery.BRICK_LOST:
-                await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
-                outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+            outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
 
             if outcome is Delivery.PLACED:
                 await link.send(Placed(uav=uav, brick=brick.id))

@@ -16,7 +16,7 @@ from planner.decentralized import CommunicationlessAgent, Execute, Finished, Obs
 from planner.structure import Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
-from mission.pick_and_place import Delivery, GateAnswer, deliver, fetch
+from mission.pick_and_place import Delivery, GateAnswer, pick_and_place
 from vehicles.base import Vehicle, VehicleLost
 from vehicles.clock import Clock
 
@@ -77,10 +77,7 @@ async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgen
                     return GateAnswer.GO, 0.0
                 return GateAnswer.HOLD, observe_period_s
 
-            outcome = Delivery.BRICK_LOST
-            while outcome is Delivery.BRICK_LOST:
-                await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
-                outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+            outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
 
             assert outcome in (Delivery.PLACED, Delivery.DROPPED)
     except VehicleLost as exc:

@@ -19,7 +19,7 @@ from mission.metrics import UavStats
 from vehicles.base import Vehicle
 from vehicles.clock import Clock
 
-__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "Delivery"]
+__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery"]
 
 
 class GateAnswer(enum.Enum):
@@ -108,3 +108,13 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             stats.dropped += 1
             log.emit(clock.now(), uav, "dropped", brick.id, reason="fell on release")
             return Delivery.BRICK_LOST
+
+
+async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, gate: Gate, clock: Clock,
+                         log: EventLog, stats: UavStats, hover_m: float = 2.0) -> Delivery:
+    """The whole macro-action: fetch, deliver; fetch again if a release let the brick fall."""
+    while True:
+        await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
+        outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+        if outcome is not Delivery.BRICK_LOST:
+            return outcome

@@ -63,6 +63,10 @@ class PlannerLink:
         self.planner.check(self.clock.now())
         self._after()
 
+    @property
+    def reallocations(self) -> int:
+        return self.planner.stats.reallocations
+
     def close(self) -> None:
         if self._timer is not None:
             self._timer.cancel()

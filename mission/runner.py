@@ -166,7 +166,7 @@ async def run_mission(
         complete=complete,
         makespan_s=max(placed_times) if complete else None,
         lower_bound_s=lower,
-        reallocations=link.reallocations if hasattr(link, "reallocations") else planner.stats.reallocations,
+        reallocations=link.reallocations,
         dropped_bricks=sum(s.dropped for s in stats.values()),
         per_uav=[stats[k] for k in sorted(stats)],
         seed=cfg.seed,
