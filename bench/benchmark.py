@@ -42,20 +42,26 @@ WALL_1K = "gen:segments=10,layers=13,length=6,seed=1"
 WALL_10K = "gen:segments=64,layers=20,length=6,seed=1"
 
 
-def bench_missions(quick: bool) -> None:
-    n = 100 if quick else 400
-    cfgs = [MissionConfig(seed=s) for s in range(n)]
-    simulate(cfgs[0])  # warm caches (structure, graph)
+def _rates_one_process(cfgs: list[MissionConfig], repeats: int = 3) -> list[float]:
+    """Missions per second, ``repeats`` times, all on one virtual-time loop in this process."""
+    simulate(cfgs[0])  # warm the caches: structure, graph, offline partition
     rates = []
     loop = VirtualTimeLoop()
     try:
-        for rep in range(3):
+        for _ in range(repeats):
             t = time.perf_counter()
             for c in cfgs:
                 simulate(c, loop=loop)
-            rates.append(n / (time.perf_counter() - t))
+            rates.append(len(cfgs) / (time.perf_counter() - t))
     finally:
         loop.close()
+    return rates
+
+
+def bench_missions(quick: bool) -> None:
+    n = 100 if quick else 400
+    cfgs = [MissionConfig(seed=s) for s in range(n)]
+    rates = _rates_one_process(cfgs)
     jobs = os.cpu_count() or 1
     par = []
     for rep in range(3):
@@ -111,18 +117,7 @@ def bench_decentralized(quick: bool) -> None:
     from mission.experiments import fig11, format_rows
 
     n = 100 if quick else 400
-    cfgs = [MissionConfig(strategy="decentralized", seed=s) for s in range(n)]
-    simulate(cfgs[0])  # the offline partition is computed once per structure and UAV count
-    rates = []
-    loop = VirtualTimeLoop()
-    try:
-        for rep in range(3):
-            t = time.perf_counter()
-            for c in cfgs:
-                simulate(c, loop=loop)
-            rates.append(n / (time.perf_counter() - t))
-    finally:
-        loop.close()
+    rates = _rates_one_process([MissionConfig(strategy="decentralized", seed=s) for s in range(n)])
     print("decentralized: communication-less strategy, icuas2020, 3 UAVs, p=0.25, metis partition, uniform policy, threshold 5 s")
     print(f"  1 process : median {statistics.median(rates):7.1f} missions/s  (runs: {', '.join(f'{x:.0f}' for x in rates)})")
     runs = 30 if quick else 100
