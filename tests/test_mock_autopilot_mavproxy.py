@@ -22,8 +22,8 @@ def _mavproxy() -> str | None:
 @pytest.mark.parametrize("autopilot, param, value", [("px4", "MIS_TAKEOFF_ALT", "2.5"), ("ardupilot", "WPNAV_SPEED", "200")])
 async def test_mavproxy_detects_vehicle_and_reads_params(mock_fleet, tmp_path, autopilot, param, value):
     exe = _mavproxy()
-    if exe is None:
-        pytest.skip("MAVProxy is not installed (pip install MAVProxy)")
+    # MAVProxy is a test dependency (pyproject's test extra): a missing one is a broken set-up, not a skip
+    assert exe is not None, "MAVProxy is not installed: pip install -e '.[test]'"
     fleet = await mock_fleet(1, autopilot=autopilot, speedup=5)
     env = dict(os.environ, HOME=str(tmp_path), PYTHONUNBUFFERED="1")
     proc = await asyncio.create_subprocess_exec(
