@@ -74,9 +74,10 @@ def _quartiles(xs: Iterable[float]) -> tuple[float, float, float]:
 
 def table1(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
            jobs: int | None = None, progress: bool = False) -> list[dict[str, Any]]:
-    """The rows of Table I: h0-h3 without risky allocations, then h3 with them."""
+    """The rows of Table I: h0-h3 without risky allocations, then h3 with them; then skymason's
+    h4 (critical path first) without and with them."""
     rows = []
-    for h, risky in [("h0", False), ("h1", False), ("h2", False), ("h3", False), ("h3", True)]:
+    for h, risky in [("h0", False), ("h1", False), ("h2", False), ("h3", False), ("h3", True), ("h4", False), ("h4", True)]:
         cfgs = [MissionConfig(structure=structure, uavs=uavs, heuristic=h, risky=risky, fail_prob=fail_prob, seed=s)
                 for s in range(runs)]
         res = run_many(cfgs, jobs=jobs, progress=progress, desc=f"{h} risky={risky}")

@@ -100,7 +100,8 @@ class CentralizedPlanner:
         self.structure = graph.structure
         self.model = model
         self.rng = random.Random(seed)
-        self.heuristic = make_heuristic(heuristic, self.structure, self.rng) if isinstance(heuristic, str) else heuristic
+        self.heuristic = (make_heuristic(heuristic, self.structure, self.rng, graph)
+                          if isinstance(heuristic, str) else heuristic)
         self.risky_enabled = risky
         self.wait_s = wait_s
         self.fault_margin_s = fault_margin_s

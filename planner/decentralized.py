@@ -114,7 +114,8 @@ class CommunicationlessAgent:
         self.threshold_s = threshold_s
         self.policy = policy
         self.rng = random.Random(f"{seed}/agent/{uav}")
-        self.heuristic = make_heuristic(heuristic, graph.structure, self.rng) if isinstance(heuristic, str) else heuristic
+        self.heuristic = (make_heuristic(heuristic, graph.structure, self.rng, graph)
+                          if isinstance(heuristic, str) else heuristic)
         self._order = graph.topological_order()
         self._deps = graph.deps
         self._all = frozenset(self._deps)

@@ -7,6 +7,10 @@ A heuristic is built for a structure by a factory registered under a name. Built
 ``h2``  closest to the central vertical line through that point (horizontal distance);
 ``h3``  position and length: horizontal distance to the central line minus the brick
         length, so longer bricks close to the centre come first.
+``h4``  skymason's: critical path first (highest level first, a classic list-scheduling
+        rule): the brick with the longest chain of bricks waiting on it, then the one with the
+        most bricks depending directly on it, then the one closest to the central line. It uses the
+        assembly graph rather than the wall's shape, so it carries over to other structures.
 
 Scores are "lower is better"; ties are broken by brick id so choices are deterministic.
 Add your own with :func:`register_heuristic`.
@@ -17,10 +21,13 @@ from __future__ import annotations
 import random
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from planner.errors import UnknownHeuristicError
 from planner.structure import Structure
+
+if TYPE_CHECKING:
+    from planner.assembly_graph import AssemblyGraph
 
 __all__ = ["Heuristic", "ScoreHeuristic", "RandomHeuristic", "make_heuristic", "register_heuristic", "heuristic_names"]
 
@@ -57,12 +64,13 @@ class RandomHeuristic:
         return c[self.rng.randrange(len(c))]
 
 
-HeuristicFactory = Callable[[Structure, random.Random], Heuristic]
+HeuristicFactory = Callable[..., Heuristic]
 _REGISTRY: dict[str, HeuristicFactory] = {}
 
 
 def register_heuristic(name: str, factory: HeuristicFactory) -> None:
-    """Register ``factory(structure, rng) -> Heuristic`` under ``name``."""
+    """Register ``factory(structure, rng, graph) -> Heuristic`` under ``name`` (``graph`` is
+    the structure's :class:`~planner.assembly_graph.AssemblyGraph`, or ``None``)."""
     _REGISTRY[name] = factory
 
 
@@ -70,7 +78,8 @@ def heuristic_names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make_heuristic(name: str, structure: Structure, rng: random.Random | None = None) -> Heuristic:
+def make_heuristic(name: str, structure: Structure, rng: random.Random | None = None,
+                   graph: AssemblyGraph | None = None) -> Heuristic:
     """The heuristic registered as ``name`` for ``structure``.
 
     >>> from planner.library import icuas2020
@@ -83,25 +92,44 @@ def make_heuristic(name: str, structure: Structure, rng: random.Random | None = 
         factory = _REGISTRY[name]
     except KeyError:
         raise UnknownHeuristicError(f"unknown heuristic {name!r}; choose one of {', '.join(heuristic_names())}") from None
-    return factory(structure, rng or random.Random(0))
+    return factory(structure, rng or random.Random(0), graph)
 
 
-def _h1(s: Structure, rng: random.Random) -> Heuristic:
+def _h1(s: Structure, rng: random.Random, graph: AssemblyGraph | None = None) -> Heuristic:
     m = s.base_middle
     return ScoreHeuristic("h1", {b.id: b.pose.position.distance_to(m) for b in s.bricks})
 
 
-def _h2(s: Structure, rng: random.Random) -> Heuristic:
+def _h2(s: Structure, rng: random.Random, graph: AssemblyGraph | None = None) -> Heuristic:
     m = s.base_middle
     return ScoreHeuristic("h2", {b.id: b.pose.position.horizontal_distance_to(m) for b in s.bricks})
 
 
-def _h3(s: Structure, rng: random.Random) -> Heuristic:
+def _h3(s: Structure, rng: random.Random, graph: AssemblyGraph | None = None) -> Heuristic:
     m = s.base_middle
     return ScoreHeuristic("h3", {b.id: b.pose.position.horizontal_distance_to(m) - b.length_m for b in s.bricks})
 
 
-register_heuristic("h0", lambda s, rng: RandomHeuristic("h0", rng))
+def _h4(s: Structure, rng: random.Random, graph: AssemblyGraph | None = None) -> Heuristic:
+    from planner.assembly_graph import AssemblyGraph
+
+    g = graph or AssemblyGraph(s)
+    level: dict[int, int] = {}  # bricks on the longest chain of dependents, b included
+    below: dict[int, int] = {}
+    for b in reversed(g.topological_order()):  # every dependent before what it depends on
+        level[b] = 1 + max((level[d] for d in g.dependents[b]), default=0)
+    n = len(s.bricks) + 1
+    for b in g.deps:
+        below[b] = len(g.dependents[b])
+    m = s.base_middle
+    width = max((b.pose.position.horizontal_distance_to(m) for b in s.bricks), default=0.0) + 1.0
+    return ScoreHeuristic("h4", {
+        b.id: -(level[b.id] * n + below[b.id]) + b.pose.position.horizontal_distance_to(m) / width for b in s.bricks
+    })
+
+
+register_heuristic("h0", lambda s, rng, graph=None: RandomHeuristic("h0", rng))
 register_heuristic("h1", _h1)
 register_heuristic("h2", _h2)
 register_heuristic("h3", _h3)
+register_heuristic("h4", _h4)

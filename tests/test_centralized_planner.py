@@ -139,3 +139,23 @@ def test_resume_rejects_inconsistent_state():
     p = CentralizedPlanner(AssemblyGraph(s), MODEL)
     with pytest.raises(PlannerError, match="depends on open"):
         p.resume(closed={4})
+
+
+def test_h4_prefers_the_longest_chain_of_waiting_bricks():
+    from planner.heuristics import make_heuristic
+
+    s = icuas2020()
+    g = AssemblyGraph(s)
+    h4 = make_heuristic("h4", s, graph=g)
+    level = {}
+    for b in reversed(g.topological_order()):
+        level[b] = 1 + max((level[d] for d in g.dependents[b]), default=0)
+    for a in g.deps:
+        for b in g.deps:
+            if level[a] > level[b]:
+                assert h4.score[a] < h4.score[b]
+    # and it drives a complete mission
+    from mission.config import MissionConfig
+    from mission.runner import simulate
+
+    assert simulate(MissionConfig(heuristic="h4")).complete
