@@ -12,7 +12,7 @@ events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``re
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -30,6 +30,7 @@ class EventLog:
     def __init__(self, stream: IO[str] | None = None) -> None:
         self.records: list[dict[str, Any]] = []
         self._stream = stream
+        self.listeners: list[Callable[[dict[str, Any]], None]] = []
 
     def emit(self, t: float, uav: int | None, event: str, brick: int | None = None, **extra: Any) -> None:
         if event not in EVENT_NAMES:
@@ -40,6 +41,8 @@ class EventLog:
         self.records.append(rec)
         if self._stream is not None:
             self._stream.write(json.dumps(rec) + "\n")
+        for listener in self.listeners:
+            listener(rec)
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         return iter(self.records)

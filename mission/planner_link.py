@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 
 from planner.centralized import CentralizedPlanner
-from planner.messages import Placed, Reply, RobotMessage
+from planner.messages import Reply, RobotMessage
 from mission.events import EventLog
 from vehicles.clock import Clock
 
@@ -28,7 +28,6 @@ class PlannerLink:
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at: float | None = None
         self.messages = 0
-        self.completed_s: float | None = None
 
     async def send(self, msg: RobotMessage) -> Reply:
         if self.latency_s:
@@ -37,9 +36,7 @@ class PlannerLink:
         now = self.clock.now()
         reply = self.planner.handle(msg, now)
         self._after()
-        if isinstance(msg, Placed) and self.completed_s is None and self.planner.complete:
-            self.completed_s = now
-            self.log.emit(now, None, "done")
+
         if self.latency_s:
             await self.clock.sleep(self.latency_s)
         return reply

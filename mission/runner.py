@@ -125,6 +125,16 @@ async def run_mission(
     limit = cfg.max_mission_s if cfg.max_mission_s is not None else 20.0 * lower + 600.0
     stats = {v.uav_id: UavStats(v.uav_id) for v in vehicles}
     log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy, seed=cfg.seed)
+    placed_ids: set[int] = set()
+    n_bricks = len(prep.structure.bricks)
+
+    def watch(rec: dict) -> None:  # the runtime, not a robot, notices that the wall is complete
+        if rec["event"] == "place_ok" and rec["brick"] not in placed_ids:
+            placed_ids.add(rec["brick"])
+            if len(placed_ids) == n_bricks:
+                log.emit(rec["t"], None, "done")
+
+    log.listeners.append(watch)
 
     if cfg.strategy == "centralized":
         planner = CentralizedPlanner(
@@ -152,9 +162,10 @@ async def run_mission(
         await asyncio.gather(*tasks, return_exceptions=True)
         link.close()
 
+    log.listeners.remove(watch)
     placed_times = [r["t"] for r in log.records if r["event"] == "place_ok"]
-    placed = len({r["brick"] for r in log.records if r["event"] == "place_ok"})
-    complete = placed == len(prep.structure.bricks)
+    placed = len(placed_ids)
+    complete = placed == n_bricks
     if not complete and end_reason == "complete":
         end_reason = "all UAVs lost" if all(s.lost for s in stats.values()) else "incomplete"
     result = MissionResult(

@@ -190,3 +190,11 @@ def test_progress_takeover_waits_for_a_silent_owner():
     b3.decide({2}, 0.0)
     b3.decide({2, 6}, 20.0)  # brick 6 (robot 2's) appeared at 20 s
     assert b3.decide({2, 6}, 30.0) == Observe(target=4, since_s=0.0)
+
+
+def test_event_log_marks_completion_for_both_strategies():
+    for strategy in ("centralized", "decentralized"):
+        log = EventLog()
+        r = simulate(MissionConfig(strategy=strategy, seed=1), log=log)
+        [done] = log.of("done")
+        assert done["t"] == pytest.approx(r.makespan_s, abs=1e-6)
