@@ -54,7 +54,7 @@ async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: 
 
             outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
 
-            if outcome is Delivery.PLACED:
+            if outcome in (Delivery.PLACED, Delivery.FOUND_PLACED):
                 await link.send(Placed(uav=uav, brick=brick.id))
             else:
                 await link.send(Dropped(uav=uav, brick=brick.id))

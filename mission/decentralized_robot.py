@@ -79,7 +79,7 @@ async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgen
 
             outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
 
-            assert outcome in (Delivery.PLACED, Delivery.DROPPED)
+            assert outcome in (Delivery.PLACED, Delivery.DROPPED, Delivery.FOUND_PLACED)
     except VehicleLost as exc:
         stats.lost = True
         stats.finished_s = clock.now()

@@ -16,7 +16,7 @@ from planner.durations import stock_hover
 from planner.structure import Brick, Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
-from vehicles.base import Vehicle
+from vehicles.base import Vehicle, VehicleError, VehicleLost
 from vehicles.clock import Clock
 
 __all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery"]
@@ -33,6 +33,7 @@ class Delivery(enum.Enum):
     DROPPED = "dropped"
     ABANDONED = "abandoned"
     BRICK_LOST = "brick_lost"  # a failed release let the brick fall: fetch another one
+    FOUND_PLACED = "found_placed"  # ...because the slot was already filled: the brick is on the wall
 
 
 Gate = Callable[[], Awaitable[tuple[GateAnswer, float]]]
@@ -107,6 +108,17 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
         if not (await vehicle.health()).holding_brick:
             stats.dropped += 1
             log.emit(clock.now(), uav, "dropped", brick.id, reason="fell on release")
+            # a release over a filled slot lets the brick fall: is the slot filled? (e.g. a UAV
+            # placed it and was lost before it could report it)
+            try:
+                seen = await vehicle.observe_site()
+            except VehicleLost:
+                raise
+            except VehicleError:
+                seen = frozenset()  # no construction sensing: try again with a new brick
+            if brick.id in seen:
+                log.emit(clock.now(), uav, "found_placed", brick.id)
+                return Delivery.FOUND_PLACED
             return Delivery.BRICK_LOST
 
 

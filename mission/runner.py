@@ -129,7 +129,7 @@ async def run_mission(
     n_bricks = len(prep.structure.bricks)
 
     def watch(rec: dict) -> None:  # the runtime, not a robot, notices that the wall is complete
-        if rec["event"] == "place_ok" and rec["brick"] not in placed_ids:
+        if rec["event"] in ("place_ok", "found_placed") and rec["brick"] not in placed_ids:
             placed_ids.add(rec["brick"])
             if len(placed_ids) == n_bricks:
                 log.emit(rec["t"], None, "done")
@@ -163,7 +163,7 @@ async def run_mission(
         link.close()
 
     log.listeners.remove(watch)
-    placed_times = [r["t"] for r in log.records if r["event"] == "place_ok"]
+    placed_times = [r["t"] for r in log.records if r["event"] in ("place_ok", "found_placed")]
     placed = len(placed_ids)
     complete = placed == n_bricks
     if not complete and end_reason == "complete":

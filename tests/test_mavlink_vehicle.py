@@ -240,3 +240,15 @@ async def test_communication_less_strategy_over_mavlink_observes_the_mock_site()
     order = [e["brick"] for e in log if e["event"] == "place_ok"]
     s = load_structure("icuas2020")
     assert sorted(order) == sorted(b.id for b in s.bricks) and AssemblyGraph(s).is_order_valid(order)
+
+
+@pytest.mark.asyncio
+async def test_demo_with_a_mock_crash_completes():
+    """The mock crashes UAV 2 mid-mission; a brick it released just before going silent is
+    found on the wall by the UAV sent to place it again (found_placed), not re-fetched forever."""
+    from mission.config import CrashSpec
+
+    log = EventLog()
+    r, mock = await demo(MissionConfig(uavs=3, seed=0, crashes=(CrashSpec(2, 40.0),)), speedup=SPEEDUP, log=log)
+    assert r.complete and mock["site_placed"] == 26
+    assert [e["uav"] for e in log.of("crashed")] == [2]

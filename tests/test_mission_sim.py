@@ -153,3 +153,32 @@ def test_mbzirc_wall_with_more_uavs():
     r = simulate(MissionConfig(structure="mbzirc2020", uavs=6), log=log)
     assert r.complete
     check_order("mbzirc2020", placements(log))
+
+
+def test_a_brick_that_falls_on_a_filled_slot_is_found_placed():
+    from planner.geometry import Ned
+    from mission.metrics import UavStats
+    from mission.pick_and_place import Delivery, GateAnswer, deliver
+    from vehicles.base import Health
+    from vehicles.clock import Clock
+
+    class FellVehicle:
+        uav_id = 1
+
+        async def place(self, brick):
+            return False  # DENIED: the slot is filled, the brick fell
+
+        async def health(self):
+            return Health(1, True, True, Ned(0, 0, 0), 0.0, None, holding_brick=False)
+
+        async def observe_site(self):
+            return frozenset({7})
+
+    async def gate():
+        return GateAnswer.GO, 0.0
+
+    s = load_structure("icuas2020")
+    log, stats = EventLog(), UavStats(1)
+    out = run_virtual(deliver(FellVehicle(), s.brick(7), gate, Clock(), log, stats))
+    assert out is Delivery.FOUND_PLACED and stats.dropped == 1
+    assert [e["event"] for e in log] == ["place_fail", "dropped", "found_placed"]
