@@ -21,12 +21,16 @@
 
 The gripper: MAVSDK's ``Gripper`` plugin folds MAV_RESULT_FAILED and MAV_RESULT_DENIED into
 one ``GripperResult.FAILED``, so it cannot tell "the brick is still held" (FAILED on a
-release) from "the brick fell" (DENIED). DO_GRIPPER is therefore sent with
-``MavlinkDirect.send_command``, which returns the COMMAND_ACK itself; :func:`gripper_outcome`
-maps its MAV_RESULT exactly like the pymavlink adapter (ACCEPTED = held / placed, FAILED =
-not held / still held, DENIED on a release = the brick fell and ``holding_brick`` turns
-false). ``gripper="plugin"`` uses the Gripper plugin instead (for autopilots that only
-answer it; a DENIED release then looks like a failed one, see :func:`gripper_result_to_mav_result`).
+release) from "the brick fell" (DENIED). DO_GRIPPER is therefore a raw COMMAND_LONG sent with
+``MavlinkDirect.send_message``, and its COMMAND_ACK is read from a ``MavlinkDirect``
+subscription; :func:`gripper_outcome` maps its MAV_RESULT exactly like the pymavlink adapter
+(ACCEPTED = held / placed, FAILED = not held / still held, DENIED on a release = the brick
+fell and ``holding_brick`` turns false). ``MavlinkDirect.send_command`` would return the ACK
+too, but it retransmits with ``confirmation`` 0: after a lost ACK the autopilot executes the
+release a second time (DENIED, nothing held), and a placed brick is reported fallen. The
+adapter resends itself with ``confirmation`` counted up (which autopilots answer from their
+cache), as the pymavlink adapter. ``gripper="plugin"`` uses the Gripper plugin instead (a
+DENIED release then looks like a failed one, see :func:`gripper_result_to_mav_result`).
 
 Threads and time. Every MAVSDK call runs on a small thread pool owned by the connection,
 never on the event loop: some "``_async``" entry points of the binding block their caller
@@ -36,7 +40,7 @@ MAVSDK's callback thread and are handed to the loop with ``call_soon_threadsafe`
 the mission :class:`~vehicles.clock.Clock` there. All of this module's timeouts are mission
 seconds; MAVSDK's own (command retransmission, 0.5 s by default) are wall seconds, so the
 connection sets them with ``mavsdk_set_timeout_s`` (exported by ``libcmavsdk`` but not
-wrapped in Python) to ``ack_timeout_s / speedup`` clamped to 0.2..0.5 s. MAVSDK's heartbeat
+wrapped in Python) to ``ack_timeout_s / speedup`` clamped to 0.05..0.5 s. MAVSDK's heartbeat
 timeout (3 s wall) is not configurable and is not used: a vehicle silent for
 ``link_timeout_s`` mission seconds raises :class:`~vehicles.base.VehicleLost` from whatever
 action it is in. MAVSDK exceptions never leave this module.
@@ -88,6 +92,7 @@ MAV_RESULT_TEMPORARILY_REJECTED = 1
 MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
+MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_DO_GRIPPER = 211
 MAV_CMD_REQUEST_MESSAGE = 512
@@ -96,6 +101,7 @@ MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 GRIPPER_ACTION_RELEASE = 0
 GRIPPER_ACTION_GRAB = 1
 ARDUPILOT_GUIDED = 4
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 _TUNNEL_PAYLOAD_LEN = 128
 
 _LOST_RESULTS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR", "TIMEOUT"})
@@ -151,16 +157,18 @@ def gripper_result_to_mav_result(result: Any) -> int | None:
     ACK came (NO_SYSTEM, TIMEOUT, UNKNOWN: the vehicle may be lost).
 
     MAVSDK reports both MAV_RESULT_FAILED and MAV_RESULT_DENIED as ``FAILED``: it is taken as
-    FAILED (the conservative reading: the brick is still held).
+    FAILED (the conservative reading: the brick is still held). BUSY (not executed) is FAILED too.
     """
     name = getattr(result, "name", str(result))
-    return {"SUCCESS": MAV_RESULT_ACCEPTED, "FAILED": MAV_RESULT_FAILED, "UNSUPPORTED": MAV_RESULT_UNSUPPORTED,
-            "BUSY": MAV_RESULT_TEMPORARILY_REJECTED}.get(name)
+    return {"SUCCESS": MAV_RESULT_ACCEPTED, "FAILED": MAV_RESULT_FAILED, "BUSY": MAV_RESULT_FAILED,
+            "UNSUPPORTED": MAV_RESULT_UNSUPPORTED}.get(name)
 
 
-def _command_long(target: int, command: int, params: Sequence[float]) -> dict[str, Any]:
+def _command_long(target: int, command: int, params: Sequence[float], confirmation: int = 0) -> dict[str, Any]:
+    """The fields of a COMMAND_LONG for ``MavlinkDirect`` (JSON-able)."""
     p = list(params) + [0.0] * (7 - len(params))
-    fields: dict[str, Any] = {"target_system": target, "target_component": 1, "command": command, "confirmation": 0}
+    fields: dict[str, Any] = {"target_system": target, "target_component": 1, "command": command,
+                              "confirmation": confirmation}
     fields.update({f"param{i + 1}": float(v) for i, v in enumerate(p)})
     return fields
 
@@ -210,6 +218,7 @@ class MavsdkConnection:
         self._executor: concurrent.futures.ThreadPoolExecutor | None = None
         self._users = 0
         self._closed = False
+        self.system_id = 245  # MAVSDK's ground-station id, read from the configuration on open
 
     @property
     def is_open(self) -> bool:
@@ -226,6 +235,7 @@ class MavsdkConnection:
         self._executor = concurrent.futures.ThreadPoolExecutor(self._workers, thread_name_prefix="mavsdk")
         try:
             cfg = m.Configuration.create_with_component_type(m.ComponentType.GROUND_STATION)
+            self.system_id = cfg.system_id
             self._mavsdk = m.Mavsdk(cfg)
             if self.timeout_s is not None:
                 _set_mavsdk_timeout(self._mavsdk, self.timeout_s)
@@ -370,7 +380,9 @@ class MavsdkVehicle(Vehicle):
         self._armed = False
         self._battery_pct: float | None = None
         self._tunnel: list[Any] = []
+        self._acks: dict[int, int] = {}  # command id -> MAV_RESULT of its last COMMAND_ACK
         self._connected = False
+        self._hb_autopilot: int | None = None
         self._holding = False
         self._set_up = False
         self._started = False
@@ -412,8 +424,24 @@ class MavsdkVehicle(Vehicle):
         self._heard()
 
     def _on_heartbeat(self, msg: Any) -> None:
-        if msg.system_id == self.uav_id:
-            self._heard()
+        if msg.system_id != self.uav_id:
+            return
+        if msg.component_id == 1 and self._hb_autopilot is None:
+            try:
+                self._hb_autopilot = int(json.loads(msg.fields_json)["autopilot"])
+            except (ValueError, KeyError, TypeError):
+                pass
+        self._heard()
+
+    def _on_ack(self, msg: Any) -> None:
+        if msg.system_id != self.uav_id or msg.target_system_id not in (0, self.conn.system_id):
+            return
+        try:
+            f = json.loads(msg.fields_json)
+            self._acks[int(f["command"])] = int(f["result"])
+        except (ValueError, KeyError, TypeError):
+            return
+        self._heard()
 
     def _on_tunnel(self, msg: Any) -> None:
         if msg.system_id != self.uav_id:
@@ -458,12 +486,14 @@ class MavsdkVehicle(Vehicle):
         except VehicleError:
             raise VehicleError(self.uav_id, f"{what}: the connection is closed") from None
         while not fut.done():
-            if self._started or self._set_up:
-                self._check_alive()
             try:
                 async with self.clock.fail_after(0.25):
                     await asyncio.shield(fut)
             except TimeoutError:
+                # check silence after waiting, not before: telemetry queued while the loop was
+                # busy elsewhere has been delivered by now, a stall of ours is not a lost vehicle
+                if self._set_up:
+                    self._check_alive()
                 continue
             except Exception:
                 break
@@ -471,6 +501,7 @@ class MavsdkVehicle(Vehicle):
         if exc is not None:
             err = self._translate(exc, what)
             if isinstance(err, VehicleLost):
+                await self.clock.sleep(0)  # let queued telemetry in first
                 self._check_alive()  # silent: say so; else the ACK was lost, as pymavlink's adapter
             raise err from None
         return fut.result()
@@ -481,28 +512,47 @@ class MavsdkVehicle(Vehicle):
         while True:
             if predicate():
                 return
-            self._check_alive()
-            left = deadline - self.clock.now()
-            if left <= 0:
-                raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
+            # wait first, check silence after (as the pymavlink adapter): telemetry queued while
+            # the loop was busy elsewhere arrives during the wait
             self._changed.clear()
             try:
-                async with self.clock.fail_after(min(left, 0.5)):
+                async with self.clock.fail_after(max(0.0, min(deadline - self.clock.now(), 0.5))):
                     await self._changed.wait()
             except TimeoutError:
                 pass
+            if predicate():
+                return
+            self._check_alive()
+            if deadline - self.clock.now() <= 0:
+                raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
 
-    async def _command_long(self, command: int, params: Sequence[float], what: str) -> int:
-        """COMMAND_LONG through MavlinkDirect; returns the ACK's MAV_RESULT."""
+    async def _command_long(self, command: int, params: Sequence[float], what: str, retries: int = 5) -> int:
+        """COMMAND_LONG sent with ``MavlinkDirect.send_message``, its COMMAND_ACK awaited here;
+        returns the ACK's MAV_RESULT.
+
+        Not ``MavlinkDirect.send_command``: that one retransmits with ``confirmation`` still 0,
+        so an autopilot whose ACK was lost executes the command again (a second release of a
+        placed brick is DENIED: "the brick fell"). As the pymavlink adapter, a resend here
+        counts ``confirmation`` up, and a resent command is not executed twice.
+        """
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        msg = MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0, target_system_id=self.uav_id,
-                             target_component_id=1, fields_json=json.dumps(_command_long(self.uav_id, command, params)))
-        ack = await self._call(what, self._direct.send_command, msg)
-        try:
-            return int(json.loads(ack.fields_json)["result"])
-        except (ValueError, KeyError, TypeError):
-            raise VehicleLost(self.uav_id, f"{what}: no COMMAND_ACK") from None
+        for attempt in range(retries + 1):
+            self._acks.pop(command, None)
+            msg = MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0, target_system_id=self.uav_id,
+                                 target_component_id=1,
+                                 fields_json=json.dumps(_command_long(self.uav_id, command, params, attempt)))
+            await self._call(what, self._direct.send_message, msg)
+            try:
+                await self._until(lambda: self._acks.get(command, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS,
+                                  self.ack_timeout_s, f"the COMMAND_ACK of {what}")
+                return self._acks[command]
+            except VehicleLost:
+                raise
+            except VehicleError:
+                continue
+        self._check_alive()
+        raise VehicleLost(self.uav_id, f"no COMMAND_ACK for {what}")
 
     def _ned(self) -> Ned | None:
         p = self._position
@@ -566,16 +616,19 @@ class MavsdkVehicle(Vehicle):
             t.subscribe_battery(self._post(self._on_battery))
             d.subscribe_message("HEARTBEAT", self._post(self._on_heartbeat))
             d.subscribe_message("TUNNEL", self._post(self._on_tunnel))
+            d.subscribe_message("COMMAND_ACK", self._post(self._on_ack))
             system.subscribe_is_connected(self._post(self._on_connected))
 
         await run(subscribe)
         self._connected = True
-        ap = system.autopilot_type()
-        self.flavour = "ardupilot" if getattr(ap, "name", "") == "ARDUPILOT" else "px4"
         self._set_up = True
         # the system was just heard (discovery): the silence watchdog starts now
         if self._last_heard == float("-inf"):
             self._heard()
+        # the flavour from the autopilot's HEARTBEAT, as the pymavlink adapter (MAVSDK's
+        # autopilot_type() says GENERIC until it has seen one)
+        await self._until(lambda: self._hb_autopilot is not None, self.connect_timeout_s, "a heartbeat")
+        self.flavour = "ardupilot" if self._hb_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
 
     async def start(self) -> None:
         if self._started:
@@ -632,7 +685,12 @@ class MavsdkVehicle(Vehicle):
         budget = 30.0 + 3.0 * self.position.distance_to(target) / self.expected_speed_m_s
         deadline = self.clock.now() + budget
         while True:
-            await self._call("goto", self._action.goto_location, lat, lon, alt, math.nan)
+            try:
+                await self._call("goto", self._action.goto_location, lat, lon, alt, math.nan)
+            except VehicleLost:
+                self._check_alive()  # silent: lost. Else MAVSDK's retries all went unanswered
+                if self.clock.now() >= deadline:  # on a lossy link: arrival tells, resend below
+                    raise
             try:
                 await self._until(arrived, min(self.resend_s, max(0.1, deadline - self.clock.now())), "arrival")
                 return
@@ -648,12 +706,23 @@ class MavsdkVehicle(Vehicle):
         what = "gripper grab" if action == GRIPPER_ACTION_GRAB else "gripper release"
         if self.gripper_mode == "direct":
             return await self._command_long(MAV_CMD_DO_GRIPPER, (1, action), what)
+        from mavsdk.plugins.gripper import GripperError, GripperResult
+
         fn = self._gripper_plugin.grab if action == GRIPPER_ACTION_GRAB else self._gripper_plugin.release
-        try:
-            await self._call(what, fn, 1)
-            return MAV_RESULT_ACCEPTED
-        except CommandRejected:
-            return MAV_RESULT_FAILED  # FAILED or DENIED: MAVSDK does not say which
+
+        def grip() -> Any:  # on the pool
+            try:
+                fn(1)
+                return GripperResult.SUCCESS
+            except GripperError as exc:
+                return exc.result
+
+        res = await self._call(what, grip)
+        r = gripper_result_to_mav_result(res)
+        if r is None:
+            self._check_alive()
+            raise VehicleLost(self.uav_id, f"{what}: no answer ({getattr(res, 'name', res)})")
+        return r
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         start = self.position
@@ -732,15 +801,15 @@ class MavsdkVehicle(Vehicle):
 
 def default_mavsdk_timeout(ack_timeout_s: float, clock: Clock) -> float:
     """MAVSDK's wall-clock command timeout for an adapter whose ACK timeout is ``ack_timeout_s``
-    mission seconds: scaled by the clock's speed-up, clamped to 0.2..0.5 s (0.5 s is MAVSDK's
-    default, 0.2 s leaves room for a busy loopback host).
+    mission seconds: scaled by the clock's speed-up (so a lost ACK costs the same mission time
+    as with the pymavlink adapter), clamped to 0.05..0.5 s (0.5 s is MAVSDK's default).
 
     >>> default_mavsdk_timeout(1.5, Clock(20))
-    0.2
+    0.075
     >>> default_mavsdk_timeout(1.5, Clock(1))
     0.5
     """
-    return min(0.5, max(0.2, ack_timeout_s / clock.speedup))
+    return min(0.5, max(0.05, ack_timeout_s / clock.speedup))
 
 
 async def connect_mavsdk_fleet(urls: Sequence[str], clock: Clock, *, site_bricks: Sequence[int],
