@@ -53,11 +53,10 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
             vs.append(MavlinkVehicle(link, k, site_bricks=site_bricks))
         return vs
     if backend == "mavsdk":
-        if len(urls) != n:
-            raise ConfigError(f"the mavsdk backend needs one --connect per UAV ({n}), got {len(urls)}")
         from vehicles.mavsdk_vehicle import connect_mavsdk_fleet
 
-        vs = list(await connect_mavsdk_fleet(list(urls), clock, site_bricks=site_bricks))
+        shared = list(urls) * n if len(urls) == 1 else list(urls)  # one URL: all UAVs on it, by system id
+        vs = list(await connect_mavsdk_fleet(shared, clock, site_bricks=site_bricks))
         closers.extend(v.close for v in vs)
         return vs
     raise ConfigError(f"unknown backend {backend!r}; choose sim, {', '.join(BACKENDS)}")

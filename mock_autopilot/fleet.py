@@ -136,6 +136,7 @@ class MockFleet:
         self.endpoints: list[VehicleEndpoint] = []
         self.client_ports: list[int] = []
         self.clock: SimClock | None = None
+        self._recent: dict[tuple[tuple, bytes], None] = {}  # shared-port bus: recently delivered packets
 
     # -- lifecycle ----------------------------------------------------------------------
     async def start(self) -> MockFleet:
@@ -164,6 +165,16 @@ class MockFleet:
         return self
 
     def _bus(self, _ep: VehicleEndpoint, data: bytes, addr: tuple) -> None:
+        # A client that sends each packet to every vehicle address it has heard from (MAVSDK
+        # does) would otherwise have the bus deliver it N times. MAVLink sequence numbers make
+        # two distinct packets differ, so identical bytes from the same sender seen recently
+        # are one packet arriving on several sockets.
+        key = (addr, data)
+        if key in self._recent:
+            return
+        self._recent[key] = None
+        if len(self._recent) > 4 * self.n + 16:
+            self._recent.pop(next(iter(self._recent)))
         for ep in self.endpoints:
             ep.feed(data, addr)
 

@@ -325,6 +325,14 @@ async def test_two_vehicles_on_one_url_share_one_mavsdk_instance():
             await asyncio.gather(*(v.fly_to(t) for v, t in zip(vs, targets)))
             for k, t in enumerate(targets, 1):
                 assert Ned(*fleet.vehicle(k).position).distance_to(t) < 0.25
+            # MAVSDK sends each packet to both vehicle sockets; the shared-port bus delivers it once,
+            # so a gripper command is executed once: grab, then place the brick
+            b = S.brick(2)
+            await vs[0].fly_to(S.stock.above(2.0))
+            assert await vs[0].pick(b, S.stock)
+            await vs[0].fly_to(S.safe_point(b))
+            assert await vs[0].place(b)
+            assert fleet.site.placed_brick_ids() == {b.id} and fleet.site.dropped_bricks == 0
         finally:
             await close_all(vs)
         assert vs[0].conn._mavsdk is None  # the last user destroyed it

@@ -156,3 +156,28 @@ async def test_cli_subprocess_exits_cleanly_on_sigterm(mavlink_client):
         if p.returncode is None:
             p.kill()
             await p.wait()
+
+
+@pytest.mark.asyncio
+async def test_shared_port_bus_delivers_a_packet_sent_to_every_vehicle_once():
+    """A client (MAVSDK) that sends each packet to every vehicle address of a shared-port fleet."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from mock_autopilot.fleet import MockFleet
+
+    async with MockFleet(2, shared_port=True, speedup=10) as fleet:
+        mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        data = mav.command_long_encode(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+        before = [ep.datagrams_in for ep in fleet.endpoints]
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(("127.0.0.1", 0))
+            for addr in fleet.vehicle_addresses:
+                sock.sendto(data, addr)
+            await asyncio.sleep(0.2)
+        finally:
+            sock.close()
+        assert [ep.datagrams_in - b for ep, b in zip(fleet.endpoints, before)] == [1, 1]
+        assert fleet.vehicle(1).armed and not fleet.vehicle(2).armed
