@@ -252,3 +252,19 @@ async def test_demo_with_a_mock_crash_completes():
     r, mock = await demo(MissionConfig(uavs=3, seed=0, crashes=(CrashSpec(2, 40.0),)), speedup=SPEEDUP, log=log)
     assert r.complete and mock["site_placed"] == 26
     assert [e["uav"] for e in log.of("crashed")] == [2]
+
+
+@pytest.mark.asyncio
+async def test_outgoing_packets_carry_increasing_sequence_numbers():
+    master, slave = os.openpty()
+    try:
+        async with MavlinkLink(f"serial:{os.ttyname(slave)}", Clock()) as link:
+            for _ in range(3):
+                link.send(link.mav.heartbeat_encode(6, 8, 0, 0, 0))
+            await asyncio.sleep(0.05)
+            data = os.read(master, 1024)
+        msgs = mavlink2.MAVLink(None).parse_buffer(data)
+        assert [m.get_seq() for m in msgs] == [0, 1, 2]
+    finally:
+        os.close(master)
+        os.close(slave)

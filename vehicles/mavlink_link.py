@@ -260,6 +260,7 @@ class MavlinkLink:
         if self._write is None:
             raise LinkError(f"link {self.url} is not open")
         data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256  # pymavlink's pack() leaves the sequence to its send()
         addr = None
         if system_id is not None and self.endpoint.kind == "udpin":
             addr = self.system(system_id).address
