@@ -8,11 +8,13 @@ station noticed the silence) and the robot ends.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from planner.messages import Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
 from planner.structure import Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
-from mission.pick_and_place import Delivery, GateAnswer, pick_and_place
+from mission.pick_and_place import Delivery, GateAnswer, await_return, pick_and_place
 from mission.planner_link import PlannerLink
 from vehicles.base import Vehicle, VehicleLost
 from vehicles.clock import Clock
@@ -21,46 +23,59 @@ __all__ = ["run_centralized_robot"]
 
 
 async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: Structure, clock: Clock,
-                                log: EventLog, stats: UavStats, *, hover_m: float = 2.0) -> UavStats:
+                                log: EventLog, stats: UavStats, *, hover_m: float = 2.0,
+                                mission_done: Callable[[], bool] = lambda: False,
+                                rejoin_window_s: float = 120.0) -> UavStats:
+    """Run one robot until it is sent home, or lost for good. A vehicle lost and back within
+    ``rejoin_window_s`` seconds rejoins the mission."""
     uav = vehicle.uav_id
-    try:
-        await vehicle.start()
-        while True:
-            reply = await link.send(TaskRequest(uav=uav, position=vehicle.position))
-            if isinstance(reply, GoHome):
-                log.emit(clock.now(), uav, "go_home")
-                stats.finished_s = clock.now()
-                await vehicle.land()
+    while True:
+        try:
+            return await _life_cycle(vehicle, link, structure, clock, log, stats, hover_m)
+        except VehicleLost as exc:
+            lost_at = clock.now()
+            log.emit(lost_at, uav, "crashed", reason=str(exc))
+            await link.send(Lost(uav=uav))
+            if not await await_return(vehicle, clock, log, stats, mission_done=mission_done, window_s=rejoin_window_s):
+                stats.lost = True
+                stats.finished_s = lost_at
                 return stats
-            if isinstance(reply, Wait):
-                t = clock.now()
-                log.emit(t, uav, "wait")
-                await clock.sleep(reply.retry_after_s)
-                stats.waiting_s += clock.now() - t
-                continue
-            assert isinstance(reply, Task)
-            brick = structure.brick(reply.brick)
-            log.emit(clock.now(), uav, "assigned", brick.id, risky=reply.risky,
-                     expected_done_s=round(reply.expected_done_s, 3))
 
-            async def gate() -> tuple[GateAnswer, float]:
-                r = await link.send(PlaceCheck(uav=uav, brick=brick.id))
-                if isinstance(r, Go):
-                    return GateAnswer.GO, 0.0
-                if isinstance(r, Hold):
-                    return GateAnswer.HOLD, r.retry_after_s
-                assert isinstance(r, Closed)
-                return GateAnswer.CLOSED, 0.0
 
-            outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
+async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure, clock: Clock,
+                      log: EventLog, stats: UavStats, hover_m: float) -> UavStats:
+    uav = vehicle.uav_id
+    await vehicle.start()
+    while True:
+        reply = await link.send(TaskRequest(uav=uav, position=vehicle.position))
+        if isinstance(reply, GoHome):
+            log.emit(clock.now(), uav, "go_home")
+            stats.finished_s = clock.now()
+            await vehicle.land()
+            return stats
+        if isinstance(reply, Wait):
+            t = clock.now()
+            log.emit(t, uav, "wait")
+            await clock.sleep(reply.retry_after_s)
+            stats.waiting_s += clock.now() - t
+            continue
+        assert isinstance(reply, Task)
+        brick = structure.brick(reply.brick)
+        log.emit(clock.now(), uav, "assigned", brick.id, risky=reply.risky,
+                 expected_done_s=round(reply.expected_done_s, 3))
 
-            if outcome in (Delivery.PLACED, Delivery.FOUND_PLACED):
-                await link.send(Placed(uav=uav, brick=brick.id))
-            else:
-                await link.send(Dropped(uav=uav, brick=brick.id))
-    except VehicleLost as exc:
-        stats.lost = True
-        stats.finished_s = clock.now()
-        log.emit(clock.now(), uav, "crashed", reason=str(exc))
-        await link.send(Lost(uav=uav))
-        return stats
+        async def gate() -> tuple[GateAnswer, float]:
+            r = await link.send(PlaceCheck(uav=uav, brick=brick.id))
+            if isinstance(r, Go):
+                return GateAnswer.GO, 0.0
+            if isinstance(r, Hold):
+                return GateAnswer.HOLD, r.retry_after_s
+            assert isinstance(r, Closed)
+            return GateAnswer.CLOSED, 0.0
+
+        outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
+
+        if outcome in (Delivery.PLACED, Delivery.FOUND_PLACED):
+            await link.send(Placed(uav=uav, brick=brick.id))
+        else:
+            await link.send(Dropped(uav=uav, brick=brick.id))

@@ -80,6 +80,7 @@ class MissionConfig:
     fault_margin_s: float = 30.0
     link_timeout_s: float = 3.0
     link_latency_s: float = 0.0
+    rejoin_window_s: float = 120.0
     max_mission_s: float | None = None
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0

@@ -9,14 +9,14 @@ robot took the brick over), it drops its brick.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
 from planner.structure import Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
-from mission.pick_and_place import Delivery, GateAnswer, pick_and_place
+from mission.pick_and_place import Delivery, GateAnswer, await_return, pick_and_place
 from vehicles.base import Vehicle, VehicleLost
 from vehicles.clock import Clock
 
@@ -46,49 +46,60 @@ class NoLink:
 
 async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgent, structure: Structure,
                                   clock: Clock, log: EventLog, stats: UavStats, *, observe_period_s: float = 1.0,
-                                  hover_m: float = 2.0) -> UavStats:
+                                  hover_m: float = 2.0, mission_done: Callable[[], bool] = lambda: False,
+                                  rejoin_window_s: float = 120.0) -> UavStats:
+    """Run one robot until the wall is complete, or it is lost for good. A vehicle lost and
+    back within ``rejoin_window_s`` seconds carries on (it tells nobody: there is nobody)."""
+    while True:
+        try:
+            return await _life_cycle(vehicle, agent, structure, clock, log, stats, observe_period_s, hover_m)
+        except VehicleLost as exc:
+            lost_at = clock.now()
+            log.emit(lost_at, vehicle.uav_id, "crashed", reason=str(exc))
+            if not await await_return(vehicle, clock, log, stats, mission_done=mission_done, window_s=rejoin_window_s):
+                stats.lost = True
+                stats.finished_s = lost_at
+                return stats
+
+
+async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure: Structure, clock: Clock,
+                      log: EventLog, stats: UavStats, observe_period_s: float, hover_m: float) -> UavStats:
     uav = vehicle.uav_id
     graph = agent.graph
-    try:
-        await vehicle.start()
-        while True:
-            observed = await vehicle.observe_site()
-            d = agent.decide(observed, clock.now())
-            if isinstance(d, Finished):
-                log.emit(clock.now(), uav, "go_home")
-                stats.finished_s = clock.now()
-                await vehicle.land()
-                return stats
-            if isinstance(d, Observe):
-                t = clock.now()
-                await clock.sleep(observe_period_s)
-                stats.waiting_s += clock.now() - t
-                continue
-            assert isinstance(d, Execute)
-            brick = structure.brick(d.brick)
-            log.emit(clock.now(), uav, "assigned", brick.id, kind=d.kind, risky=d.kind == "risky",
-                     owner=agent.owner[brick.id])
+    await vehicle.start()
+    while True:
+        observed = await vehicle.observe_site()
+        d = agent.decide(observed, clock.now())
+        if isinstance(d, Finished):
+            log.emit(clock.now(), uav, "go_home")
+            stats.finished_s = clock.now()
+            await vehicle.land()
+            return stats
+        if isinstance(d, Observe):
+            t = clock.now()
+            await clock.sleep(observe_period_s)
+            stats.waiting_s += clock.now() - t
+            continue
+        assert isinstance(d, Execute)
+        brick = structure.brick(d.brick)
+        log.emit(clock.now(), uav, "assigned", brick.id, kind=d.kind, risky=d.kind == "risky",
+                 owner=agent.owner[brick.id])
 
-            async def gate() -> tuple[GateAnswer, float]:
-                seen = await vehicle.observe_site()
-                if brick.id in seen:
-                    return GateAnswer.CLOSED, 0.0
-                if graph.is_feasible(brick.id, seen):
-                    return GateAnswer.GO, 0.0
-                return GateAnswer.HOLD, observe_period_s
+        async def gate() -> tuple[GateAnswer, float]:
+            seen = await vehicle.observe_site()
+            if brick.id in seen:
+                return GateAnswer.CLOSED, 0.0
+            if graph.is_feasible(brick.id, seen):
+                return GateAnswer.GO, 0.0
+            return GateAnswer.HOLD, observe_period_s
 
-            outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
-
-            assert outcome in (Delivery.PLACED, Delivery.DROPPED, Delivery.FOUND_PLACED)
-    except VehicleLost as exc:
-        stats.lost = True
-        stats.finished_s = clock.now()
-        log.emit(clock.now(), uav, "crashed", reason=str(exc))
-        return stats
+        outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m)
+        assert outcome in (Delivery.PLACED, Delivery.DROPPED, Delivery.FOUND_PLACED)
 
 
 def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock,
-                             log: EventLog, stats: dict[int, UavStats]) -> tuple[list, NoLink]:
+                             log: EventLog, stats: dict[int, UavStats],
+                             mission_done: Callable[[], bool] = lambda: False) -> tuple[list, NoLink]:
     """Partition offline, then one independent agent and robot per vehicle."""
     part = prep.partition(cfg.partition, len(vehicles))
     agents = [
@@ -100,7 +111,7 @@ def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Seque
     coros = [
         run_decentralized_robot(v, a, prep.structure, clock, log, stats[v.uav_id],
                                 observe_period_s=float(cfg.options.get("observe_period_s", 1.0)),
-                                hover_m=prep.model.hover_m)
+                                hover_m=prep.model.hover_m, mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s)
         for v, a in zip(vehicles, agents)
     ]
     return coros, NoLink(agents)

@@ -6,7 +6,7 @@ events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``re
 
 ``mission_start``, ``assigned``, ``wait``, ``pick_ok``, ``pick_fail``, ``at_wall``, ``hold``,
 ``place_ok``, ``place_fail``, ``dropped``, ``found_placed`` (the slot was already filled), ``reallocated``,
-``crashed``, ``go_home``,
+``crashed`` (the vehicle went silent), ``rejoined`` (it answered again), ``go_home``,
 ``observe`` (communication-less), ``done`` (the structure is complete), ``mission_end``.
 """
 
@@ -21,7 +21,7 @@ __all__ = ["EventLog", "EVENT_NAMES"]
 
 EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
-    "place_fail", "dropped", "found_placed", "reallocated", "crashed", "go_home", "observe", "done", "mission_end",
+    "place_fail", "dropped", "found_placed", "reallocated", "crashed", "rejoined", "go_home", "observe", "done", "mission_end",
 })
 
 

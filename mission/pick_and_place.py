@@ -19,7 +19,7 @@ from mission.metrics import UavStats
 from vehicles.base import Vehicle, VehicleError, VehicleLost
 from vehicles.clock import Clock
 
-__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery"]
+__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return"]
 
 
 class GateAnswer(enum.Enum):
@@ -130,3 +130,24 @@ async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, g
         outcome = await deliver(vehicle, brick, gate, clock, log, stats)
         if outcome is not Delivery.BRICK_LOST:
             return outcome
+
+
+async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: UavStats, *,
+                       mission_done: Callable[[], bool], window_s: float, period_s: float = 1.0) -> bool:
+    """After :class:`VehicleLost`: wait up to ``window_s`` seconds for the vehicle to answer
+    again (a radio drop-out or an outage, not a crash). On its return, a brick it still holds
+    is dropped (its task was re-allocated meanwhile) and ``True`` is returned; ``False`` if it
+    stays silent, or once the mission is complete without it."""
+    uav = vehicle.uav_id
+    deadline = clock.now() + window_s
+    while clock.now() < deadline and not mission_done():
+        await clock.sleep(period_s)
+        h = await vehicle.health()
+        if h.alive:
+            log.emit(clock.now(), uav, "rejoined")
+            if h.holding_brick:
+                await vehicle.drop()
+                stats.dropped += 1
+                log.emit(clock.now(), uav, "dropped", reason="held through a link loss")
+            return True
+    return False

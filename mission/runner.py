@@ -136,18 +136,22 @@ async def run_mission(
 
     log.listeners.append(watch)
 
+    def mission_done() -> bool:
+        return len(placed_ids) == n_bricks
+
     if cfg.strategy == "centralized":
         planner = CentralizedPlanner(
             prep.graph, prep.model, heuristic=cfg.heuristic, risky=cfg.risky, wait_s=cfg.wait_s,
             fault_margin_s=cfg.fault_margin_s, seed=cfg.seed,
         )
         link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s)
-        coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m)
+        coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,
+                                       mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s)
                  for v in vehicles]
     else:
         from mission.decentralized_robot import decentralized_coroutines
 
-        coros, link = decentralized_coroutines(cfg, prep, vehicles, clock, log, stats)
+        coros, link = decentralized_coroutines(cfg, prep, vehicles, clock, log, stats, mission_done)
 
     end_reason = "complete"
     tasks = [asyncio.ensure_future(c) for c in coros]

@@ -22,7 +22,8 @@ to place at t_a + until_place(p, b) and done one expected place later, or one ex
 place after its last assigned dependency is done, whichever is later. A task still not
 reported done ``fault_margin_s`` seconds after its belief marks its robot as failed: the
 task is re-opened (a *re-allocation*). A robot marked failed that speaks again is taken
-back; if the brick it carries was placed meanwhile it is told :class:`Closed` and drops it.
+back, and so is a UAV reported lost whose link comes back; if the brick it carries was placed
+meanwhile it is told :class:`Closed` and drops it.
 """
 
 from __future__ import annotations
@@ -313,8 +314,7 @@ class CentralizedPlanner:
             self._near.add(b)
 
     def _heard_from(self, uav: int) -> None:
-        if uav in self.lost:
-            raise PlannerError(f"UAV {uav} was reported lost and cannot rejoin the mission")
+        self.lost.discard(uav)  # a UAV whose link came back rejoins the mission
         self.failed.discard(uav)
 
     def _mark_failed(self, uav: int, now: float, reason: str) -> None:

@@ -117,8 +117,9 @@ def test_lost_robot_task_is_reallocated_at_once():
     t = p.handle(TaskRequest(uav=3, position=s.stock), 0.0)
     p.handle(Lost(uav=3), 5.0)
     assert t.brick in p.open and p.stats.reallocation_log[-1].reason == "lost"
-    with pytest.raises(PlannerError, match="lost"):
-        p.handle(TaskRequest(uav=3, position=s.stock), 6.0)
+    # its link comes back: it rejoins and gets work again
+    again = p.handle(TaskRequest(uav=3, position=s.stock), 60.0)
+    assert isinstance(again, Task) and 3 not in p.lost and 3 not in p.failed
 
 
 def test_heuristics_by_name():

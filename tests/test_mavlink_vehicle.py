@@ -268,3 +268,18 @@ async def test_outgoing_packets_carry_increasing_sequence_numbers():
     finally:
         os.close(master)
         os.close(slave)
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
+async def test_outage_longer_than_the_link_timeout_then_the_uav_rejoins(strategy):
+    from mission.config import OutageSpec
+
+    log = EventLog()
+    r, mock = await demo(MissionConfig(uavs=3, seed=1, strategy=strategy, outages=(OutageSpec(1, 30.0, 20.0),)),
+                         speedup=SPEEDUP, log=log)
+    assert r.complete and mock["site_placed"] == 26
+    [lost] = [e for e in log.of("crashed") if e["uav"] == 1]
+    [back] = [e for e in log.of("rejoined") if e["uav"] == 1]
+    assert back["t"] > lost["t"] and not r.per_uav[0].lost
+    assert any(e["uav"] == 1 and e["t"] > back["t"] for e in log.of("place_ok"))
