@@ -297,7 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv[:1] == ["mock-autopilot"]:  # hand the whole command line to the mock's own parser
         from mock_autopilot.cli import main as mock_main
 
-        return mock_main(argv[1:])
+        return mock_main(argv[1:], prog="skymason mock-autopilot")
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

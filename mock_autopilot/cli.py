@@ -158,9 +158,11 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
             loop.remove_signal_handler(sig)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Run the mock fleet; returns the exit status (0 ok, 2 bad arguments or ports)."""
     parser = build_parser()
+    if prog:
+        parser.prog = prog
     args = parser.parse_args(argv)
     try:
         if args.vehicles < 1:
@@ -170,7 +172,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         fleet = fleet_from_args(args)
         asyncio.run(_run(fleet, args.duration, args.quiet))
     except MockAutopilotError as exc:
-        print(f"mock-autopilot: error: {exc}", file=sys.stderr)
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 0
