@@ -15,6 +15,7 @@ import json
 import sys
 from collections.abc import Sequence
 
+from mock_autopilot.errors import MockAutopilotError
 from planner.errors import SkymasonError
 from planner.heuristics import heuristic_names
 from mission.config import ConfigError, MissionConfig, parse_crash, parse_outage
@@ -140,6 +141,13 @@ def _add_backend_options(p: argparse.ArgumentParser, default: str) -> None:
                         "(default: 1 for run, 20 for demo)")
 
 
+def _speedup(a: argparse.Namespace, default: float) -> float:
+    k = default if a.speedup is None else a.speedup
+    if not (k > 0 and k < 1e6):
+        raise ConfigError(f"--speedup must be a positive factor, got {k}")
+    return k
+
+
 def cmd_run(a: argparse.Namespace) -> int:
     from mission.events import EventLog
     from mission.runner import simulate
@@ -163,7 +171,7 @@ def cmd_run(a: argparse.Namespace) -> int:
 
             from mission.mavlink_backend import fly
 
-            result = asyncio.run(fly(cfg, a.connect, backend=a.backend, speedup=a.speedup or 1.0,
+            result = asyncio.run(fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
                                      log=EventLog(stream), signing_key=key))
     finally:
         if stream:
@@ -181,7 +189,7 @@ def cmd_demo(a: argparse.Namespace) -> int:
     cfg.validate()
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
-        result, _ = asyncio.run(demo(cfg, backend=a.backend, speedup=a.speedup or 20.0, autopilot=a.autopilot,
+        result, _ = asyncio.run(demo(cfg, backend=a.backend, speedup=_speedup(a, 20.0), autopilot=a.autopilot,
                                      log=EventLog(stream), packet_loss_pct=a.packet_loss))
     finally:
         if stream:
@@ -259,7 +267,7 @@ def cmd_partition(a: argparse.Namespace) -> int:
         return 0
     from mission.drawing import draw_graph
 
-    out = a.out or f"{g.structure.name.replace(':', '_').replace(',', '_').replace('=', '')}-partition-{p.method}.png"
+    out = a.out or f"{g.structure.name.replace(':', '_').replace(',', '_').replace('=', '')}-partition-{p.method}-{a.uavs}uavs.png"
     draw_graph(g, out, allocation=p.assignment, edges=False,
                title=f"{g.structure.name}: {p.method} partition for {a.uavs} UAVs, eq. 10 = {rep.eq10} "
                      f"(direct {rep.direct}, indirect {rep.indirect})")
@@ -274,6 +282,12 @@ def cmd_partition(a: argparse.Namespace) -> int:
 
 
 def cmd_experiment(a: argparse.Namespace) -> int:
+    if a.runs < 1:
+        raise ConfigError("--runs must be at least 1")
+    if a.jobs < 0:
+        raise ConfigError("--jobs must be >= 0 (0: all cores)")
+    if a.uavs < 1:
+        raise ConfigError("need at least one UAV")
     from mission.experiments import format_table, table1
 
     from mission import experiments as ex
@@ -302,8 +316,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except SkymasonError as exc:
+    except (SkymasonError, MockAutopilotError) as exc:
         print(f"skymason: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if isinstance(exc, BrokenPipeError):  # e.g. `skymason partition | head`
+            sys.stderr.close()
+            return 0
+        print(f"skymason: error: {exc.strerror or exc}{': ' + exc.filename if exc.filename else ''}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 
@@ -93,6 +94,21 @@ class MissionConfig:
     def validate(self) -> None:
         if self.uavs < 1:
             raise ConfigError("need at least one UAV")
+        positive = {"cruise speed (--speed)": self.cruise_speed_m_s, "retry delay (--wait)": self.wait_s,
+                    "link timeout": self.link_timeout_s, "liveness (--liveness)": self.liveness_s}
+        non_negative = {"pick duration (--pick-s)": self.pick_s, "place duration (--place-s)": self.place_s,
+                        "fault margin (--fault-margin)": self.fault_margin_s, "threshold (--threshold)": self.threshold_s,
+                        "link latency": self.link_latency_s, "rejoin window": self.rejoin_window_s}
+        for name, v in positive.items():
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a positive number, got {v}")
+        for name, v in non_negative.items():
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{name} must be a number >= 0, got {v}")
+        if self.cruise_speed_m_s < 0.01:
+            raise ConfigError(f"cruise speed (--speed) of {self.cruise_speed_m_s} m/s is too slow to fly a mission")
+        if self.max_mission_s is not None and not self.max_mission_s > 0:
+            raise ConfigError("the mission time limit must be positive")
         if not 0.0 <= self.fail_prob < 1.0:
             raise ConfigError(f"failure probability must be in [0, 1), got {self.fail_prob}")
         for c in self.crashes:

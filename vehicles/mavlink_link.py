@@ -67,6 +67,8 @@ def parse_connection_string(url: str) -> Endpoint:
     m = re.fullmatch(r"(udpin|udp|udpout|tcp):([^:]+):(\d+)", url.strip())
     if m:
         kind = "udpin" if m[1] == "udp" else m[1]
+        if int(m[3]) > 65535:
+            raise LinkError(f"bad connection string {url!r}: port {m[3]} is above 65535")
         return Endpoint(kind, m[2], int(m[3]))
     m = re.fullmatch(r"serial:([^:,]+)(?:[:,](\d+))?", url.strip()) or re.fullmatch(r"(/dev/[^,:]+)(?:[,:](\d+))?", url.strip())
     if m:
