@@ -171,12 +171,19 @@ class Structure:
         seg_ids = [s.id for s in segs]
         if len(set(seg_ids)) != len(seg_ids):
             raise StructureError("segment ids must be unique", rule="duplicate-segment", source=source)
+        if not segs:
+            raise StructureError("a structure needs at least one segment", rule="format", source=source)
         for s in segs:
+            vals = (s.length_m, s.heading_rad, *s.origin.as_tuple())
+            if not all(math.isfinite(v) for v in vals):
+                raise StructureError(f"segment {s.id} has a non-finite origin, heading or length", rule="format", source=source)
             if s.length_m <= 0:
                 raise StructureError(f"segment {s.id} has non-positive length", rule="format", source=source)
+        if not all(math.isfinite(v) for v in stock.as_tuple()):
+            raise StructureError("the stock point must be finite", rule="format", source=source)
         by_seg = {s.id: s for s in segs}
-        if gripper_length_m <= 0:
-            raise StructureError("gripper_length_m must be positive", rule="format", source=source)
+        if not (math.isfinite(gripper_length_m) and gripper_length_m > 0):
+            raise StructureError("gripper_length_m must be a positive number", rule="format", source=source)
         built: list[Brick] = []
         seen: set[int] = set()
         for bid, btype, seg_id, layer, start in bricks:
@@ -188,6 +195,8 @@ class Structure:
                 raise StructureError(f"unknown segment {seg_id}", rule="unknown-segment", brick=bid, source=source)
             if layer < 0:
                 raise StructureError("layer must be >= 0", rule="format", brick=bid, source=source)
+            if not math.isfinite(start):
+                raise StructureError("start_m must be a finite number", rule="format", brick=bid, source=source)
             end = start + btype.length_m
             if start < -EPS_M or end > seg.length_m + EPS_M:
                 raise StructureError(
@@ -196,7 +205,10 @@ class Structure:
                 )
             c = seg.point_at(start + btype.length_m / 2.0, (layer + 0.5) * BRICK_HEIGHT_M)
             built.append(Brick(bid, btype, seg_id, layer, float(start), Pose(c.north_m, c.east_m, c.down_m, seg.heading_rad)))
+        if not built:
+            raise StructureError("a structure needs at least one brick", rule="format", source=source)
         _check_rows(built, source)
+        _check_across_segments(built, by_seg, source)
         sp = dict(safe_points or {})
         for s in segs:
             if s.id not in sp:
@@ -266,6 +278,58 @@ def _check_rows(bricks: list[Brick], source: str | None) -> None:
                     f"(support ends at {covered:.3f} m, brick spans {b.start_m:.3f}-{b.end_m:.3f} m)",
                     rule="unsupported", brick=b.id, source=source,
                 )
+
+
+def _footprint(b: Brick, seg: Segment) -> list[tuple[float, float]]:
+    """The brick's corners in the horizontal plane (north, east), metres."""
+    c, s_ = math.cos(seg.heading_rad), math.sin(seg.heading_rad)
+    n, e = -s_, c  # unit normal to the segment
+    half = BRICK_WIDTH_M / 2.0
+    out = []
+    for along in (b.start_m, b.end_m):
+        p = seg.point_at(along)
+        for side in (-half, half):
+            out.append((p.north_m + side * n, p.east_m + side * e))
+    return [out[0], out[2], out[3], out[1]]
+
+
+def _separated(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> bool:
+    """Separating-axis test for two convex quadrilaterals (touching counts as separated)."""
+    for poly in (a, b):
+        for i in range(4):
+            (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % 4]
+            ax, ay = y1 - y2, x2 - x1
+            pa = [ax * x + ay * y for x, y in a]
+            pb = [ax * x + ay * y for x, y in b]
+            if max(pa) <= min(pb) + EPS_M or max(pb) <= min(pa) + EPS_M:
+                return True
+    return False
+
+
+def _check_across_segments(bricks: list[Brick], segments: Mapping[int, Segment], source: str | None) -> None:
+    """Bricks of different segments must not occupy the same space (e.g. at a corner)."""
+    if len(segments) < 2:
+        return
+    cell = 2.0  # metres: larger than any brick's half diagonal
+    grid: dict[tuple[int, int, float], list[Brick]] = {}
+    for b in bricks:
+        key = (math.floor(b.pose.north_m / cell), math.floor(b.pose.east_m / cell), round(b.pose.down_m, 3))
+        grid.setdefault(key, []).append(b)
+    shapes: dict[int, list[tuple[float, float]]] = {}
+    for (i, j, d), cell_bricks in grid.items():
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                for other in grid.get((i + di, j + dj, d), ()):
+                    for b in cell_bricks:
+                        if other.segment == b.segment or other.id >= b.id:
+                            continue
+                        fa = shapes.setdefault(b.id, _footprint(b, segments[b.segment]))
+                        fb = shapes.setdefault(other.id, _footprint(other, segments[other.segment]))
+                        if not _separated(fa, fb):
+                            raise StructureError(
+                                f"overlaps brick {other.id} of segment {other.segment} (same height, crossing segments)",
+                                rule="overlap", brick=b.id, source=source,
+                            )
 
 
 def _default_safe_point(seg: Segment, bricks: list[Brick], stock: Ned, offset_m: float) -> Ned:

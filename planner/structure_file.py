@@ -115,6 +115,8 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
             raise StructureError(f"bad row {r!r}: {exc}", rule="format", source=src) from None
         while next_id in used:
             next_id += 1
+        if not isinstance(types, list):
+            raise StructureError(f"row 'types' must be a list of brick types, got {types!r}", rule="format", source=src)
         row_types = []
         for t in types:
             row_types.append(_type(t, src, None))
@@ -136,9 +138,14 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
             raise
         except (KeyError, TypeError, ValueError) as exc:
             raise StructureError(f"brick #{i + 1} is missing or has a bad {exc}", rule="format", brick=bid if isinstance(bid, int) else None, source=src) from None
+    try:
+        gripper = float(data.get("gripper_length_m", 0.30))
+    except (TypeError, ValueError):
+        raise StructureError(f"gripper_length_m must be a number, got {data.get('gripper_length_m')!r}", rule="format",
+                             source=src) from None
     struct = Structure.build(
         str(data.get("name", default_name)), segments, bricks, stock=stock, safe_points=safe,
-        gripper_length_m=float(data.get("gripper_length_m", 0.30)), source=src,
+        gripper_length_m=gripper, source=src,
         extra_dependencies=_pairs(data.get("dependencies") or [], src),
     )
     # The assembly graph must be acyclic; checked here so a bad file fails when read.

@@ -129,3 +129,20 @@ def test_unknown_structure_and_bad_generator():
         load_structure("nope")
     with pytest.raises(StructureError, match="unknown generator option"):
         load_structure("gen:segmentz=3")
+
+
+@pytest.mark.parametrize("text, rule, match", [
+    ("stock: [0, 0, 0]\nsegments:\n  - {id: 1, origin: [0, 0, 0], heading_deg: 90, length_m: 2.4}\n", "format", "at least one brick"),
+    ("stock: [0, 0, 0]\nsegments:\n  - {id: 1, origin: [0, 0, 0], heading_deg: 90, length_m: .inf}\nrows:\n  - {segment: 1, layer: 0, types: [red]}\n", "format", "non-finite"),
+    ("stock: [0, 0, 0]\nsegments:\n  - {id: 1, origin: [0, 0, 0], heading_deg: 90, length_m: 2.4}\nbricks:\n  - {id: 1, type: red, segment: 1, layer: 0, start_m: .nan}\n", "format", "finite"),
+    ("stock: [0, 0, 0]\nsegments:\n  - {id: 1, origin: [0, 0, 0], heading_deg: 90, length_m: 2.4}\nrows:\n  - {segment: 1, layer: 0, types: red}\n", "format", "must be a list"),
+    ("stock: [0, 0, 0]\ngripper_length_m: abc\nsegments:\n  - {id: 1, origin: [0, 0, 0], heading_deg: 90, length_m: 2.4}\nrows:\n  - {segment: 1, layer: 0, types: [red]}\n", "format", "gripper_length_m"),
+    # two segments crossing at the same height: an L whose second leg starts inside the first
+    ("stock: [0, 0, 0]\nsegments:\n  - {id: 1, origin: [0, 0, 0], heading_deg: 90, length_m: 2.4}\n  - {id: 2, origin: [-1.0, 1.2, 0], heading_deg: 0, length_m: 2.4}\nrows:\n  - {segment: 1, layer: 0, types: [green, green, green, green]}\n  - {segment: 2, layer: 0, types: [green, green, green, green]}\n", "overlap", "segment 1"),
+])
+def test_more_bad_files(tmp_path, text, rule, match):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(StructureError, match=match) as e:
+        load_structure(str(f))
+    assert e.value.rule == rule
