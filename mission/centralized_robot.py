@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from planner.messages import Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
+from planner.messages import Abandon, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
 from planner.structure import Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
@@ -70,6 +70,8 @@ async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure,
                 return GateAnswer.GO, 0.0
             if isinstance(r, Hold):
                 return GateAnswer.HOLD, r.retry_after_s
+            if isinstance(r, Abandon):
+                return GateAnswer.ABANDON, 0.0
             assert isinstance(r, Closed)
             return GateAnswer.CLOSED, 0.0
 

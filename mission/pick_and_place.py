@@ -26,6 +26,7 @@ class GateAnswer(enum.Enum):
     GO = "go"
     HOLD = "hold"
     CLOSED = "closed"
+    ABANDON = "abandon"  # let the brick go: what it waits for will not come
 
 
 class Delivery(enum.Enum):
@@ -77,10 +78,13 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
     held_since: float | None = None
     while True:
         answer, hold_s = await gate()
-        if answer is GateAnswer.CLOSED:
+        if answer is GateAnswer.CLOSED or answer is GateAnswer.ABANDON:
             await vehicle.drop()
             stats.dropped += 1
-            log.emit(clock.now(), uav, "dropped", brick.id)
+            if answer is GateAnswer.CLOSED:
+                log.emit(clock.now(), uav, "dropped", brick.id)
+            else:
+                log.emit(clock.now(), uav, "dropped", brick.id, reason="abandoned: a dependency has nobody bringing it")
             return Delivery.DROPPED
         if answer is GateAnswer.HOLD:
             now = clock.now()

@@ -39,7 +39,7 @@ from planner.errors import PlannerError
 from planner.geometry import Ned
 from planner.heuristics import Heuristic, make_heuristic
 from planner.messages import (
-    Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Reply, RobotMessage, Task,
+    Abandon, Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Reply, RobotMessage, Task,
     TaskRequest, Wait,
 )
 
@@ -95,6 +95,7 @@ class CentralizedPlanner:
         risky: bool = True,
         wait_s: float = 1.0,
         fault_margin_s: float = 30.0,
+        abandon_after_s: float = 10.0,
         seed: int = 0,
     ) -> None:
         self.graph = graph
@@ -106,6 +107,8 @@ class CentralizedPlanner:
         self.risky_enabled = risky
         self.wait_s = wait_s
         self.fault_margin_s = fault_margin_s
+        self.abandon_after_s = abandon_after_s
+        self._orphaned_since: dict[tuple[int, int], float] = {}  # (uav, held brick) -> first seen orphaned
         self.stats = PlannerStats()
         self.closed: set[int] = set()
         self.assigned: dict[int, Assignment] = {}
@@ -209,7 +212,7 @@ class CentralizedPlanner:
         if isinstance(msg, TaskRequest):
             return self._request(msg, now)
         if isinstance(msg, PlaceCheck):
-            return self._place_check(msg)
+            return self._place_check(msg, now)
         if isinstance(msg, Placed):
             self._placed(msg.uav, msg.brick)
             return Ack()
@@ -250,12 +253,26 @@ class CentralizedPlanner:
             self.stats.safe_tasks += 1
         return Task(brick=b, risky=risky, expected_done_s=self.done_belief(b))
 
-    def _place_check(self, msg: PlaceCheck) -> Reply:
+    def _place_check(self, msg: PlaceCheck, now: float) -> Reply:
         b = msg.brick
+        key = (msg.uav, b)
         if b in self.closed:
+            self._orphaned_since.pop(key, None)
             return Closed()
         if self._missing_c[b] == 0:
+            self._orphaned_since.pop(key, None)
             return Go()
+        # a dependency nobody is bringing (its UAV was presumed failed and no free UAV took it):
+        # holding on could wait forever, so after abandon_after_s the holder lets its brick go
+        if any(d not in self.closed and d not in self.assigned for d in self._deps[b]):
+            since = self._orphaned_since.setdefault(key, now)
+            if now - since >= self.abandon_after_s:
+                del self._orphaned_since[key]
+                if self.task_of.get(msg.uav) == b:
+                    self._release(b)
+                return Abandon()
+        else:
+            self._orphaned_since.pop(key, None)
         return Hold(retry_after_s=self.wait_s)
 
     def _placed(self, uav: int, b: int) -> None:

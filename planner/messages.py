@@ -13,7 +13,7 @@ from planner.geometry import Ned
 
 __all__ = [
     "TaskRequest", "PlaceCheck", "Placed", "Dropped", "Lost",
-    "Task", "Wait", "GoHome", "Go", "Hold", "Closed", "Ack",
+    "Task", "Wait", "GoHome", "Go", "Hold", "Closed", "Abandon", "Ack",
     "RobotMessage", "Reply",
 ]
 
@@ -102,8 +102,14 @@ class Closed:
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
+class Abandon:
+    """A dependency of the brick you hold has nobody bringing it (its UAV was lost) and no
+    free UAV took it: drop your brick and ask for a task again."""
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
 class Ack:
     """Notification received."""
 
 
-Reply = Task | Wait | GoHome | Go | Hold | Closed | Ack
+Reply = Task | Wait | GoHome | Go | Hold | Closed | Abandon | Ack

@@ -160,3 +160,28 @@ def test_h4_prefers_the_longest_chain_of_waiting_bricks():
     from mission.runner import simulate
 
     assert simulate(MissionConfig(heuristic="h4")).complete
+
+
+def test_holder_of_a_risky_brick_abandons_it_when_its_dependency_is_orphaned():
+    from planner.messages import Abandon
+
+    s, g, p = fig4()
+    far = Ned(-30.0, 1.2, -2.0)
+    p.handle(TaskRequest(uav=2, position=far), 0.0)  # brick 4 (safe)
+    t = p.handle(TaskRequest(uav=3, position=far), 0.0)  # brick 6 (risky, waits on brick 1 of UAV 1)
+    assert t.brick == 6 and t.risky
+    p.handle(Lost(uav=1), 5.0)  # brick 1 is re-opened; nobody takes it (UAVs 2 and 3 are busy)
+    assert isinstance(p.handle(PlaceCheck(uav=3, brick=6), 20.0), Hold)
+    assert isinstance(p.handle(PlaceCheck(uav=3, brick=6), 29.0), Hold)
+    assert p.handle(PlaceCheck(uav=3, brick=6), 30.0) == Abandon()
+    assert 6 in p.open and 1 in p.open
+
+
+def test_two_uavs_one_crashing_never_deadlocks():
+    from mission.config import CrashSpec, MissionConfig
+    from mission.runner import simulate
+
+    for seed in range(3):
+        for crash_at in range(20, 300, 20):
+            r = simulate(MissionConfig(uavs=2, seed=seed, crashes=(CrashSpec(2, crash_at + 0.2),)))
+            assert r.complete, (seed, crash_at, r.end_reason)
