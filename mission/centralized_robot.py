@@ -47,6 +47,7 @@ async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure,
     uav = vehicle.uav_id
     await vehicle.start()
     while True:
+        await vehicle.check_alive()  # a silent vehicle must not be given a task
         reply = await link.send(TaskRequest(uav=uav, position=vehicle.position))
         if isinstance(reply, GoHome):
             log.emit(clock.now(), uav, "go_home")

@@ -43,6 +43,9 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault-margin", type=float, default=30.0, metavar="S",
                    help="overrun past a task's completion belief before its UAV is presumed failed, s (default: 30)")
     p.add_argument("--wait", type=float, default=1.0, metavar="S", help="retry delay of wait/hold replies, s (default: 1)")
+    p.add_argument("--link-timeout", type=float, default=3.0, metavar="S",
+                   help="simulated vehicles: silence after which the link reports a UAV lost; 0 = never, so only the "
+                        "planner's completion beliefs detect failures, as in the paper (default: 3)")
     d = p.add_argument_group("communication-less strategy (--strategy decentralized)")
     d.add_argument("--threshold", type=float, default=5.0, metavar="S",
                    help="re-allocation threshold: how long a UAV observes a blocked risky brick before taking over (default: 5)")
@@ -63,6 +66,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         fail_prob=a.fail_prob, seed=a.seed, crashes=tuple(parse_crash(c) for c in a.crash),
         outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
+        link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
     kw.update(over)

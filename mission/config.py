@@ -79,7 +79,7 @@ class MissionConfig:
     place_s: float = 4.0
     wait_s: float = 1.0
     fault_margin_s: float = 30.0
-    link_timeout_s: float = 3.0
+    link_timeout_s: float | None = 3.0
     link_latency_s: float = 0.0
     rejoin_window_s: float = 120.0
     max_mission_s: float | None = None
@@ -95,7 +95,9 @@ class MissionConfig:
         if self.uavs < 1:
             raise ConfigError("need at least one UAV")
         positive = {"cruise speed (--speed)": self.cruise_speed_m_s, "retry delay (--wait)": self.wait_s,
-                    "link timeout": self.link_timeout_s, "liveness (--liveness)": self.liveness_s}
+                    "liveness (--liveness)": self.liveness_s}
+        if self.link_timeout_s is not None:
+            positive["link timeout (--link-timeout)"] = self.link_timeout_s
         non_negative = {"pick duration (--pick-s)": self.pick_s, "place duration (--place-s)": self.place_s,
                         "fault margin (--fault-margin)": self.fault_margin_s, "threshold (--threshold)": self.threshold_s,
                         "link latency": self.link_latency_s, "rejoin window": self.rejoin_window_s}

@@ -31,7 +31,10 @@ from vehicles.base import Vehicle
 from vehicles.clock import Clock
 from vehicles.simulated import Outage, SimulatedSite, SimulatedVehicle
 
-__all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point"]
+__all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point", "GRACE_S"]
+
+GRACE_S = 30.0
+"""Mission seconds the robots still out get, once the wall is complete, before being stopped."""
 
 
 @dataclass
@@ -127,12 +130,14 @@ async def run_mission(
     log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy, seed=cfg.seed)
     placed_ids: set[int] = set()
     n_bricks = len(prep.structure.bricks)
+    wall_complete = asyncio.Event()
 
     def watch(rec: dict) -> None:  # the runtime, not a robot, notices that the wall is complete
         if rec["event"] in ("place_ok", "found_placed") and rec["brick"] not in placed_ids:
             placed_ids.add(rec["brick"])
             if len(placed_ids) == n_bricks:
                 log.emit(rec["t"], None, "done")
+                wall_complete.set()
 
     log.listeners.append(watch)
 
@@ -155,15 +160,26 @@ async def run_mission(
 
     end_reason = "complete"
     tasks = [asyncio.ensure_future(c) for c in coros]
+    robots = asyncio.gather(*tasks)
+    complete_wait = asyncio.ensure_future(wall_complete.wait())
     try:
         async with clock.fail_after(limit):
-            await asyncio.gather(*tasks)
+            await asyncio.wait([robots, complete_wait], return_when=asyncio.FIRST_COMPLETED)
+            if not robots.done():
+                # the wall is complete: the robots still out have a grace period to be sent
+                # home; one frozen in an outage or waiting for a lost link is then stopped
+                await asyncio.wait([robots], timeout=clock.to_loop_seconds(GRACE_S))
+            if robots.done():
+                robots.result()  # a robot's unexpected error is the mission's
     except TimeoutError:
         end_reason = f"time limit {limit:.0f} s reached"
     finally:
+        complete_wait.cancel()
         for t in tasks:
             t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        await asyncio.gather(*tasks, complete_wait, return_exceptions=True)
+        if robots.done() and not robots.cancelled():
+            robots.exception()  # retrieved: the robots' own errors were raised above
         link.close()
 
     log.listeners.remove(watch)

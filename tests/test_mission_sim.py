@@ -77,15 +77,43 @@ def test_crash_holding_a_task_is_reallocated():
     assert log.of("reallocated")[0]["uav"] == 1
 
 
-def test_long_outage_overruns_and_reallocates_then_rejoins():
+def test_long_outage_is_noticed_by_the_link_then_the_uav_rejoins():
     log = EventLog()
-    r = simulate(MissionConfig(outages=(OutageSpec(1, 8.0, 80.0),), seed=2, fault_margin_s=20.0), log=log)
+    r = simulate(MissionConfig(outages=(OutageSpec(1, 8.0, 80.0),), seed=2), log=log)
     assert r.complete
     check_order("icuas2020", placements(log))
+    [lost] = [e for e in log.of("crashed") if e["uav"] == 1]
+    assert lost["t"] == pytest.approx(8.0 + 3.0)  # silent for the link timeout
+    re = log.of("reallocated")
+    assert re and re[0]["uav"] == 1 and re[0]["reason"] == "lost"
+    [back] = [e for e in log.of("rejoined") if e["uav"] == 1]
+    assert back["t"] >= 88.0 and not r.per_uav[0].lost
+    assert any(e["uav"] == 1 and e["t"] > 88.0 for e in log.of("place_ok") + log.of("dropped"))
+
+
+def test_without_link_detection_the_planner_notices_by_overrun_as_in_the_paper():
+    log = EventLog()
+    r = simulate(MissionConfig(outages=(OutageSpec(1, 8.0, 80.0),), seed=2, fault_margin_s=20.0, link_timeout_s=None),
+                 log=log)
+    assert r.complete and not log.of("crashed")
     re = log.of("reallocated")
     assert re and re[0]["uav"] == 1 and re[0]["reason"] == "overrun"
     # UAV 1 comes back and works again after its outage
     assert any(e["uav"] == 1 and e["t"] > 88.0 for e in log.of("place_ok") + log.of("dropped"))
+
+
+def test_a_crash_while_idle_is_noticed_before_the_next_task():
+    log = EventLog()
+    r = simulate(MissionConfig(crashes=(CrashSpec(3, 2.0),), seed=0), log=log)
+    assert r.complete
+    [c] = log.of("crashed")
+    assert c["uav"] == 3 and c["t"] == pytest.approx(5.0)
+    assert not [e for e in log.of("assigned") if e["uav"] == 3 and e["t"] > 2.0 + 3.0]
+
+
+def test_paper_mode_crash_is_detected_by_overrun():
+    r = simulate(MissionConfig(crashes=(CrashSpec(2, 40.0),), seed=1, link_timeout_s=None))
+    assert r.complete and r.reallocations >= 1
 
 
 def test_dropped_brick_when_late_uav_finds_its_slot_filled():

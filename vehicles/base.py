@@ -98,6 +98,12 @@ class Vehicle(abc.ABC):
     def position(self) -> Ned:
         """Last known local NED position, metres."""
 
+    async def check_alive(self) -> None:
+        """Raise :class:`VehicleLost` if the vehicle is silent (the default asks :meth:`health`)."""
+        h = await self.health()
+        if not h.alive:
+            raise VehicleLost(self.uav_id, "not answering")
+
     async def drop(self) -> None:
         """Let go of a held brick that has nowhere to go (its slot is already filled)."""
 

@@ -253,6 +253,10 @@ class MavlinkVehicle(Vehicle):
                 continue
         raise VehicleError(self.uav_id, "no site state after 5 requests")
 
+    async def check_alive(self) -> None:
+        if self._started:
+            self._check_alive()
+
     async def health(self) -> Health:
         now = self.clock.now()
         s = self._state

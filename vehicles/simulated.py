@@ -6,10 +6,13 @@ test hack: the mission runtime drives it exactly as it drives a MAVLink vehicle.
 - kinematics: straight flights at ``cruise_speed_m_s`` (metres per second, 3-D distance);
 - pick and place: ``pick_s`` / ``place_s`` seconds per attempt (descend, grip or release,
   climb), each failing with probability ``fail_prob`` drawn from a seeded generator;
-- faults: a crash at mission time ``crash_at_s`` (permanent: the current action never ends;
-  the link notices ``link_timeout_s`` later and raises :class:`~vehicles.base.VehicleLost`),
-  and outages ``(start_s, duration_s)`` during which the vehicle is frozen (actions in
-  progress are delayed by the overlap, as a UAV that stops and resumes).
+- faults: a crash at mission time ``crash_at_s`` (permanent) and outages
+  ``(start_s, duration_s)`` during which the vehicle is frozen (actions in progress are
+  delayed by the overlap, as a UAV that stops and resumes). Like a MAVLink link, the vehicle
+  raises :class:`~vehicles.base.VehicleLost` once it has been silent for ``link_timeout_s``
+  (from its current action, or from :meth:`check_alive` when idle); an outage shorter than
+  that goes unnoticed. With ``link_timeout_s=None`` (the paper's setting) nothing is
+  detected at the link: a crashed vehicle's action just never ends.
 
 :class:`SimulatedSite` is the physical wall they share: a slot holds one brick; a release over
 a filled slot fails. It records every placement, so tests can check that no brick is placed
@@ -18,6 +21,7 @@ twice or before its dependencies.
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -96,7 +100,7 @@ class SimulatedVehicle(Vehicle):
         approach_m: float = 1.0,
         crash_at_s: float | None = None,
         outages: Iterable[Outage] = (),
-        link_timeout_s: float = 3.0,
+        link_timeout_s: float | None = 3.0,
     ) -> None:
         self.uav_id = uav_id
         self.site = site
@@ -112,7 +116,6 @@ class SimulatedVehicle(Vehicle):
         self.link_timeout_s = link_timeout_s
         self._position = start
         self._holding = False
-        self._crashed = False
         self._last_heard = 0.0
 
     # -- time with faults -------------------------------------------------------------------
@@ -128,27 +131,51 @@ class SimulatedVehicle(Vehicle):
             cur = o.end_s
         return cur + left
 
+    def _detection(self, start: float, end: float) -> tuple[float, str] | None:
+        """The first time in [start, end) at which the link has been silent for
+        ``link_timeout_s`` (a crash, or an outage longer than that), and why."""
+        lt = self.link_timeout_s
+        if lt is None:
+            return None
+        found: list[tuple[float, str]] = []
+        if self.crash_at_s is not None:
+            found.append((max(start, self.crash_at_s + lt), f"no heartbeat for {lt:g} s (crashed at {self.crash_at_s:g} s)"))
+        for o in self.outages:
+            if o.start_s + lt < o.end_s and o.end_s > start:
+                found.append((max(start, o.start_s + lt), f"no heartbeat for {lt:g} s (outage from {o.start_s:g} s)"))
+        hits = [f for f in found if f[0] < end or f[0] == start]
+        return min(hits) if hits else None
+
     async def _spend(self, duration: float) -> None:
-        if self._crashed:
-            raise VehicleLost(self.uav_id, "crashed")
         now = self.clock.now()
         end = self._finish_time(now, duration)
-        if self.crash_at_s is not None and self.crash_at_s < end:
-            await self.clock.sleep_until(self.crash_at_s)
-            self._crashed = True
-            self._last_heard = self.crash_at_s
-            await self.clock.sleep(self.link_timeout_s)
-            raise VehicleLost(self.uav_id, f"no heartbeat for {self.link_timeout_s:g} s (crashed at {self.crash_at_s:g} s)")
+        crashes = self.crash_at_s is not None and self.crash_at_s < end
+        if crashes:
+            end = math.inf  # the action never ends
+        det = self._detection(now, end)
+        if det is not None:
+            await self.clock.sleep_until(det[0])
+            raise VehicleLost(self.uav_id, det[1])
+        if crashes:  # no link-level detection (the paper's setting): only the planner's beliefs notice
+            await self.clock.sleep(1e12)
         await self.clock.sleep_until(end)
         self._last_heard = end
 
     def _in_outage(self, t: float) -> bool:
         return any(o.start_s <= t < o.end_s for o in self.outages)
 
+    def _silent(self, t: float) -> bool:
+        return (self.crash_at_s is not None and t >= self.crash_at_s) or self._in_outage(t)
+
+    async def check_alive(self) -> None:
+        now = self.clock.now()
+        det = self._detection(now, now)
+        if det is not None and det[0] <= now:
+            raise VehicleLost(self.uav_id, det[1])
+
     # -- the Vehicle interface ----------------------------------------------------------------
     async def start(self) -> None:
-        if self._crashed:
-            raise VehicleLost(self.uav_id, "crashed")
+        await self.check_alive()
 
     @property
     def position(self) -> Ned:
@@ -179,12 +206,12 @@ class SimulatedVehicle(Vehicle):
         self._holding = False
 
     async def observe_site(self) -> frozenset[int]:
-        if self._crashed:
-            raise VehicleLost(self.uav_id, "crashed")
+        await self.check_alive()
         return self.site.placed_ids()
 
     async def health(self) -> Health:
         now = self.clock.now()
-        alive = not self._crashed and not self._in_outage(now)
-        return Health(self.uav_id, alive, not self._crashed, self._position, now if alive else self._last_heard,
+        alive = not self._silent(now)
+        crashed = self.crash_at_s is not None and now >= self.crash_at_s
+        return Health(self.uav_id, alive, not crashed, self._position, now if alive else self._last_heard,
                       None, self._holding)
