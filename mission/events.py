@@ -6,7 +6,8 @@ events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``re
 
 ``mission_start``, ``assigned``, ``wait``, ``pick_ok``, ``pick_fail``, ``at_wall``, ``hold``,
 ``place_ok``, ``place_fail``, ``dropped``, ``found_placed`` (the slot was already filled), ``reallocated``,
-``crashed`` (the vehicle went silent), ``rejoined`` (it answered again), ``go_home``,
+``crashed`` (the vehicle went silent), ``vehicle_error`` (an action failed although the
+vehicle answers: it drops its brick and starts again), ``rejoined`` (it answered again), ``go_home``,
 ``observe`` (communication-less), ``done`` (the structure is complete), ``mission_end``.
 """
 
@@ -21,7 +22,7 @@ __all__ = ["EventLog", "EVENT_NAMES"]
 
 EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
-    "place_fail", "dropped", "found_placed", "reallocated", "crashed", "rejoined", "go_home", "observe", "done", "mission_end",
+    "place_fail", "dropped", "found_placed", "reallocated", "crashed", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
 })
 
 

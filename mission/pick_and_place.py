@@ -37,6 +37,9 @@ class Delivery(enum.Enum):
     FOUND_PLACED = "found_placed"  # ...because the slot was already filled: the brick is on the wall
 
 
+MAX_VEHICLE_ERRORS = 10
+"""A robot whose vehicle keeps failing actions although it answers gives up after this many."""
+
 Gate = Callable[[], Awaitable[tuple[GateAnswer, float]]]
 """Returns (answer, hold seconds)."""
 
@@ -150,7 +153,10 @@ async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: Uav
         if h.alive:
             log.emit(clock.now(), uav, "rejoined")
             if h.holding_brick:
-                await vehicle.drop()
+                try:
+                    await vehicle.drop()
+                except VehicleError:
+                    pass  # it will show again at the next action
                 stats.dropped += 1
                 log.emit(clock.now(), uav, "dropped", reason="held through a link loss")
             return True

@@ -283,3 +283,12 @@ async def test_outage_longer_than_the_link_timeout_then_the_uav_rejoins(strategy
     [back] = [e for e in log.of("rejoined") if e["uav"] == 1]
     assert back["t"] > lost["t"] and not r.per_uav[0].lost
     assert any(e["uav"] == 1 and e["t"] > back["t"] for e in log.of("place_ok"))
+
+
+@pytest.mark.asyncio
+async def test_lossy_link_is_not_a_lost_vehicle():
+    """20% packet loss each way: ACKs get lost and are resent; nobody is reported lost."""
+    log = EventLog()
+    r, mock = await demo(MissionConfig(uavs=3, seed=5), speedup=SPEEDUP, log=log, packet_loss_pct=20.0)
+    assert r.complete and mock["site_placed"] == 26
+    assert not log.of("crashed")

@@ -116,13 +116,17 @@ class MavlinkVehicle(Vehicle):
             if deadline - self.clock.now() <= 0:
                 raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
 
-    async def _command(self, command: int, params: tuple[float, ...] = (), **kw: object) -> int:
-        ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s,
-                                      give_up=self._silent, **kw)  # type: ignore[arg-type]
-        if ack is None:
+    async def _command(self, command: int, params: tuple[float, ...] = (), *, rounds: int = 4, **kw: object) -> int:
+        """Send a command and return its MAV_RESULT. Lost ACKs are resent (5 resends a round);
+        while telemetry still flows, up to ``rounds`` rounds: a lossy link is not a lost
+        vehicle. Raises VehicleLost on silence, VehicleError if the ACK never comes."""
+        for _ in range(rounds):
+            ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s,
+                                          give_up=self._silent, **kw)  # type: ignore[arg-type]
+            if ack is not None:
+                return int(ack.result)
             self._check_alive()
-            raise VehicleLost(self.uav_id, f"no COMMAND_ACK for command {command}")
-        return int(ack.result)
+        raise VehicleError(self.uav_id, f"no COMMAND_ACK for command {command} although the vehicle is heard")
 
     async def _require(self, command: int, params: tuple[float, ...] = (), what: str = "", **kw: object) -> None:
         r = await self._command(command, params, **kw)
@@ -151,7 +155,12 @@ class MavlinkVehicle(Vehicle):
         hb = self._state.heartbeat
         self.flavour = "ardupilot" if hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
         for msg_id, hz in ((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0), (M.MAVLINK_MSG_ID_HOME_POSITION, 1.0)):
-            await self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz))
+            try:  # best effort: autopilots stream position by default anyway
+                await self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz), rounds=1)
+            except VehicleLost:
+                raise
+            except VehicleError:
+                pass
         if self.origin is None:
             await self._command(M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION,))
             await self._until(lambda s: "HOME_POSITION" in s.messages, 10.0, "HOME_POSITION")
@@ -210,8 +219,16 @@ class MavlinkVehicle(Vehicle):
         await self.fly_to(stock.above(self.grasp_height_m))
         ok = await self._gripper(M.GRIPPER_ACTION_GRAB) == _ACCEPTED
         self._holding = ok
-        await self.fly_to(start)
+        await self._climb(start)
         return ok
+
+    async def _climb(self, target: Ned) -> None:
+        """Climb back after a grab or release. Its outcome is already known: a link trouble
+        now must not hide it, so it surfaces at the next action instead."""
+        try:
+            await self.fly_to(target)
+        except VehicleError:
+            pass
 
     async def place(self, brick: Brick) -> bool:
         approach = slot_approach(brick, self.approach_m)
@@ -221,7 +238,7 @@ class MavlinkVehicle(Vehicle):
         ok = r == _ACCEPTED
         if r != M.MAV_RESULT_FAILED:
             self._holding = False  # placed, or fell
-        await self.fly_to(approach)
+        await self._climb(approach)
         return ok
 
     async def drop(self) -> None:
