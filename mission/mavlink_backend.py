@@ -14,7 +14,7 @@ structure's site and flies the mission on it: the whole MAVLink path with one co
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import asyncio
@@ -63,7 +63,8 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
 
 
 async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
-              log: EventLog | None = None, signing_key: bytes | None = None) -> MissionResult:
+              log: EventLog | None = None, signing_key: bytes | None = None,
+              on_start: Callable[[Clock], object] | None = None) -> MissionResult:
     """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring)."""
     cfg.validate()
     if not urls:
@@ -85,7 +86,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
         failed = [(v.uav_id, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
         if failed:
             raise MissionSetupError("; ".join(f"{r}" for _, r in failed))
-        return await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep)
+        return await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start)
     finally:
         for close in reversed(closers):
             await close()
@@ -107,15 +108,21 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
     prep = prepare(cfg)
     st = prep.structure.stock
     site = site_from_structure(prep.structure)
-    crashes = {c.uav: c.at_s for c in cfg.crashes}
-    outages = [(o.uav, o.at_s, o.duration_s) for o in cfg.outages]
     async with MockFleet(n=cfg.uavs, site=site, autopilot=autopilot, speedup=speedup, fail_prob=cfg.fail_prob,
                          seed=cfg.seed, spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
-                         crashes=crashes, outages=outages, packet_loss_pct=packet_loss_pct,
+                         packet_loss_pct=packet_loss_pct,
                          horizontal_speed_m_s=cfg.cruise_speed_m_s, max_wall_rate_hz=max_wall_rate_hz) as fleet:
         urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
-        # the faults are the mock's now: the mission flies without simulated ones
-        result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log)
+        def inject_faults(clock: Clock) -> None:
+            # the faults are the mock's, at the given *mission* times (the mission clock starts
+            # once every UAV is airborne); the mission itself flies without simulated ones
+            for c in cfg.crashes:
+                clock.call_at(c.at_s, fleet.crash, c.uav)
+            for o in cfg.outages:
+                clock.call_at(o.at_s, fleet.outage, o.uav, o.duration_s)
+
+        result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
+                           on_start=inject_faults)
         mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
         result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})
         return result, mock

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import random
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import IO
 
@@ -106,6 +106,7 @@ async def run_mission(
     clock: Clock | None = None,
     log: EventLog | None = None,
     prepared: Prepared | None = None,
+    on_start: Callable[[Clock], object] | None = None,
 ) -> MissionResult:
     """Run one mission to its end and return its metrics.
 
@@ -116,6 +117,8 @@ async def run_mission(
     prep = prepared or prepare(cfg)
     clock = clock or Clock()
     clock.start()
+    if on_start is not None:  # e.g. schedule a mock autopilot's faults in mission time
+        on_start(clock)
     log = log if log is not None else EventLog()
     site = None
     if vehicles is None:
