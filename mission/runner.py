@@ -27,7 +27,7 @@ from mission.events import EventLog
 from mission.metrics import MissionResult, UavStats
 from mission.planner_link import PlannerLink
 from mission.virtual_time import VirtualTimeLoop
-from vehicles.base import Vehicle
+from vehicles.base import Vehicle, VehicleError
 from vehicles.clock import Clock
 from vehicles.simulated import Outage, SimulatedSite, SimulatedVehicle
 
@@ -130,8 +130,11 @@ async def run_mission(
     lower = prep.graph.lower_bound_s(prep.model, n)
     limit = cfg.max_mission_s if cfg.max_mission_s is not None else 20.0 * lower + 600.0
     stats = {v.uav_id: UavStats(v.uav_id) for v in vehicles}
-    log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy, seed=cfg.seed)
-    placed_ids: set[int] = set()
+    # a wall may be partly built already (a resumed mission): start from what is seen on it
+    already = await _initial_state(vehicles) if site is None else frozenset()
+    log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy, seed=cfg.seed,
+             already_placed=sorted(already))
+    placed_ids: set[int] = set(already)
     n_bricks = len(prep.structure.bricks)
     wall_complete = asyncio.Event()
 
@@ -143,6 +146,9 @@ async def run_mission(
                 wall_complete.set()
 
     log.listeners.append(watch)
+    if len(placed_ids) == n_bricks:
+        log.emit(0.0, None, "done")
+        wall_complete.set()
 
     def mission_done() -> bool:
         return len(placed_ids) == n_bricks
@@ -152,6 +158,8 @@ async def run_mission(
             prep.graph, prep.model, heuristic=cfg.heuristic, risky=cfg.risky, wait_s=cfg.wait_s,
             fault_margin_s=cfg.fault_margin_s, seed=cfg.seed,
         )
+        if already:
+            planner.resume(closed=already)
         link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s)
         coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,
                                        mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s)
@@ -186,7 +194,7 @@ async def run_mission(
         link.close()
 
     log.listeners.remove(watch)
-    placed_times = [r["t"] for r in log.records if r["event"] in ("place_ok", "found_placed")]
+    done_at = [r["t"] for r in log.records if r["event"] == "done"]
     placed = len(placed_ids)
     complete = placed == n_bricks
     if not complete and end_reason == "complete":
@@ -198,7 +206,7 @@ async def run_mission(
         bricks=len(prep.structure.bricks),
         placed=placed,
         complete=complete,
-        makespan_s=max(placed_times) if complete else None,
+        makespan_s=done_at[0] if complete else None,
         lower_bound_s=lower,
         reallocations=link.reallocations,
         dropped_bricks=sum(s.dropped for s in stats.values()),
@@ -210,6 +218,17 @@ async def run_mission(
     if site is not None:
         result.extra["premature_placements"] = sum(p.premature for p in site.placed.values())
     return result
+
+
+async def _initial_state(vehicles: Sequence[Vehicle]) -> frozenset[int]:
+    """The bricks already on the wall, as the first vehicle that can see it reports them
+    (empty if none can: vehicles without construction sensing)."""
+    for v in vehicles:
+        try:
+            return await v.observe_site()
+        except VehicleError:
+            continue
+    return frozenset()
 
 
 def simulate(cfg: MissionConfig, *, loop: VirtualTimeLoop | None = None, events: IO[str] | None = None,

@@ -292,3 +292,16 @@ async def test_lossy_link_is_not_a_lost_vehicle():
     r, mock = await demo(MissionConfig(uavs=3, seed=5), speedup=SPEEDUP, log=log, packet_loss_pct=20.0)
     assert r.complete and mock["site_placed"] == 26
     assert not log.of("crashed")
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
+async def test_a_second_mission_on_a_built_wall_starts_from_what_it_sees(strategy):
+    s = load_structure("icuas2020")
+    async with fleet_for(s, 3, fail_prob=0.0, seed=1) as fleet:
+        r1 = await fly(MissionConfig(uavs=3), fleet.connection_strings, speedup=SPEEDUP)
+        assert r1.complete
+        log = EventLog()
+        r2 = await fly(MissionConfig(uavs=3, strategy=strategy), fleet.connection_strings, speedup=SPEEDUP, log=log)
+    assert r2.complete and r2.dropped_bricks == 0 and not log.of("place_ok")
+    assert log.of("mission_start")[0]["already_placed"] == sorted(b.id for b in s.bricks)

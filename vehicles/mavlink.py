@@ -162,8 +162,16 @@ class MavlinkVehicle(Vehicle):
             except VehicleError:
                 pass
         if self.origin is None:
-            await self._command(M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION,))
-            await self._until(lambda s: "HOME_POSITION" in s.messages, 10.0, "HOME_POSITION")
+            for attempt in range(10):  # a lossy link may eat the request or the answer: ask again
+                try:
+                    await self._command(M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION,), rounds=1)
+                    await self._until(lambda s: "HOME_POSITION" in s.messages, 3.0, "HOME_POSITION")
+                    break
+                except VehicleLost:
+                    raise
+                except VehicleError:
+                    if attempt == 9:
+                        raise
             h = self._state.messages["HOME_POSITION"]
             self.origin = GeoOrigin(h.latitude / 1e7, h.longitude / 1e7, h.altitude / 1e3)
         await self._until(lambda s: "GLOBAL_POSITION_INT" in s.messages, 10.0, "a position")

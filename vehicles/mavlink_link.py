@@ -205,6 +205,7 @@ class MavlinkLink:
         if self._transport is not None:
             self._transport.close()
             self._transport = None
+            await asyncio.sleep(0)  # let the transport release its socket (the port can be reused at once)
 
     async def __aenter__(self) -> MavlinkLink:
         return await self.open()
