@@ -217,6 +217,7 @@ async def run_mission(
     log.emit(clock.now(), None, "mission_end", complete=complete, reason=end_reason)
     if site is not None:
         result.extra["premature_placements"] = sum(p.premature for p in site.placed.values())
+        result.extra["releases_on_filled_slots"] = len(site.rejected)
     return result
 
 

@@ -214,6 +214,12 @@ class CentralizedPlanner:
         if isinstance(msg, PlaceCheck):
             return self._place_check(msg, now)
         if isinstance(msg, Placed):
+            if msg.brick in self.closed:
+                # it found the slot filled by another UAV (its own brick fell): a drop
+                self.stats.dropped += 1
+                if self.task_of.get(msg.uav) == msg.brick:
+                    del self.task_of[msg.uav]
+                return Ack()
             self._placed(msg.uav, msg.brick)
             return Ack()
         if isinstance(msg, Dropped):

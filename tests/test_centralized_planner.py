@@ -65,8 +65,8 @@ def test_place_check_hold_go_closed_and_completion():
     assert p.handle(PlaceCheck(uav=3, brick=6), 19.0) == Go()
     p.handle(Placed(uav=3, brick=6), 23.0)
     assert p.handle(PlaceCheck(uav=9, brick=6), 24.0) == Closed()
-    with pytest.raises(PlannerError, match="already closed"):
-        p.handle(Placed(uav=2, brick=6), 25.0)
+    # a UAV that found the slot filled (its brick fell) reports it: counted as a drop
+    assert p.handle(Placed(uav=2, brick=6), 25.0) == Ack() and p.stats.dropped == 1
 
 
 def test_go_home_when_complete():

@@ -138,7 +138,12 @@ def test_all_healthy_no_brick_placed_twice(seed):
     assert r.complete
     order = [e["brick"] for e in log if e["event"] == "place_ok"]
     assert len(order) == len(set(order)) == 26
-    assert r.reallocations >= 0 and r.dropped_bricks == sum(1 for e in log if e["event"] == "dropped")
+    # no slot ever holds two bricks; a brick released over a slot filled meanwhile (two UAVs
+    # passed the look-before-placing within one place action) falls, and is counted as dropped
+    assert r.dropped_bricks == sum(1 for e in log if e["event"] == "dropped")
+    assert r.dropped_bricks >= r.extra["releases_on_filled_slots"]
+    fell = [e for e in log if e["event"] == "dropped" and e.get("reason") == "fell on release"]
+    assert len(fell) == r.extra["releases_on_filled_slots"]
 
 
 def test_threshold_trade_off_direction():
@@ -198,3 +203,13 @@ def test_event_log_marks_completion_for_both_strategies():
         r = simulate(MissionConfig(strategy=strategy, seed=1), log=log)
         [done] = log.of("done")
         assert done["t"] == pytest.approx(r.makespan_s, abs=1e-6)
+
+
+def test_metis_partition_beats_sparse_and_layered_on_makespan():
+    def median_makespan(method):
+        ms = sorted(simulate(MissionConfig(strategy="decentralized", partition=method, seed=s)).makespan_s
+                    for s in range(15))
+        return ms[len(ms) // 2]
+
+    metis = median_makespan("metis")
+    assert metis < median_makespan("sparse") and metis < median_makespan("layered")

@@ -15,7 +15,7 @@ test hack: the mission runtime drives it exactly as it drives a MAVLink vehicle.
   detected at the link: a crashed vehicle's action just never ends.
 
 :class:`SimulatedSite` is the physical wall they share: a slot holds one brick; a release over
-a filled slot fails. It records every placement, so tests can check that no brick is placed
+a filled slot lets the brick fall (the mock autopilot's gripper contract). It records every placement, so tests can check that no brick is placed
 twice or before its dependencies.
 """
 
@@ -196,8 +196,9 @@ class SimulatedVehicle(Vehicle):
             await self.fly_to(approach)
         await self._spend(self.place_s)
         if self.rng.random() < self.fail_prob:
-            return False
+            return False  # still held
         if not self.site.try_place(brick.id, self.uav_id, self.clock.now()):
+            self._holding = False  # released over a filled slot: the brick falls (as on the mock)
             return False
         self._holding = False
         return True
