@@ -29,8 +29,10 @@ Methods (:func:`partition_methods`, chosen by name in :func:`make_partition`):
     Fig. 7 case A: bricks dealt round-robin to UAVs 1, 2, ..., n in placement order (many
     direct inter-dependencies).
 ``layered``
-    Fig. 7 case B: bands of layers, bottom band to UAV 1, cut by expected time (few direct
-    but many indirect inter-dependencies: ``conn_G(A_3) ⊇ A_2 ∪ A_1``).
+    Fig. 7 case B: bands of layers, bottom band to UAV 1, cut by expected time, so
+    ``conn_G(A_3) ⊇ A_2 ∪ A_1`` (many indirect inter-dependencies). The paper's case B also
+    has few *direct* ones; on short walls where a band is a single layer (icuas2020 with 3
+    UAVs) every support edge crosses bands, so ours has many direct ones too.
 ``columns``
     A geometric baseline: vertical strips along the wall (segment by segment, ordered along
     each segment), cut by expected time.
