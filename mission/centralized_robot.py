@@ -14,9 +14,9 @@ from planner.messages import Abandon, Closed, Dropped, Go, GoHome, Hold, Lost, P
 from planner.structure import Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
-from mission.pick_and_place import MAX_VEHICLE_ERRORS, Delivery, GateAnswer, await_return, pick_and_place
+from mission.pick_and_place import Delivery, GateAnswer, pick_and_place, with_recovery
 from mission.planner_link import PlannerLink
-from vehicles.base import Vehicle, VehicleError, VehicleLost
+from vehicles.base import Vehicle
 from vehicles.clock import Clock
 
 __all__ = ["run_centralized_robot"]
@@ -28,21 +28,9 @@ async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: 
                                 rejoin_window_s: float = 120.0) -> UavStats:
     """Run one robot until it is sent home, or lost for good. A vehicle lost and back within
     ``rejoin_window_s`` seconds rejoins the mission."""
-    uav = vehicle.uav_id
-    errors = 0
-    while True:
-        try:
-            return await _life_cycle(vehicle, link, structure, clock, log, stats, hover_m)
-        except VehicleError as exc:  # VehicleLost included
-            lost_at = clock.now()
-            log.emit(lost_at, uav, "crashed" if isinstance(exc, VehicleLost) else "vehicle_error", reason=str(exc))
-            await link.send(Lost(uav=uav))
-            errors += not isinstance(exc, VehicleLost)
-            if errors > MAX_VEHICLE_ERRORS or not await await_return(
-                    vehicle, clock, log, stats, mission_done=mission_done, window_s=rejoin_window_s):
-                stats.lost = True
-                stats.finished_s = lost_at
-                return stats
+    return await with_recovery(
+        vehicle, lambda: _life_cycle(vehicle, link, structure, clock, log, stats, hover_m), clock, log, stats,
+        on_lost=lambda: link.send(Lost(uav=vehicle.uav_id)), mission_done=mission_done, window_s=rejoin_window_s)
 
 
 async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure, clock: Clock,

@@ -16,8 +16,8 @@ from planner.decentralized import CommunicationlessAgent, Execute, Finished, Obs
 from planner.structure import Structure
 from mission.events import EventLog
 from mission.metrics import UavStats
-from mission.pick_and_place import MAX_VEHICLE_ERRORS, Delivery, GateAnswer, await_return, pick_and_place
-from vehicles.base import Vehicle, VehicleError, VehicleLost
+from mission.pick_and_place import Delivery, GateAnswer, pick_and_place, with_recovery
+from vehicles.base import Vehicle
 from vehicles.clock import Clock
 
 if TYPE_CHECKING:
@@ -50,20 +50,9 @@ async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgen
                                   rejoin_window_s: float = 120.0) -> UavStats:
     """Run one robot until the wall is complete, or it is lost for good. A vehicle lost and
     back within ``rejoin_window_s`` seconds carries on (it tells nobody: there is nobody)."""
-    errors = 0
-    while True:
-        try:
-            return await _life_cycle(vehicle, agent, structure, clock, log, stats, observe_period_s, hover_m)
-        except VehicleError as exc:  # VehicleLost included
-            lost_at = clock.now()
-            log.emit(lost_at, vehicle.uav_id, "crashed" if isinstance(exc, VehicleLost) else "vehicle_error",
-                     reason=str(exc))
-            errors += not isinstance(exc, VehicleLost)
-            if errors > MAX_VEHICLE_ERRORS or not await await_return(
-                    vehicle, clock, log, stats, mission_done=mission_done, window_s=rejoin_window_s):
-                stats.lost = True
-                stats.finished_s = lost_at
-                return stats
+    return await with_recovery(
+        vehicle, lambda: _life_cycle(vehicle, agent, structure, clock, log, stats, observe_period_s, hover_m), clock,
+        log, stats, mission_done=mission_done, window_s=rejoin_window_s)
 
 
 async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure: Structure, clock: Clock,

@@ -19,7 +19,7 @@ from mission.metrics import UavStats
 from vehicles.base import Vehicle, VehicleError, VehicleLost
 from vehicles.clock import Clock
 
-__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return"]
+__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return", "with_recovery"]
 
 
 class GateAnswer(enum.Enum):
@@ -161,3 +161,28 @@ async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: Uav
                 log.emit(clock.now(), uav, "dropped", reason="held through a link loss")
             return True
     return False
+
+
+async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[UavStats]], clock: Clock, log: EventLog,
+                        stats: UavStats, *, on_lost: Callable[[], Awaitable[object]] | None = None,
+                        mission_done: Callable[[], bool], window_s: float) -> UavStats:
+    """Run a robot's ``life_cycle`` until it returns. When its vehicle is lost (or keeps
+    failing actions), ``on_lost`` tells whoever must know (the centralized planner), and the
+    robot waits up to ``window_s`` seconds for the vehicle to answer again, then starts over;
+    it ends lost for good after that, or after :data:`MAX_VEHICLE_ERRORS` errors."""
+    errors = 0
+    while True:
+        try:
+            return await life_cycle()
+        except VehicleError as exc:  # VehicleLost included
+            lost_at = clock.now()
+            log.emit(lost_at, vehicle.uav_id, "crashed" if isinstance(exc, VehicleLost) else "vehicle_error",
+                     reason=str(exc))
+            if on_lost is not None:
+                await on_lost()
+            errors += not isinstance(exc, VehicleLost)
+            if errors > MAX_VEHICLE_ERRORS or not await await_return(
+                    vehicle, clock, log, stats, mission_done=mission_done, window_s=window_s):
+                stats.lost = True
+                stats.finished_s = lost_at
+                return stats
