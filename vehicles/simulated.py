@@ -114,6 +114,7 @@ class SimulatedVehicle(Vehicle):
         self.crash_at_s = crash_at_s
         self.outages: Sequence[Outage] = sorted(outages, key=lambda o: o.start_s)
         self.link_timeout_s = link_timeout_s
+        self._faulty = crash_at_s is not None or bool(self.outages)
         self._position = start
         self._holding = False
         self._last_heard = 0.0
@@ -135,7 +136,7 @@ class SimulatedVehicle(Vehicle):
         """The first time in [start, end) at which the link has been silent for
         ``link_timeout_s`` (a crash, or an outage longer than that), and why."""
         lt = self.link_timeout_s
-        if lt is None:
+        if lt is None or not self._faulty:
             return None
         found: list[tuple[float, str]] = []
         if self.crash_at_s is not None:
@@ -148,6 +149,10 @@ class SimulatedVehicle(Vehicle):
 
     async def _spend(self, duration: float) -> None:
         now = self.clock.now()
+        if not self._faulty:  # the common case, kept short: Monte Carlo runs live here
+            await self.clock.sleep(duration)
+            self._last_heard = now + duration
+            return
         end = self._finish_time(now, duration)
         crashes = self.crash_at_s is not None and self.crash_at_s < end
         if crashes:
@@ -168,6 +173,8 @@ class SimulatedVehicle(Vehicle):
         return (self.crash_at_s is not None and t >= self.crash_at_s) or self._in_outage(t)
 
     async def check_alive(self) -> None:
+        if not self._faulty:
+            return
         now = self.clock.now()
         det = self._detection(now, now)
         if det is not None and det[0] <= now:
