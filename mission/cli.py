@@ -19,6 +19,7 @@ from mock_autopilot.errors import MockAutopilotError
 from planner.errors import SkymasonError
 from planner.heuristics import heuristic_names
 from mission.config import ConfigError, MissionConfig, parse_crash, parse_outage
+from mission.metrics import MissionResult
 
 __all__ = ["main", "build_parser"]
 
@@ -201,7 +202,7 @@ def cmd_demo(a: argparse.Namespace) -> int:
     return _report(result, a.json)
 
 
-def _report(result, as_json: bool) -> int:  # type: ignore[no-untyped-def]
+def _report(result: MissionResult, as_json: bool) -> int:
     if as_json:
         print(json.dumps(result.summary()))
     else:
@@ -209,7 +210,7 @@ def _report(result, as_json: bool) -> int:  # type: ignore[no-untyped-def]
     return 0 if result.complete else 1
 
 
-def format_summary(result) -> str:  # type: ignore[no-untyped-def]
+def format_summary(result: MissionResult) -> str:
     s = result.summary()
     mk = "incomplete" if s["makespan_s"] is None else f"{s['makespan_s']:.1f} s"
     eff = "-" if s["efficiency"] is None else f"{100 * s['efficiency']:.0f}%"

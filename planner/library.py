@@ -137,6 +137,13 @@ def generate_wall(
         raise StructureError("generated walls need >= 1 segment, >= 1 layer, length >= 0.3 m", rule="format")
     rng = random.Random(seed)
     weights = _parse_mix(mix)
+    if not all(math.isfinite(v) for v in (segment_length_m, gap_m)):
+        raise StructureError("generated walls need finite lengths", rule="format")
+    slots = segments * layers * int(segment_length_m / 0.3 + 1e-9)
+    if slots > MAX_GENERATED_SLOTS:
+        raise StructureError(
+            f"a wall of {segments} segments x {layers} layers x {segment_length_m:g} m has room for up to {slots:,} bricks; "
+            f"the generator stops at {MAX_GENERATED_SLOTS:,} red-brick slots", rule="format")
     units = {t: round(t.length_m / 0.3) for t in weights}
     row_units = int(segment_length_m / 0.3 + 1e-9)
     offset = (segment_length_m - row_units * 0.3) / 2.0
@@ -176,6 +183,9 @@ def generate_wall(
 
 BUILTINS = {"icuas2020": icuas2020, "mbzirc2020": mbzirc2020}
 
+MAX_GENERATED_SLOTS = 1_000_000
+"""Largest generated wall, counted in 0.30 m slots (a few hundred thousand mixed bricks)."""
+
 
 def _parse_gen(spec: str) -> Structure:
     args: dict[str, str] = {}
@@ -198,6 +208,8 @@ def _parse_gen(spec: str) -> Structure:
             seed=int(args.get("seed", 0)),
             zigzag=args.get("zigzag", "false").lower() in ("1", "true", "yes"),
         )
+    except StructureError:
+        raise
     except ValueError as exc:
         raise StructureError(f"bad generator value: {exc}", rule="format", source=spec) from None
 

@@ -213,3 +213,21 @@ def test_metis_partition_beats_sparse_and_layered_on_makespan():
 
     metis = median_makespan("metis")
     assert metis < median_makespan("sparse") and metis < median_makespan("layered")
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), uavs=st.integers(1, 4), k=st.integers(0, 40))
+def test_property_an_agent_with_open_bricks_always_has_a_candidate(seed, uavs, k):
+    """Extension (own subset done) is only reached when S_i and R_i are empty; that happens
+    exactly when the agent has no open brick left: the earliest open brick of its own, in
+    topological order, is always safe or risky."""
+    import random
+
+    prep = prepare(MissionConfig(structure=f"gen:segments=2,layers=3,length=3.0,seed={seed % 50}", uavs=uavs))
+    part = prep.partition("metis", uavs)
+    order = prep.graph.topological_order()
+    placed = set(order[: random.Random(seed).randint(0, len(order)) if k else 0])
+    for u in range(1, uavs + 1):
+        c = CommunicationlessAgent(u, prep.graph, part.assignment).classify(placed)
+        own_open = part.bricks_of(u) - placed
+        assert bool(own_open) == bool(c.safe or c.risky)
