@@ -37,6 +37,7 @@ from planner.durations import slot_approach
 from planner.geometry import Ned
 from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
+from vehicles.flight_profile import FlightProfile, apply_profile
 from vehicles.mavlink_link import MavlinkLink, SystemState
 
 __all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED"]
@@ -51,8 +52,9 @@ class MavlinkVehicle(Vehicle):
     """UAV ``uav_id`` (= MAVLink system id) behind ``link``.
 
     ``site_bricks`` is the structure's brick ids in order (slot order of the site protocol);
-    ``origin`` the geodetic site origin (default: the vehicle's HOME_POSITION);
-    ``flight_alt_m`` the altitude above the origin it cruises at.
+    ``origin`` the geodetic site origin (default: the vehicle's HOME_POSITION); heights,
+    tolerances and timeouts come from ``profile`` (a :class:`~vehicles.flight_profile.FlightProfile`),
+    any of whose fields can also be given as a keyword.
     """
 
     def __init__(
@@ -62,34 +64,15 @@ class MavlinkVehicle(Vehicle):
         *,
         site_bricks: Sequence[int] = (),
         origin: GeoOrigin | None = None,
-        flight_alt_m: float = 3.0,
-        arrival_tolerance_m: float = 0.2,
-        vertical_tolerance_m: float = 0.05,
-        grasp_height_m: float = 0.2,
-        release_height_m: float = 0.0,
-        approach_m: float = 1.0,
-        link_timeout_s: float = 3.0,
-        ack_timeout_s: float = 1.5,
-        resend_s: float = 4.0,
-        expected_speed_m_s: float = 2.0,
-        connect_timeout_s: float = 30.0,
+        profile: FlightProfile | None = None,
+        **options: float,
     ) -> None:
         self.link = link
         self.clock = link.clock
         self.uav_id = uav_id
         self.site_bricks = tuple(site_bricks)
         self.origin = origin
-        self.flight_alt_m = flight_alt_m
-        self.arrival_tolerance_m = arrival_tolerance_m
-        self.vertical_tolerance_m = vertical_tolerance_m
-        self.grasp_height_m = grasp_height_m
-        self.release_height_m = release_height_m
-        self.approach_m = approach_m
-        self.link_timeout_s = link_timeout_s
-        self.ack_timeout_s = ack_timeout_s
-        self.resend_s = resend_s
-        self.expected_speed_m_s = expected_speed_m_s
-        self.connect_timeout_s = connect_timeout_s
+        apply_profile(self, profile, options)
         self._state: SystemState = link.system(uav_id)
         self._started = False
         self._holding = False

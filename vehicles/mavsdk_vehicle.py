@@ -71,6 +71,7 @@ from planner.durations import slot_approach
 from planner.geometry import Ned
 from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
+from vehicles.flight_profile import FlightProfile, apply_profile
 from vehicles.clock import Clock
 
 __all__ = [
@@ -318,8 +319,8 @@ class MavsdkVehicle(Vehicle):
     or a URL; a URL gets a connection of its own, opened by :meth:`start`).
 
     Options as :class:`vehicles.mavlink.MavlinkVehicle` (``site_bricks`` the structure's brick
-    ids in slot order, ``origin`` the geodetic site origin, default the home position,
-    ``flight_alt_m``, tolerances, ``link_timeout_s``... all mission seconds), plus ``gripper``
+    ids in slot order, ``origin`` the geodetic site origin, default the home position, and a
+    :class:`~vehicles.flight_profile.FlightProfile` or any of its fields), plus ``gripper``
     (``"direct"``: DO_GRIPPER through MavlinkDirect, exact ACK; ``"plugin"``: the Gripper plugin).
     """
 
@@ -331,40 +332,21 @@ class MavsdkVehicle(Vehicle):
         *,
         site_bricks: Sequence[int] = (),
         origin: GeoOrigin | None = None,
-        flight_alt_m: float = 3.0,
-        arrival_tolerance_m: float = 0.2,
-        vertical_tolerance_m: float = 0.05,
-        grasp_height_m: float = 0.2,
-        release_height_m: float = 0.0,
-        approach_m: float = 1.0,
-        link_timeout_s: float = 3.0,
-        ack_timeout_s: float = 1.5,
-        resend_s: float = 4.0,
-        expected_speed_m_s: float = 2.0,
-        connect_timeout_s: float = 30.0,
+        profile: FlightProfile | None = None,
         gripper: str = "direct",
+        **options: float,
     ) -> None:
         if gripper not in ("direct", "plugin"):
             raise ValueError(f"gripper must be 'direct' or 'plugin', got {gripper!r}")
+        p = apply_profile(self, profile, options)
         if isinstance(connection, str):
-            connection = MavsdkConnection(connection, timeout_s=default_mavsdk_timeout(ack_timeout_s, clock))
+            connection = MavsdkConnection(connection, timeout_s=default_mavsdk_timeout(p.ack_timeout_s, clock))
         self.conn = connection
         self.conn.acquire()
         self.clock = clock
         self.uav_id = uav_id
         self.site_bricks = tuple(site_bricks)
         self.origin = origin
-        self.flight_alt_m = flight_alt_m
-        self.arrival_tolerance_m = arrival_tolerance_m
-        self.vertical_tolerance_m = vertical_tolerance_m
-        self.grasp_height_m = grasp_height_m
-        self.release_height_m = release_height_m
-        self.approach_m = approach_m
-        self.link_timeout_s = link_timeout_s
-        self.ack_timeout_s = ack_timeout_s
-        self.resend_s = resend_s
-        self.expected_speed_m_s = expected_speed_m_s
-        self.connect_timeout_s = connect_timeout_s
         self.gripper_mode = gripper
         self.flavour: str | None = None
         self.home: GeoOrigin | None = None

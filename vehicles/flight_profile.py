@@ -1,0 +1,51 @@
+"""How a MAVLink UAV flies the pick-and-place: heights, tolerances and timeouts.
+
+One :class:`FlightProfile` serves both MAVLink adapters (pymavlink and MAVSDK), so they fly
+the same sequences with the same numbers. Distances are metres (local NED), times mission
+seconds of the vehicle's :class:`~vehicles.clock.Clock`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+__all__ = ["FlightProfile", "apply_profile"]
+
+
+@dataclass(frozen=True, slots=True)
+class FlightProfile:
+    """``flight_alt_m``: take-off altitude above the site origin; ``arrival_tolerance_m`` /
+    ``vertical_tolerance_m``: how close the position telemetry must be to call a point
+    reached; ``grasp_height_m``: gripper height above the stock point at a grab;
+    ``release_height_m``: gripper height above the brick pose at a release; ``approach_m``:
+    height of the approach point above a slot; ``link_timeout_s``: silence that makes the
+    vehicle lost; ``ack_timeout_s``: wait for a COMMAND_ACK before a resend; ``resend_s``:
+    period of goto resends until arrival; ``expected_speed_m_s``: for flight time budgets;
+    ``connect_timeout_s``: wait for the first heartbeat."""
+
+    flight_alt_m: float = 3.0
+    arrival_tolerance_m: float = 0.2
+    vertical_tolerance_m: float = 0.05
+    grasp_height_m: float = 0.2
+    release_height_m: float = 0.0
+    approach_m: float = 1.0
+    link_timeout_s: float = 3.0
+    ack_timeout_s: float = 1.5
+    resend_s: float = 4.0
+    expected_speed_m_s: float = 2.0
+    connect_timeout_s: float = 30.0
+
+
+def apply_profile(target: Any, profile: FlightProfile | None, overrides: dict[str, Any]) -> FlightProfile:
+    """Resolve ``profile`` with keyword ``overrides`` (field names) and copy its fields onto
+    ``target`` as attributes. Unknown names raise :class:`TypeError`, as a bad keyword would."""
+    names = {f.name for f in fields(FlightProfile)}
+    unknown = set(overrides) - names
+    if unknown:
+        raise TypeError(f"unknown flight profile option(s) {sorted(unknown)}; known: {sorted(names)}")
+    p = replace(profile or FlightProfile(), **overrides)
+    for name in names:
+        setattr(target, name, getattr(p, name))
+    target.profile = p
+    return p
