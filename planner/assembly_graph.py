@@ -28,7 +28,7 @@ constraint ``0``. A cycle is reported as a :class:`~planner.errors.StructureErro
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Collection, Iterable, Mapping
+from collections.abc import Collection, Iterable
 
 import networkx as nx
 

@@ -5,7 +5,7 @@ from hypothesis import given, settings, strategies as st
 from planner.assembly_graph import AssemblyGraph
 from planner.durations import DurationModel
 from planner.library import generate_wall, icuas2020
-from tests.helpers import G, R, B, wall
+from tests.helpers import G, R, wall
 
 
 def edges_of(g: AssemblyGraph, constraint: int) -> set[tuple[int, int]]:

@@ -52,7 +52,7 @@ async def test_one_shared_link_serves_every_vehicle_ardupilot_flavour():
     log = EventLog()
     async with fleet_for(s, 2, fail_prob=0.1, seed=1, shared_port=True, autopilot="ardupilot") as fleet:
         [url] = set(fleet.connection_strings)
-        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), [url], speedup=SPEEDUP, log=log)
+        await fly(MissionConfig(uavs=2, max_mission_s=60.0), [url], speedup=SPEEDUP, log=log)
         placed = [e for e in log if e["event"] == "place_ok"]
         assert {e["uav"] for e in placed} == {1, 2}
         assert len(placed) >= 4
@@ -227,8 +227,8 @@ async def test_signed_mission_runs_on_the_mock():
     s = load_structure("icuas2020")
     log = EventLog()
     async with fleet_for(s, 1) as fleet:
-        r = await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
-                      signing_key=os.urandom(32))
+        await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
+                  signing_key=os.urandom(32))
     assert log.of("place_ok")
 
 

@@ -10,7 +10,6 @@ import sys
 
 import pytest
 
-from mock_autopilot.pytest_plugin import mock_fleet  # noqa: F401  (fixture)
 
 
 def _mavproxy() -> str | None:

@@ -9,10 +9,9 @@ import pytest
 
 from mock_autopilot.fleet import SpawnLayout
 from mock_autopilot.geo import DEFAULT_HOME, ned_to_global
-from mock_autopilot.pytest_plugin import mock_fleet  # noqa: F401  (fixture)
 from mock_autopilot.site import Site, SiteSlot
 
-import mavsdk.asyncio as mavsdk  # a runtime dependency: no skip
+
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.gripper import GripperAsync, GripperError  # noqa: E402

@@ -15,7 +15,6 @@ from mock_autopilot.cli import build_parser, fleet_from_args, main, parse_crash,
 from mock_autopilot.errors import ConfigError, FaultSpecError
 from mock_autopilot.fleet import SpawnLayout
 from mock_autopilot.geo import DEFAULT_HOME, ned_to_global
-from mock_autopilot.pytest_plugin import mavlink_client, mock_fleet  # noqa: F401  (fixtures)
 from mock_autopilot.site import Site, SiteSlot
 from mock_autopilot.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, decode_site_state, pad_payload
 from mock_autopilot.udp import free_udp_ports

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from planner.assembly_graph import AssemblyGraph
 from planner.durations import slot_approach
