@@ -50,6 +50,7 @@ async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure,
             log.emit(t, uav, "wait")
             await clock.sleep(reply.retry_after_s)
             stats.waiting_s += clock.now() - t
+            stats.span("waiting", t, clock.now())
             continue
         assert isinstance(reply, Task)
         brick = structure.brick(reply.brick)

@@ -18,13 +18,31 @@ from collections.abc import Sequence
 from mock_autopilot.errors import MockAutopilotError
 from planner.errors import SkymasonError
 from planner.heuristics import heuristic_names
-from mission.config import ConfigError, MissionConfig, parse_crash, parse_outage
+from mission.config import PRESETS, ConfigError, MissionConfig, parse_crash, parse_outage, preset
 from mission.metrics import MissionResult
 
 __all__ = ["main", "build_parser"]
 
 
+_PRESET_OPTIONS = {"heuristic": "heuristic", "risky": "risky", "fault_margin_s": "fault_margin",
+                   "link_timeout_s": "link_timeout", "threshold_s": "threshold", "policy": "policy", "takeover": "takeover"}
+"""MissionConfig field -> command-line option (dest) that a preset sets."""
+
+
+def _preset_defaults(name: str | None) -> dict[str, object]:
+    """The option defaults of preset ``name`` (explicit options still win)."""
+    if name is None:
+        return {}
+    out = {}
+    for k, v in preset(name).items():
+        out[_PRESET_OPTIONS[k]] = 0.0 if k == "link_timeout_s" and v is None else v
+    return out
+
+
 def _add_mission_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="named settings, overridden by the options given: paper = Umili et al.'s (h3 + risky, "
+                        "no fault margin, failures noticed only through completion beliefs, uniform policy)")
     p.add_argument("--structure", default="icuas2020",
                    help="built-in name (icuas2020, mbzirc2020), 'gen:segments=S,layers=L,length=M,seed=K' or a .yaml/.toml file (default: icuas2020)")
     p.add_argument("--uavs", type=int, default=3, help="number of UAVs, numbered 1..N (default: 3)")
@@ -39,8 +57,8 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--outage", action="append", default=[], metavar="UAV@SECONDS:DURATION",
                    help="UAV stops at SECONDS for DURATION seconds (repeatable)")
     p.add_argument("--speed", type=float, default=2.0, metavar="M_S", help="cruise speed, m/s (default: 2.0)")
-    p.add_argument("--pick-s", type=float, default=4.0, help="duration of one pick attempt, s (default: 4)")
-    p.add_argument("--place-s", type=float, default=4.0, help="duration of one place attempt, s (default: 4)")
+    p.add_argument("--pick-s", type=float, default=4.2, help="duration of one pick attempt, s (default: 4.2)")
+    p.add_argument("--place-s", type=float, default=4.2, help="duration of one place attempt, s (default: 4.2)")
     p.add_argument("--fault-margin", type=float, default=30.0, metavar="S",
                    help="overrun past a task's completion belief before its UAV is presumed failed, s (default: 30)")
     p.add_argument("--wait", type=float, default=1.0, metavar="S", help="retry delay of wait/hold replies, s (default: 1)")
@@ -80,7 +98,8 @@ def _partition_names() -> list[str]:
     return list(partition_methods())
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
+    """The command line; ``preset_name`` sets the defaults of a preset (``--preset``)."""
     parser = argparse.ArgumentParser(prog="skymason", description="Cooperative brick construction with a team of UAVs.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -93,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="MAVLink connection string, one per UAV (UAV k = k-th) or one shared: udpin:HOST:PORT, "
                           "udpout:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD (MAVSDK: udpin://HOST:PORT)")
     run.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits (pymavlink backend)")
-    run.set_defaults(func=cmd_run)
+    run.set_defaults(func=cmd_run, **_preset_defaults(preset_name))
 
     demo = sub.add_parser("demo", help="start a mock autopilot fleet and fly the mission on it over MAVLink")
     _add_mission_options(demo)
@@ -102,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--packet-loss", type=float, default=0.0, metavar="PCT", help="mock packet loss per link, percent")
     demo.add_argument("--events", metavar="FILE")
     demo.add_argument("--json", action="store_true")
-    demo.set_defaults(func=cmd_demo, speedup_default=20.0)
+    demo.set_defaults(func=cmd_demo, speedup_default=20.0, **_preset_defaults(preset_name))
 
     sub.add_parser("mock-autopilot", help="run the SITL-style mock autopilot fleet (skymason mock-autopilot --help)",
                    add_help=False)
@@ -317,7 +336,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mock_autopilot.cli import main as mock_main
 
         return mock_main(argv[1:], prog="skymason mock-autopilot")
-    parser = build_parser()
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", choices=sorted(PRESETS), default=None)
+    known, _ = pre.parse_known_args(argv)
+    parser = build_parser(known.preset)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

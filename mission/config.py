@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 from planner.errors import SkymasonError
 from planner.structure import Structure
 
-__all__ = ["MissionConfig", "CrashSpec", "OutageSpec", "ConfigError", "parse_crash", "parse_outage"]
+__all__ = ["MissionConfig", "CrashSpec", "OutageSpec", "ConfigError", "parse_crash", "parse_outage", "PRESETS",
+           "preset"]
 
 
 class ConfigError(SkymasonError, ValueError):
@@ -57,6 +58,27 @@ def parse_outage(text: str) -> OutageSpec:
     return OutageSpec(int(m[1]), float(m[2]), float(m[3]))
 
 
+PRESETS: dict[str, dict[str, object]] = {
+    "paper": {
+        "heuristic": "h3", "risky": True, "fault_margin_s": 0.0, "link_timeout_s": None,
+        "threshold_s": 5.0, "policy": "uniform", "takeover": "threshold",
+    },
+}
+"""Named settings. ``paper``: Umili et al.'s setting, where it differs from skymason's
+defaults: h3 with risky allocations; a task not done when its completion belief says is
+presumed failed at once (no fault margin), and failures are noticed only through those
+beliefs (no link-level detection); the communication-less strategy with the uniform policy,
+the threshold takeover and a 5 s threshold."""
+
+
+def preset(name: str) -> dict[str, object]:
+    """The :class:`MissionConfig` fields of the preset ``name`` (ConfigError if unknown)."""
+    try:
+        return dict(PRESETS[name])
+    except KeyError:
+        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(sorted(PRESETS))}") from None
+
+
 @dataclass(frozen=True)
 class MissionConfig:
     """Everything a mission run depends on. Same config (and seed), same run.
@@ -75,8 +97,8 @@ class MissionConfig:
     crashes: tuple[CrashSpec, ...] = ()
     outages: tuple[OutageSpec, ...] = ()
     cruise_speed_m_s: float = 2.0
-    pick_s: float = 4.0
-    place_s: float = 4.0
+    pick_s: float = 4.2
+    place_s: float = 4.2
     wait_s: float = 1.0
     fault_margin_s: float = 30.0
     link_timeout_s: float | None = 3.0

@@ -72,6 +72,7 @@ async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure
             t = clock.now()
             await clock.sleep(observe_period_s)
             stats.waiting_s += clock.now() - t
+            stats.span("waiting", t, clock.now(), d.target)
             continue
         assert isinstance(d, Execute)
         brick = structure.brick(d.brick)

@@ -7,10 +7,36 @@ time spent executing pick-and-place actions), averaged over the UAVs.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
-__all__ = ["UavStats", "MissionResult"]
+__all__ = ["UavStats", "MissionResult", "Span", "Work", "STATES"]
+
+STATES = ("flying", "picking", "placing", "holding", "waiting", "lost")
+"""What a UAV can be doing, in its timeline (:attr:`UavStats.timeline`)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Span:
+    """UAV busy with ``state`` from ``start_s`` to ``end_s`` (mission seconds), on ``brick``."""
+
+    start_s: float
+    end_s: float
+    state: str
+    brick: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Work:
+    """What placing ``brick`` took, measured: ``fetch_s`` for the fetch that brought it (the
+    flight to the stock from wherever the UAV was, every grasp attempt, the flight to the
+    wall), ``place_s`` for its place attempts (from the first one, which starts only once
+    every dependency is on the wall, to the release that put it there). Seconds."""
+
+    brick: int
+    uav: int
+    fetch_s: float
+    place_s: float
 
 
 @dataclass(slots=True)
@@ -27,6 +53,17 @@ class UavStats:
     dropped: int = 0
     lost: bool = False
     finished_s: float | None = None
+    timeline: list[Span] = field(default_factory=list, repr=False)
+    work: list[Work] = field(default_factory=list, repr=False)
+
+    def span(self, state: str, start_s: float, end_s: float, brick: int | None = None) -> None:
+        """Record that the UAV was ``state`` from ``start_s`` to ``end_s`` (no-op if empty)."""
+        if end_s > start_s:
+            self.timeline.append(Span(start_s, end_s, state, brick))
+
+    def counters(self) -> dict[str, Any]:
+        """The per-UAV figures of the summary (everything but the timeline and work)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("timeline", "work")}
 
     @property
     def active_ratio(self) -> float | None:
@@ -37,7 +74,10 @@ class UavStats:
 @dataclass
 class MissionResult:
     """What a mission achieved. ``makespan_s`` is the time the last brick was placed
-    (``None`` if the structure was not completed)."""
+    (``None`` if the structure was not completed). ``lower_bound_s`` is this run's own bound,
+    computed in hindsight from what its bricks needed (it never exceeds ``makespan_s``);
+    ``expected_lower_bound_s`` the bound on the *expected* makespan from the duration model
+    (a lucky run can beat it)."""
 
     structure: str
     strategy: str
@@ -53,6 +93,7 @@ class MissionResult:
     seed: int = 0
     end_reason: str = "complete"
     extra: dict[str, Any] = field(default_factory=dict)
+    expected_lower_bound_s: float | None = None
 
     @property
     def active_ratio(self) -> float:
@@ -61,7 +102,8 @@ class MissionResult:
 
     @property
     def efficiency(self) -> float | None:
-        """lower bound / makespan (1.0 would be a perfect schedule on average)."""
+        """lower bound / makespan, <= 1 (1 would be a schedule that wasted nothing of what
+        this run's bricks needed; see :func:`planner.bounds.hindsight_lower_bound`)."""
         return self.lower_bound_s / self.makespan_s if self.makespan_s else None
 
     def summary(self) -> dict[str, Any]:
@@ -80,9 +122,10 @@ class MissionResult:
             "dropped_bricks": self.dropped_bricks,
             "reallocations": self.reallocations,
             "lower_bound_s": round(self.lower_bound_s, 3),
+            "expected_lower_bound_s": None if self.expected_lower_bound_s is None else round(self.expected_lower_bound_s, 3),
             "efficiency": None if self.efficiency is None else round(self.efficiency, 4),
             "per_uav": [
-                {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(u).items()}
+                {k: (round(v, 3) if isinstance(v, float) else v) for k, v in u.counters().items()}
                 | {"active_ratio": None if u.active_ratio is None else round(u.active_ratio, 4)}
                 for u in self.per_uav
             ],

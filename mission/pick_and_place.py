@@ -4,18 +4,22 @@
 point and then asks a *gate* (the planner's answer in the centralized strategy, the observed
 wall in the communication-less one) whether to place, hold, or drop; places are retried
 until one succeeds. Time spent in actions counts as *active*, time spent holding or waiting
-as *waiting* (:class:`~mission.metrics.UavStats`).
+as *waiting* (:class:`~mission.metrics.UavStats`). Every action and wait is also recorded
+in the UAV's timeline (flying, picking, placing, holding, waiting, lost), and every brick
+placed leaves a :class:`~mission.metrics.Work` record of what it took (the hindsight bound
+of :mod:`planner.bounds`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import enum
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Iterator
 
 from planner.durations import stock_hover
 from planner.structure import Brick, Structure
 from mission.events import EventLog
-from mission.metrics import UavStats
+from mission.metrics import UavStats, Work
 from vehicles.base import Vehicle, VehicleError, VehicleLost
 from vehicles.clock import Clock
 
@@ -44,16 +48,27 @@ Gate = Callable[[], Awaitable[tuple[GateAnswer, float]]]
 """Returns (answer, hold seconds)."""
 
 
+@contextlib.contextmanager
+def _span(stats: UavStats, clock: Clock, state: str, brick: int | None) -> Iterator[None]:
+    t = clock.now()
+    try:
+        yield
+    finally:
+        stats.span(state, t, clock.now(), brick)
+
+
 async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clock, log: EventLog,
-                stats: UavStats, hover_m: float = 2.0) -> None:
-    """Fly to the stock and pick ``brick`` until a grasp succeeds."""
+                stats: UavStats, hover_m: float = 2.0) -> float:
+    """Fly to the stock and pick ``brick`` until a grasp succeeds; returns the seconds it took."""
     t0 = clock.now()
     uav = vehicle.uav_id
     try:
-        await vehicle.fly_to(stock_hover(structure, hover_m))
+        with _span(stats, clock, "flying", brick.id):
+            await vehicle.fly_to(stock_hover(structure, hover_m))
         attempt = 1
         while True:
-            ok = await vehicle.pick(brick, structure.stock)
+            with _span(stats, clock, "picking", brick.id):
+                ok = await vehicle.pick(brick, structure.stock)
             stats.picks += 1
             if ok:
                 log.emit(clock.now(), uav, "pick_ok", brick.id, attempt=attempt)
@@ -61,24 +76,28 @@ async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clo
             stats.pick_fails += 1
             log.emit(clock.now(), uav, "pick_fail", brick.id, attempt=attempt)
             attempt += 1
-        await vehicle.fly_to(structure.safe_point(brick))
+        with _span(stats, clock, "flying", brick.id):
+            await vehicle.fly_to(structure.safe_point(brick))
         log.emit(clock.now(), uav, "at_wall", brick.id)
     finally:
         stats.active_s += clock.now() - t0
+    return clock.now() - t0
 
 
 async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log: EventLog, stats: UavStats,
-                  *, give_up: Callable[[float], bool] | None = None) -> Delivery:
+                  *, give_up: Callable[[float], bool] | None = None, fetch_s: float = 0.0) -> Delivery:
     """At the wall with ``brick``: ask ``gate`` before each place attempt.
 
     ``GO`` places (retrying failed releases, asking the gate again before each retry),
     ``HOLD`` waits the given seconds, ``CLOSED`` drops the brick (its slot is filled).
     ``give_up(waited_s)`` may end a hold early (communication-less threshold): the brick is
-    kept and ``ABANDONED`` returned.
+    kept and ``ABANDONED`` returned. On ``PLACED``, a :class:`~mission.metrics.Work` record
+    of ``fetch_s`` (the fetch that brought the brick) and the place attempts is kept.
     """
     uav = vehicle.uav_id
     attempt = 1
     held_since: float | None = None
+    placing_s = 0.0
     while True:
         answer, hold_s = await gate()
         if answer is GateAnswer.CLOSED or answer is GateAnswer.ABANDON:
@@ -96,18 +115,22 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
                 log.emit(now, uav, "hold", brick.id)
             if give_up is not None and give_up(now - held_since):
                 return Delivery.ABANDONED
-            await clock.sleep(hold_s)
+            with _span(stats, clock, "holding", brick.id):
+                await clock.sleep(hold_s)
             stats.waiting_s += clock.now() - now
             continue
         held_since = None
         t0 = clock.now()
         try:
-            ok = await vehicle.place(brick)
+            with _span(stats, clock, "placing", brick.id):
+                ok = await vehicle.place(brick)
         finally:
             stats.active_s += clock.now() - t0
+            placing_s += clock.now() - t0
         stats.places += 1
         if ok:
             log.emit(clock.now(), uav, "place_ok", brick.id, attempt=attempt)
+            stats.work.append(Work(brick.id, uav, fetch_s, placing_s))
             return Delivery.PLACED
         stats.place_fails += 1
         log.emit(clock.now(), uav, "place_fail", brick.id, attempt=attempt)
@@ -133,8 +156,8 @@ async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, g
                          log: EventLog, stats: UavStats, hover_m: float = 2.0) -> Delivery:
     """The whole macro-action: fetch, deliver; fetch again if a release let the brick fall."""
     while True:
-        await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
-        outcome = await deliver(vehicle, brick, gate, clock, log, stats)
+        fetch_s = await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
+        outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s)
         if outcome is not Delivery.BRICK_LOST:
             return outcome
 
@@ -181,8 +204,10 @@ async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[Uav
             if on_lost is not None:
                 await on_lost()
             errors += not isinstance(exc, VehicleLost)
-            if errors > MAX_VEHICLE_ERRORS or not await await_return(
-                    vehicle, clock, log, stats, mission_done=mission_done, window_s=window_s):
+            with _span(stats, clock, "lost", None):
+                back = errors <= MAX_VEHICLE_ERRORS and await await_return(
+                    vehicle, clock, log, stats, mission_done=mission_done, window_s=window_s)
+            if not back:
                 stats.lost = True
                 stats.finished_s = lost_at
                 return stats

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import IO
 
 from planner.assembly_graph import AssemblyGraph
+from planner.bounds import hindsight_lower_bound
 from planner.centralized import CentralizedPlanner
 from planner.durations import DurationModel
 from planner.geometry import Ned
@@ -45,6 +46,15 @@ class Prepared:
     graph: AssemblyGraph
     model: DurationModel
     _partitions: dict = field(default_factory=dict)
+    _bounds: dict = field(default_factory=dict)
+
+    def expected_lower_bound_s(self, n: int) -> float:
+        """The bound on the expected makespan of ``n`` UAVs (computed once per UAV count)."""
+        key = (n, self.model)
+        b = self._bounds.get(key)
+        if b is None:
+            b = self._bounds[key] = self.graph.lower_bound_s(self.model, n)
+        return b
 
     def partition(self, method: str, n: int, seed: int = 0) -> Partition:
         """The offline partition (computed once per method, UAV count and seed: it is part
@@ -72,7 +82,7 @@ def prepare(cfg: MissionConfig) -> Prepared:
         p = _PREPARED[key] = Prepared(s, AssemblyGraph(s), model)
         if len(_PREPARED) > 16:
             _PREPARED.pop(next(iter(_PREPARED)))
-    return Prepared(p.structure, p.graph, model, p._partitions)
+    return Prepared(p.structure, p.graph, model, p._partitions, p._bounds)
 
 
 def spawn_point(structure: Structure, uav: int, n: int) -> Ned:
@@ -127,8 +137,8 @@ async def run_mission(
     if ids != list(range(1, len(ids) + 1)):
         raise ValueError(f"vehicles must be numbered 1..N, got {ids}")
     n = len(vehicles)
-    lower = prep.graph.lower_bound_s(prep.model, n)
-    limit = cfg.max_mission_s if cfg.max_mission_s is not None else 20.0 * lower + 600.0
+    expected = prep.expected_lower_bound_s(n)
+    limit = cfg.max_mission_s if cfg.max_mission_s is not None else 20.0 * expected + 600.0
     stats = {v.uav_id: UavStats(v.uav_id) for v in vehicles}
     # a wall may be partly built already (a resumed mission): start from what is seen on it
     already = await _initial_state(vehicles) if site is None else frozenset()
@@ -196,6 +206,7 @@ async def run_mission(
     log.listeners.remove(watch)
     done_at = [r["t"] for r in log.records if r["event"] == "done"]
     placed = len(placed_ids)
+    work = {w.brick: (w.fetch_s, w.place_s) for st in stats.values() for w in st.work if w.brick not in already}
     complete = placed == n_bricks
     if not complete and end_reason == "complete":
         end_reason = "all UAVs lost" if all(s.lost for s in stats.values()) else "incomplete"
@@ -207,7 +218,8 @@ async def run_mission(
         placed=placed,
         complete=complete,
         makespan_s=done_at[0] if complete else None,
-        lower_bound_s=lower,
+        lower_bound_s=hindsight_lower_bound(prep.graph, work, n).bound_s,
+        expected_lower_bound_s=expected,
         reallocations=link.reallocations,
         dropped_bricks=sum(s.dropped for s in stats.values()),
         per_uav=[stats[k] for k in sorted(stats)],

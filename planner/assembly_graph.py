@@ -6,20 +6,30 @@ be placed after b_j. A brick is *feasible* once all its out-neighbours are place
 How the three constraints of section II-A become edges (``constraint`` edge attribute, a
 set, since one edge can come from several constraints):
 
-1. **Support.** A brick in layer l > 0 depends on every brick of layer l - 1 of its segment
-   whose span overlaps its own (by more than 1 µm). Layer 0 lies on the ground or on the
-   segment support and has no support dependency. That the overlaps cover the whole brick is
-   checked when the structure is built (rule ``unsupported``).
-2. **No holes; rows grow from the centre.** A *row* is a maximal run of touching bricks in
-   one segment and layer (a gap splits a row in two). Its *central brick* is the brick whose
-   centre is closest to the row's midpoint; when the midpoint falls on a joint, the brick on
-   the segment-origin side of the joint. Every other brick of the row depends on its
-   neighbour toward the central brick, so a row is always one contiguous run growing from
-   its centre, and a hole can never be left behind.
+1. **Support.** A brick in layer l > 0 depends on every brick it rests on: the bricks of layer
+   l - 1 of its segment whose span overlaps its own (by more than 1 µm) and, across a joint
+   (an interlocking corner), the bricks of another segment whose top is its bottom and whose
+   footprint overlaps its own. Layer 0 lies on the ground or on the segment support. That
+   the supports cover the whole brick is checked when the structure is built (rule
+   ``unsupported``).
+2. **No holes; rows grow from the centre.** A *row* is a maximal run of touching bricks at one
+   height. Within a segment, bricks touch end to end (a gap splits a row in two); where two
+   segments meet (a corner of an L, a straight joint), bricks of both segments that touch
+   at the same height join their runs into one row that runs round the corner
+   (see :mod:`planner.contacts`; not with ``Structure.rows_across_segments = False``). The
+   row's *central brick* is the brick whose centre is closest to the row's midpoint, lengths
+   measured along the row; when the midpoint falls on a joint, the brick nearer the row's
+   start (the segment-origin side; a row starts at its end in the lowest segment). Every
+   other brick depends on its neighbour toward the central brick, so a row is always one
+   contiguous run growing from its centre, and a hole can never be left behind. (A row that
+   branches or closes on itself, e.g. a T joint or a ring, takes as centre the brick with the
+   shortest reach to the row's farthest end, and every brick depends on its neighbour on the
+   shortest way to it.)
 3. **Gripper-length height steps.** With gripper length g and brick height h, let
-   k = ceil(g / h). A brick b' in layer l + k that touches or overlaps b's span (b in layer l)
-   would leave a step of k·h >= g next to b, too deep for the gripper to reach b, so b'
-   depends on b. Higher layers follow through support, so layer l + k is enough.
+   k = ceil(g / h). A brick b' k layers above b that touches or overlaps b (in its segment:
+   b's span; across a joint: b's footprint) would leave a step of k·h >= g next to b, too
+   deep for the gripper to reach b, so b' depends on b. Higher layers follow through
+   support, so k layers are enough.
 
 Expert constraints given with the structure (``extra_dependencies``) are added as edges with
 constraint ``0``. A cycle is reported as a :class:`~planner.errors.StructureError`.
@@ -27,14 +37,13 @@ constraint ``0``. A cycle is reported as a :class:`~planner.errors.StructureErro
 
 from __future__ import annotations
 
-import math
 from collections.abc import Collection, Iterable
 
 import networkx as nx
 
 from planner.durations import DurationModel
 from planner.errors import StructureError
-from planner.structure import BRICK_HEIGHT_M, EPS_M, Brick, Structure
+from planner.structure import EPS_M, Brick, Structure, height_step_layers
 
 __all__ = ["AssemblyGraph", "central_brick"]
 
@@ -46,7 +55,7 @@ def central_brick(row: list[Brick]) -> Brick:
     >>> w = icuas2020()
     >>> row = sorted((b for b in w.bricks if b.segment == 1 and b.layer == 0), key=lambda b: b.start_m)
     >>> [b.type.name for b in row], central_brick(row).start_m
-    (['GREEN', 'BLUE', 'BLUE', 'GREEN'], 0.6)
+    (['GREEN', 'RED', 'GREEN', 'RED', 'GREEN'], 0.9)
     """
     mid = (row[0].start_m + row[-1].end_m) / 2.0
     return min(row, key=lambda b: (round(abs(b.centre_m - mid), 6), b.start_m))
@@ -70,6 +79,8 @@ class AssemblyGraph:
             else:
                 g.add_edge(i, j, constraint={c})
 
+        k = height_step_layers(structure.gripper_length_m)
+        contacts = structure.contacts_for(k)
         rows: dict[tuple[int, int], list[Brick]] = {}
         for b in structure.bricks:
             rows.setdefault((b.segment, b.layer), []).append(b)
@@ -82,22 +93,22 @@ class AssemblyGraph:
                 for s in below:
                     if min(b.end_m, s.end_m) - max(b.start_m, s.start_m) > EPS_M:
                         edge(b.id, s.id, 1)
-        # constraint 2: contiguous runs grow from their central brick
-        for row in rows.values():
-            for run in _runs(row):
-                c = run.index(central_brick(run))
-                for i in range(c):
-                    edge(run[i].id, run[i + 1].id, 2)
-                for i in range(c + 1, len(run)):
-                    edge(run[i].id, run[i - 1].id, 2)
+        for upper, lowers in contacts.rests_on.items():
+            for lower, _ in lowers:
+                edge(upper, lower, 1)
+        # constraint 2: rows (runs joined across segments) grow from their central brick
+        for parent, child in _row_growth(structure, rows, contacts.beside):
+            edge(child, parent, 2)
         # constraint 3: no step of a gripper length or more next to a brick still to place
-        k = max(1, math.ceil(structure.gripper_length_m / BRICK_HEIGHT_M - 1e-9))
         for (seg, layer), row in rows.items():
             above = rows.get((seg, layer + k), ())
             for b in row:
                 for u in above:
                     if u.start_m <= b.end_m + EPS_M and u.end_m >= b.start_m - EPS_M:
                         edge(u.id, b.id, 3)
+        for upper, lower, layers in contacts.step:
+            if layers == k:
+                edge(upper, lower, 3)
         for i, j in structure.extra_dependencies:
             edge(i, j, 0)
         if not nx.is_directed_acyclic_graph(g):
@@ -206,6 +217,62 @@ class AssemblyGraph:
         edges = sorted([u, v] for u, v in self.graph.edges)
         constraints = {f"{u},{v}": sorted(self.graph.edges[u, v]["constraint"]) for u, v in self.graph.edges}
         return {"structure": self.structure.name, "bricks": bricks, "edges": edges, "edge_constraints": constraints}
+
+
+def _row_growth(structure: Structure, rows: dict[tuple[int, int], list[Brick]],
+                beside: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Constraint 2 as ``(toward_centre, brick)`` pairs: ``brick`` depends on its neighbour
+    toward the central brick of its row."""
+    out: list[tuple[int, int]] = []
+    runs = [run for row in rows.values() for run in _runs(row)]
+    run_of = {b.id: i for i, run in enumerate(runs) for b in run}
+    joined = nx.Graph()
+    joined.add_nodes_from(range(len(runs)))
+    joined.add_edges_from((run_of[a], run_of[b]) for a, b in beside)
+    for group in nx.connected_components(joined):
+        if len(group) == 1:
+            run = runs[next(iter(group))]
+            c = run.index(central_brick(run))
+            out += [(run[i + 1].id, run[i].id) for i in range(c)]
+            out += [(run[i - 1].id, run[i].id) for i in range(c + 1, len(run))]
+            continue
+        row = nx.Graph()
+        for i in group:
+            run = runs[i]
+            row.add_nodes_from(b.id for b in run)
+            row.add_edges_from((a.id, b.id) for a, b in zip(run, run[1:]))
+        row.add_edges_from((a, b) for a, b in beside if run_of[a] in group)
+        out += _grow_from_centre(structure, row)
+    return out
+
+
+def _grow_from_centre(structure: Structure, row: nx.Graph) -> list[tuple[int, int]]:
+    """Constraint 2 on a row that spans several segments (``row``: bricks, edges between
+    touching neighbours)."""
+    def key(b: int) -> tuple:
+        x = structure.brick(b)
+        return (x.segment, x.start_m, x.id)
+
+    length = {b: structure.brick(b).length_m for b in row}
+    ends = [b for b in row if row.degree(b) <= 1]
+    if row.number_of_edges() == row.number_of_nodes() - 1 and len(ends) == 2:  # a simple path
+        order = [min(ends, key=key)]
+        while len(order) < len(row):
+            order.append(next(n for n in row[order[-1]] if len(order) < 2 or n != order[-2]))
+        pos, centres = 0.0, []
+        for b in order:
+            centres.append(pos + length[b] / 2.0)
+            pos += length[b]
+        c = min(range(len(order)), key=lambda i: (round(abs(centres[i] - pos / 2.0), 6), i))
+        return ([(order[i + 1], order[i]) for i in range(c)]
+                + [(order[i - 1], order[i]) for i in range(c + 1, len(order))])
+    for a, b in row.edges:
+        row.edges[a, b]["w"] = (length[a] + length[b]) / 2.0
+    reach = {b: max(d + length[x] / 2.0 for x, d in nx.single_source_dijkstra_path_length(row, b, weight="w").items())
+             for b in row}
+    centre = min(row, key=lambda b: (round(reach[b], 6), key(b)))
+    paths = nx.single_source_dijkstra_path(row, centre, weight="w")
+    return [(p[-2], b) for b, p in sorted(paths.items(), key=lambda kv: key(kv[0])) if len(p) > 1]
 
 
 def _runs(row: list[Brick]) -> list[list[Brick]]:

@@ -43,8 +43,8 @@ class DurationModel:
     """
 
     cruise_speed_m_s: float = 2.0
-    pick_s: float = 4.0
-    place_s: float = 4.0
+    pick_s: float = 4.2
+    place_s: float = 4.2
     fail_prob: float = 0.25
     hover_m: float = 2.0
     approach_m: float = 1.0

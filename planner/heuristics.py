@@ -85,7 +85,7 @@ def make_heuristic(name: str, structure: Structure, rng: random.Random | None = 
     >>> from planner.library import icuas2020
     >>> w = icuas2020()
     >>> h3 = make_heuristic("h3", w)
-    >>> w.brick(h3.choose(b.id for b in w.bricks if b.layer == 0)).type.name
+    >>> w.brick(h3.choose(b.id for b in w.bricks if b.layer == 1)).type.name
     'BLUE'
     """
     try:

@@ -4,9 +4,13 @@ Built-ins:
 
 ``icuas2020``
     The L-shaped wall of Umili et al. (ICUAS 2020), Fig. 1. The figure is not in our copy of
-    the paper, so this is a reconstruction (see the README): two segments at a right angle,
-    3.6 m running east and 2.4 m running north from its end, three staggered layers of mixed
-    MBZIRC bricks, 26 bricks in all, stock 8 m south of the wall.
+    the paper, so this is a reconstruction (see the README): two legs at a right angle, 2.4 m
+    east and 2.0 m north, a butt corner, three layers each one row round the corner (small
+    bricks, then long ones bridging them, then small again), 23 bricks, one connected graph,
+    stock 8 m south of the first leg.
+``icuas2020-split``
+    skymason 0.1's reconstruction, kept for comparison: two legs built as independent walls
+    (two graph components), 26 bricks.
 ``mbzirc2020``
     The MBZIRC 2020 Challenge 2 UAV wall: four 4.0 m segments on 1.7 m supports laid out as
     a zig-zag, two layers; segments 1-3 hold 4 red, 2 green and 1 blue brick per layer
@@ -27,7 +31,7 @@ from planner.errors import StructureError
 from planner.geometry import Ned
 from planner.structure import BrickType, Segment, Structure
 
-__all__ = ["BUILTINS", "icuas2020", "mbzirc2020", "generate_wall", "load_structure", "rows_to_bricks"]
+__all__ = ["BUILTINS", "icuas2020", "icuas2020_split", "mbzirc2020", "generate_wall", "load_structure", "rows_to_bricks"]
 
 R, G, B, O = BrickType.RED, BrickType.GREEN, BrickType.BLUE, BrickType.ORANGE
 
@@ -53,8 +57,31 @@ def rows_to_bricks(
     return out
 
 
+ICUAS2020_ROWS = (("GRGRG", "RRGRR"), ("BB", "O"), ("GRGRG", "RRGRR"))
+"""The rows of :func:`icuas2020`, bottom first: (leg 1, leg 2), R/G/B/O = red/green/blue/orange."""
+
+
 def icuas2020() -> Structure:
-    """The paper's L-shaped wall (reconstruction of Fig. 1; 26 bricks, 3 layers)."""
+    """The paper's L-shaped wall (reconstruction of Fig. 1, see the README): 23 bricks, 3 layers,
+    every layer one row round the corner, one connected assembly graph.
+
+    Leg 1 runs 2.4 m east from the origin; leg 2 runs 1.8 m north from the corner, its first
+    brick against the side of leg 1's last one (a butt corner: the outer faces are flush, 2.4 m
+    by 2.0 m). Bottom and top rows are small bricks (red 0.30 m, green 0.60 m), the middle row
+    two blues (1.20 m) and an orange (1.80 m) bridging them, joints staggered between layers.
+    """
+    east = math.pi / 2
+    segments = [Segment(1, Ned(0.0, 0.0, 0.0), east, 2.4), Segment(2, Ned(0.1, 2.3, 0.0), 0.0, 1.8)]
+    kinds = {"R": R, "G": G, "B": B, "O": O}
+    rows = [(seg, layer, 0.0, [kinds[c] for c in leg])
+            for layer, legs in enumerate(ICUAS2020_ROWS) for seg, leg in zip((1, 2), legs)]
+    return Structure.build("icuas2020", segments, rows_to_bricks(rows), stock=Ned(-8.0, 1.2, 0.0))
+
+
+def icuas2020_split() -> Structure:
+    """skymason 0.1's reconstruction of the paper's wall, kept for comparison: two legs (3.6 m
+    east, 2.4 m north) built as two walls of their own (``rows_across_segments=False``), so
+    its assembly graph has two components; 26 bricks, 3 layers."""
     east = math.pi / 2
     segments = [
         Segment(1, Ned(0.0, 0.0, 0.0), east, 3.6),
@@ -69,7 +96,8 @@ def icuas2020() -> Structure:
         (2, 1, 0.0, [G, B, G]),
         (2, 2, 0.0, [R, G, G, G, R]),
     ]
-    return Structure.build("icuas2020", segments, rows_to_bricks(rows), stock=Ned(-8.0, 1.8, 0.0))
+    return Structure.build("icuas2020-split", segments, rows_to_bricks(rows), stock=Ned(-8.0, 1.8, 0.0),
+                           rows_across_segments=False)
 
 
 def mbzirc2020() -> Structure:
@@ -181,7 +209,7 @@ def generate_wall(
     return Structure.build(name, segs, rows_to_bricks(rows), stock=stock)
 
 
-BUILTINS = {"icuas2020": icuas2020, "mbzirc2020": mbzirc2020}
+BUILTINS = {"icuas2020": icuas2020, "icuas2020-split": icuas2020_split, "mbzirc2020": mbzirc2020}
 
 MAX_GENERATED_SLOTS = 1_000_000
 """Largest generated wall, counted in 0.30 m slots (a few hundred thousand mixed bricks)."""

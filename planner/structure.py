@@ -17,17 +17,16 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
+from planner.contacts import EPS_M, BrickShape, Contacts, Footprint, find_contacts
 from planner.errors import StructureError
 from planner.geometry import Ned, Pose
 
-__all__ = ["BrickType", "Brick", "Segment", "Structure", "BRICK_HEIGHT_M", "BRICK_WIDTH_M", "EPS_M"]
+__all__ = ["BrickType", "Brick", "Segment", "Structure", "BRICK_HEIGHT_M", "BRICK_WIDTH_M", "EPS_M", "height_step_layers"]
 
 BRICK_HEIGHT_M = 0.20
 """Height of every brick (MBZIRC 2020 section: 0.20 x 0.20 m)."""
 BRICK_WIDTH_M = 0.20
 """Width (wall thickness) of every brick, metres."""
-EPS_M = 1e-6
-"""Geometric tolerance in metres."""
 
 
 class BrickType(enum.Enum):
@@ -78,6 +77,12 @@ class Segment:
         """The base midpoint of the segment."""
         return self.point_at(self.length_m / 2.0)
 
+    def footprint(self, start_m: float, length_m: float, width_m: float = BRICK_WIDTH_M) -> Footprint:
+        """The rectangle (seen from above) of a brick spanning ``start_m`` .. ``start_m +
+        length_m`` along this segment."""
+        return Footprint.of_span(self.origin.north_m, self.origin.east_m, math.cos(self.heading_rad),
+                                 math.sin(self.heading_rad), start_m, length_m, width_m)
+
 
 @dataclass(frozen=True, slots=True)
 class Brick:
@@ -127,6 +132,12 @@ class Structure:
     maps each segment id to the approach point a UAV flies to before placing on that segment,
     ``gripper_length_m`` is the length of the UAV gripper used by constraint 3 (a brick cannot
     be placed next to a column that is at least this much higher than the brick's top).
+
+    ``rows_across_segments`` (default ``True``): where bricks of two segments touch at the
+    same height (a corner, a straight joint), their rows are one row, a brick may rest on
+    bricks of several segments (an interlocking corner), and the gripper-length step applies
+    across the joint. ``False`` makes every segment a wall of its own, whatever touches
+    (skymason 0.1's model, kept for comparisons).
     Build instances with :meth:`Structure.build`, which derives poses and validates.
     """
 
@@ -137,6 +148,8 @@ class Structure:
     safe_points: Mapping[int, Ned]
     gripper_length_m: float = 0.30
     extra_dependencies: tuple[tuple[int, int], ...] = ()
+    rows_across_segments: bool = True
+    contacts: Contacts = field(default_factory=Contacts, repr=False, compare=False)
     _by_id: dict[int, Brick] = field(default_factory=dict, repr=False, compare=False)
     _segments_by_id: dict[int, Segment] = field(default_factory=dict, repr=False, compare=False)
 
@@ -157,6 +170,7 @@ class Structure:
         gripper_length_m: float = 0.30,
         safe_point_offset_m: float = 2.0,
         extra_dependencies: Iterable[tuple[int, int]] = (),
+        rows_across_segments: bool = True,
         source: str | None = None,
     ) -> Structure:
         """Build and validate a structure.
@@ -207,8 +221,11 @@ class Structure:
             built.append(Brick(bid, btype, seg_id, layer, float(start), Pose(c.north_m, c.east_m, c.down_m, seg.heading_rad)))
         if not built:
             raise StructureError("a structure needs at least one brick", rule="format", source=source)
-        _check_rows(built, source)
-        _check_across_segments(built, by_seg, source)
+        k = height_step_layers(gripper_length_m)
+        contacts = find_contacts([_shape(b, by_seg[b.segment]) for b in built], step_layers=(k,), source=source)
+        if not rows_across_segments:
+            contacts = Contacts()  # overlaps were checked; nothing else crosses a segment boundary
+        _check_rows(built, contacts, source)
         sp = dict(safe_points or {})
         for s in segs:
             if s.id not in sp:
@@ -218,7 +235,7 @@ class Structure:
             for x in (i, j):
                 if x not in seen:
                     raise StructureError(f"dependency ({i}, {j}) names an unknown brick", rule="unknown-brick", brick=x, source=source)
-        return cls(name, segs, tuple(built), stock, sp, gripper_length_m, extra)
+        return cls(name, segs, tuple(built), stock, sp, gripper_length_m, extra, bool(rows_across_segments), contacts)
 
     # -- queries ------------------------------------------------------------------------
     def brick(self, brick_id: int) -> Brick:
@@ -228,25 +245,50 @@ class Structure:
     def segment(self, segment_id: int) -> Segment:
         return self._segments_by_id[segment_id]
 
+    def contacts_for(self, step_layers: int) -> Contacts:
+        """The cross-segment contacts with ``step`` contacts ``step_layers`` heights apart
+        (recomputed only if the structure's own gripper gives another k)."""
+        if not self.rows_across_segments:
+            return self.contacts
+        if step_layers in self.contacts.step_layers:
+            return self.contacts
+        return find_contacts([_shape(b, self.segment(b.segment)) for b in self.bricks], step_layers=(step_layers,))
+
     def safe_point(self, brick: Brick) -> Ned:
         """The approach point for placing ``brick`` (its segment's safe point)."""
         return self.safe_points[brick.segment]
 
     @property
     def base_middle(self) -> Ned:
-        """The middle point of the wall's base: length-weighted mean of segment midpoints."""
-        total = sum(s.length_m for s in self.segments)
-        n = sum(s.midpoint.north_m * s.length_m for s in self.segments) / total
-        e = sum(s.midpoint.east_m * s.length_m for s in self.segments) / total
-        d = sum(s.midpoint.down_m * s.length_m for s in self.segments) / total
-        return Ned(n, e, d)
+        """The middle point of the wall's base, on the wall: half-way along its length, the
+        segments taken in id order (for an L, on the longer leg; for a straight wall, its
+        centre). The reference point of heuristics h1-h3."""
+        segs = sorted(self.segments, key=lambda s: s.id)
+        half = sum(s.length_m for s in segs) / 2.0
+        for s in segs:
+            if half <= s.length_m + EPS_M:
+                return s.point_at(min(half, s.length_m))
+            half -= s.length_m
+        return segs[-1].point_at(segs[-1].length_m)
 
     def __len__(self) -> int:
         return len(self.bricks)
 
 
-def _check_rows(bricks: list[Brick], source: str | None) -> None:
-    """Overlap and support checks (constraint 1 as a static property of the design)."""
+def height_step_layers(gripper_length_m: float) -> int:
+    """k = ceil(g / h): a step of k brick heights next to a brick is too deep for a gripper of
+    length g to reach it (constraint 3)."""
+    return max(1, math.ceil(gripper_length_m / BRICK_HEIGHT_M - 1e-9))
+
+
+def _shape(b: Brick, seg: Segment) -> BrickShape:
+    return BrickShape(b.id, b.segment, -seg.origin.down_m + b.bottom_m, BRICK_HEIGHT_M, seg.footprint(b.start_m, b.length_m))
+
+
+def _check_rows(bricks: list[Brick], contacts: Contacts, source: str | None) -> None:
+    """Overlap and support checks (constraint 1 as a static property of the design): every
+    brick above layer 0 stands, over its whole length, on bricks of the layer below of its
+    own segment or, across a joint, of another segment."""
     rows: dict[tuple[int, int], list[Brick]] = {}
     for b in bricks:
         rows.setdefault((b.segment, b.layer), []).append(b)
@@ -263,73 +305,22 @@ def _check_rows(bricks: list[Brick], source: str | None) -> None:
             continue
         below = rows.get((seg, layer - 1), [])
         for b in row:
+            spans = [(s.start_m, s.end_m) for s in below if s.end_m > b.start_m + EPS_M and s.start_m < b.end_m - EPS_M]
+            spans += [(b.start_m + lo, b.start_m + hi) for _, (lo, hi) in contacts.rests_on.get(b.id, ()) if hi > lo]
             covered = b.start_m
-            for s in below:  # sorted by start
-                if s.end_m <= covered + EPS_M:
-                    continue
-                if s.start_m > covered + EPS_M:
+            for lo, hi in sorted(spans):
+                if lo > covered + EPS_M:
                     break
-                covered = s.end_m
+                covered = max(covered, hi)
                 if covered >= b.end_m - EPS_M:
                     break
             if covered < b.end_m - EPS_M:
+                across = " or another segment's bricks at that height" if contacts.rests_on.get(b.id) else ""
                 raise StructureError(
-                    f"is not fully supported by layer {layer - 1} of segment {seg} "
+                    f"is not fully supported by layer {layer - 1} of segment {seg}{across} "
                     f"(support ends at {covered:.3f} m, brick spans {b.start_m:.3f}-{b.end_m:.3f} m)",
                     rule="unsupported", brick=b.id, source=source,
                 )
-
-
-def _footprint(b: Brick, seg: Segment) -> list[tuple[float, float]]:
-    """The brick's corners in the horizontal plane (north, east), metres."""
-    c, s_ = math.cos(seg.heading_rad), math.sin(seg.heading_rad)
-    n, e = -s_, c  # unit normal to the segment
-    half = BRICK_WIDTH_M / 2.0
-    out = []
-    for along in (b.start_m, b.end_m):
-        p = seg.point_at(along)
-        for side in (-half, half):
-            out.append((p.north_m + side * n, p.east_m + side * e))
-    return [out[0], out[2], out[3], out[1]]
-
-
-def _separated(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> bool:
-    """Separating-axis test for two convex quadrilaterals (touching counts as separated)."""
-    for poly in (a, b):
-        for i in range(4):
-            (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % 4]
-            ax, ay = y1 - y2, x2 - x1
-            pa = [ax * x + ay * y for x, y in a]
-            pb = [ax * x + ay * y for x, y in b]
-            if max(pa) <= min(pb) + EPS_M or max(pb) <= min(pa) + EPS_M:
-                return True
-    return False
-
-
-def _check_across_segments(bricks: list[Brick], segments: Mapping[int, Segment], source: str | None) -> None:
-    """Bricks of different segments must not occupy the same space (e.g. at a corner)."""
-    if len(segments) < 2:
-        return
-    cell = 2.0  # metres: larger than any brick's half diagonal
-    grid: dict[tuple[int, int, float], list[Brick]] = {}
-    for b in bricks:
-        key = (math.floor(b.pose.north_m / cell), math.floor(b.pose.east_m / cell), round(b.pose.down_m, 3))
-        grid.setdefault(key, []).append(b)
-    shapes: dict[int, list[tuple[float, float]]] = {}
-    for (i, j, d), cell_bricks in grid.items():
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                for other in grid.get((i + di, j + dj, d), ()):
-                    for b in cell_bricks:
-                        if other.segment == b.segment or other.id >= b.id:
-                            continue
-                        fa = shapes.setdefault(b.id, _footprint(b, segments[b.segment]))
-                        fb = shapes.setdefault(other.id, _footprint(other, segments[other.segment]))
-                        if not _separated(fa, fb):
-                            raise StructureError(
-                                f"overlaps brick {other.id} of segment {other.segment} (same height, crossing segments)",
-                                rule="overlap", brick=b.id, source=source,
-                            )
 
 
 def _default_safe_point(seg: Segment, bricks: list[Brick], stock: Ned, offset_m: float) -> Ned:

@@ -4,6 +4,8 @@ The format (YAML shown; TOML is the same keys)::
 
     name: garden-wall            # optional, defaults to the file name
     gripper_length_m: 0.30       # optional (constraint 3)
+    rows_across_segments: true   # optional: rows run on where two segments' bricks touch
+                                 # (corners, joints); false: each segment a wall of its own
     stock: [-8.0, 1.8, 0.0]      # pick point, local NED metres
     segments:
       - id: 1
@@ -75,7 +77,7 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
     src = source
     if not isinstance(data, dict):
         raise StructureError("top level must be a mapping", rule="format", source=src)
-    known = {"name", "gripper_length_m", "stock", "segments", "rows", "bricks", "dependencies"}
+    known = {"name", "gripper_length_m", "rows_across_segments", "stock", "segments", "rows", "bricks", "dependencies"}
     unknown = set(data) - known
     if unknown:
         raise StructureError(f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}", rule="format", source=src)
@@ -143,9 +145,12 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
     except (TypeError, ValueError):
         raise StructureError(f"gripper_length_m must be a number, got {data.get('gripper_length_m')!r}", rule="format",
                              source=src) from None
+    across = data.get("rows_across_segments", True)
+    if not isinstance(across, bool):
+        raise StructureError(f"rows_across_segments must be true or false, got {across!r}", rule="format", source=src)
     struct = Structure.build(
         str(data.get("name", default_name)), segments, bricks, stock=stock, safe_points=safe,
-        gripper_length_m=gripper, source=src,
+        gripper_length_m=gripper, source=src, rows_across_segments=across,
         extra_dependencies=_pairs(data.get("dependencies") or [], src),
     )
     # The assembly graph must be acyclic; checked here so a bad file fails when read.
@@ -171,6 +176,7 @@ def structure_to_dict(structure: Structure) -> dict[str, Any]:
     return {
         "name": structure.name,
         "gripper_length_m": structure.gripper_length_m,
+        "rows_across_segments": structure.rows_across_segments,
         "stock": list(structure.stock.as_tuple()),
         "segments": [
             {

@@ -97,7 +97,7 @@ def test_critical_path_and_lower_bound():
 
 def test_json_export_shape():
     j = AssemblyGraph(icuas2020()).to_json()
-    assert len(j["bricks"]) == 26
+    assert len(j["bricks"]) == 23
     b = j["bricks"][0]
     assert {"id", "type", "segment", "layer", "start_m", "end_m", "height_m"} <= set(b)
     assert all(len(e) == 2 for e in j["edges"])
@@ -115,3 +115,110 @@ def test_property_generated_walls_are_acyclic(segments, layers, length, seed, gr
     assert g.is_order_valid(g.topological_order())
     # every brick above layer 0 has a support edge
     assert all(any(1 in g.graph.edges[b.id, d]["constraint"] for d in g.deps[b.id]) for b in w.bricks if b.layer)
+
+
+# -- rows across segments: corners and interlocking -----------------------------------------------
+import math
+
+from planner.errors import StructureError
+from planner.geometry import Ned
+from planner.structure import Segment, Structure
+
+EAST, NORTH = math.pi / 2, 0.0
+
+
+def corner_wall(bricks, *, seg2_origin=(0.1, 1.7), seg2_length=1.2, across=True, gripper=0.3):
+    """An L: segment 1 runs 1.8 m east from the origin, segment 2 north from ``seg2_origin``."""
+    segs = [Segment(1, Ned(0.0, 0.0, 0.0), EAST, 1.8), Segment(2, Ned(*seg2_origin, 0.0), NORTH, seg2_length)]
+    return Structure.build("corner", segs, bricks, stock=Ned(-8.0, 1.0, 0.0), rows_across_segments=across,
+                           gripper_length_m=gripper)
+
+
+def test_a_row_runs_round_a_butt_corner():
+    # segment 1: [G G G] = 1, 2, 3 (0-1.8 m); segment 2 starts against brick 3's side: [G G] = 4, 5
+    w = corner_wall([(1, G, 1, 0, 0.0), (2, G, 1, 0, 0.6), (3, G, 1, 0, 1.2), (4, G, 2, 0, 0.0), (5, G, 2, 0, 0.6)])
+    assert w.contacts.beside == [(3, 4)]
+    g = AssemblyGraph(w)
+    # one row of 3.0 m: its midpoint (1.5 m) is inside brick 3, the corner brick
+    assert edges_of(g, 2) == {(1, 2), (2, 3), (4, 3), (5, 4)}
+    assert g.deps[3] == ()
+    assert nx.number_weakly_connected_components(g.graph) == 1
+    # the same L as two walls of their own (skymason 0.1): two rows, two components
+    g0 = AssemblyGraph(corner_wall([(1, G, 1, 0, 0.0), (2, G, 1, 0, 0.6), (3, G, 1, 0, 1.2), (4, G, 2, 0, 0.0),
+                                    (5, G, 2, 0, 0.6)], across=False))
+    assert edges_of(g0, 2) == {(1, 2), (3, 2), (5, 4)}
+    assert nx.number_weakly_connected_components(g0.graph) == 2
+
+
+def test_central_brick_on_the_joint_is_the_one_nearer_the_row_start():
+    # [G G] + [G G]: the midpoint (1.2 m along the row) is the joint between 2 and 3
+    segs = [Segment(1, Ned(0.0, 0.0, 0.0), EAST, 1.2), Segment(2, Ned(0.1, 1.1, 0.0), NORTH, 1.2)]
+    w = Structure.build("c", segs, [(1, G, 1, 0, 0.0), (2, G, 1, 0, 0.6), (3, G, 2, 0, 0.0), (4, G, 2, 0, 0.6)],
+                        stock=Ned(-8, 0, 0))
+    assert edges_of(AssemblyGraph(w), 2) == {(1, 2), (3, 2), (4, 3)}
+
+
+def interlocked(across=True):
+    # segment 2 starts at the outer corner, so both legs can hold the 0.2 x 0.2 m corner square.
+    # layer 0: segment 1 owns the corner: [G G G] 1-3 (0-1.8 m); segment 2 from 0.2 m: [G G] 4, 5
+    # layer 1: segment 2 owns it: [G G] 6, 7 (0-1.2 m); segment 1 stops short of it: [R G G] 8-10 (0.1-1.6 m)
+    return corner_wall([(1, G, 1, 0, 0.0), (2, G, 1, 0, 0.6), (3, G, 1, 0, 1.2), (4, G, 2, 0, 0.2), (5, G, 2, 0, 0.8),
+                        (6, G, 2, 1, 0.0), (7, G, 2, 1, 0.6), (8, R, 1, 1, 0.1), (9, G, 1, 1, 0.4), (10, G, 1, 1, 1.0)],
+                       seg2_origin=(-0.1, 1.7), seg2_length=1.4, across=across)
+
+
+def test_an_interlocking_corner_brick_rests_on_both_legs():
+    w = interlocked()
+    assert [lower for lower, _ in w.contacts.rests_on[6]] == [3]
+    [(lower, (lo, hi))] = w.contacts.rests_on[6]
+    assert (lo, hi) == (pytest.approx(0.0, abs=1e-5), pytest.approx(0.2, abs=1e-5))  # the corner square
+    g = AssemblyGraph(w)
+    assert {d for d in g.deps[6] if 1 in g.graph.edges[6, d]["constraint"]} == {3, 4}
+    # both layers are one row round the corner: 3|4 touch in layer 0, 10|6 in layer 1
+    assert w.contacts.beside == [(3, 4), (6, 10)]
+    c2 = edges_of(g, 2)
+    # layer 0: 3.0 m, midpoint 1.5 m inside brick 3; layer 1: 1.5 + 1.2 = 2.7 m, midpoint 1.35 m in brick 10
+    assert {(2, 3), (1, 2), (4, 3), (5, 4)} <= c2
+    assert {(9, 10), (8, 9), (6, 10), (7, 6)} <= c2
+    assert nx.is_directed_acyclic_graph(g.graph) and nx.number_weakly_connected_components(g.graph) == 1
+
+
+def test_an_interlocking_corner_without_rows_across_segments_is_unsupported():
+    with pytest.raises(StructureError, match=r"brick 6: is not fully supported") as e:
+        interlocked(across=False)
+    assert e.value.rule == "unsupported"
+
+
+def test_a_corner_brick_over_a_hole_is_unsupported():
+    # layer 1 of segment 2 covers the corner square, but nothing is below it in layer 0
+    with pytest.raises(StructureError, match="brick 6") as e:
+        corner_wall([(1, G, 1, 0, 0.0), (2, G, 1, 0, 0.6), (4, G, 2, 0, 0.2), (5, G, 2, 0, 0.8), (6, G, 2, 1, 0.0)],
+                    seg2_origin=(-0.1, 1.7), seg2_length=1.4)
+    assert e.value.rule == "unsupported"
+
+
+def test_bricks_of_two_legs_sharing_the_corner_overlap():
+    with pytest.raises(StructureError, match="overlaps brick 3 of segment 1") as e:
+        corner_wall([(1, G, 1, 0, 0.0), (2, G, 1, 0, 0.6), (3, G, 1, 0, 1.2), (4, G, 2, 0, 0.0)],
+                    seg2_origin=(-0.1, 1.7), seg2_length=1.4)
+    assert e.value.rule == "overlap"
+
+
+def test_gripper_step_applies_across_the_corner():
+    # butt corner, three layers of [G G G] + [G G]; with k = 2, layer 2 of one leg must wait for
+    # the touching bricks of layer 0 of the other leg
+    bricks, bid = [], 1
+    for layer in range(3):
+        for seg, n in ((1, 3), (2, 2)):
+            for i in range(n):
+                bricks.append((bid, G, seg, layer, 0.6 * i))
+                bid += 1
+    w = corner_wall(bricks)
+    g = AssemblyGraph(w)
+    assert g.height_step_layers == 2
+    c3 = edges_of(g, 3)
+    by = {(b.segment, b.layer, round(b.start_m, 1)): b.id for b in w.bricks}
+    # the first brick of leg 2 in layer 2 touches the corner brick of leg 1 in layer 0 (and vice versa)
+    assert (by[(2, 2, 0.0)], by[(1, 0, 1.2)]) in c3
+    assert (by[(1, 2, 1.2)], by[(2, 0, 0.0)]) in c3
+    assert all(w.brick(u).layer - w.brick(v).layer == 2 for u, v in c3)

@@ -9,7 +9,19 @@ def test_run_json_summary(capsys):
     assert main(["run", "--json", "--seed", "4"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert {"makespan_s", "active_ratio", "bricks", "placed", "dropped_bricks", "reallocations", "lower_bound_s"} <= set(s)
-    assert s["bricks"] == s["placed"] == 26 and s["uavs"] == 3 and s["strategy"] == "centralized"
+    assert s["bricks"] == s["placed"] == 23 and s["uavs"] == 3 and s["strategy"] == "centralized"
+    assert s["lower_bound_s"] <= s["makespan_s"] and s["efficiency"] <= 1.0 and s["expected_lower_bound_s"] > 0
+
+
+def test_preset_paper_sets_the_papers_setting_and_options_still_win(capsys):
+    from mission.cli import _config, build_parser
+
+    a = build_parser("paper").parse_args(["run", "--preset", "paper", "--fault-margin", "7"])
+    cfg = _config(a)
+    assert cfg.heuristic == "h3" and cfg.risky and cfg.link_timeout_s is None and cfg.fault_margin_s == 7.0
+    assert _config(build_parser("paper").parse_args(["run"])).fault_margin_s == 0.0
+    assert main(["run", "--preset", "paper", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["complete"]
 
 
 def test_run_human_table_and_faults(capsys, tmp_path):

@@ -137,7 +137,7 @@ def test_all_healthy_no_brick_placed_twice(seed):
     r = simulate(MissionConfig(strategy="decentralized", seed=seed), log=log)
     assert r.complete
     order = [e["brick"] for e in log if e["event"] == "place_ok"]
-    assert len(order) == len(set(order)) == 26
+    assert len(order) == len(set(order)) == len(OWNERS_ICUAS)
     # no slot ever holds two bricks; a brick released over a slot filled meanwhile (two UAVs
     # passed the look-before-placing within one place action) falls, and is counted as dropped
     assert r.dropped_bricks == sum(1 for e in log if e["event"] == "dropped")

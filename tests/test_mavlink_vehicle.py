@@ -132,7 +132,7 @@ async def test_no_vehicle_is_a_clear_setup_error():
 @pytest.mark.asyncio
 async def test_demo_one_liner_and_mock_counts():
     r, mock = await demo(MissionConfig(uavs=3, seed=4), speedup=SPEEDUP)
-    assert r.complete and mock["site_placed"] == 26 and r.extra["backend"] == "mavlink"
+    assert r.complete and mock["site_placed"] == r.bricks == 23 and r.extra["backend"] == "mavlink"
 
 
 def test_connection_strings():
@@ -236,7 +236,7 @@ async def test_signed_mission_runs_on_the_mock():
 async def test_communication_less_strategy_over_mavlink_observes_the_mock_site():
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=2, strategy="decentralized"), speedup=SPEEDUP, log=log)
-    assert r.complete and mock["site_placed"] == 26
+    assert r.complete and mock["site_placed"] == r.bricks == 23
     order = [e["brick"] for e in log if e["event"] == "place_ok"]
     s = load_structure("icuas2020")
     assert sorted(order) == sorted(b.id for b in s.bricks) and AssemblyGraph(s).is_order_valid(order)
@@ -250,7 +250,7 @@ async def test_demo_with_a_mock_crash_completes():
 
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=0, crashes=(CrashSpec(2, 40.0),)), speedup=SPEEDUP, log=log)
-    assert r.complete and mock["site_placed"] == 26
+    assert r.complete and mock["site_placed"] == r.bricks == 23
     assert [e["uav"] for e in log.of("crashed")] == [2]
 
 
@@ -278,7 +278,7 @@ async def test_outage_longer_than_the_link_timeout_then_the_uav_rejoins(strategy
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=1, strategy=strategy, outages=(OutageSpec(1, 30.0, 20.0),)),
                          speedup=SPEEDUP, log=log)
-    assert r.complete and mock["site_placed"] == 26
+    assert r.complete and mock["site_placed"] == r.bricks == 23
     [lost] = [e for e in log.of("crashed") if e["uav"] == 1]
     [back] = [e for e in log.of("rejoined") if e["uav"] == 1]
     assert back["t"] > lost["t"] and not r.per_uav[0].lost
@@ -290,7 +290,7 @@ async def test_lossy_link_is_not_a_lost_vehicle():
     """20% packet loss each way: ACKs get lost and are resent; nobody is reported lost."""
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=5), speedup=SPEEDUP, log=log, packet_loss_pct=20.0)
-    assert r.complete and mock["site_placed"] == 26
+    assert r.complete and mock["site_placed"] == r.bricks == 23
     assert not log.of("crashed")
 
 

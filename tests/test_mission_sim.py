@@ -27,10 +27,10 @@ def check_order(structure: str, order: list[int]) -> None:
 def test_default_mission_places_every_brick_once_in_order():
     log = EventLog()
     r = simulate(MissionConfig(), log=log)
-    assert r.complete and r.placed == r.bricks == 26
+    assert r.complete and r.placed == r.bricks == 23
     check_order("icuas2020", placements(log))
     assert r.extra["premature_placements"] == 0
-    assert r.makespan_s >= r.lower_bound_s * 0.8
+    assert r.lower_bound_s <= r.makespan_s
     assert 0.0 < r.active_ratio <= 1.0
     assert {e["event"] for e in log} >= {"mission_start", "assigned", "pick_ok", "place_ok", "go_home", "done"}
 

@@ -9,20 +9,42 @@ from planner.library import generate_wall, icuas2020, load_structure, mbzirc2020
 from planner.structure import BrickType
 from planner.structure_file import read_structure_file, structure_to_dict
 
+import networkx as nx
 import yaml
 
 
-def test_icuas2020_is_an_l_of_mixed_bricks():
+def test_icuas2020_is_an_l_whose_every_layer_is_one_row_round_the_corner():
     w = icuas2020()
-    assert len(w) == 26
-    assert len(w.segments) == 2
+    g = AssemblyGraph(w)
+    assert len(w) == 23 and {b.layer for b in w.bricks} == {0, 1, 2}
     h1, h2 = (s.heading_rad for s in w.segments)
-    assert math.isclose(abs(h1 - h2), math.pi / 2)
-    assert {b.type for b in w.bricks} == {BrickType.RED, BrickType.GREEN, BrickType.BLUE}
-    assert {b.layer for b in w.bricks} == {0, 1, 2}
-    # the two segments do not overlap at the corner
+    assert math.isclose(abs(h1 - h2), math.pi / 2)  # a geometric L
+    assert {b.type for b in w.bricks} == {BrickType.RED, BrickType.GREEN, BrickType.BLUE, BrickType.ORANGE}
+    # section V: "the graph of the considered wall is connected"
+    assert nx.number_weakly_connected_components(g.graph) == 1
+    # each layer: the two legs' rows touch at the corner, one row, one central brick
+    assert len(w.contacts.beside) == 3
+    for layer in (0, 1, 2):
+        row = [b.id for b in w.bricks if b.layer == layer]
+        c2 = {(u, v) for u, v in g.graph.edges if u in row and 2 in g.graph.edges[u, v]["constraint"]}
+        assert len(c2) == len(row) - 1
+        assert len([b for b in row if not any(u == b for u, _ in c2)]) == 1
+    # the reference point of h1/h2 lies on the wall (half-way along it, on leg 1)
+    m = w.base_middle
+    assert math.isclose(m.north_m, 0.0, abs_tol=1e-9) and 0.0 < m.east_m < w.segments[0].length_m
+    # the legs' outer faces are flush at the corner (a butt corner)
     s1_end = w.segments[0].point_at(w.segments[0].length_m)
-    assert w.segments[1].origin.north_m >= s1_end.north_m + 0.1 - 1e-9
+    assert math.isclose(w.segments[1].origin.north_m, s1_end.north_m + 0.1)
+    assert math.isclose(w.segments[1].origin.east_m + 0.1, s1_end.east_m)
+
+
+def test_icuas2020_split_is_the_old_wall_in_two_components():
+    w = load_structure("icuas2020-split")
+    g = AssemblyGraph(w)
+    assert len(w) == 26 and not w.rows_across_segments
+    assert nx.number_weakly_connected_components(g.graph) == 2
+    assert {frozenset(c) for c in nx.weakly_connected_components(g.graph)} == {
+        frozenset(range(1, 14)), frozenset(range(14, 27))}
 
 
 def test_mbzirc2020_matches_the_challenge():
@@ -95,6 +117,38 @@ types = ["red", "green", "green", "green", "red"]
 """)
     w3 = load_structure(str(t))
     assert w3.name == "small" and len(w3) == 9
+
+
+def test_files_say_whether_rows_cross_segments(tmp_path):
+    """An interlocking corner in a file; the same file with rows_across_segments: false (each
+    leg a wall of its own) is refused, since the corner brick would float; the key round-trips."""
+    text = """
+stock: [-8.0, 1.0, 0.0]
+segments:
+  - {id: 1, origin: [0, 0, 0], heading_deg: 90, length_m: 1.8}
+  - {id: 2, origin: [-0.1, 1.7, 0], heading_deg: 0, length_m: 1.4}
+rows:
+  - {segment: 1, layer: 0, start_m: 0.0, types: [green, green, green]}
+  - {segment: 2, layer: 0, start_m: 0.2, types: [green, green]}
+  - {segment: 2, layer: 1, start_m: 0.0, types: [green, green]}
+  - {segment: 1, layer: 1, start_m: 0.1, types: [red, green, green]}
+"""
+    f = tmp_path / "corner.yaml"
+    f.write_text(text)
+    w = read_structure_file(f)
+    assert w.rows_across_segments and nx.number_weakly_connected_components(AssemblyGraph(w).graph) == 1
+    assert structure_to_dict(w)["rows_across_segments"] is True
+    f.write_text(text + "rows_across_segments: false\n")
+    with pytest.raises(StructureError, match="brick 6: is not fully supported") as e:
+        read_structure_file(f)
+    assert e.value.rule == "unsupported"
+    f.write_text(text + "rows_across_segments: maybe\n")
+    with pytest.raises(StructureError, match="rows_across_segments must be true or false"):
+        read_structure_file(f)
+    split = structure_to_dict(load_structure("icuas2020-split"))
+    y = tmp_path / "split.yaml"
+    y.write_text(yaml.safe_dump(split))
+    assert not read_structure_file(y).rows_across_segments
 
 
 BASE = """

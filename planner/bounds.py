@@ -1,0 +1,83 @@
+"""A lower bound on one run's makespan, computed in hindsight from what its bricks needed.
+
+After a run we know, for every brick placed, what placing it took: the *fetch* that brought
+it (the flight to the stock from wherever its UAV was, every grasp attempt, the flight to the
+wall) and its *place* attempts (from the first one to the release that put it on the wall).
+Those are the run's luck (how many attempts each brick took) and its flight legs, first
+leg from the spawn point included. No schedule of the same work on ``n`` UAVs, this run's
+included, ends before
+
+- **work / n**: the sum of every brick's fetch and place time, over the ``n`` UAVs
+  (each UAV does one thing at a time, and these stretches are disjoint on its timeline);
+- **the longest chain**: E(b) = max(fetch(b) + place(b), max over b's dependencies d of
+  E(d) + place(b)), since a place attempt only starts once every dependency is on the wall,
+  while the fetch may overlap the dependency's placement (a risky allocation).
+
+Bricks with no measured work (already on the wall at the start, or found placed by a UAV
+that was lost before it reported them) count as needing nothing, so the bound stays a bound.
+It ignores everything the run wasted (failed deliveries, dropped bricks, waiting), which is
+what ``efficiency = bound / makespan`` measures.
+
+>>> from planner.assembly_graph import AssemblyGraph
+>>> from planner.library import icuas2020
+>>> g = AssemblyGraph(icuas2020())
+>>> b = hindsight_lower_bound(g, {x: (20.0, 5.0) for x in g.deps}, n_uavs=3)
+>>> abs(b.bound_s - max(b.work_s / 3, b.chain_s)) < 1e-6
+True
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from planner.assembly_graph import AssemblyGraph
+
+__all__ = ["HindsightBound", "hindsight_lower_bound"]
+
+
+@dataclass(frozen=True, slots=True)
+class HindsightBound:
+    """``bound_s = max(work_s / n, chain_s)`` in seconds, and the chain that gives ``chain_s``
+    (bricks in placement order)."""
+
+    bound_s: float
+    work_s: float
+    chain_s: float
+    chain: tuple[int, ...]
+
+
+def hindsight_lower_bound(graph: AssemblyGraph, work: Mapping[int, tuple[float, float]], n_uavs: int) -> HindsightBound:
+    """The bound of the module docstring; ``work`` maps a brick to ``(fetch_s, place_s)``.
+
+    The result is floored to the microsecond, so that it never exceeds a makespan that was
+    itself rounded to the microsecond.
+    """
+    if n_uavs < 1:
+        raise ValueError("n_uavs must be >= 1")
+    total = sum(f + p for f, p in work.values())
+    earliest: dict[int, float] = {}
+    via: dict[int, int | None] = {}
+    for b in graph.topological_order():  # dependencies first
+        if b not in work:
+            earliest[b], via[b] = 0.0, None
+            continue
+        f, p = work[b]
+        t, best = f + p, None
+        for d in graph.deps[b]:
+            if earliest[d] + p > t:
+                t, best = earliest[d] + p, d
+        earliest[b], via[b] = t, best
+    last = max(earliest, key=lambda b: (earliest[b], -b), default=None)
+    chain: list[int] = []
+    while last is not None and last in work:
+        chain.append(last)
+        last = via[last]
+    chain_s = max(earliest.values(), default=0.0)
+    bound = max(total / n_uavs, chain_s)
+    return HindsightBound(_floor_us(bound), total, chain_s, tuple(reversed(chain)))
+
+
+def _floor_us(x: float) -> float:
+    return math.floor(x * 1e6) / 1e6
