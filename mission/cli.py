@@ -48,7 +48,7 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--uavs", type=int, default=3, help="number of UAVs, numbered 1..N (default: 3)")
     p.add_argument("--strategy", choices=["centralized", "decentralized"], default="centralized",
                    help="allocation strategy (default: centralized)")
-    p.add_argument("--heuristic", default="h3", help=f"brick choice heuristic: {', '.join(heuristic_names())} (default: h3)")
+    p.add_argument("--heuristic", default="h4", help=f"brick choice heuristic: {', '.join(heuristic_names())} (default: h4, critical path first; the paper's best was h3)")
     p.add_argument("--risky", action=argparse.BooleanOptionalAction, default=True,
                    help="allow risky allocations (default: on)")
     p.add_argument("--fail-prob", type=float, default=0.25, metavar="P", help="pick/place failure probability (default: 0.25)")
@@ -107,6 +107,9 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     _add_mission_options(run)
     run.add_argument("--events", metavar="FILE", help="write the event log as JSON Lines to FILE")
     run.add_argument("--json", action="store_true", help="print one JSON summary object")
+    run.add_argument("--plot", metavar="FILE.png", default=None,
+                     help="draw the mission: a Gantt chart of the UAVs' states over the wall, bricks coloured by "
+                          "the time they were placed")
     _add_backend_options(run, default="sim")
     run.add_argument("--connect", action="append", default=[], metavar="URL",
                      help="MAVLink connection string, one per UAV (UAV k = k-th) or one shared: udpin:HOST:PORT, "
@@ -143,15 +146,24 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
 
     exp = sub.add_parser("experiment", help="Monte Carlo experiments of the paper's section VI")
     exp.add_argument("name", choices=["table1", "fig11", "partitions"],
-                     help="table1: centralized, h0-h3 without and h3 with risky allocations; fig11: communication-less, "
-                          "thresholds 1..10 s; partitions: offline partitions (Fig. 7) on eq. 10 and makespan")
+                     help="table1: centralized, h0-h3 without and h3 with risky allocations, then h4; fig11: "
+                          "communication-less, thresholds 1..10 s; partitions: offline partitions (Fig. 7) on eq. 10 and makespan")
     exp.add_argument("--structure", default="icuas2020")
     exp.add_argument("--uavs", type=int, default=3)
-    exp.add_argument("--runs", type=int, default=100, help="missions per row (default: 100)")
+    exp.add_argument("--runs", type=int, default=100, help="missions per row, seeds 0..RUNS-1 (default: 100)")
     exp.add_argument("--fail-prob", type=float, default=0.25)
-    exp.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
-    exp.add_argument("--takeover", choices=["threshold", "progress"], default="threshold", help="fig11/partitions")
-    exp.add_argument("--json", action="store_true")
+    exp.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                     help="apply a preset's settings to every row (a row's own heuristic/risky/threshold still win)")
+    exp.add_argument("--jobs", type=int, default=0, help="worker processes, one pool for the whole experiment; "
+                                                         "1 = in this process (default: all cores)")
+    exp.add_argument("--takeover", choices=["threshold", "progress"], default=None,
+                     help="fig11/partitions (default: the preset's, else threshold)")
+    exp.add_argument("--thresholds", default=None, metavar="S,S,...",
+                     help="fig11: re-allocation thresholds, s, comma-separated (default: 1,2,...,10)")
+    exp.add_argument("--out", default=None, metavar="DIR",
+                     help="directory for the results: table1 -> table1.md/.csv/.json/.png (default: results/table1); "
+                          "fig11 -> fig11.png/.csv/.json (default: results/fig11); partitions -> .csv/.json (only with --out)")
+    exp.add_argument("--json", action="store_true", help="print the rows as JSON")
     exp.set_defaults(func=cmd_experiment)
     return parser
 
@@ -185,22 +197,30 @@ def cmd_run(a: argparse.Namespace) -> int:
         except ValueError:
             raise ConfigError("--signing-key must be 64 hex digits (32 bytes)") from None
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
+    log = EventLog(stream)
     try:
         if a.backend == "sim":
             if a.connect:
                 raise ConfigError("--connect needs --backend mavlink or mavsdk")
-            result = simulate(cfg, events=stream)
+            result = simulate(cfg, log=log)
         else:
             import asyncio
 
             from mission.mavlink_backend import fly
 
             result = asyncio.run(fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
-                                     log=EventLog(stream), signing_key=key))
+                                     log=log, signing_key=key))
     finally:
         if stream:
             stream.close()
-    return _report(result, a.json)
+    code = _report(result, a.json)
+    if a.plot:
+        from mission.plots import plot_mission
+        from mission.runner import prepare
+
+        out = plot_mission(result, prepare(cfg).structure, log.records, a.plot)
+        print(f"mission picture -> {out}", file=sys.stderr if a.json else sys.stdout)
+    return code
 
 
 def cmd_demo(a: argparse.Namespace) -> int:
@@ -236,7 +256,8 @@ def format_summary(result: MissionResult) -> str:
     lines = [
         f"skymason: {s['structure']} with {s['uavs']} UAVs, {s['strategy']} (seed {s['seed']})",
         f"  global execution time  {mk}   ({s['end_reason']})",
-        f"  lower bound            {s['lower_bound_s']:.1f} s   (efficiency {eff})",
+        f"  lower bound            {s['lower_bound_s']:.1f} s   (this run's, in hindsight; efficiency {eff})",
+        f"  expected lower bound   {s['expected_lower_bound_s']:.1f} s   (from the duration model)",
         f"  average active ratio   {100 * s['active_ratio']:.1f}%",
         f"  bricks placed          {s['placed']}/{s['bricks']}",
         f"  dropped bricks         {s['dropped_bricks']}",
@@ -305,6 +326,18 @@ def cmd_partition(a: argparse.Namespace) -> int:
     return 0
 
 
+def _thresholds(text: str | None) -> tuple[float, ...]:
+    if text is None:
+        return tuple(float(t) for t in range(1, 11))
+    try:
+        out = tuple(float(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise ConfigError(f"bad --thresholds {text!r}: expected seconds, comma-separated, e.g. 1,2,5") from None
+    if not out or not all(t >= 0 and t < float("inf") for t in out):
+        raise ConfigError(f"bad --thresholds {text!r}: expected seconds >= 0, comma-separated, e.g. 1,2,5")
+    return out
+
+
 def cmd_experiment(a: argparse.Namespace) -> int:
     if a.runs < 1:
         raise ConfigError("--runs must be at least 1")
@@ -312,21 +345,34 @@ def cmd_experiment(a: argparse.Namespace) -> int:
         raise ConfigError("--jobs must be >= 0 (0: all cores)")
     if a.uavs < 1:
         raise ConfigError("need at least one UAV")
-    from mission.experiments import format_table, table1
-
+    if not 0.0 <= a.fail_prob < 1.0:
+        raise ConfigError(f"failure probability must be in [0, 1), got {a.fail_prob}")
+    thresholds = _thresholds(a.thresholds)
+    if a.thresholds is not None and a.name != "fig11":
+        raise ConfigError("--thresholds applies to fig11 only")
     from mission import experiments as ex
 
-    kw = dict(uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, jobs=a.jobs or None, progress=not a.json)
+    kw = dict(uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, preset=a.preset, progress=not a.json)
+    with ex.ExperimentPool(a.jobs or None) as pool:
+        if a.name == "table1":
+            exp = ex.run_table1(a.structure, pool=pool, **kw)
+            text = ex.format_table(exp.rows)
+        elif a.name == "fig11":
+            exp = ex.run_fig11(a.structure, thresholds=thresholds, takeover=a.takeover, pool=pool, **kw)
+            text = ex.format_rows(exp.rows, "threshold_s")
+        else:
+            exp = ex.run_partitions(a.structure, takeover=a.takeover, pool=pool, **kw)
+            text = ex.format_rows(exp.rows, "partition")
+    print(json.dumps(exp.rows) if a.json else text)
+    written = []
     if a.name == "table1":
-        rows = table1(a.structure, **kw)
-        text = format_table(rows)
+        written = ex.write_table1(exp, a.out or "results/table1")
     elif a.name == "fig11":
-        rows = ex.fig11(a.structure, takeover=a.takeover, **kw)
-        text = ex.format_rows(rows, "threshold_s")
-    else:
-        rows = ex.partitions(a.structure, takeover=a.takeover, **kw)
-        text = ex.format_rows(rows, "partition")
-    print(json.dumps(rows) if a.json else text)
+        written = ex.write_fig11(exp, a.out or "results/fig11")
+    elif a.out:
+        written = ex.write_rows(exp, a.out, "partition")
+    if written:
+        print(f"written: {', '.join(str(p) for p in written)}", file=sys.stderr if a.json else sys.stdout)
     return 0
 
 

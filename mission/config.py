@@ -90,7 +90,7 @@ class MissionConfig:
     structure: str | Structure = "icuas2020"
     uavs: int = 3
     strategy: str = "centralized"
-    heuristic: str = "h3"
+    heuristic: str = "h4"
     risky: bool = True
     fail_prob: float = 0.25
     seed: int = 0

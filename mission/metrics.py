@@ -37,6 +37,7 @@ class Work:
     uav: int
     fetch_s: float
     place_s: float
+    last_attempt_s: float  # the place attempt that put it there (it was released during it)
 
 
 @dataclass(slots=True)

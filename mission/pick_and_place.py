@@ -130,7 +130,7 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
         stats.places += 1
         if ok:
             log.emit(clock.now(), uav, "place_ok", brick.id, attempt=attempt)
-            stats.work.append(Work(brick.id, uav, fetch_s, placing_s))
+            stats.work.append(Work(brick.id, uav, fetch_s, placing_s, clock.now() - t0))
             return Delivery.PLACED
         stats.place_fails += 1
         log.emit(clock.now(), uav, "place_fail", brick.id, attempt=attempt)

@@ -206,7 +206,8 @@ async def run_mission(
     log.listeners.remove(watch)
     done_at = [r["t"] for r in log.records if r["event"] == "done"]
     placed = len(placed_ids)
-    work = {w.brick: (w.fetch_s, w.place_s) for st in stats.values() for w in st.work if w.brick not in already}
+    work = {w.brick: (w.fetch_s, w.place_s, w.last_attempt_s) for st in stats.values() for w in st.work
+            if w.brick not in already}
     complete = placed == n_bricks
     if not complete and end_reason == "complete":
         end_reason = "all UAVs lost" if all(s.lost for s in stats.values()) else "incomplete"
@@ -218,7 +219,7 @@ async def run_mission(
         placed=placed,
         complete=complete,
         makespan_s=done_at[0] if complete else None,
-        lower_bound_s=hindsight_lower_bound(prep.graph, work, n).bound_s,
+        lower_bound_s=hindsight_lower_bound(prep.graph, work, n, gated_on_reports=cfg.strategy == "centralized").bound_s,
         expected_lower_bound_s=expected,
         reallocations=link.reallocations,
         dropped_bricks=sum(s.dropped for s in stats.values()),

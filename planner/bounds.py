@@ -11,7 +11,12 @@ included, ends before
   (each UAV does one thing at a time, and these stretches are disjoint on its timeline);
 - **the longest chain**: E(b) = max(fetch(b) + place(b), max over b's dependencies d of
   E(d) + place(b)), since a place attempt only starts once every dependency is on the wall,
-  while the fetch may overlap the dependency's placement (a risky allocation).
+  while the fetch may overlap the dependency's placement (a risky allocation). That holds
+  where a UAV is told to place only once the dependency's placement was *reported* (the
+  centralized planner). Where UAVs place on what they *see* (the communication-less
+  strategy), a dependency may be seen as soon as it is released, before its UAV's place
+  attempt ends (a MAVLink vehicle still climbs away); there the step starts from the start of
+  d's last place attempt: E(d) - last(d) + place(b).
 
 Bricks with no measured work (already on the wall at the start, or found placed by a UAV
 that was lost before it reported them) count as needing nothing, so the bound stays a bound.
@@ -48,27 +53,33 @@ class HindsightBound:
     chain: tuple[int, ...]
 
 
-def hindsight_lower_bound(graph: AssemblyGraph, work: Mapping[int, tuple[float, float]], n_uavs: int) -> HindsightBound:
-    """The bound of the module docstring; ``work`` maps a brick to ``(fetch_s, place_s)``.
+def hindsight_lower_bound(graph: AssemblyGraph, work: Mapping[int, tuple[float, ...]], n_uavs: int, *,
+                          gated_on_reports: bool = True) -> HindsightBound:
+    """The bound of the module docstring; ``work`` maps a brick to ``(fetch_s, place_s)`` or
+    ``(fetch_s, place_s, last_attempt_s)``. ``gated_on_reports=False`` for UAVs that place on
+    what they observe (the chain then starts each step from the dependency's last attempt).
 
     The result is floored to the microsecond, so that it never exceeds a makespan that was
     itself rounded to the microsecond.
     """
     if n_uavs < 1:
         raise ValueError("n_uavs must be >= 1")
-    total = sum(f + p for f, p in work.values())
+    total = sum(w[0] + w[1] for w in work.values())
     earliest: dict[int, float] = {}
+    released: dict[int, float] = {}  # a lower bound on when b was on the wall, for b's dependents
     via: dict[int, int | None] = {}
     for b in graph.topological_order():  # dependencies first
         if b not in work:
-            earliest[b], via[b] = 0.0, None
+            earliest[b], released[b], via[b] = 0.0, 0.0, None
             continue
-        f, p = work[b]
+        f, p = work[b][0], work[b][1]
         t, best = f + p, None
         for d in graph.deps[b]:
-            if earliest[d] + p > t:
-                t, best = earliest[d] + p, d
+            if released[d] + p > t:
+                t, best = released[d] + p, d
         earliest[b], via[b] = t, best
+        last = work[b][2] if len(work[b]) > 2 else p
+        released[b] = t if gated_on_reports else max(0.0, t - last)
     last = max(earliest, key=lambda b: (earliest[b], -b), default=None)
     chain: list[int] = []
     while last is not None and last in work:

@@ -64,3 +64,16 @@ def test_bound_counts_what_each_brick_needed():
     assert r.efficiency == pytest.approx(1.0, abs=1e-6)
     # the expected bound of the duration model is kept beside it
     assert r.expected_lower_bound_s is not None and r.summary()["expected_lower_bound_s"] > 0
+
+
+def test_observed_placements_chain_from_the_last_attempt():
+    """A UAV that places on what it sees may start as soon as the dependency is released,
+    before its UAV's attempt ends: the chain then starts each step at the last attempt."""
+    g = AssemblyGraph(wall([(0, 0.0, [G, G, G])], length=1.8))
+    work = {1: (1.0, 2.0, 2.0), 2: (1.0, 6.0, 4.0), 3: (1.0, 2.0, 2.0)}
+    # reported: the centre is done at 7 s, a neighbour 2 s later
+    assert hindsight_lower_bound(g, work, 10).chain_s == pytest.approx(9.0)
+    # seen: the centre may be on the wall from 7 - 4 = 3 s, its neighbour done from 5 s on;
+    # the centre's own 7 s is then the longest chain
+    seen = hindsight_lower_bound(g, work, 10, gated_on_reports=False)
+    assert seen.chain_s == pytest.approx(7.0) and seen.chain == (2,)

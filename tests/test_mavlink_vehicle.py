@@ -133,6 +133,8 @@ async def test_no_vehicle_is_a_clear_setup_error():
 async def test_demo_one_liner_and_mock_counts():
     r, mock = await demo(MissionConfig(uavs=3, seed=4), speedup=SPEEDUP)
     assert r.complete and mock["site_placed"] == r.bricks == 23 and r.extra["backend"] == "mavlink"
+    # the bound is measured from what the vehicles took, so a MAVLink run never beats it either
+    assert 0.0 < r.lower_bound_s <= r.makespan_s and r.efficiency <= 1.0
 
 
 def test_connection_strings():
@@ -237,6 +239,7 @@ async def test_communication_less_strategy_over_mavlink_observes_the_mock_site()
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=2, strategy="decentralized"), speedup=SPEEDUP, log=log)
     assert r.complete and mock["site_placed"] == r.bricks == 23
+    assert 0.0 < r.lower_bound_s <= r.makespan_s
     order = [e["brick"] for e in log if e["event"] == "place_ok"]
     s = load_structure("icuas2020")
     assert sorted(order) == sorted(b.id for b in s.bricks) and AssemblyGraph(s).is_order_valid(order)
