@@ -3,16 +3,33 @@ by the UAV each brick is allocated to (paper Fig. 3 and Fig. 7). Uses matplotlib
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping
 from pathlib import Path
 
 from planner.assembly_graph import AssemblyGraph
-from planner.structure import BRICK_HEIGHT_M, BrickType
+from planner.structure import BRICK_HEIGHT_M, BrickType, Structure
 
-__all__ = ["draw_graph"]
+__all__ = ["draw_graph", "unrolled_offsets"]
 
 TYPE_COLOURS = {BrickType.RED: "#d64541", BrickType.GREEN: "#3fa34d", BrickType.BLUE: "#3a6fd8", BrickType.ORANGE: "#f39c12"}
 UAV_COLOURS = ["#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#46f0f0", "#f032e6", "#bcf60c", "#fabebe", "#008080"]
+
+
+def unrolled_offsets(structure: Structure) -> dict[int, float]:
+    """Where each segment starts when the wall is drawn unrolled (metres along the drawing):
+    segment after segment in id order, a segment whose bricks touch the previous one's (a row
+    running round a corner) right after it, any other 0.6 m further."""
+    seg_of = {b.id: b.segment for b in structure.bricks}
+    joined = {frozenset((seg_of[a], seg_of[b])) for a, b in structure.contacts.beside}
+    offset: dict[int, float] = {}
+    x, prev = 0.0, None
+    for seg in sorted(structure.segments, key=lambda g: g.id):
+        if prev is not None:
+            x += prev.length_m + (0.0 if frozenset((prev.id, seg.id)) in joined else 0.6)
+        offset[seg.id] = x
+        prev = seg
+    return offset
 
 
 def draw_graph(graph: AssemblyGraph, path: str | Path, *, allocation: Mapping[int, int] | None = None,
@@ -27,11 +44,8 @@ def draw_graph(graph: AssemblyGraph, path: str | Path, *, allocation: Mapping[in
     from matplotlib.patches import Rectangle
 
     s = graph.structure
-    offset: dict[int, float] = {}
-    x = 0.0
-    for seg in s.segments:
-        offset[seg.id] = x
-        x += seg.length_m + 0.6
+    offset = unrolled_offsets(s)
+    x = max(offset[seg.id] + seg.length_m for seg in s.segments) + 0.6
     layers = max((b.layer for b in s.bricks), default=0) + 1
     width = min(60.0, max(6.0, x * 1.2))
     fig, ax = plt.subplots(figsize=(width, max(2.5, layers * BRICK_HEIGHT_M * 1.2 * width / max(x, 1.0) + 1.5)))
@@ -61,7 +75,8 @@ def draw_graph(graph: AssemblyGraph, path: str | Path, *, allocation: Mapping[in
     ax.set_aspect("equal")
     ax.set_xlabel("metres along the wall (segments unrolled)")
     ax.set_ylabel("height above segment base, m")
-    ax.set_title(title or f"{s.name}: {len(s.bricks)} bricks, {graph.graph.number_of_edges()} dependencies")
+    text = title or f"{s.name}: {len(s.bricks)} bricks, {graph.graph.number_of_edges()} dependencies"
+    ax.set_title(textwrap.fill(text, max(40, int(width * 9))), fontsize=9)
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=150)
