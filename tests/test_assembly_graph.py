@@ -222,3 +222,25 @@ def test_gripper_step_applies_across_the_corner():
     assert (by[(2, 2, 0.0)], by[(1, 0, 1.2)]) in c3
     assert (by[(1, 2, 1.2)], by[(2, 0, 0.0)]) in c3
     assert all(w.brick(u).layer - w.brick(v).layer == 2 for u, v in c3)
+
+
+def test_a_straight_joint_between_two_segments_is_one_row():
+    # two collinear segments end to end: [G G] + [G G G], one row of 3.0 m, centre in brick 3
+    segs = [Segment(1, Ned(0.0, 0.0, 0.0), EAST, 1.2), Segment(2, Ned(0.0, 1.2, 0.0), EAST, 1.8)]
+    w = Structure.build("joint", segs, [(1, G, 1, 0, 0.0), (2, G, 1, 0, 0.6), (3, G, 2, 0, 0.0), (4, G, 2, 0, 0.6),
+                                        (5, G, 2, 0, 1.2)], stock=Ned(-8, 1.5, 0))
+    assert w.contacts.beside == [(2, 3)]
+    assert edges_of(AssemblyGraph(w), 2) == {(1, 2), (2, 3), (4, 3), (5, 4)}
+
+
+def test_a_closed_ring_grows_from_one_centre_without_a_cycle():
+    # a square ring of four 1.2 m legs (butt corners all round): the row has no ends
+    segs = [Segment(1, Ned(0.0, 0.0, 0.0), EAST, 1.2), Segment(2, Ned(0.1, 1.1, 0.0), NORTH, 1.2),
+            Segment(3, Ned(1.4, 1.2, 0.0), -EAST, 1.2), Segment(4, Ned(1.3, 0.1, 0.0), math.pi, 1.2)]
+    bricks = [(i + 1, G, 1 + i // 2, 0, 0.6 * (i % 2)) for i in range(8)]
+    w = Structure.build("ring", segs, bricks, stock=Ned(-8, 0.6, 0))
+    assert len(w.contacts.beside) == 4
+    g = AssemblyGraph(w)
+    c2 = edges_of(g, 2)
+    assert len(c2) == 7 and nx.is_directed_acyclic_graph(g.graph)
+    assert len([b for b in g.deps if not g.deps[b]]) == 1  # one central brick
