@@ -1,0 +1,688 @@
+"""An optimal reference schedule of the deterministic problem (p = 0, no faults), by CP-SAT.
+
+The problem is the one the simulator runs when nothing fails, with the same duration model
+(:class:`~planner.durations.DurationModel`; flights are straight lines, 3-D distance over
+``cruise_speed_m_s``). One task, brick ``b`` done by UAV ``u``, is the pick-and-place of
+:mod:`mission.pick_and_place`:
+
+1. fly from ``u``'s position to the stock hover point (from its spawn point for its first
+   task, else from the slot approach point of the brick it placed last);
+2. pick, ``pick_s`` (one attempt);
+3. fly to the safe point of ``b``'s segment, and possibly hold there;
+4. the *gated* part: fly to ``b``'s slot approach point and place, ``place_s``. It may only
+   start once every dependency of ``b`` has finished its place; steps 1-3 may run while a
+   dependency is still being placed (a risky allocation).
+
+Each brick is done once, by one UAV; a UAV does one task at a time. The makespan is when
+the last place ends.
+
+The inbound flight of a task depends on the previous brick of the same UAV, but only through
+a sum: ``flight(approach(a), hover) + pick + flight(hover, safe(b))``. So the default
+formulation (``"intervals"``) folds the flight back to the stock into the task: a task
+occupies its UAV from its arrival at the hover to its return there, and the UAVs' sequences
+become one optional interval per (UAV, brick) in a per-UAV ``NoOverlap``, plus a release
+time (the flight from the spawn point). That is exact, and much smaller than a routing
+model. The ``"circuit"`` formulation is the literal one (an ``AddCircuit`` per UAV over a
+depot and the bricks, each arc carrying the transition flight); it is kept to cross-check
+the other on small walls.
+
+Both share what makes the proofs fast: the search starts from the best of several greedy
+list schedules (and the caller's hint); UAVs whose spawn flights round to the same
+millisecond are interchangeable, so the lower-numbered one takes the lower-ranked first brick;
+every UAV is used when that provably loses nothing; and redundant constraints give the LP a
+bound: each UAV works through its bricks back to back from its spawn flight (or its first
+brick's earliest start) to its last brick, which saves the flight back but is followed by the
+rest of its dependency chain; and by counts alone, one UAV of n does at least
+ceil(bricks / n) of them.
+
+CP-SAT works in integer milliseconds. Every duration is rounded *down* separately, so an
+integer schedule exists for each real one with no larger makespan, and the solver's proven
+bound is a true lower bound of the real-valued problem. The schedule the solver returns is
+re-timed in floats (earliest start for its per-UAV orders); ``makespan_s`` is that float
+makespan. "optimal" means CP-SAT proved the integer model optimal: the real optimum then lies
+in ``[bound_s, makespan_s]``, which differ by the rounding only (at most 1 ms per rounded
+duration along the critical chain).
+
+OR-Tools is an optional dependency (``pip install 'skymason[opt]'``), imported lazily.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from planner.assembly_graph import AssemblyGraph
+from planner.durations import DurationModel, slot_approach, stock_hover
+from planner.errors import SkymasonError
+from planner.geometry import Ned
+
+__all__ = [
+    "OptimalResult", "ScheduledTask", "ScheduleError", "SolverUnavailableError",
+    "solve_optimal", "check_schedule", "earliest_schedule", "FORMULATIONS",
+]
+
+FORMULATIONS = ("intervals", "circuit")
+TOLERANCE_S = 1e-6
+"""Slack allowed by :func:`check_schedule` for float rounding, seconds."""
+
+_MS = 1000  # integer time unit of the CP-SAT model: 1 ms
+
+
+class SolverUnavailableError(SkymasonError, ImportError):
+    """OR-Tools, needed for the optimal reference, is not installed."""
+
+
+class ScheduleError(SkymasonError, ValueError):
+    """A schedule (or per-UAV brick orders) breaks a rule of the problem."""
+
+
+class ScheduledTask(NamedTuple):
+    """One task of a UAV, times in seconds from the mission start.
+
+    ``fetch_start_s``: the UAV leaves its previous position for the stock; ``place_start_s``:
+    it leaves the safe point for the slot (the gated part starts); ``place_end_s``: the
+    release is done.
+    """
+
+    brick: int
+    fetch_start_s: float
+    place_start_s: float
+    place_end_s: float
+
+
+Schedule = tuple[tuple[ScheduledTask, ...], ...]
+"""Per UAV (index 0 = UAV 1), its tasks in the order it does them."""
+
+
+@dataclass(frozen=True)
+class OptimalResult:
+    """The best schedule found and what the solver proved about the optimum.
+
+    ``makespan_s`` is the float makespan of ``schedule``; ``bound_s`` is a proven lower bound
+    of the optimum of the real-valued problem (so no feasible schedule, the simulator's
+    included, ends before it); ``status`` is ``"optimal"`` (the integer model is solved to
+    optimality) or ``"feasible"``; ``heuristic_makespan_s`` is the best starting schedule
+    (greedy list schedules and the caller's hint) handed to the solver.
+    """
+
+    makespan_s: float
+    bound_s: float
+    status: str
+    schedule: Schedule
+    wall_time_s: float
+    heuristic_makespan_s: float
+    formulation: str = "intervals"
+
+    @property
+    def gap(self) -> float:
+        """Relative optimality gap ``(makespan - bound) / makespan``."""
+        return (self.makespan_s - self.bound_s) / self.makespan_s if self.makespan_s > 0 else 0.0
+
+    @property
+    def orders(self) -> tuple[tuple[int, ...], ...]:
+        """The bricks of each UAV, in order."""
+        return tuple(tuple(t.brick for t in tasks) for tasks in self.schedule)
+
+
+# -- the legs of the problem ---------------------------------------------------------------
+@dataclass(frozen=True)
+class _Legs:
+    """Leg durations, either float seconds or integer milliseconds (rounded down).
+
+    ``spawn[u]``: spawn point of UAV u to the hover; ``inbound[b]``: pick + hover to the safe
+    point of b; ``gated[b]``: safe point to slot approach + place; ``back[b]``: slot approach
+    of b to the hover.
+    """
+
+    spawn: tuple
+    inbound: Mapping[int, float]
+    gated: Mapping[int, float]
+    back: Mapping[int, float]
+
+
+def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned]) -> tuple[_Legs, _Legs]:
+    s = graph.structure
+    hover = stock_hover(s, model.hover_m)
+    fl: dict[str, dict[int, float]] = {"in": {}, "to_slot": {}, "back": {}}
+    for b in s.bricks:
+        safe, approach = s.safe_point(b), slot_approach(b, model.approach_m)
+        fl["in"][b.id] = model.flight_s(hover, safe)
+        fl["to_slot"][b.id] = model.flight_s(safe, approach)
+        fl["back"][b.id] = model.flight_s(approach, hover)
+    sp = [model.flight_s(p, hover) for p in spawn]
+    real = _Legs(
+        tuple(sp),
+        {b: model.pick_s + f for b, f in fl["in"].items()},
+        {b: f + model.place_s for b, f in fl["to_slot"].items()},
+        dict(fl["back"]),
+    )
+
+    def ms(x: float) -> int:  # round down: the integer model must be a relaxation
+        return max(0, math.floor(x * _MS))
+
+    pick, place = ms(model.pick_s), ms(model.place_s)
+    whole = _Legs(
+        tuple(ms(x) for x in sp),
+        {b: pick + ms(f) for b, f in fl["in"].items()},
+        {b: ms(f) + place for b, f in fl["to_slot"].items()},
+        {b: ms(f) for b, f in fl["back"].items()},
+    )
+    return real, whole
+
+
+def _normalise_orders(graph: AssemblyGraph, n_uavs: int, orders: Iterable[Iterable]) -> list[list[int]]:
+    """Per-UAV brick ids from orders of ids or of tasks; checks each brick is there once."""
+    out: list[list[int]] = []
+    for seq in orders:
+        out.append([int(x[0]) if isinstance(x, tuple) else int(x) for x in seq])
+    if len(out) != n_uavs:
+        raise ScheduleError(f"expected the tasks of {n_uavs} UAVs, got {len(out)}")
+    seen: dict[int, int] = {}
+    for u, seq in enumerate(out, start=1):
+        for b in seq:
+            if b not in graph.deps:
+                raise ScheduleError(f"UAV {u} has brick {b}, which is not in the structure")
+            if b in seen:
+                raise ScheduleError(f"brick {b} is done twice (UAV {seen[b]} and UAV {u})")
+            seen[b] = u
+    missing = sorted(set(graph.deps) - set(seen))
+    if missing:
+        raise ScheduleError(f"bricks {missing} are done by no UAV")
+    return out
+
+
+def _earliest(graph: AssemblyGraph, legs: _Legs, orders: Sequence[Sequence[int]]) -> dict[int, tuple]:
+    """Earliest start timing of per-UAV orders: brick -> (uav, fetch_start, hover, place_start,
+    place_end). Raises :class:`ScheduleError` if the orders contradict the dependencies."""
+    prev: dict[int, int | None] = {}
+    uav_of: dict[int, int] = {}
+    succ: dict[int, list[int]] = {b: list(graph.dependents[b]) for b in graph.deps}
+    for u, seq in enumerate(orders):
+        for i, b in enumerate(seq):
+            uav_of[b] = u
+            prev[b] = seq[i - 1] if i else None
+            if i:
+                succ[seq[i - 1]].append(b)
+    missing = {b: len(graph.deps[b]) + (prev[b] is not None) for b in graph.deps}
+    stack = [b for b, k in missing.items() if k == 0]
+    out: dict[int, tuple] = {}
+    while stack:
+        b = stack.pop()
+        p = prev[b]
+        if p is None:
+            fetch, hover = 0, legs.spawn[uav_of[b]]
+        else:
+            fetch = out[p][4]
+            hover = fetch + legs.back[p]
+        start = hover + legs.inbound[b]
+        for d in graph.deps[b]:
+            start = max(start, out[d][4])
+        out[b] = (uav_of[b], fetch, hover, start, start + legs.gated[b])
+        for c in succ[b]:
+            missing[c] -= 1
+            if missing[c] == 0:
+                stack.append(c)
+    if len(out) != len(graph.deps):
+        stuck = sorted(set(graph.deps) - set(out))
+        raise ScheduleError(f"the UAV orders contradict the dependencies (bricks {stuck[:10]} can never start)")
+    return out
+
+
+def _as_schedule(orders: Sequence[Sequence[int]], timing: Mapping[int, tuple]) -> Schedule:
+    return tuple(
+        tuple(ScheduledTask(b, float(timing[b][1]), float(timing[b][3]), float(timing[b][4])) for b in seq)
+        for seq in orders
+    )
+
+
+def earliest_schedule(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned],
+                      orders: Iterable[Iterable[int]]) -> Schedule:
+    """The earliest-start schedule of given per-UAV brick orders (UAV k at ``spawn[k-1]``).
+
+    Each UAV leaves for the stock as soon as its previous place ends, and starts a gated part
+    as soon as it is at the safe point and the dependencies are placed; for fixed orders no
+    schedule ends sooner. Raises :class:`ScheduleError` on orders that miss or repeat a
+    brick, or that contradict the dependencies.
+    """
+    seqs = _normalise_orders(graph, len(spawn), orders)
+    real, _ = _legs(graph, model, spawn)
+    return _as_schedule(seqs, _earliest(graph, real, seqs))
+
+
+def check_schedule(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned],
+                   schedule: Iterable[Iterable[tuple[int, float, float, float]]]) -> float:
+    """Check a schedule independently of the solver and return its makespan (seconds).
+
+    ``schedule`` has one list per UAV (UAV k starts at ``spawn[k-1]``) of tasks ``(brick,
+    fetch_start_s, place_start_s, place_end_s)`` in the order the UAV does them. Raises
+    :class:`ScheduleError` if a brick is missing or done twice, a UAV starts a task before
+    its previous one ended, a leg is shorter than its flight (plus pick or place), or a gated
+    part starts before a dependency's place ends. Tolerance: :data:`TOLERANCE_S`.
+    """
+    sched = [[ScheduledTask(*t) for t in tasks] for tasks in schedule]
+    _normalise_orders(graph, len(spawn), [[t.brick for t in tasks] for tasks in sched])
+    s = graph.structure
+    hover = stock_hover(s, model.hover_m)
+    tol = TOLERANCE_S
+    end: dict[int, float] = {}
+    for u, tasks in enumerate(sched, start=1):
+        here, free_at = spawn[u - 1], 0.0
+        for t in tasks:
+            b = s.brick(t.brick)
+            if not all(math.isfinite(x) for x in t[1:]):
+                raise ScheduleError(f"UAV {u}, brick {t.brick}: times must be finite numbers")
+            if t.fetch_start_s < free_at - tol:
+                raise ScheduleError(f"UAV {u} starts brick {t.brick} at {t.fetch_start_s:.3f} s, before its "
+                                    f"previous task ended ({free_at:.3f} s)")
+            safe, approach = s.safe_point(b), slot_approach(b, model.approach_m)
+            fetch = model.flight_s(here, hover) + model.pick_s + model.flight_s(hover, safe)
+            if t.place_start_s < t.fetch_start_s + fetch - tol:
+                raise ScheduleError(f"UAV {u}, brick {t.brick}: {t.place_start_s - t.fetch_start_s:.3f} s from the "
+                                    f"fetch start to the place start, the flights and pick take {fetch:.3f} s")
+            gated = model.flight_s(safe, approach) + model.place_s
+            if t.place_end_s < t.place_start_s + gated - tol:
+                took = t.place_end_s - t.place_start_s
+                raise ScheduleError(f"UAV {u}, brick {t.brick}: the place takes {took:.3f} s, "
+                                    f"the flight to the slot and the place take {gated:.3f} s")
+            end[t.brick] = t.place_end_s
+            here, free_at = approach, t.place_end_s
+    for tasks in sched:
+        for t in tasks:
+            for d in graph.deps[t.brick]:
+                if t.place_start_s < end[d] - tol:
+                    raise ScheduleError(f"brick {t.brick} starts its place at {t.place_start_s:.3f} s, before its "
+                                        f"dependency {d} is placed ({end[d]:.3f} s)")
+    return max(end.values())
+
+
+# -- heuristics: the solver's starting point ----------------------------------------------
+def _tails(graph: AssemblyGraph, legs: _Legs) -> dict[int, float]:
+    """tail[b]: gated parts along the longest chain from b's gated start to the end."""
+    tail: dict[int, float] = {}
+    for b in reversed(_topological(graph)):
+        tail[b] = legs.gated[b] + max((tail[c] for c in graph.dependents[b]), default=0)
+    return tail
+
+
+def _heads(graph: AssemblyGraph, legs: _Legs) -> dict[int, float]:
+    """head[b]: the earliest a gated part of b can start (any UAV, dependencies chained)."""
+    head: dict[int, float] = {}
+    first = min(legs.spawn)
+    for b in _topological(graph):
+        head[b] = max([first + legs.inbound[b]] + [head[d] + legs.gated[d] for d in graph.deps[b]])
+    return head
+
+
+def _topological(graph: AssemblyGraph) -> list[int]:
+    return graph.topological_order()
+
+
+def _list_schedule(graph: AssemblyGraph, legs: _Legs, key: Mapping[int, float], best_fit: bool) -> list[list[int]]:
+    """Greedy list scheduling: the ready brick with the highest ``key`` goes to the UAV that
+    can start its place first (ties: the UAV free latest if ``best_fit``, else earliest)."""
+    n = len(legs.spawn)
+    missing = {b: len(d) for b, d in graph.deps.items()}
+    ready = [b for b, k in missing.items() if k == 0]
+    at_hover = list(legs.spawn)
+    end: dict[int, float] = {}
+    orders: list[list[int]] = [[] for _ in range(n)]
+    while ready:
+        b = max(ready, key=lambda x: (key[x], -x))
+        ready.remove(b)
+        dep_end = max((end[d] for d in graph.deps[b]), default=0)
+        sign = -1 if best_fit else 1
+        u = min(range(n), key=lambda k: (max(at_hover[k] + legs.inbound[b], dep_end), sign * at_hover[k], k))
+        start = max(at_hover[u] + legs.inbound[b], dep_end)
+        end[b] = start + legs.gated[b]
+        at_hover[u] = end[b] + legs.back[b]
+        orders[u].append(b)
+        for c in graph.dependents[b]:
+            missing[c] -= 1
+            if missing[c] == 0:
+                ready.append(c)
+    return orders
+
+
+def _heuristic_orders(graph: AssemblyGraph, real: _Legs, seed: int, restarts: int = 60) -> list[list[list[int]]]:
+    tail = _tails(graph, real)
+    rng = random.Random(f"optimal/{seed}")
+    cands = []
+    for best_fit in (True, False):
+        cands.append(_list_schedule(graph, real, tail, best_fit))
+    for i in range(restarts):
+        noisy = {b: t * (1.0 + 0.3 * rng.random()) for b, t in tail.items()}
+        cands.append(_list_schedule(graph, real, noisy, bool(i % 2)))
+    return cands
+
+
+def _makespan(timing: Mapping[int, tuple]) -> float:
+    return max(t[4] for t in timing.values())
+
+
+def _count_loads(whole: _Legs, head: Mapping[int, int], tail: Mapping[int, int]) -> list[list[int]]:
+    """``load[u][k]``: no schedule in which UAV u does k bricks ends sooner (integer ms).
+
+    u starts its first brick no sooner than its spawn flight allows, then works through
+    inbound + gated + back per brick; its last brick l saves the flight back but is followed
+    by the rest of its chain: makespan >= spawn_u + sum of work - (back_l + gated_l - tail_l).
+    Take the k - 1 cheapest other bricks and the best last one.
+    """
+    bricks = list(whole.inbound)
+    work = {b: whole.inbound[b] + whole.gated[b] + whole.back[b] for b in bricks}
+    credit = {b: whole.back[b] + whole.gated[b] - tail[b] for b in bricks}
+    order = sorted(bricks, key=lambda b: work[b])
+    pos = {b: i for i, b in enumerate(order)}
+    prefix = [0]
+    for b in order:
+        prefix.append(prefix[-1] + work[b])
+    best = [0]
+    for k in range(1, len(bricks) + 1):
+        # the k - 1 cheapest bricks other than l
+        best.append(min(work[l] - credit[l] + (prefix[k - 1] if pos[l] >= k - 1 else prefix[k] - work[l])
+                        for l in bricks))
+    first = min(head[b] - whole.inbound[b] for b in bricks)
+    return [[0] + [max(s, first) + c for c in best[1:]] for s in whole.spawn]
+
+
+def _count_bound(loads: Sequence[Sequence[int]], n_bricks: int) -> int:
+    """The least makespan with which the UAVs can share ``n_bricks`` at all, by counts alone
+    (e.g. one of n UAVs does at least ceil(bricks / n) of them)."""
+    for c in sorted({v for row in loads for v in row}):
+        if sum(max(k for k, v in enumerate(row) if v <= c) for row in loads) >= n_bricks:
+            return c
+    raise AssertionError("unreachable: one UAV can do every brick")
+
+
+def _fleet_bound(whole: _Legs, head: Mapping[int, int], tail: Mapping[int, int]) -> int:
+    """The per-UAV bound of :func:`_count_loads` summed over a fleet that uses every UAV:
+    the n first bricks are distinct (sorted pairing of spawn flights and earliest starts is
+    the cheapest), and so are the n last ones (at best the n largest credits)."""
+    n, bricks = len(whole.spawn), list(whole.inbound)
+    starts = sorted(head[b] - whole.inbound[b] for b in bricks)[:n]
+    credits = sorted((whole.back[b] + whole.gated[b] - tail[b] for b in bricks), reverse=True)[:n]
+    total = sum(max(s, f) for s, f in zip(sorted(whole.spawn), starts))
+    total += sum(whole.inbound[b] + whole.gated[b] + whole.back[b] for b in bricks) - sum(credits)
+    return -(-total // n)  # ceil
+
+
+def _identical_groups(whole: _Legs) -> list[list[int]]:
+    """UAVs that the integer model cannot tell apart (same rounded spawn flight)."""
+    groups: dict[int, list[int]] = {}
+    for u, s in enumerate(whole.spawn):
+        groups.setdefault(s, []).append(u)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def _canonical(orders: Sequence[Sequence[int]], groups: list[list[int]], rank: Mapping[int, int]) -> list[list[int]]:
+    """Relabel identical UAVs by the rank of their first brick (empty UAVs last): the form
+    the symmetry breaking constraints keep."""
+    out = [list(s) for s in orders]
+    for g in groups:
+        seqs = sorted((out[u] for u in g), key=lambda s: min((rank[b] for b in s), default=len(rank)))
+        for u, s in zip(g, seqs):
+            out[u] = s
+    return out
+
+
+# -- the CP-SAT models --------------------------------------------------------------------
+def _import_cp_model():
+    try:
+        from ortools.sat.python import cp_model
+    except ImportError as exc:
+        raise SolverUnavailableError(
+            "OR-Tools is needed for the optimal reference: pip install 'skymason[opt]'") from exc
+    return cp_model
+
+
+def _fill_every_uav(orders: Sequence[Sequence[int]]) -> list[list[int]]:
+    """Give each idle UAV the last brick of a UAV that has two or more (see
+    :func:`_all_used_dominates`: the makespan does not grow)."""
+    out = [list(s) for s in orders]
+    while True:
+        idle = [u for u, s in enumerate(out) if not s]
+        donor = max(range(len(out)), key=lambda u: len(out[u]))
+        if not idle or len(out[donor]) < 2:
+            return out
+        out[idle[0]].append(out[donor].pop())
+
+
+def _all_used_dominates(whole: _Legs, n_bricks: int) -> bool:
+    """True if some optimal schedule of the integer model uses every UAV.
+
+    Take an optimal schedule with an idle UAV v and a UAV u with two or more bricks, and give
+    u's last brick l to v. u was at the hover for l no sooner than min spawn + min work (one
+    whole task done before); if v's spawn flight is no longer than that, v can be at the safe
+    point, brick in hand, as soon as u was, and place l at the same time: nothing else moves.
+    """
+    work = min(whole.inbound[b] + whole.gated[b] + whole.back[b] for b in whole.inbound)
+    return len(whole.spawn) <= n_bricks and max(whole.spawn) <= min(whole.spawn) + work
+
+
+def solve_optimal(
+    graph: AssemblyGraph,
+    model: DurationModel,
+    n_uavs: int,
+    *,
+    spawn: Sequence[Ned],
+    time_limit_s: float = 30.0,
+    workers: int = 2,
+    seed: int = 0,
+    hint: Iterable[Iterable[int]] | Iterable[Iterable[ScheduledTask]] | None = None,
+    formulation: str = "intervals",
+    greedy: bool = True,
+    solver_params: Mapping[str, object] | None = None,
+) -> OptimalResult:
+    """Minimise the makespan of the deterministic problem (see the module docstring).
+
+    ``spawn[k-1]`` is where UAV k starts. The durations are ``model``'s, one pick and one
+    place per task (``model.fail_prob`` is ignored). ``hint`` (optional) gives per-UAV brick
+    orders, or a schedule, e.g. a simulated run's; the solver starts from the best of it and
+    of a few greedy list schedules. ``time_limit_s`` bounds the whole call (CP-SAT stops
+    there with the best schedule so far, status ``"feasible"``), ``workers`` is CP-SAT's
+    thread count, ``seed`` seeds it and the greedy restarts. ``formulation`` is
+    ``"intervals"`` (default) or ``"circuit"`` (see the module docstring). ``greedy=False``
+    skips the greedy schedules: CP-SAT then starts from the hint, or from UAV 1 doing every
+    brick (to test the model itself). ``solver_params`` sets further CP-SAT parameters by
+    name, e.g. ``{"log_search_progress": True}``.
+
+    Raises :class:`SolverUnavailableError` without OR-Tools, :class:`ScheduleError` on a
+    bad hint, ``ValueError`` on bad arguments.
+    """
+    t0 = time.perf_counter()
+    if n_uavs < 1:
+        raise ValueError("n_uavs must be >= 1")
+    if len(spawn) != n_uavs:
+        raise ValueError(f"need one spawn point per UAV: {n_uavs} UAVs, {len(spawn)} points")
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"unknown formulation {formulation!r}: one of {', '.join(FORMULATIONS)}")
+    if not (time_limit_s > 0 and workers >= 1):
+        raise ValueError("time_limit_s must be positive and workers >= 1")
+    cp_model = _import_cp_model()
+    real, whole = _legs(graph, model, spawn)
+    bricks = _topological(graph)
+    rank = {b: i for i, b in enumerate(bricks)}
+    groups = _identical_groups(whole)
+    all_used = _all_used_dominates(whole, len(bricks))
+
+    # starting point: the best (in float seconds) of the greedy schedules and the hint
+    if greedy:
+        cands = _heuristic_orders(graph, real, seed)
+    else:
+        cands = [[bricks] + [[] for _ in range(n_uavs - 1)]]
+    if hint is not None:
+        cands.insert(0, _normalise_orders(graph, n_uavs, hint))
+    best_orders: list[list[int]] = []
+    best_real = math.inf
+    for c in cands:
+        v = _makespan(_earliest(graph, real, c))
+        if v < best_real:
+            best_orders, best_real = c, v
+    # ...and in the form the model keeps: every UAV used, identical UAVs in canonical order
+    start_orders = _canonical(_fill_every_uav(best_orders) if all_used else best_orders, groups, rank)
+    start = _earliest(graph, whole, start_orders)
+    ub = int(_makespan(start))
+    v = _makespan(_earliest(graph, real, start_orders))
+    if v < best_real:
+        best_orders, best_real = start_orders, v
+
+    head, tail = _heads(graph, whole), _tails(graph, whole)
+    loads = _count_loads(whole, head, tail)
+    # the critical chain and the counts: true bounds, whatever the solver does
+    lb_cp = max(int(max(head[b] + tail[b] for b in bricks)), _count_bound(loads, len(bricks)),
+                _fleet_bound(whole, head, tail) if all_used else 0)
+    if lb_cp >= ub:  # the starting schedule is optimal already
+        return _result(graph, real, best_orders, best_real, lb_cp, "optimal", t0, best_real, formulation)
+
+    m = cp_model.CpModel()
+    n = n_uavs
+    owner = {b: u for u, seq in enumerate(start_orders) for b in seq}
+    mk = m.NewIntVar(lb_cp, ub, "makespan")
+    m.AddHint(mk, ub)
+    x = {(u, b): m.NewBoolVar(f"x{u}_{b}") for u in range(n) for b in bricks}
+    g = {b: m.NewIntVar(int(head[b]), int(ub - tail[b]), f"g{b}") for b in bricks}  # gated part starts
+    for b in bricks:
+        m.AddExactlyOne(x[u, b] for u in range(n))
+        m.Add(mk >= g[b] + int(tail[b]))
+        for d in graph.deps[b]:
+            m.Add(g[b] >= g[d] + int(whole.gated[d]))
+        m.AddHint(g[b], int(start[b][3]))
+        for u in range(n):
+            m.AddHint(x[u, b], owner[b] == u)
+    work = {b: int(whole.inbound[b] + whole.gated[b] + whole.back[b]) for b in bricks}
+
+    if formulation == "intervals":
+        # a task occupies its UAV from its arrival at the hover (h) to its return there
+        lo = min(whole.spawn)
+        busy = []
+        for b in bricks:
+            h = m.NewIntVar(lo, int(ub - tail[b] - whole.inbound[b]), f"h{b}")
+            m.AddHint(h, int(start[b][2]))
+            m.Add(g[b] >= h + int(whole.inbound[b]))
+            size = m.NewIntVar(work[b], ub + max(whole.back.values()), f"size{b}")
+            end = g[b] + int(whole.gated[b] + whole.back[b])
+            m.AddHint(size, int(start[b][4] + whole.back[b] - start[b][2]))
+            busy.append(m.NewIntervalVar(h, size, end, f"busy{b}"))
+            for u in range(n):
+                if whole.spawn[u] > lo:
+                    m.Add(h >= int(whole.spawn[u])).OnlyEnforceIf(x[u, b])
+        for u in range(n):
+            m.AddNoOverlap([m.NewOptionalIntervalVar(iv.StartExpr(), iv.SizeExpr(), iv.EndExpr(), x[u, b], f"on{u}_{b}")
+                            for iv, b in zip(busy, bricks)])
+        m.AddCumulative(busy, [1] * len(busy), n)  # redundant: the fleet's workload
+    else:
+        # one circuit per UAV through a depot (node 0, its spawn) and its bricks
+        for u, seq in enumerate(start_orders):
+            used_arcs = {(0, seq[0]), (seq[-1], 0)} if seq else {(0, 0)}
+            used_arcs |= set(zip(seq, seq[1:]))
+            node = {b: i for i, b in enumerate(bricks, start=1)}
+            empty = m.NewBoolVar(f"empty{u}")
+            m.AddHint(empty, not seq)
+            arcs = [(0, 0, empty)]
+            for b in bricks:
+                m.AddImplication(empty, x[u, b].Not())
+                arcs.append((node[b], node[b], x[u, b].Not()))
+                first, last = m.NewBoolVar(f"first{u}_{b}"), m.NewBoolVar(f"last{u}_{b}")
+                m.Add(g[b] >= int(whole.spawn[u] + whole.inbound[b])).OnlyEnforceIf(first)
+                arcs += [(0, node[b], first), (node[b], 0, last)]
+                m.AddHint(first, (0, b) in used_arcs)
+                m.AddHint(last, (b, 0) in used_arcs)
+                for c in bricks:
+                    if c != b:
+                        lit = m.NewBoolVar(f"arc{u}_{b}_{c}")
+                        setup = int(whole.back[b] + whole.inbound[c])  # the flight back, pick, flight out
+                        m.Add(g[c] >= g[b] + int(whole.gated[b]) + setup).OnlyEnforceIf(lit)
+                        arcs.append((node[b], node[c], lit))
+                        m.AddHint(lit, (b, c) in used_arcs)
+            m.AddCircuit(arcs)
+
+    # redundant, for the LP: UAV u is busy with each of its bricks for inbound + gated + back
+    # in a row, from no sooner than its spawn flight and than its first brick's head allows;
+    # its last brick needs no flight back but is followed by its tail. For any first brick f
+    # and last brick l of u (z and y pick them, the loosest way),
+    #   makespan >= max(spawn_u, head_f - inbound_f) + sum of work - back_l + tail_l - gated_l
+    for u in range(n):
+        used = 1 if all_used else m.NewBoolVar(f"used{u}")
+        mine = [b for b in bricks if owner[b] == u]
+        f = min(mine, key=lambda b: max(whole.spawn[u], head[b] - whole.inbound[b]), default=None)
+        l = max(mine, key=lambda b: whole.back[b] + whole.gated[b] - tail[b], default=None)
+        if not all_used:
+            m.AddHint(used, bool(mine))
+        z = {b: m.NewBoolVar(f"z{u}_{b}") for b in bricks}
+        y = {b: m.NewBoolVar(f"y{u}_{b}") for b in bricks}
+        for b in bricks:
+            if not all_used:
+                m.AddImplication(x[u, b], used)
+            # z, y => x[u, b], written so that the LP keeps them (two-literal implications
+            # would become clauses, which the default linearization leaves out)
+            others = [x[v, b] for v in range(n) if v != u]
+            m.Add(z[b] + sum(others) <= 1)
+            m.Add(y[b] + sum(others) <= 1)
+            m.AddHint(z[b], b == f)
+            m.AddHint(y[b], b == l)
+        m.Add(sum(z.values()) == used)
+        k = m.NewIntVar(0, len(bricks), f"count{u}")  # how many bricks u does
+        m.Add(k == sum(x[u, b] for b in bricks))
+        m.AddHint(k, len(mine))
+        least = m.NewIntVar(0, max(loads[u]), f"least{u}")
+        m.AddElement(k, loads[u], least)
+        m.AddHint(least, loads[u][len(mine)])
+        m.Add(mk >= least)
+        m.Add(sum(y.values()) == used)
+        m.Add(mk >= sum(int(max(whole.spawn[u], head[b] - whole.inbound[b])) * z[b] for b in bricks)
+              + sum(work[b] * x[u, b] for b in bricks)
+              - sum(int(whole.back[b] + whole.gated[b] - tail[b]) * y[b] for b in bricks))
+
+    # identical UAVs: the one with the lower index has the lower-ranked first brick
+    for grp in groups:
+        seen: dict[tuple[int, int], object] = {}
+        for u in grp:
+            prev = None
+            for r, b in enumerate(bricks):
+                p = m.NewBoolVar(f"seen{u}_{r}")  # u has a brick of rank <= r
+                if prev is None:
+                    m.Add(p == x[u, b])
+                else:
+                    m.AddBoolOr([prev, x[u, b]]).OnlyEnforceIf(p)
+                    m.AddImplication(prev, p)
+                m.AddImplication(x[u, b], p)
+                m.AddHint(p, any(rank[c] <= r for c in start_orders[u]))
+                seen[u, r] = prev = p
+        for a, u in zip(grp, grp[1:]):
+            m.Add(x[u, bricks[0]] == 0)
+            for r, b in enumerate(bricks[1:], start=1):
+                m.AddImplication(x[u, b], seen[a, r - 1])
+    m.Minimize(mk)
+
+    solver = cp_model.CpSolver()
+    solver.parameters.max_time_in_seconds = max(0.01, time_limit_s - (time.perf_counter() - t0))
+    solver.parameters.num_workers = workers
+    solver.parameters.random_seed = seed
+    for k, v in (solver_params or {}).items():  # e.g. {"linearization_level": 2}
+        setattr(solver.parameters, k, v)
+    code = solver.Solve(m)
+    if code in (cp_model.INFEASIBLE, cp_model.MODEL_INVALID):  # a bug: the hint is a solution
+        raise RuntimeError(f"CP-SAT says the schedule model is {solver.StatusName(code)}")
+    lb = max(lb_cp, math.ceil(solver.BestObjectiveBound() - 1e-6))
+    orders, value = best_orders, best_real
+    if code in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        found = [sorted((b for b in bricks if solver.BooleanValue(x[u, b])), key=lambda b: (solver.Value(g[b]), b))
+                 for u in range(n)]
+        fv = _makespan(_earliest(graph, real, found))
+        if fv <= best_real:
+            orders, value = found, fv
+    status = "optimal" if code == cp_model.OPTIMAL else "feasible"
+    return _result(graph, real, orders, value, lb, status, t0, best_real, formulation)
+
+
+def _result(graph: AssemblyGraph, real: _Legs, orders, makespan: float, lb_ms: int, status: str, t0: float,
+            heuristic: float, formulation: str) -> OptimalResult:
+    timing = _earliest(graph, real, orders)
+    # the bound of the integer relaxation; it cannot exceed a feasible makespan but for the
+    # last float digit, which min() settles
+    bound = min(lb_ms / _MS, makespan)
+    return OptimalResult(makespan, bound, status, _as_schedule(orders, timing), time.perf_counter() - t0,
+                         heuristic, formulation)
