@@ -166,7 +166,7 @@ def run_many(cfgs: Sequence[MissionConfig], *, jobs: int | None = None, pool: Ex
             return run_many(cfgs, pool=own, progress=progress, desc=desc)
     cfgs = list(cfgs)
     n_jobs = pool.jobs
-    chunk = max(1, min(50, len(cfgs) // (n_jobs * 4) or 1))
+    chunk = max(1, min(25, len(cfgs) // (n_jobs * 8) or 1))
     chunks = [cfgs[i:i + chunk] for i in range(0, len(cfgs), chunk)]
     bar = None
     if progress:
