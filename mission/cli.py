@@ -145,11 +145,16 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     part.set_defaults(func=cmd_partition)
 
     exp = sub.add_parser("experiment", help="Monte Carlo experiments of the paper's section VI")
-    exp.add_argument("name", choices=["table1", "fig11", "partitions"],
+    exp.add_argument("name", choices=["table1", "fig11", "partitions", "optimal"],
                      help="table1: centralized, h0-h3 without and h3 with risky allocations, then h4; fig11: "
-                          "communication-less, thresholds 1..10 s; partitions: offline partitions (Fig. 7) on eq. 10 and makespan")
-    exp.add_argument("--structure", default="icuas2020")
-    exp.add_argument("--uavs", type=int, default=3)
+                          "communication-less, thresholds 1..10 s; partitions: offline partitions (Fig. 7) on eq. 10 and "
+                          "makespan; optimal: every strategy at p = 0 against an optimal schedule by CP-SAT "
+                          "(pip install 'skymason[opt]')")
+    exp.add_argument("--structure", default=None,
+                     help="default: icuas2020 (optimal: icuas2020 and mbzirc2020)")
+    exp.add_argument("--uavs", type=int, default=None, help="default: 3 (optimal: 2, 3 and 5)")
+    exp.add_argument("--time-limit", type=float, default=30.0, metavar="S",
+                     help="optimal: CP-SAT time limit per structure and UAV count, s (default: 30)")
     exp.add_argument("--runs", type=int, default=100, help="missions per row, seeds 0..RUNS-1 (default: 100)")
     exp.add_argument("--fail-prob", type=float, default=0.25)
     exp.add_argument("--preset", choices=sorted(PRESETS), default=None,
@@ -343,8 +348,12 @@ def cmd_experiment(a: argparse.Namespace) -> int:
         raise ConfigError("--runs must be at least 1")
     if a.jobs < 0:
         raise ConfigError("--jobs must be >= 0 (0: all cores)")
-    if a.uavs < 1:
+    if a.uavs is not None and a.uavs < 1:
         raise ConfigError("need at least one UAV")
+    if a.name == "optimal":
+        return _cmd_optimal(a)
+    a.structure = a.structure or "icuas2020"
+    a.uavs = a.uavs or 3
     if not 0.0 <= a.fail_prob < 1.0:
         raise ConfigError(f"failure probability must be in [0, 1), got {a.fail_prob}")
     thresholds = _thresholds(a.thresholds)
@@ -373,6 +382,28 @@ def cmd_experiment(a: argparse.Namespace) -> int:
         written = ex.write_rows(exp, a.out, "partition")
     if written:
         print(f"written: {', '.join(str(p) for p in written)}", file=sys.stderr if a.json else sys.stdout)
+    return 0
+
+
+def _cmd_optimal(a: argparse.Namespace) -> int:
+    import math
+
+    from mission.optimal_experiment import format_optimal, optimal_experiment
+
+    if not (math.isfinite(a.time_limit) and a.time_limit > 0):
+        raise ConfigError(f"--time-limit must be a positive number of seconds, got {a.time_limit}")
+    structures = (a.structure,) if a.structure else ("icuas2020", "mbzirc2020")
+    uavs = (a.uavs,) if a.uavs else (2, 3, 5)
+    rows = optimal_experiment(structures, uavs, time_limit_s=a.time_limit, progress=not a.json)
+    print(json.dumps(rows) if a.json else format_optimal(rows), end="" if not a.json else "\n")
+    if a.out:
+        from pathlib import Path
+
+        out = Path(a.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "optimal.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
+        (out / "optimal.txt").write_text(format_optimal(rows), encoding="utf-8")
+        print(f"written: {out / 'optimal.json'}, {out / 'optimal.txt'}", file=sys.stderr if a.json else sys.stdout)
     return 0
 
 

@@ -109,7 +109,8 @@ def optimal_experiment(
             solver = {"best_s": res.makespan_s, "bound_s": res.bound_s, "status": res.status,
                       "solve_s": time.perf_counter() - t0, "time_limit_s": time_limit_s}
             runs.append({"strategy": "cp-sat", "heuristic": None, "risky": None, "runs": 1,
-                         "label": f"CP-SAT ({res.status})", "makespan_s": res.makespan_s})
+                         "label": f"CP-SAT ({res.status})", "makespan_s": res.makespan_s,
+                         "schedule": [list(o) for o in res.orders]})
             for r in runs:
                 mk = r["makespan_s"]
                 rows.append({
@@ -147,6 +148,10 @@ def format_optimal(rows: Sequence[dict[str, Any]]) -> str:
             flag = "" if r["consistent"] else "  BELOW THE BOUND"
             out.append(f"  {r['label']:<34} {num(r['makespan_s'], '.2f'):>10} {num(r['vs_best'], '.3f'):>7} "
                        f"{num(r['vs_bound'], '.3f'):>7}{flag}")
+        for r in rs:
+            if r.get("schedule") is not None:
+                out.append("  best schedule found, bricks in the order each UAV places them:")
+                out += [f"    UAV {k}: {' '.join(map(str, o))}" for k, o in enumerate(r["schedule"], start=1)]
         sims = [r for r in rs if r["strategy"] != "cp-sat" and r["makespan_s"] is not None]
         if sims:
             b = min(sims, key=lambda r: r["makespan_s"])

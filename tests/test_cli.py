@@ -56,3 +56,16 @@ def test_user_errors_have_no_traceback():
         p = subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=60)
         assert p.returncode == 2, (args, p.stderr)
         assert p.stderr.startswith("skymason: error:") and "Traceback" not in p.stderr
+
+
+def test_experiment_optimal_prints_schedule_bound_and_ratios(capsys, tmp_path):
+    assert main(["experiment", "optimal", "--structure", "icuas2020", "--uavs", "2", "--time-limit", "3",
+                 "--json", "--out", str(tmp_path)]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    solver = [r for r in rows if r["strategy"] == "cp-sat"]
+    assert len(solver) == 1 and solver[0]["bound_s"] <= solver[0]["best_s"]
+    assert sum(len(o) for o in solver[0]["schedule"]) == 23
+    sims = [r for r in rows if r["strategy"] != "cp-sat"]
+    assert len(sims) == 11 and all(r["consistent"] and r["vs_bound"] >= 1.0 for r in sims)
+    assert (tmp_path / "optimal.json").exists() and "best schedule found" in (tmp_path / "optimal.txt").read_text()
+    assert main(["experiment", "optimal", "--time-limit", "-1"]) == 2
