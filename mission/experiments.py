@@ -274,9 +274,8 @@ def run_table1(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, 
     for (h, risky), res in zip(TABLE1_ROWS, results):
         smp = _samples(res)
         mk = _done(smp["makespan_s"])
-        ratio = [r["makespan_s"] / r["lower_bound_s"] for r in res if r["complete"] and r["lower_bound_s"] > 0]
-        smp["makespan_over_bound"] = [round(r["makespan_s"] / r["lower_bound_s"], 4)
-                                      if r["complete"] and r["lower_bound_s"] > 0 else None for r in res]
+        smp["makespan_over_bound"] = _over_bound(res)
+        ratio = _done(smp["makespan_over_bound"])
         mk_m, mk_lo, mk_hi = mean_ci95(mk)
         ar_m, ar_lo, ar_hi = mean_ci95(smp["active_ratio"])
         mq = _quartiles(mk)
@@ -437,9 +436,18 @@ _METRICS = (("makespan", "makespan_s", "_s", 1), ("active_ratio", "active_ratio"
 """(row key prefix, sample name, unit suffix, digits) of the Fig. 11 metrics."""
 
 
+def _over_bound(res: Sequence[dict[str, Any]]) -> list[float | None]:
+    """Per run: makespan over that run's hindsight lower bound (>= 1), ``None`` if incomplete."""
+    return [round(r["makespan_s"] / r["lower_bound_s"], 4) if r["complete"] and r["lower_bound_s"] > 0 else None
+            for r in res]
+
+
 def _summ(res: list[dict[str, Any]]) -> tuple[dict[str, Any], dict[str, list[Any]]]:
     smp = _samples(res)
-    row: dict[str, Any] = {"runs": len(res), "complete": sum(1 for r in res if r["complete"])}
+    smp["makespan_over_bound"] = _over_bound(res)
+    ratio = _done(smp["makespan_over_bound"])
+    row: dict[str, Any] = {"runs": len(res), "complete": sum(1 for r in res if r["complete"]),
+                           "makespan_over_bound_median": _r(statistics.median(ratio), 3) if ratio else None}
     for key, name, unit, nd in _METRICS:
         v = _done(smp[name])
         q = _quartiles(v)
@@ -522,7 +530,7 @@ def partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, 
 
 
 _ROW_COLS = ["makespan_median_s", "makespan_q1_s", "makespan_q3_s", "active_ratio_median", "reallocations_mean",
-             "dropped_mean", "complete"]
+             "dropped_mean", "makespan_over_bound_median", "complete"]
 
 
 def format_rows(rows: list[dict[str, Any]], first: str) -> str:
@@ -536,7 +544,8 @@ def format_rows(rows: list[dict[str, Any]], first: str) -> str:
 
 
 def _row_csv_cols(rows: list[dict[str, Any]], first: str) -> list[str]:
-    cols = [first] + [c for c in ("eq10", "direct", "indirect", "imbalance") if c in rows[0]] + ["runs", "complete"]
+    cols = [first] + [c for c in ("eq10", "direct", "indirect", "imbalance") if c in rows[0]] + [
+        "runs", "complete", "makespan_over_bound_median"]
     for key, _, unit, _ in _METRICS:
         cols += [f"{key}_{s}{unit}" for s in ("mean", "median", "q1", "q3")]
     return cols
