@@ -193,12 +193,10 @@ def plot_mission(result: MissionResult, structure: Structure, events: Iterable[M
     end = _mission_end(result, events)
     placed, already = placement_times(events)
 
-    offset: dict[int, float] = {}
-    x = 0.0
-    for seg in structure.segments:
-        offset[seg.id] = x
-        x += seg.length_m + 0.6
-    wall_len = max(x - 0.6, 1.0)
+    from mission.drawing import unrolled_offsets
+
+    offset = unrolled_offsets(structure)
+    wall_len = max(max(offset[seg.id] + seg.length_m for seg in structure.segments), 1.0)
     layers = max((b.layer for b in structure.bricks), default=0) + 1
     wall_h = max((b.bottom_m + BRICK_HEIGHT_M for b in structure.bricks), default=layers * BRICK_HEIGHT_M)
     width_in = 13.0
