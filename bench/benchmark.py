@@ -6,11 +6,11 @@
 Sections:
 
 missions   missions per second of the full mission code (planner, robots, simulated
-           vehicles, event log) on virtual time: icuas2020, 3 UAVs, p = 0.25, centralized
-           h3 + risky; in one process and in one worker process per core.
+           vehicles, event log) on virtual time: icuas2020, 3 UAVs, p = 0.25, the default
+           strategy (centralized, h4 + risky); in one process and in one worker process per core.
 decisions  the centralized planner's decision latency (one TaskRequest -> reply, measured
-           inside full virtual-time missions) on generated walls of ~1,000 and ~10,000
-           bricks with 10 and 100 UAVs: median and p99.
+           inside full virtual-time missions, default strategy) on generated walls of ~1,000
+           and ~10,000 bricks with 10 and 100 UAVs: median and p99.
 decentralized  missions per second of the communication-less strategy, and the Fig. 11
            threshold trade-off (thresholds 1..10 s: makespan, active ratio, re-allocations,
            dropped bricks), with the paper's takeover rule and with skymason's.
@@ -69,7 +69,7 @@ def bench_missions(quick: bool) -> None:
         run_many(cfgs * 2, jobs=jobs)
         par.append(2 * n / (time.perf_counter() - t))
     r = simulate(cfgs[0])
-    print(f"missions: icuas2020, 3 UAVs, p=0.25, h3+risky, ~{r.makespan_s:.0f} s of mission time each")
+    print(f"missions: icuas2020, 3 UAVs, p=0.25, {cfgs[0].heuristic}+risky, ~{r.makespan_s:.0f} s of mission time each")
     print(f"  1 process : median {statistics.median(rates):7.1f} missions/s  (runs: {', '.join(f'{x:.0f}' for x in rates)})")
     print(f"  {jobs} processes: median {statistics.median(par):7.1f} missions/s  (runs: {', '.join(f'{x:.0f}' for x in par)})")
     print(f"  virtual-time speed-up over real time: {statistics.median(rates) * r.makespan_s:,.0f}x (1 process)")
