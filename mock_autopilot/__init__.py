@@ -3,16 +3,17 @@
 Layers (h11 style): :mod:`~mock_autopilot.vehicle` is a sans-IO state machine (bytes and sim
 time in, bytes out); :mod:`~mock_autopilot.udp` drives it over asyncio UDP;
 :mod:`~mock_autopilot.fleet` starts N of them; :mod:`~mock_autopilot.cli` is the command line.
-Shared math and protocols the client adapters import: :mod:`~mock_autopilot.geo` (NED <-> WGS84)
-and :mod:`~mock_autopilot.site_protocol` (TUNNEL site state). See ``mock_autopilot/README.md``.
+It speaks what the client adapters speak through their own modules, :mod:`vehicles.geo`
+(NED <-> WGS84) and :mod:`vehicles.site_protocol` (TUNNEL site state), re-exported here.
+See ``mock_autopilot/README.md``.
 """
 
 from mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError, SiteProtocolError
 from mock_autopilot.fleet import MockFleet, SpawnLayout
-from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin, global_to_ned, ned_to_global
+from vehicles.geo import DEFAULT_HOME, GeoOrigin, global_to_ned, ned_to_global
 from mock_autopilot.gripper import GripperOutcome, GripperTolerances
 from mock_autopilot.site import Site, SiteSlot, site_from_structure
-from mock_autopilot.site_protocol import (
+from vehicles.site_protocol import (
     SITE_REQUEST_PAYLOAD_TYPE,
     SITE_STATE_PAYLOAD_TYPE,
     SiteStateAssembler,

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 from mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError
 from mock_autopilot.fleet import DEFAULT_CLIENT_PORT_BASE, DEFAULT_VEHICLE_PORT_BASE, MockFleet, SpawnLayout
-from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin
+from vehicles.geo import DEFAULT_HOME, GeoOrigin
 from mock_autopilot.gripper import GripperTolerances
 from mock_autopilot.site import Site, site_from_structure
 

@@ -25,5 +25,4 @@ class SiteError(MockAutopilotError, ValueError):
     """A construction site is inconsistent (duplicate brick ids, too many slots, ...)."""
 
 
-class SiteProtocolError(MockAutopilotError, ValueError):
-    """A TUNNEL site-state payload is malformed or does not match the expected slot list."""
+from vehicles.site_protocol import SiteProtocolError  # noqa: E402  (the protocol's own error, re-exported)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mock_autopilot.errors import ConfigError
-from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin
+from vehicles.geo import DEFAULT_HOME, GeoOrigin
 from mock_autopilot.gripper import GripperTolerances
 from mock_autopilot.site import Site
 from mock_autopilot.udp import SimClock, VehicleEndpoint, free_udp_ports

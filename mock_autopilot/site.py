@@ -3,7 +3,7 @@
 A :class:`Site` is the ground truth of the construction: which slots of the structure hold a
 brick, how many bricks were dropped, where the brick stock is. All vehicles of one fleet hold
 the *same* ``Site`` object, so a brick placed by UAV 2 is seen by UAV 3 at once (through the
-TUNNEL site-state broadcast, see :mod:`mock_autopilot.site_protocol`).
+TUNNEL site-state broadcast, see :mod:`vehicles.site_protocol`).
 
 Frames and units: local NED metres around the site origin (``down`` negative above ground).
 A slot is the centre of the brick that belongs there. Slot *index* ``i`` is the position of the
@@ -81,7 +81,7 @@ class Site:
 
     @property
     def brick_ids(self) -> tuple[int, ...]:
-        """Brick ids in slot-index order (what :func:`~mock_autopilot.site_protocol.decode_site_state` needs)."""
+        """Brick ids in slot-index order (what :func:`~vehicles.site_protocol.decode_site_state` needs)."""
         return tuple(s.brick_id for s in self.slots)
 
     def index_of(self, brick_id: int) -> int:

@@ -19,7 +19,7 @@ Messages whose ``target_system`` is neither 0 (broadcast) nor this vehicle, or w
 ``target_component`` is neither 0 nor 1, are ignored.
 
 Frames and units: local NED metres around the site origin (= HOME_POSITION of every vehicle
-of a fleet, also sent as GPS_GLOBAL_ORIGIN); global positions via :mod:`mock_autopilot.geo`.
+of a fleet, also sent as GPS_GLOBAL_ORIGIN); global positions via :mod:`vehicles.geo`.
 
 Commands (COMMAND_LONG and COMMAND_INT alike, each answered by one COMMAND_ACK):
 ARM_DISARM (disarm in the air only with param2 = 21196), NAV_TAKEOFF (PX4: param7 AMSL or NaN
@@ -50,14 +50,14 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mock_autopilot.errors import ConfigError
-from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin, LocalNed, global_to_ned, ned_to_global
+from vehicles.geo import DEFAULT_HOME, GeoOrigin, LocalNed, global_to_ned, ned_to_global
 from mock_autopilot.gripper import Gripper, GripperOutcome, GripperTolerances
 from mock_autopilot.mission_protocol import GLOBAL_FRAMES, LOCAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionServer
 from mock_autopilot.modes import Behavior, FlightMode, mode_table
 from mock_autopilot.params import ParamStore, ardupilot_params, px4_params
 from mock_autopilot.physics import ON_GROUND_TOLERANCE_M, Kinematics
 from mock_autopilot.site import Site
-from mock_autopilot.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, encode_site_state_from_flags, pad_payload
+from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, encode_site_state_from_flags, pad_payload
 
 __all__ = ["VehicleConfig", "MockVehicle", "AUTOPILOTS", "DEFAULT_STREAMS", "FORCE_DISARM_MAGIC"]
 

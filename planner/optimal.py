@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import math
 import random
-import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -106,7 +105,9 @@ class OptimalResult:
     of the optimum of the real-valued problem (so no feasible schedule, the simulator's
     included, ends before it); ``status`` is ``"optimal"`` (the integer model is solved to
     optimality) or ``"feasible"``; ``heuristic_makespan_s`` is the best starting schedule
-    (greedy list schedules and the caller's hint) handed to the solver.
+    (greedy list schedules and the caller's hint) handed to the solver; ``wall_time_s`` is
+    CP-SAT's own measure of its search (0 when the starting schedule already met the bound).
+    The planner keeps no clock: the time limit and this figure are the solver's.
     """
 
     makespan_s: float
@@ -492,7 +493,6 @@ def solve_optimal(
     Raises :class:`SolverUnavailableError` without OR-Tools, :class:`ScheduleError` on a
     bad hint, ``ValueError`` on bad arguments.
     """
-    t0 = time.perf_counter()
     if n_uavs < 1:
         raise ValueError("n_uavs must be >= 1")
     if len(spawn) != n_uavs:
@@ -535,7 +535,7 @@ def solve_optimal(
     lb_cp = max(int(max(head[b] + tail[b] for b in bricks)), _count_bound(loads, len(bricks)),
                 _fleet_bound(whole, head, tail) if all_used else 0)
     if lb_cp >= ub:  # the starting schedule is optimal already
-        return _result(graph, real, best_orders, best_real, lb_cp, "optimal", t0, best_real, formulation)
+        return _result(graph, real, best_orders, best_real, lb_cp, "optimal", 0.0, best_real, formulation)
 
     m = cp_model.CpModel()
     n = n_uavs
@@ -658,7 +658,7 @@ def solve_optimal(
     m.Minimize(mk)
 
     solver = cp_model.CpSolver()
-    solver.parameters.max_time_in_seconds = max(0.01, time_limit_s - (time.perf_counter() - t0))
+    solver.parameters.max_time_in_seconds = max(0.01, time_limit_s)
     solver.parameters.num_workers = workers
     solver.parameters.random_seed = seed
     for k, v in (solver_params or {}).items():  # e.g. {"linearization_level": 2}
@@ -675,14 +675,14 @@ def solve_optimal(
         if fv <= best_real:
             orders, value = found, fv
     status = "optimal" if code == cp_model.OPTIMAL else "feasible"
-    return _result(graph, real, orders, value, lb, status, t0, best_real, formulation)
+    return _result(graph, real, orders, value, lb, status, solver.WallTime(), best_real, formulation)
 
 
-def _result(graph: AssemblyGraph, real: _Legs, orders, makespan: float, lb_ms: int, status: str, t0: float,
+def _result(graph: AssemblyGraph, real: _Legs, orders, makespan: float, lb_ms: int, status: str, solve_s: float,
             heuristic: float, formulation: str) -> OptimalResult:
     timing = _earliest(graph, real, orders)
     # the bound of the integer relaxation; it cannot exceed a feasible makespan but for the
     # last float digit, which min() settles
     bound = min(lb_ms / _MS, makespan)
-    return OptimalResult(makespan, bound, status, _as_schedule(orders, timing), time.perf_counter() - t0,
+    return OptimalResult(makespan, bound, status, _as_schedule(orders, timing), solve_s,
                          heuristic, formulation)

@@ -18,7 +18,7 @@ from mavsdk.plugins.gripper import GripperResult  # noqa: E402
 from mavsdk.plugins.mavlink_direct import MavlinkDirectError, MavlinkDirectResult  # noqa: E402
 
 from mock_autopilot.fleet import MockFleet, SpawnLayout  # noqa: E402
-from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin, ned_to_global  # noqa: E402
+from vehicles.geo import DEFAULT_HOME, GeoOrigin, ned_to_global  # noqa: E402
 from mock_autopilot.site import site_from_structure  # noqa: E402
 from mock_autopilot.udp import free_udp_ports  # noqa: E402
 from mission.config import MissionConfig  # noqa: E402

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from mock_autopilot.fleet import SpawnLayout
-from mock_autopilot.geo import DEFAULT_HOME, ned_to_global
+from vehicles.geo import DEFAULT_HOME, ned_to_global
 from mock_autopilot.site import Site, SiteSlot
 
 

@@ -9,14 +9,14 @@ import random
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-import mock_autopilot.geo
-import mock_autopilot.site_protocol
+import vehicles.geo
+import vehicles.site_protocol
 from mock_autopilot.errors import ConfigError, SiteError, SiteProtocolError
-from mock_autopilot.geo import DEFAULT_HOME, GeoOrigin, global_to_ned, ned_to_global
+from vehicles.geo import DEFAULT_HOME, GeoOrigin, global_to_ned, ned_to_global
 from mock_autopilot.gripper import Gripper, GripperOutcome
 from mock_autopilot.modes import px4_custom_mode
 from mock_autopilot.site import Site, SiteSlot, site_from_structure
-from mock_autopilot.site_protocol import (
+from vehicles.site_protocol import (
     SITE_REQUEST_PAYLOAD_TYPE,
     SITE_STATE_PAYLOAD_TYPE,
     SLOTS_PER_CHUNK,
@@ -70,7 +70,7 @@ def airborne(h: VehicleHarness, alt: float = 2.5) -> None:
 
 # ---------------------------------------------------------------------- geo & site ---
 def test_doctests_of_geo_and_site_protocol():
-    for mod in (mock_autopilot.geo, mock_autopilot.site_protocol):
+    for mod in (vehicles.geo, vehicles.site_protocol):
         assert doctest.testmod(mod).failed == 0
 
 

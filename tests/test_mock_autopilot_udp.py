@@ -14,9 +14,9 @@ from pymavlink.dialects.v20 import common as M
 from mock_autopilot.cli import build_parser, fleet_from_args, main, parse_crash, parse_outage
 from mock_autopilot.errors import ConfigError, FaultSpecError
 from mock_autopilot.fleet import SpawnLayout
-from mock_autopilot.geo import DEFAULT_HOME, ned_to_global
+from vehicles.geo import DEFAULT_HOME, ned_to_global
 from mock_autopilot.site import Site, SiteSlot
-from mock_autopilot.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, decode_site_state, pad_payload
+from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, decode_site_state, pad_payload
 from mock_autopilot.udp import free_udp_ports
 
 SITE = Site([SiteSlot(1, 0.0, 0.0, -0.1), SiteSlot(2, 0.0, 0.3, -0.1)], (-8.0, 1.8, 0.0))

@@ -13,7 +13,7 @@ sequences that PX4 and ArduPilot (and skymason's mock autopilot) understand:
 - ``place``: fly to the approach point above the slot, descend until the gripper point is at
   the brick's pose (``release_height_m`` above it, default 0), DO_GRIPPER release, climb back;
 - ``observe_site``: ask the vehicle for the construction state (TUNNEL site protocol of
-  :mod:`mock_autopilot.site_protocol`) and decode it;
+  :mod:`vehicles.site_protocol`) and decode it;
 - ``land``: RETURN_TO_LAUNCH.
 
 The gripper's COMMAND_ACK tells the outcome: ACCEPTED = holding (grab) or placed (release);
@@ -31,8 +31,8 @@ from collections.abc import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mock_autopilot.geo import GeoOrigin, global_to_ned, ned_to_global
-from mock_autopilot.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler, pad_payload
+from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
+from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler, pad_payload
 from planner.durations import slot_approach
 from planner.geometry import Ned
 from planner.structure import Brick

@@ -16,7 +16,7 @@
 - ``place``: fly to the approach point above the slot, descend until the gripper point is at
   the brick's pose (``release_height_m`` above it, default 0), gripper release, climb back;
 - ``observe_site``: ask for the construction state with the TUNNEL site protocol of
-  :mod:`mock_autopilot.site_protocol`, sent and received with the ``MavlinkDirect`` plugin;
+  :mod:`vehicles.site_protocol`, sent and received with the ``MavlinkDirect`` plugin;
 - ``land``: ``Action.return_to_launch``.
 
 The gripper: MAVSDK's ``Gripper`` plugin folds MAV_RESULT_FAILED and MAV_RESULT_DENIED into
@@ -65,8 +65,8 @@ import types
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from mock_autopilot.geo import GeoOrigin, global_to_ned, ned_to_global
-from mock_autopilot.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler
+from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
+from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler
 from planner.durations import slot_approach
 from planner.geometry import Ned
 from planner.structure import Brick

@@ -1,7 +1,8 @@
 """Local NED <-> geodetic conversion around a site origin.
 
-The mock and the client adapters must agree on this math, so it lives here and nothing else
-in the project should re-derive it. The projection is PX4's ``map_projection``: an azimuthal
+The adapters and the mock autopilot must agree on this math, so it lives here, with the
+adapters (the product; the mock, a test harness, imports it), and nothing else in the
+project should re-derive it. The projection is PX4's ``map_projection``: an azimuthal
 equidistant projection on a sphere of radius :data:`EARTH_RADIUS_M` centred on the origin.
 It is exact at the origin, invertible, and within millimetres of WGS84 over a construction
 site (a few hundred metres).

@@ -1,7 +1,7 @@
 """The site-state protocol: the construction state carried in standard MAVLink TUNNEL messages.
 
 Sans-IO encoder/decoder shared by the mock (which broadcasts) and the client adapters (which
-decode). Nothing here imports pymavlink: payloads are plain ``bytes``.
+decode). It lives with the adapters, the product; the mock, a test harness, imports it. Nothing here imports pymavlink: payloads are plain ``bytes``.
 
 TUNNEL (#385) carries ``payload_type`` (u16), ``payload_length`` (u8) and up to 128 payload bytes.
 Two private payload types (>= 32768, the range MAVLink leaves to private use) are defined:
@@ -21,7 +21,7 @@ Two private payload types (>= 32768, the range MAVLink leaves to private use) ar
 Slot index ``i`` is the ``i``-th slot given to the mock's :class:`~mock_autopilot.site.Site`; for a
 site built with :func:`~mock_autopilot.site.site_from_structure` that is ``structure.bricks[i]``.
 Decoders take the list of brick ids in that order and check ``slot_count`` against it, so a
-client loaded with another structure gets a :class:`~mock_autopilot.errors.SiteProtocolError`
+client loaded with another structure gets a :class:`SiteProtocolError`
 instead of wrong ids.
 
 >>> chunks = encode_site_state([0, 2], slot_count=3)
@@ -38,7 +38,11 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mock_autopilot.errors import SiteProtocolError
+from planner.errors import SkymasonError
+
+
+class SiteProtocolError(SkymasonError, ValueError):
+    """A TUNNEL site-state payload is malformed or does not match the expected slot list."""
 
 __all__ = [
     "SITE_STATE_PAYLOAD_TYPE",
