@@ -105,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--climb-rate", type=float, default=1.0, metavar="M_S", help="climb and descent rate, m/s")
     p.add_argument("--stock-radius", type=float, default=1.0, metavar="M", help="grab radius around the stock point, metres")
     p.add_argument("--max-wall-rate", type=float, default=50.0, metavar="HZ", help="cap on any stream's wall-clock rate")
+    p.add_argument("--profile", choices=("default", "strict"), default="default",
+                   help="strict: not armable for 3 s after boot, mode switches denied while disarmed, "
+                        "take-off to MIS_TAKEOFF_ALT whatever is asked (a stricter, PX4-like start-up)")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
     return p
 
@@ -129,7 +132,7 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
         client_port_base=args.target_port, bind_port_base=args.bind_port_base, home=home, spawn=spawn,
         horizontal_speed_m_s=args.speed, climb_rate_m_s=args.climb_rate, descent_rate_m_s=args.climb_rate,
         gripper=GripperTolerances(stock_radius_m=args.stock_radius), crashes=crashes, outages=outages,
-        max_wall_rate_hz=args.max_wall_rate,
+        max_wall_rate_hz=args.max_wall_rate, profile=args.profile,
     )
 
 

@@ -36,7 +36,7 @@ from vehicles.geo import DEFAULT_HOME, GeoOrigin
 from mock_autopilot.gripper import GripperTolerances
 from mock_autopilot.site import Site
 from mock_autopilot.udp import SimClock, VehicleEndpoint, free_udp_ports
-from mock_autopilot.vehicle import MockVehicle, VehicleConfig
+from mock_autopilot.vehicle import PROFILES, MockVehicle, VehicleConfig
 
 __all__ = ["MockFleet", "SpawnLayout", "DEFAULT_CLIENT_PORT_BASE", "DEFAULT_VEHICLE_PORT_BASE"]
 
@@ -99,6 +99,7 @@ class MockFleet:
         crashes: Mapping[int, float] | None = None,
         outages: Iterable[tuple[int, float, float]] = (),
         max_wall_rate_hz: float = 50.0,
+        profile: str = "default",
         **vehicle_options: Any,
     ):
         if not (isinstance(n, int) and 1 <= n <= 250):
@@ -108,6 +109,10 @@ class MockFleet:
         for port_base, what in ((client_port_base, "client port base"), (bind_port_base, "vehicle port base")):
             if port_base is not None and not (0 <= port_base and port_base + n - 1 <= 65535):
                 raise ConfigError(f"{what} {port_base} leaves no room for {n} ports below 65536")
+        if profile not in PROFILES:
+            raise ConfigError(f"unknown mock profile {profile!r}; known: {', '.join(PROFILES)}")
+        vehicle_options = {**PROFILES[profile], **vehicle_options}
+        self.profile = profile
         self.n = n
         self.site = site if site is not None else Site([], (0.0, 0.0, 0.0))
         self.speedup = float(speedup)

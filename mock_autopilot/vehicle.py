@@ -63,6 +63,12 @@ __all__ = ["VehicleConfig", "MockVehicle", "AUTOPILOTS", "DEFAULT_STREAMS", "FOR
 
 M = mavlink2
 AUTOPILOTS = ("px4", "ardupilot")
+PROFILES: dict[str, dict[str, object]] = {
+    "default": {},
+    "strict": {"armable_after_s": 3.0, "modes_need_arming": True, "takeoff_to_param": True},
+}
+"""Named sets of :class:`VehicleConfig` fields. ``strict``: not armable for 3 s after boot,
+mode switches denied while disarmed, take-off to the take-off parameter's height."""
 FORCE_DISARM_MAGIC = 21196
 """ARM_DISARM param2 value that forces a disarm in the air (PX4/ArduPilot convention)."""
 _INT32_MAX = 2**31 - 1
@@ -106,6 +112,13 @@ class VehicleConfig:
     ``protocol_timeout_wall_s``), ``crash_at_s`` / ``outages`` (``(start_s, duration_s)``)
     scheduled faults in sim seconds since the fleet started, ``battery_endurance_s`` the sim
     flight time of a full battery, ``stream_rates_hz`` overrides of :data:`DEFAULT_STREAMS` rates.
+
+    What a stricter autopilot does (the ``strict`` profile of :data:`PROFILES`):
+    ``armable_after_s`` sim seconds after boot before the pre-arm checks pass (SYS_STATUS shows
+    the PREARM_CHECK sensor unhealthy, arming answers TEMPORARILY_REJECTED with a
+    "Preflight Fail" STATUSTEXT, like PX4 while its estimator settles); ``modes_need_arming``:
+    DO_SET_MODE is DENIED while disarmed; ``takeoff_to_param``: NAV_TAKEOFF climbs to
+    MIS_TAKEOFF_ALT (PILOT_TKOFF_ALT) whatever altitude it asks for.
     """
 
     system_id: int
@@ -127,6 +140,9 @@ class VehicleConfig:
     battery_endurance_s: float = 1800.0
     protocol_timeout_wall_s: float = 1.0
     stream_rates_hz: Mapping[int, float] | None = None
+    armable_after_s: float = 0.0
+    modes_need_arming: bool = False
+    takeoff_to_param: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
@@ -137,6 +153,8 @@ class VehicleConfig:
             raise ConfigError(f"gripper failure probability must be in [0, 1], got {self.fail_prob!r}")
         if not (0.0 <= self.packet_loss_pct <= 100.0):
             raise ConfigError(f"packet loss must be a percentage in [0, 100], got {self.packet_loss_pct!r}")
+        if not (math.isfinite(self.armable_after_s) and self.armable_after_s >= 0):
+            raise ConfigError(f"armable_after_s must be >= 0 sim seconds, got {self.armable_after_s!r}")
         for name in ("speedup", "max_wall_rate_hz", "horizontal_speed_m_s", "climb_rate_m_s", "descent_rate_m_s",
                      "takeoff_alt_m", "battery_endurance_s", "protocol_timeout_wall_s"):
             v = getattr(self, name)
@@ -506,9 +524,15 @@ class MockVehicle:
             self._statustext(M.MAV_SEVERITY_INFO, f"Mode {mode.name}")
         return M.MAV_RESULT_ACCEPTED
 
+    def _prearm_ok(self) -> bool:
+        return self._t - self._t0 >= self.config.armable_after_s
+
     def _arm(self) -> int:
         if self.armed:
             return M.MAV_RESULT_ACCEPTED
+        if not self._prearm_ok():
+            self._statustext(M.MAV_SEVERITY_CRITICAL, "Preflight Fail: estimator not ready")
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
         if self.mode.behavior in (Behavior.LAND, Behavior.RTL):
             self._statustext(M.MAV_SEVERITY_CRITICAL, f"Arming denied: mode {self.mode.name} is not armable")
             return M.MAV_RESULT_DENIED
@@ -761,6 +785,8 @@ class MockVehicle:
                 self._statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff requires GUIDED mode")
                 return M.MAV_RESULT_FAILED
             height = alt if (math.isfinite(alt) and alt > 0) else self.takeoff_alt_m
+        if self.config.takeoff_to_param:
+            height = self.takeoff_alt_m
         height = max(0.5, height)
         if self.px4:
             self._set_mode(self.modes.takeoff)
@@ -782,6 +808,9 @@ class MockVehicle:
             return M.MAV_RESULT_UNSUPPORTED
         mode = self.modes.from_command(p[1], p[2])
         if mode is None:
+            return M.MAV_RESULT_DENIED
+        if self.config.modes_need_arming and not self.armed and mode is not self.mode:
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"Mode {mode.name} denied: disarmed")
             return M.MAV_RESULT_DENIED
         return self._set_mode(mode)
 
@@ -1070,6 +1099,7 @@ class MockVehicle:
 
     def _build_sys_status(self) -> None:
         s = self._sys
+        s.onboard_control_sensors_health = _SENSORS if self._prearm_ok() else _SENSORS & ~M.MAV_SYS_STATUS_PREARM_CHECK
         pct = self._battery_pct()
         s.voltage_battery = int(14000 + 28 * pct)
         s.current_battery = 1500 if self.armed else 50

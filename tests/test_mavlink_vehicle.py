@@ -14,7 +14,7 @@ from mission.config import MissionConfig
 from mission.events import EventLog
 from mission.mavlink_backend import MissionSetupError, demo, fly
 from mission.runner import run_mission
-from vehicles.base import VehicleLost
+from vehicles.base import VehicleError, VehicleLost
 from vehicles.clock import Clock
 from vehicles.mavlink import MavlinkVehicle
 from vehicles.mavlink_link import LinkError, MavlinkLink, parse_connection_string
@@ -165,7 +165,10 @@ async def test_serial_link_over_a_pty():
             await asyncio.sleep(0.05)
             data = os.read(master, 1024)
             m = mavlink2.MAVLink(None).parse_buffer(data)
-            assert m and m[0].get_type() == "COMMAND_LONG" and m[0].target_system == 7
+            [cmd] = [x for x in m if x.get_type() == "COMMAND_LONG"]
+            assert cmd.target_system == 7
+            # the link is a ground station: it sends its own HEARTBEAT (MAV_TYPE_GCS)
+            assert any(x.get_type() == "HEARTBEAT" and x.type == mavlink2.MAV_TYPE_GCS for x in m)
     finally:
         os.close(master)
         os.close(slave)
@@ -267,7 +270,8 @@ async def test_outgoing_packets_carry_increasing_sequence_numbers():
             await asyncio.sleep(0.05)
             data = os.read(master, 1024)
         msgs = mavlink2.MAVLink(None).parse_buffer(data)
-        assert [m.get_seq() for m in msgs] == [0, 1, 2]
+        seqs = [m.get_seq() for m in msgs]  # the link's own GCS heartbeat comes first
+        assert len(seqs) == 4 and seqs == list(range(seqs[0], seqs[0] + 4))
     finally:
         os.close(master)
         os.close(slave)
@@ -308,3 +312,54 @@ async def test_a_second_mission_on_a_built_wall_starts_from_what_it_sees(strateg
         r2 = await fly(MissionConfig(uavs=3, strategy=strategy), fleet.connection_strings, speedup=SPEEDUP, log=log)
     assert r2.complete and r2.dropped_bricks == 0 and not log.of("place_ok")
     assert log.of("mission_start")[0]["already_placed"] == sorted(b.id for b in s.bricks)
+
+
+# -- autopilots that are stricter than our default mock (issue 8) ----------------------------------
+@pytest.mark.asyncio
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_strict_start_up_waits_retries_and_takes_off_to_the_autopilots_height(autopilot):
+    """The strict profile: not armable for 3 s after boot (pre-arm checks unhealthy, arming
+    TEMPORARILY_REJECTED), mode switches DENIED while disarmed, take-off to MIS_TAKEOFF_ALT
+    (2.5 m) whatever is asked (3 m). Start-up waits for readiness, retries with back-off,
+    takes off without Hold on PX4, and accepts the autopilot's own take-off height."""
+    s = load_structure("icuas2020")
+    log = EventLog()
+    async with fleet_for(s, 2, fail_prob=0.0, seed=2, autopilot=autopilot, profile="strict") as fleet:
+        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, speedup=SPEEDUP, log=log)
+        placed = [e["brick"] for e in log if e["event"] == "place_ok"]
+        assert len(placed) >= 3 and {e["uav"] for e in log if e["event"] == "place_ok"} == {1, 2}
+        assert set(placed) <= fleet.site.placed_brick_ids()
+        assert not r.complete or r.end_reason == "complete"
+
+
+@pytest.mark.asyncio
+async def test_strict_start_up_gives_up_with_the_autopilots_words():
+    """Never armable within the readiness time-out: one clear error naming the refusal and
+    the autopilot's STATUSTEXT, not a hang."""
+    s = load_structure("icuas2020")
+    async with fleet_for(s, 1, profile="strict", armable_after_s=1e9) as fleet:
+        clock = Clock(SPEEDUP)
+        async with MavlinkLink(fleet.connection_strings[0], clock) as link:
+            v = MavlinkVehicle(link, 1, ready_timeout_s=6.0)
+            with pytest.raises(VehicleError, match="pre-arm checks to pass"):
+                await v.start()
+
+
+def test_a_duplicate_system_id_is_refused_with_both_addresses():
+    async def go():
+        clock = Clock()
+        link = MavlinkLink("udpin:127.0.0.1:0", clock)
+        hb = _heartbeat_bytes(1)
+        link._feed(hb, ("127.0.0.1", 15001))
+        link._feed(hb, ("127.0.0.1", 15002))
+        with pytest.raises(VehicleError, match=r"two vehicles answer as system id 1 \(127.0.0.1:15001 and 127.0.0.1:15002\)"):
+            await MavlinkVehicle(link, 1).start()
+    asyncio.run(go())
+
+
+def test_flavour_from_the_heartbeat():
+    from vehicles.mavlink import flavour_of
+
+    assert flavour_of(mavlink2.MAV_AUTOPILOT_PX4) == "px4"
+    assert flavour_of(mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA) == "ardupilot"
+    assert flavour_of(mavlink2.MAV_AUTOPILOT_GENERIC) == "generic"

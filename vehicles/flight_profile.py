@@ -22,7 +22,9 @@ class FlightProfile:
     height of the approach point above a slot; ``link_timeout_s``: silence that makes the
     vehicle lost; ``ack_timeout_s``: wait for a COMMAND_ACK before a resend; ``resend_s``:
     period of goto resends until arrival; ``expected_speed_m_s``: for flight time budgets;
-    ``connect_timeout_s``: wait for the first heartbeat."""
+    ``connect_timeout_s``: wait for the first heartbeat; ``ready_timeout_s``: how long start-up
+    waits for the vehicle to become ready (pre-arm checks, home, a mode it needs) while it
+    retries refused commands with back-off."""
 
     flight_alt_m: float = 3.0
     arrival_tolerance_m: float = 0.2
@@ -35,6 +37,7 @@ class FlightProfile:
     resend_s: float = 4.0
     expected_speed_m_s: float = 2.0
     connect_timeout_s: float = 30.0
+    ready_timeout_s: float = 60.0
 
 
 def apply_profile(target: Any, profile: FlightProfile | None, overrides: dict[str, Any]) -> FlightProfile:

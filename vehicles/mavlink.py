@@ -3,9 +3,14 @@
 :class:`MavlinkVehicle` turns the pick-and-place actions into standard MAVLink command
 sequences that PX4 and ArduPilot (and skymason's mock autopilot) understand:
 
-- ``start``: wait for the heartbeat, request position telemetry, read HOME_POSITION, switch
-  to the position-hold mode of the flavour (PX4 *Hold*, ArduPilot *GUIDED*), arm
-  (COMPONENT_ARM_DISARM) and take off (NAV_TAKEOFF) to the UAV's flight altitude;
+- ``start``: wait for the heartbeat (refusing a duplicate system id), tell the flavour from
+  it (PX4, ArduPilot; anything else is *generic*: a warning, no mode switches), request
+  position telemetry, read HOME_POSITION, wait until the pre-arm checks pass (SYS_STATUS),
+  then, as QGroundControl and MAVSDK do: on PX4 a best-effort *Hold* (PX4 takes off from any
+  mode) and a bare NAV_TAKEOFF; on ArduPilot *GUIDED* (before arming, or after it where the
+  autopilot wants that), arm, NAV_TAKEOFF. Refused commands are retried with back-off until
+  ``ready_timeout_s``; the climb is done at the requested height or above (PX4's
+  MIS_TAKEOFF_ALT), or where the vehicle stops climbing;
 - ``fly_to``: DO_REPOSITION (COMMAND_INT, global frame) to the target converted from local
   NED around the site origin, re-sent every few seconds until the position telemetry
   (GLOBAL_POSITION_INT) is within ``arrival_tolerance_m``; arrival is never taken from the ACK;
@@ -26,6 +31,7 @@ are mission seconds of the link's clock (scaled like the autopilot's speed facto
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Sequence
 
@@ -40,12 +46,36 @@ from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, Vehicl
 from vehicles.flight_profile import FlightProfile, apply_profile
 from vehicles.mavlink_link import MavlinkLink, SystemState
 
-__all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED"]
+__all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED", "flavour_of", "prearm_ok"]
+
+logger = logging.getLogger(__name__)
 
 M = mavlink2
 PX4_HOLD = (4, 3)  # AUTO main mode, LOITER sub mode
 ARDUPILOT_GUIDED = 4
 _ACCEPTED = M.MAV_RESULT_ACCEPTED
+
+
+def flavour_of(autopilot: int) -> str:
+    """``"px4"``, ``"ardupilot"`` or ``"generic"`` (anything else: no mode switches) from a
+    HEARTBEAT's ``autopilot`` field."""
+    if autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return "ardupilot"
+    if autopilot == M.MAV_AUTOPILOT_PX4:
+        return "px4"
+    return "generic"
+
+
+_PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+
+
+def prearm_ok(s: SystemState) -> bool:
+    """Pre-arm checks pass, as SYS_STATUS reports them (PX4 and ArduPilot set the PREARM_CHECK
+    sensor bit); a vehicle that does not report them counts as ready."""
+    st = s.messages.get("SYS_STATUS")
+    if st is None or not (st.onboard_control_sensors_present & _PREARM):
+        return True
+    return bool(st.onboard_control_sensors_health & _PREARM)
 
 
 class MavlinkVehicle(Vehicle):
@@ -77,6 +107,7 @@ class MavlinkVehicle(Vehicle):
         self._started = False
         self._holding = False
         self.flavour: str | None = None
+        self.warnings: list[str] = []  # what start-up noticed and worked around
 
     # -- helpers ------------------------------------------------------------------------------
     def _silent(self) -> bool:
@@ -130,13 +161,18 @@ class MavlinkVehicle(Vehicle):
 
     # -- the Vehicle interface ------------------------------------------------------------------
     async def start(self) -> None:
+        """Connect, wait until the vehicle is ready, arm and take off (see :meth:`_take_off`)."""
         if self._started:
             return
         # the vehicle speaks first on udpin links; wait for its heartbeat
         if not await self.link.wait_for(self.uav_id, lambda s: s.heartbeat is not None, self.connect_timeout_s):
             raise VehicleLost(self.uav_id, f"no heartbeat within {self.connect_timeout_s:g} s on {self.link.url}")
-        hb = self._state.heartbeat
-        self.flavour = "ardupilot" if hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
+        self._refuse_duplicate()
+        self.flavour = flavour_of(self._state.heartbeat.autopilot)
+        if self.flavour == "generic":
+            self.warnings.append(f"HEARTBEAT says MAV_AUTOPILOT {self._state.heartbeat.autopilot} (neither PX4 nor "
+                                 "ArduPilot): no mode switches, a plain NAV_TAKEOFF")
+            logger.warning("UAV %d: %s", self.uav_id, self.warnings[-1])
         for msg_id, hz in ((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0), (M.MAVLINK_MSG_ID_HOME_POSITION, 1.0)):
             try:  # best effort: autopilots stream position by default anyway
                 await self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz), rounds=1)
@@ -144,6 +180,7 @@ class MavlinkVehicle(Vehicle):
                 raise
             except VehicleError:
                 pass
+        deadline = self.clock.now() + self.ready_timeout_s
         if self.origin is None:
             for attempt in range(10):  # a lossy link may eat the request or the answer: ask again
                 try:
@@ -158,21 +195,72 @@ class MavlinkVehicle(Vehicle):
             h = self._state.messages["HOME_POSITION"]
             self.origin = GeoOrigin(h.latitude / 1e7, h.longitude / 1e7, h.altitude / 1e3)
         await self._until(lambda s: "GLOBAL_POSITION_INT" in s.messages, 10.0, "a position")
-        if self.flavour == "px4":
-            await self._require(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *PX4_HOLD), "set Hold mode")
-        else:
-            await self._require(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED), "set GUIDED mode")
-        await self._require(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm")
-        here = self.position
-        target = here.with_down(-self.flight_alt_m)
-        alt = self.origin.alt_m + self.flight_alt_m
-        if self.flavour == "px4":
-            await self._require(M.MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, math.nan, math.nan, math.nan, alt), "take off")
-        else:
-            await self._require(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, self.flight_alt_m), "take off")
-        await self._until(lambda s: (p := self._ned_of(s)) is not None and abs(p.down_m - target.down_m) < self.arrival_tolerance_m,
-                          60.0 + self.flight_alt_m * 5, "the take-off altitude")
+        await self._until(prearm_ok, max(0.0, deadline - self.clock.now()), "the pre-arm checks to pass")
+        if self.flavour == "px4":  # PX4 takes off from any mode; Hold is only a nicety
+            r = await self._command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *PX4_HOLD))
+            if r != _ACCEPTED:
+                self.warnings.append(f"Hold mode refused (MAV_RESULT {r}); taking off without it")
+        guided = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED)
+        in_guided = self.flavour == "ardupilot" and await self._command(M.MAV_CMD_DO_SET_MODE, guided) == _ACCEPTED
+        await self._until_accepted(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm", deadline)
+        if self.flavour == "ardupilot" and not in_guided:  # it takes off in GUIDED only; some allow it armed only
+            await self._until_accepted(M.MAV_CMD_DO_SET_MODE, guided, "set GUIDED mode", deadline)
+        await self._take_off(deadline)
         self._started = True
+
+    def _refuse_duplicate(self) -> None:
+        dup = self._state.duplicate
+        if dup is not None:
+            (h1, p1), (h2, p2) = dup
+            raise VehicleError(self.uav_id, f"two vehicles answer as system id {self.uav_id} ({h1}:{p1} and {h2}:{p2}); "
+                                            "give each vehicle its own id (PX4 MAV_SYS_ID, ArduPilot SYSID_THISMAV)")
+
+    async def _until_accepted(self, command: int, params: tuple[float, ...], what: str, deadline: float) -> None:
+        """Send ``command`` until it is ACCEPTED: a vehicle that is not ready yet refuses
+        (TEMPORARILY_REJECTED, DENIED, FAILED); ask again with back-off (0.5 s doubling to 4 s)
+        until ``deadline``. UNSUPPORTED is final. CommandRejected names the last answer and the
+        autopilot's last STATUSTEXT."""
+        wait = 0.5
+        while True:
+            r = await self._command(command, params)
+            if r == _ACCEPTED:
+                return
+            if r == M.MAV_RESULT_UNSUPPORTED or self.clock.now() + wait > deadline:
+                said = f"; the autopilot said: {self._state.statustext[-1]!r}" if self._state.statustext else ""
+                raise CommandRejected(self.uav_id, f"{what} rejected (MAV_RESULT {r}){said}")
+            await self.clock.sleep(wait)
+            self._check_alive()
+            wait = min(4.0, wait * 2)
+
+    async def _take_off(self, deadline: float) -> None:
+        """NAV_TAKEOFF to ``flight_alt_m`` above the site origin (PX4: the AMSL altitude;
+        ArduPilot: relative), retried while refused. The climb is done once the vehicle is at
+        the requested height or above it (PX4 climbs to MIS_TAKEOFF_ALT when that is higher),
+        or has stopped climbing above 1 m (an autopilot that takes off to its own, lower
+        height): the first flight then brings it to the flight altitude."""
+        alt = self.origin.alt_m + self.flight_alt_m
+        params = ((0, 0, 0, 0, 0, 0, self.flight_alt_m) if self.flavour == "ardupilot"
+                  else (-1, 0, 0, math.nan, math.nan, math.nan, alt))
+        await self._until_accepted(M.MAV_CMD_NAV_TAKEOFF, params, "take off", deadline)
+        want = self.flight_alt_m - max(self.vertical_tolerance_m, 0.1)
+        budget = 60.0 + self.flight_alt_m * 5
+        end = self.clock.now() + budget
+        last: tuple[float, float] | None = None  # (height, since)
+        while True:
+            p = self.position
+            height = -p.down_m
+            if height >= want:
+                return
+            now = self.clock.now()
+            if last is None or abs(height - last[0]) > 0.05:
+                last = (height, now)
+            elif height >= 1.0 and now - last[1] >= 2.0:
+                return  # it stopped climbing at a height of its own
+            if now >= end:
+                raise VehicleError(self.uav_id, f"timed out after {budget:g} s waiting for the take-off "
+                                                f"(at {height:.1f} m of {self.flight_alt_m:g} m)")
+            await self.clock.sleep(0.5)
+            self._check_alive()
 
     async def fly_to(self, target: Ned) -> None:
         if self.origin is None:

@@ -17,6 +17,12 @@ Connection strings (pymavlink's spellings):
 MAVLink 2 signing: pass ``signing_key`` (32 bytes) to sign every outgoing packet and, with
 ``accept_unsigned=False``, to drop unsigned or badly signed incoming packets.
 
+A good MAVLink citizen: an open link sends a ground-station HEARTBEAT (MAV_TYPE_GCS) once a
+second of mission time to every vehicle it has heard, as QGroundControl and MAVProxy do
+(autopilots' data-link failsafes count on it). Two senders of autopilot HEARTBEATs with one
+system id at two addresses are a *duplicate system id*: :attr:`SystemState.duplicate` names
+both addresses, and the vehicle adapter refuses to fly it.
+
 Time: every timeout is in mission seconds of the given :class:`~vehicles.clock.Clock`, so a
 link to a mock running K times faster than real time uses the same scaled clock.
 """
@@ -88,6 +94,9 @@ class SystemState:
     changed: asyncio.Event = field(default_factory=asyncio.Event)
     acks: dict[int, Any] = field(default_factory=dict)  # command id -> last COMMAND_ACK
     tunnel: list[Any] = field(default_factory=list)  # TUNNEL messages since last read
+    statustext: list[str] = field(default_factory=list)  # the last STATUSTEXT lines, oldest first
+    heartbeat_from: dict[tuple[str, int], float] = field(default_factory=dict)  # address -> last autopilot HEARTBEAT
+    duplicate: tuple[tuple[str, int], tuple[str, int]] | None = None  # two addresses sending as this id
 
 
 class _Udp(asyncio.DatagramProtocol):
@@ -139,6 +148,8 @@ class MavlinkLink:
         self.packets_in = 0
         self.packets_out = 0
         self._any_heard = asyncio.Event()
+        self._heartbeat_task: asyncio.Task[None] | None = None
+        self.heartbeat_period_s = 1.0
 
     # -- opening and closing ------------------------------------------------------------------
     async def open(self) -> MavlinkLink:
@@ -158,7 +169,20 @@ class MavlinkLink:
                 self._open_serial(loop)
         except OSError as exc:
             raise LinkError(f"cannot open {self.url}: {exc.strerror or exc}") from None
+        self._heartbeat_task = asyncio.ensure_future(self._send_heartbeats())
         return self
+
+    async def _send_heartbeats(self) -> None:
+        """The ground-station HEARTBEAT, once a mission second, to every vehicle heard."""
+        hb = self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                       mavlink2.MAV_STATE_ACTIVE)
+        while self._write is not None and not self._closed:
+            if self.systems or self.endpoint.kind != "udpin":
+                try:
+                    self.send(hb)
+                except (LinkError, OSError):
+                    pass
+            await self.clock.sleep(self.heartbeat_period_s)
 
     def _open_serial(self, loop: asyncio.AbstractEventLoop) -> None:
         import termios
@@ -198,6 +222,13 @@ class MavlinkLink:
             self._transport.sendto(data, addr)
 
     async def close(self) -> None:
+        if self._heartbeat_task is not None:
+            self._heartbeat_task.cancel()
+            try:
+                await self._heartbeat_task
+            except asyncio.CancelledError:
+                pass
+            self._heartbeat_task = None
         if self._serial_fd is not None:
             asyncio.get_running_loop().remove_reader(self._serial_fd)
             os.close(self._serial_fd)
@@ -243,6 +274,8 @@ class MavlinkLink:
                 if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1 and s.heartbeat is not None:
                     continue
                 s.heartbeat = msg
+                if addr is not None and msg.type != mavlink2.MAV_TYPE_GCS:
+                    self._check_duplicate(s, addr, now)
             elif t == "COMMAND_ACK":
                 tgt = getattr(msg, "target_system", 0)
                 if tgt not in (0, self.mav.srcSystem):
@@ -252,10 +285,23 @@ class MavlinkLink:
                 s.tunnel.append(msg)
                 if len(s.tunnel) > 64:
                     del s.tunnel[:-64]
+            elif t == "STATUSTEXT":
+                s.statustext.append(str(msg.text).rstrip("\x00"))
+                del s.statustext[:-8]
             s.messages[t] = msg
             s.last_heard_s = now
             s.changed.set()
             self._any_heard.set()
+
+    def _check_duplicate(self, s: SystemState, addr: tuple[str, int], now: float) -> None:
+        """Two addresses sending autopilot HEARTBEATs as one system id within 3 s of each other
+        are two vehicles with one id (a vehicle that moved to a new port stops at the old)."""
+        s.heartbeat_from[addr] = now
+        recent = [a for a, t in s.heartbeat_from.items() if now - t <= 3.0]
+        if len(recent) > 1 and s.duplicate is None:
+            s.duplicate = (recent[0], recent[1])
+        for a in [a for a, t in s.heartbeat_from.items() if now - t > 3.0]:
+            del s.heartbeat_from[a]
 
     # -- sending ------------------------------------------------------------------------------
     def send(self, msg: Any, system_id: int | None = None) -> None:
