@@ -358,7 +358,7 @@ def test_a_duplicate_system_id_is_refused_with_both_addresses():
 
 
 def test_flavour_from_the_heartbeat():
-    from vehicles.mavlink import flavour_of
+    from vehicles.startup import flavour_of
 
     assert flavour_of(mavlink2.MAV_AUTOPILOT_PX4) == "px4"
     assert flavour_of(mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA) == "ardupilot"

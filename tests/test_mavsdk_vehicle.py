@@ -429,3 +429,23 @@ def test_mavsdk_wall_timeout_follows_the_speedup():
     assert default_mavsdk_timeout(1.5, Clock(5.0)) == pytest.approx(0.3)
     assert default_mavsdk_timeout(1.5, Clock(30.0)) == pytest.approx(0.05)
     assert default_mavsdk_timeout(1.5, Clock(100.0)) == 0.05
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_strict_start_up_on_mavsdk(autopilot):
+    """The strict mock profile (not armable for 3 s, modes denied while disarmed, take-off to
+    MIS_TAKEOFF_ALT whatever is asked): MAVSDK's start-up retries, skips Hold, arms before
+    GUIDED where it must, accepts the autopilot's take-off height, and flies the mission."""
+    log = EventLog()
+    async with fleet_for(2, fail_prob=0.0, seed=4, autopilot=autopilot, profile="strict") as fleet:
+        clock = Clock(SPEEDUP)
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        try:
+            await run_mission(MissionConfig(uavs=2, max_mission_s=60.0), vehicles=vs, clock=clock, log=log)
+        finally:
+            await close_all(vs)
+        placed = on_the_wall(log)
+        assert len(placed) >= 3 and {e["uav"] for e in log if e["event"] == "place_ok"} == {1, 2}
+        assert set(placed) <= fleet.site.placed_brick_ids()
+    assert no_mavsdk_threads()

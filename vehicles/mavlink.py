@@ -45,6 +45,7 @@ from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import FlightProfile, apply_profile
 from vehicles.mavlink_link import MavlinkLink, SystemState
+from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
 __all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED", "flavour_of", "prearm_ok"]
 
@@ -54,16 +55,6 @@ M = mavlink2
 PX4_HOLD = (4, 3)  # AUTO main mode, LOITER sub mode
 ARDUPILOT_GUIDED = 4
 _ACCEPTED = M.MAV_RESULT_ACCEPTED
-
-
-def flavour_of(autopilot: int) -> str:
-    """``"px4"``, ``"ardupilot"`` or ``"generic"`` (anything else: no mode switches) from a
-    HEARTBEAT's ``autopilot`` field."""
-    if autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return "ardupilot"
-    if autopilot == M.MAV_AUTOPILOT_PX4:
-        return "px4"
-    return "generic"
 
 
 _PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
@@ -217,50 +208,28 @@ class MavlinkVehicle(Vehicle):
 
     async def _until_accepted(self, command: int, params: tuple[float, ...], what: str, deadline: float) -> None:
         """Send ``command`` until it is ACCEPTED: a vehicle that is not ready yet refuses
-        (TEMPORARILY_REJECTED, DENIED, FAILED); ask again with back-off (0.5 s doubling to 4 s)
-        until ``deadline``. UNSUPPORTED is final. CommandRejected names the last answer and the
-        autopilot's last STATUSTEXT."""
-        wait = 0.5
-        while True:
+        (TEMPORARILY_REJECTED, DENIED, FAILED), so ask again with back-off until ``deadline``
+        (:func:`~vehicles.startup.retry_refused`); UNSUPPORTED is final. CommandRejected names
+        the last answer and the autopilot's last STATUSTEXT."""
+        async def attempt() -> None:
             r = await self._command(command, params)
-            if r == _ACCEPTED:
-                return
-            if r == M.MAV_RESULT_UNSUPPORTED or self.clock.now() + wait > deadline:
+            if r != _ACCEPTED:
                 said = f"; the autopilot said: {self._state.statustext[-1]!r}" if self._state.statustext else ""
-                raise CommandRejected(self.uav_id, f"{what} rejected (MAV_RESULT {r}){said}")
-            await self.clock.sleep(wait)
-            self._check_alive()
-            wait = min(4.0, wait * 2)
+                raise CommandRejected(self.uav_id, f"{what} rejected (MAV_RESULT {r}){said}",)
+
+        await retry_refused(self.clock, attempt, deadline_s=deadline, check_alive=self._check_alive,
+                            final=lambda exc: f"(MAV_RESULT {M.MAV_RESULT_UNSUPPORTED})" in str(exc))
 
     async def _take_off(self, deadline: float) -> None:
         """NAV_TAKEOFF to ``flight_alt_m`` above the site origin (PX4: the AMSL altitude;
-        ArduPilot: relative), retried while refused. The climb is done once the vehicle is at
-        the requested height or above it (PX4 climbs to MIS_TAKEOFF_ALT when that is higher),
-        or has stopped climbing above 1 m (an autopilot that takes off to its own, lower
-        height): the first flight then brings it to the flight altitude."""
+        ArduPilot: relative), retried while refused; then :func:`~vehicles.startup.wait_for_climb`."""
         alt = self.origin.alt_m + self.flight_alt_m
         params = ((0, 0, 0, 0, 0, 0, self.flight_alt_m) if self.flavour == "ardupilot"
                   else (-1, 0, 0, math.nan, math.nan, math.nan, alt))
         await self._until_accepted(M.MAV_CMD_NAV_TAKEOFF, params, "take off", deadline)
-        want = self.flight_alt_m - max(self.vertical_tolerance_m, 0.1)
-        budget = 60.0 + self.flight_alt_m * 5
-        end = self.clock.now() + budget
-        last: tuple[float, float] | None = None  # (height, since)
-        while True:
-            p = self.position
-            height = -p.down_m
-            if height >= want:
-                return
-            now = self.clock.now()
-            if last is None or abs(height - last[0]) > 0.05:
-                last = (height, now)
-            elif height >= 1.0 and now - last[1] >= 2.0:
-                return  # it stopped climbing at a height of its own
-            if now >= end:
-                raise VehicleError(self.uav_id, f"timed out after {budget:g} s waiting for the take-off "
-                                                f"(at {height:.1f} m of {self.flight_alt_m:g} m)")
-            await self.clock.sleep(0.5)
-            self._check_alive()
+        await wait_for_climb(self.clock, lambda: -self.position.down_m, target_m=self.flight_alt_m,
+                             tolerance_m=max(self.vertical_tolerance_m, 0.1), timeout_s=60.0 + self.flight_alt_m * 5,
+                             uav_id=self.uav_id, check_alive=self._check_alive)
 
     async def fly_to(self, target: Ned) -> None:
         if self.origin is None:

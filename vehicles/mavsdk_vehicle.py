@@ -62,7 +62,7 @@ import json
 import logging
 import math
 import types
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from typing import Any
 
 from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
@@ -73,6 +73,7 @@ from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import FlightProfile, apply_profile
 from vehicles.clock import Clock
+from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
 __all__ = [
     "MavsdkVehicle",
@@ -349,6 +350,7 @@ class MavsdkVehicle(Vehicle):
         self.origin = origin
         self.gripper_mode = gripper
         self.flavour: str | None = None
+        self.warnings: list[str] = []  # what start-up noticed and worked around
         self.home: GeoOrigin | None = None
         self._system: Any = None
         self._telemetry: Any = None
@@ -610,7 +612,11 @@ class MavsdkVehicle(Vehicle):
         # the flavour from the autopilot's HEARTBEAT, as the pymavlink adapter (MAVSDK's
         # autopilot_type() says GENERIC until it has seen one)
         await self._until(lambda: self._hb_autopilot is not None, self.connect_timeout_s, "a heartbeat")
-        self.flavour = "ardupilot" if self._hb_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
+        self.flavour = flavour_of(self._hb_autopilot)
+        if self.flavour == "generic":
+            self.warnings.append(f"HEARTBEAT says MAV_AUTOPILOT {self._hb_autopilot} (neither PX4 nor ArduPilot): "
+                                 "no mode switches, a plain take-off")
+            log.warning("UAV %d: %s", self.uav_id, self.warnings[-1])
 
     async def start(self) -> None:
         if self._started:
@@ -637,20 +643,54 @@ class MavsdkVehicle(Vehicle):
                         raise VehicleError(self.uav_id, "timed out after 10 s waiting for the home position") from None
             self.origin = self.home
         await self._until(lambda: self._position is not None, 10.0, "a position")
-        if self.flavour == "px4":
-            await self._call("set Hold mode", self._action.hold)
-        else:
-            r = await self._command_long(MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED), "set GUIDED mode")
+        deadline = self.clock.now() + self.ready_timeout_s
+
+        def retry(what: str, fn: Callable[..., Any], *args: Any) -> Awaitable[Any]:
+            return retry_refused(self.clock, lambda: self._call(what, fn, *args), deadline_s=deadline,
+                                 check_alive=self._check_alive, final=lambda exc: "UNSUPPORTED" in str(exc))
+
+        async def guided() -> None:
+            r = await self._command_long(MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED),
+                                         "set GUIDED mode")
             if r != MAV_RESULT_ACCEPTED:
                 raise CommandRejected(self.uav_id, f"set GUIDED mode rejected (MAV_RESULT {r})")
-        await self._call("arm", self._action.arm)
+
+        in_guided = False
+        if self.flavour == "px4":  # PX4 takes off from any mode: Hold is a nicety
+            try:
+                await self._call("set Hold mode", self._action.hold)
+            except VehicleLost:
+                raise
+            except VehicleError as exc:
+                self.warnings.append(f"{exc}; taking off without it")
+        elif self.flavour == "ardupilot":  # GUIDED before arming, or after it where the autopilot wants that
+            try:
+                await guided()
+                in_guided = True
+            except VehicleLost:
+                raise
+            except VehicleError:
+                pass
+        await retry("arm", self._action.arm)
+        if self.flavour == "ardupilot" and not in_guided:
+            await retry_refused(self.clock, guided, deadline_s=deadline, check_alive=self._check_alive)
         home_alt = self.home.alt_m if self.home is not None else self.origin.alt_m
-        await self._call("set take-off altitude", self._action.set_takeoff_altitude,
-                         self.flight_alt_m + self.origin.alt_m - home_alt)
-        target_down = -self.flight_alt_m
-        await self._call("take off", self._action.takeoff)
-        await self._until(lambda: (p := self._ned()) is not None and abs(p.down_m - target_down) < self.arrival_tolerance_m,
-                          60.0 + self.flight_alt_m * 5, "the take-off altitude")
+        try:  # a parameter write: best effort (the climb is accepted at the autopilot's own height too)
+            await self._call("set take-off altitude", self._action.set_takeoff_altitude,
+                             self.flight_alt_m + self.origin.alt_m - home_alt)
+        except VehicleLost:
+            raise
+        except VehicleError as exc:
+            self.warnings.append(str(exc))
+        await retry("take off", self._action.takeoff)
+
+        def height() -> float | None:
+            p = self._ned()
+            return None if p is None else -p.down_m
+
+        await wait_for_climb(self.clock, height, target_m=self.flight_alt_m,
+                             tolerance_m=max(self.vertical_tolerance_m, 0.1), timeout_s=60.0 + self.flight_alt_m * 5,
+                             uav_id=self.uav_id, check_alive=self._check_alive)
         self._started = True
 
     # -- flight ------------------------------------------------------------------------------

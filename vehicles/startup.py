@@ -1,0 +1,90 @@
+"""What both MAVLink adapters do alike at start-up: retry what a vehicle that is not ready
+yet refuses, and tell when a take-off climb is done.
+
+Autopilots refuse arming (and sometimes a mode or the take-off) while their pre-arm checks
+fail: the estimator settles, home is not set, GPS has no fix yet. QGroundControl and MAVSDK
+ask again until the vehicle is ready; so do the adapters, with :func:`retry_refused`. PX4
+climbs to MIS_TAKEOFF_ALT when that is higher than asked, and a take-off may stop short of
+the requested height on an autopilot with its own take-off height: :func:`wait_for_climb`
+accepts both. Times are mission seconds of the vehicle's :class:`~vehicles.clock.Clock`,
+heights metres above the site origin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Awaitable, Callable
+from typing import TypeVar
+
+from vehicles.base import VehicleError, VehicleLost
+from vehicles.clock import Clock
+
+__all__ = ["retry_refused", "wait_for_climb", "flavour_of", "BACKOFF_S"]
+
+T = TypeVar("T")
+
+BACKOFF_S = (0.5, 4.0)
+"""First wait between attempts and its cap (the wait doubles), seconds."""
+
+
+_MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+_MAV_AUTOPILOT_PX4 = 12
+
+
+def flavour_of(autopilot: int) -> str:
+    """``"px4"``, ``"ardupilot"`` or ``"generic"`` (anything else: no mode switches) from a
+    HEARTBEAT's ``autopilot`` field (MAV_AUTOPILOT).
+
+    >>> flavour_of(12), flavour_of(3), flavour_of(0)
+    ('px4', 'ardupilot', 'generic')
+    """
+    if autopilot == _MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return "ardupilot"
+    if autopilot == _MAV_AUTOPILOT_PX4:
+        return "px4"
+    return "generic"
+
+
+async def retry_refused(clock: Clock, attempt: Callable[[], Awaitable[T]], *, deadline_s: float,
+                        final: Callable[[VehicleError], bool] = lambda exc: False,
+                        check_alive: Callable[[], None] = lambda: None) -> T:
+    """Run ``attempt`` until it returns; a :class:`VehicleError` it raises (a refusal) is
+    retried with back-off (0.5 s doubling to 4 s) until mission time ``deadline_s``, then
+    raised. :class:`VehicleLost` and refusals for which ``final(exc)`` holds are raised at once.
+    """
+    wait, cap = BACKOFF_S
+    while True:
+        try:
+            return await attempt()
+        except VehicleLost:
+            raise
+        except VehicleError as exc:
+            if final(exc) or clock.now() + wait > deadline_s:
+                raise
+        await clock.sleep(wait)
+        check_alive()
+        wait = min(cap, wait * 2)
+
+
+async def wait_for_climb(clock: Clock, height_m: Callable[[], float | None], *, target_m: float, tolerance_m: float,
+                         timeout_s: float, uav_id: int, check_alive: Callable[[], None] = lambda: None,
+                         period_s: float = 0.5) -> float:
+    """Wait until the vehicle is at ``target_m`` (less ``tolerance_m``) or above, or has held
+    one height above 1 m for 2 s (it took off to a height of its own: the first flight brings
+    it to the flight altitude). Returns the height reached; VehicleError after ``timeout_s``."""
+    end = clock.now() + timeout_s
+    last: tuple[float, float] | None = None  # (height, since)
+    while True:
+        h = height_m()
+        now = clock.now()
+        if h is not None:
+            if h >= target_m - tolerance_m:
+                return h
+            if last is None or abs(h - last[0]) > 0.05:
+                last = (h, now)
+            elif h >= 1.0 and now - last[1] >= 2.0:
+                return h
+        if now >= end:
+            at = "no position" if h is None else f"at {h:.1f} m"
+            raise VehicleError(uav_id, f"timed out after {timeout_s:g} s waiting for the take-off ({at} of {target_m:g} m)")
+        await clock.sleep(period_s)
+        check_alive()
