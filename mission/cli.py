@@ -20,6 +20,7 @@ from planner.errors import SkymasonError
 from planner.heuristics import heuristic_names
 from mission.config import PRESETS, ConfigError, MissionConfig, parse_crash, parse_outage, preset
 from mission.metrics import MissionResult
+from vehicles.flight_profile import FlightProfile
 
 __all__ = ["main", "build_parser"]
 
@@ -62,6 +63,9 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault-margin", type=float, default=30.0, metavar="S",
                    help="overrun past a task's completion belief before its UAV is presumed failed, s (default: 30)")
     p.add_argument("--wait", type=float, default=1.0, metavar="S", help="retry delay of wait/hold replies, s (default: 1)")
+    p.add_argument("--max-attempts", type=int, default=20, metavar="N",
+                   help="grasps (and releases) of one brick a UAV tries before it takes its gripper for broken, "
+                        "retires and has its task re-allocated; 0 = no cap (default: 20)")
     p.add_argument("--link-timeout", type=float, default=3.0, metavar="S",
                    help="simulated vehicles: silence after which the link reports a UAV lost; 0 = never, so only the "
                         "planner's completion beliefs detect failures, as in the paper (default: 3)")
@@ -85,6 +89,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         fail_prob=a.fail_prob, seed=a.seed, crashes=tuple(parse_crash(c) for c in a.crash),
         outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
+        max_attempts=a.max_attempts,
         link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
@@ -122,6 +127,9 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     _add_backend_options(demo, default="mavlink")
     demo.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4", help="mock heartbeat flavour")
     demo.add_argument("--packet-loss", type=float, default=0.0, metavar="PCT", help="mock packet loss per link, percent")
+    demo.add_argument("--mock-profile", choices=["default", "strict"], default="default",
+                      help="strict: a PX4-like start-up (not armable for 3 s, modes denied while disarmed, take-off to "
+                           "MIS_TAKEOFF_ALT) and a gripper whose ACK only says the actuator moved (use --grasp sensor)")
     demo.add_argument("--events", metavar="FILE")
     demo.add_argument("--json", action="store_true")
     demo.set_defaults(func=cmd_demo, speedup_default=20.0, **_preset_defaults(preset_name))
@@ -177,6 +185,10 @@ def _add_backend_options(p: argparse.ArgumentParser, default: str) -> None:
     choices = ["sim", "mavlink", "mavsdk"] if default == "sim" else ["mavlink", "mavsdk"]
     p.add_argument("--backend", choices=choices, default=default,
                    help=f"vehicles: sim (in-process, virtual time), mavlink (pymavlink), mavsdk (default: {default})")
+    p.add_argument("--grasp", choices=["ack", "sensor", "unconfirmed"], default="ack",
+                   help="MAVLink vehicles: what tells a grasp or release worked: ack (the DO_GRIPPER ACK, skymason's "
+                        "mock), sensor (a grasp sensor's NAMED_VALUE_INT GRASP; a real autopilot's ACK only says the "
+                        "actuator moved), unconfirmed (trust the actuator) (default: ack)")
     p.add_argument("--speedup", type=float, default=None, metavar="K",
                    help="mission clock speed factor, to match an autopilot run K times faster than real time "
                         "(default: 1 for run, 20 for demo)")
@@ -239,7 +251,8 @@ def cmd_demo(a: argparse.Namespace) -> int:
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
         result, _ = asyncio.run(demo(cfg, backend=a.backend, speedup=_speedup(a, 20.0), autopilot=a.autopilot,
-                                     log=EventLog(stream), packet_loss_pct=a.packet_loss))
+                                     log=EventLog(stream), packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile,
+                                     profile=FlightProfile(grasp=a.grasp)))
     finally:
         if stream:
             stream.close()

@@ -105,6 +105,7 @@ class MissionConfig:
     link_latency_s: float = 0.0
     rejoin_window_s: float = 120.0
     max_mission_s: float | None = None
+    max_attempts: int = 20
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0
     partition: str = "metis"
@@ -141,5 +142,7 @@ class MissionConfig:
         for o in self.outages:
             if not 1 <= o.uav <= self.uavs:
                 raise ConfigError(f"outage names UAV {o.uav}, but UAVs are numbered 1..{self.uavs}")
+        if not (isinstance(self.max_attempts, int) and self.max_attempts >= 0):
+            raise ConfigError(f"--max-attempts must be a whole number >= 0 (0: no cap), got {self.max_attempts!r}")
         if self.strategy not in ("centralized", "decentralized"):
             raise ConfigError(f"unknown strategy {self.strategy!r}: centralized or decentralized")

@@ -8,7 +8,9 @@ events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``re
 ``place_ok``, ``place_fail``, ``dropped``, ``found_placed`` (the slot was already filled), ``reallocated``,
 ``crashed`` (the vehicle went silent), ``vehicle_error`` (an action failed although the
 vehicle answers: it drops its brick and starts again), ``rejoined`` (it answered again), ``go_home``,
-``observe`` (communication-less), ``done`` (the structure is complete), ``mission_end``.
+``observe`` (communication-less), ``gave_up`` (every one of ``--max-attempts`` grasps or
+releases of a brick failed: the UAV retires, its task is re-allocated), ``done`` (the
+structure is complete), ``mission_end``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ __all__ = ["EventLog", "EVENT_NAMES"]
 EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
     "place_fail", "dropped", "found_placed", "reallocated", "crashed", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
+    "gave_up",
 })
 
 

@@ -26,6 +26,7 @@ from mission.metrics import MissionResult
 from mission.runner import prepare, run_mission
 from vehicles.base import Vehicle
 from vehicles.clock import Clock
+from vehicles.flight_profile import FlightProfile
 
 __all__ = ["fly", "demo", "BACKENDS", "MissionSetupError"]
 
@@ -37,7 +38,7 @@ BACKENDS = ("mavlink", "mavsdk")
 
 
 async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site_bricks: list[int],
-                   signing_key: bytes | None, closers: list) -> list[Vehicle]:
+                   signing_key: bytes | None, closers: list, profile: FlightProfile | None = None) -> list[Vehicle]:
     if backend == "mavlink":
         from vehicles.mavlink import MavlinkVehicle
         from vehicles.mavlink_link import MavlinkLink
@@ -45,18 +46,19 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
         if len(urls) == 1 and n > 1:
             link = await MavlinkLink(urls[0], clock, signing_key=signing_key).open()
             closers.append(link.close)
-            return [MavlinkVehicle(link, k, site_bricks=site_bricks) for k in range(1, n + 1)]
+            return [MavlinkVehicle(link, k, site_bricks=site_bricks, profile=profile) for k in range(1, n + 1)]
         vs: list[Vehicle] = []
         for k, url in enumerate(urls, start=1):
             link = await MavlinkLink(url, clock, signing_key=signing_key).open()
             closers.append(link.close)
-            vs.append(MavlinkVehicle(link, k, site_bricks=site_bricks))
+            vs.append(MavlinkVehicle(link, k, site_bricks=site_bricks, profile=profile))
         return vs
     if backend == "mavsdk":
         from vehicles.mavsdk_vehicle import connect_mavsdk_fleet
 
         shared = list(urls) * n if len(urls) == 1 else list(urls)  # one URL: all UAVs on it, by system id
-        vs = list(await connect_mavsdk_fleet(shared, clock, site_bricks=site_bricks))
+        vs = list(await connect_mavsdk_fleet(shared, clock, site_bricks=site_bricks,
+                                             **({"profile": profile} if profile is not None else {})))
         closers.extend(v.close for v in vs)
         return vs
     raise ConfigError(f"unknown backend {backend!r}; choose sim, {', '.join(BACKENDS)}")
@@ -64,8 +66,10 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
 
 async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
               log: EventLog | None = None, signing_key: bytes | None = None,
-              on_start: Callable[[Clock], object] | None = None) -> MissionResult:
-    """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring)."""
+              on_start: Callable[[Clock], object] | None = None,
+              profile: FlightProfile | None = None) -> MissionResult:
+    """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring); ``profile``
+    sets how the vehicles fly (heights, tolerances, the grasp source)."""
     cfg.validate()
     if not urls:
         raise ConfigError("a MAVLink backend needs --connect URL (one per UAV, or one shared)")
@@ -79,7 +83,8 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
     clock = Clock(speedup)
     closers: list = []
     try:
-        vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key, closers)
+        vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key,
+                                  closers, profile)
         # connect, arm and take off every UAV first: a vehicle that never answers is a set-up
         # error, not a mission event; mission time starts once all are airborne
         results = await asyncio.gather(*(v.start() for v in vehicles), return_exceptions=True)
@@ -94,13 +99,15 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
 
 async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float = 20.0, autopilot: str = "px4",
                log: EventLog | None = None, packet_loss_pct: float = 0.0,
-               max_wall_rate_hz: float = 200.0) -> tuple[MissionResult, dict]:
+               max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
+               profile: FlightProfile | None = None) -> tuple[MissionResult, dict]:
     """Start a mock fleet for ``cfg`` (its structure, UAV count, p, seed and faults) on free
     loopback ports and fly the mission on it. Returns the result and the mock's own counts.
 
     ``max_wall_rate_hz`` caps each telemetry stream in wall time: position at 10 Hz of sim
     time is 200 Hz of wall time at 20x; a lower cap saves CPU but delays arrival detection
-    (in mission time) at high speed-ups."""
+    (in mission time) at high speed-ups. ``mock_profile`` is the mock's (e.g. ``strict``),
+    ``profile`` the vehicles' (e.g. the grasp source)."""
     from mock_autopilot.fleet import MockFleet, SpawnLayout
     from mock_autopilot.site import site_from_structure
 
@@ -111,7 +118,8 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
     async with MockFleet(n=cfg.uavs, site=site, autopilot=autopilot, speedup=speedup, fail_prob=cfg.fail_prob,
                          seed=cfg.seed, spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
                          packet_loss_pct=packet_loss_pct,
-                         horizontal_speed_m_s=cfg.cruise_speed_m_s, max_wall_rate_hz=max_wall_rate_hz) as fleet:
+                         horizontal_speed_m_s=cfg.cruise_speed_m_s, max_wall_rate_hz=max_wall_rate_hz,
+                         profile=mock_profile) as fleet:
         urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
         def inject_faults(clock: Clock) -> None:
             # the faults are the mock's, at the given *mission* times (the mission clock starts
@@ -122,7 +130,7 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
                 clock.call_at(o.at_s, fleet.outage, o.uav, o.duration_s)
 
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
-                           on_start=inject_faults)
+                           on_start=inject_faults, profile=profile)
         mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
         result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})
         return result, mock

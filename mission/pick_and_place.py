@@ -23,7 +23,8 @@ from mission.metrics import UavStats, Work
 from vehicles.base import Vehicle, VehicleError, VehicleLost
 from vehicles.clock import Clock
 
-__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return", "with_recovery"]
+__all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return", "with_recovery",
+           "GripperGaveUp"]
 
 
 class GateAnswer(enum.Enum):
@@ -44,6 +45,12 @@ class Delivery(enum.Enum):
 MAX_VEHICLE_ERRORS = 10
 """A robot whose vehicle keeps failing actions although it answers gives up after this many."""
 
+
+class GripperGaveUp(VehicleError):
+    """Every one of ``max_attempts`` grasps (or releases) of one brick failed: the gripper is
+    taken for broken (disabled, jammed, no brick at the stock). The robot retires: it tells the
+    planner (its task is re-allocated) and goes home."""
+
 Gate = Callable[[], Awaitable[tuple[GateAnswer, float]]]
 """Returns (answer, hold seconds)."""
 
@@ -58,8 +65,9 @@ def _span(stats: UavStats, clock: Clock, state: str, brick: int | None) -> Itera
 
 
 async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clock, log: EventLog,
-                stats: UavStats, hover_m: float = 2.0) -> float:
-    """Fly to the stock and pick ``brick`` until a grasp succeeds; returns the seconds it took."""
+                stats: UavStats, hover_m: float = 2.0, max_attempts: int = 0) -> float:
+    """Fly to the stock and pick ``brick`` until a grasp succeeds; returns the seconds it took.
+    After ``max_attempts`` failed grasps in a row (0: no cap) raises :class:`GripperGaveUp`."""
     t0 = clock.now()
     uav = vehicle.uav_id
     try:
@@ -75,6 +83,8 @@ async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clo
                 break
             stats.pick_fails += 1
             log.emit(clock.now(), uav, "pick_fail", brick.id, attempt=attempt)
+            if max_attempts and attempt >= max_attempts:
+                _give_up(log, clock, uav, brick, f"{attempt} grasp attempts in a row failed")
             attempt += 1
         with _span(stats, clock, "flying", brick.id):
             await vehicle.fly_to(structure.safe_point(brick))
@@ -85,14 +95,17 @@ async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clo
 
 
 async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log: EventLog, stats: UavStats,
-                  *, give_up: Callable[[float], bool] | None = None, fetch_s: float = 0.0) -> Delivery:
+                  *, give_up: Callable[[float], bool] | None = None, fetch_s: float = 0.0,
+                  max_attempts: int = 0) -> Delivery:
     """At the wall with ``brick``: ask ``gate`` before each place attempt.
 
     ``GO`` places (retrying failed releases, asking the gate again before each retry),
     ``HOLD`` waits the given seconds, ``CLOSED`` drops the brick (its slot is filled).
     ``give_up(waited_s)`` may end a hold early (communication-less threshold): the brick is
     kept and ``ABANDONED`` returned. On ``PLACED``, a :class:`~mission.metrics.Work` record
-    of ``fetch_s`` (the fetch that brought the brick) and the place attempts is kept.
+    of ``fetch_s`` (the fetch that brought the brick) and the place attempts is kept. After
+    ``max_attempts`` failed releases of a held brick (0: no cap) it drops the brick and raises
+    :class:`GripperGaveUp`.
     """
     uav = vehicle.uav_id
     attempt = 1
@@ -134,6 +147,11 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             return Delivery.PLACED
         stats.place_fails += 1
         log.emit(clock.now(), uav, "place_fail", brick.id, attempt=attempt)
+        if max_attempts and attempt >= max_attempts and (await vehicle.health()).holding_brick:
+            await vehicle.drop()
+            stats.dropped += 1
+            log.emit(clock.now(), uav, "dropped", brick.id, reason="gripper gave up")
+            _give_up(log, clock, uav, brick, f"{attempt} release attempts in a row failed")
         attempt += 1
         if not (await vehicle.health()).holding_brick:
             stats.dropped += 1
@@ -152,12 +170,18 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             return Delivery.BRICK_LOST
 
 
+def _give_up(log: EventLog, clock: Clock, uav: int, brick: Brick, why: str) -> None:
+    log.emit(clock.now(), uav, "gave_up", brick.id, reason=why)
+    raise GripperGaveUp(uav, f"gripper: {why} (brick {brick.id}); taken for broken")
+
+
 async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, gate: Gate, clock: Clock,
-                         log: EventLog, stats: UavStats, hover_m: float = 2.0) -> Delivery:
-    """The whole macro-action: fetch, deliver; fetch again if a release let the brick fall."""
+                         log: EventLog, stats: UavStats, hover_m: float = 2.0, *, max_attempts: int = 0) -> Delivery:
+    """The whole macro-action: fetch, deliver; fetch again if a release let the brick fall.
+    ``max_attempts`` caps the grasps, and the releases, of one brick (0: no cap)."""
     while True:
-        fetch_s = await fetch(vehicle, structure, brick, clock, log, stats, hover_m)
-        outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s)
+        fetch_s = await fetch(vehicle, structure, brick, clock, log, stats, hover_m, max_attempts)
+        outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s, max_attempts=max_attempts)
         if outcome is not Delivery.BRICK_LOST:
             return outcome
 
@@ -187,22 +211,34 @@ async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: Uav
 
 
 async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[UavStats]], clock: Clock, log: EventLog,
-                        stats: UavStats, *, on_lost: Callable[[], Awaitable[object]] | None = None,
+                        stats: UavStats, *, on_lost: Callable[[str], Awaitable[object]] | None = None,
                         mission_done: Callable[[], bool], window_s: float) -> UavStats:
     """Run a robot's ``life_cycle`` until it returns. When its vehicle is lost (or keeps
-    failing actions), ``on_lost`` tells whoever must know (the centralized planner), and the
-    robot waits up to ``window_s`` seconds for the vehicle to answer again, then starts over;
-    it ends lost for good after that, or after :data:`MAX_VEHICLE_ERRORS` errors."""
+    failing actions), ``on_lost("lost")`` tells whoever must know (the centralized planner),
+    and the robot waits up to ``window_s`` seconds for the vehicle to answer again, then starts
+    over; it ends lost for good after that, or after :data:`MAX_VEHICLE_ERRORS` errors. A
+    :class:`GripperGaveUp` retires the robot at once (``on_lost("gave_up")``, then home)."""
     errors = 0
     while True:
         try:
             return await life_cycle()
+        except GripperGaveUp:
+            # the planner re-allocates its task; the UAV goes home and stays out
+            if on_lost is not None:
+                await on_lost("gave_up")
+            try:
+                await vehicle.land()
+            except VehicleError:
+                pass
+            stats.lost = True
+            stats.finished_s = clock.now()
+            return stats
         except VehicleError as exc:  # VehicleLost included
             lost_at = clock.now()
             log.emit(lost_at, vehicle.uav_id, "crashed" if isinstance(exc, VehicleLost) else "vehicle_error",
                      reason=str(exc))
             if on_lost is not None:
-                await on_lost()
+                await on_lost("lost")
             errors += not isinstance(exc, VehicleLost)
             with _span(stats, clock, "lost", None):
                 back = errors <= MAX_VEHICLE_ERRORS and await await_return(

@@ -172,7 +172,8 @@ async def run_mission(
             planner.resume(closed=already)
         link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s)
         coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,
-                                       mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s)
+                                       mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s,
+                                       max_attempts=cfg.max_attempts)
                  for v in vehicles]
     else:
         from mission.decentralized_robot import decentralized_coroutines

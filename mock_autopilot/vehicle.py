@@ -59,16 +59,19 @@ from mock_autopilot.physics import ON_GROUND_TOLERANCE_M, Kinematics
 from mock_autopilot.site import Site
 from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, encode_site_state_from_flags, pad_payload
 
-__all__ = ["VehicleConfig", "MockVehicle", "AUTOPILOTS", "DEFAULT_STREAMS", "FORCE_DISARM_MAGIC"]
+__all__ = ["VehicleConfig", "MockVehicle", "AUTOPILOTS", "DEFAULT_STREAMS", "FORCE_DISARM_MAGIC", "PROFILES",
+           "GRASP_SENSOR_NAME"]
 
 M = mavlink2
 AUTOPILOTS = ("px4", "ardupilot")
 PROFILES: dict[str, dict[str, object]] = {
     "default": {},
-    "strict": {"armable_after_s": 3.0, "modes_need_arming": True, "takeoff_to_param": True},
+    "strict": {"armable_after_s": 3.0, "modes_need_arming": True, "takeoff_to_param": True,
+               "gripper_ack": "actuator"},
 }
 """Named sets of :class:`VehicleConfig` fields. ``strict``: not armable for 3 s after boot,
-mode switches denied while disarmed, take-off to the take-off parameter's height."""
+mode switches denied while disarmed, take-off to the take-off parameter's height, and a
+gripper whose ACK only says the actuator moved (the grasp is told by the GRASP sensor)."""
 FORCE_DISARM_MAGIC = 21196
 """ARM_DISARM param2 value that forces a disarm in the air (PX4/ArduPilot convention)."""
 _INT32_MAX = 2**31 - 1
@@ -87,8 +90,14 @@ DEFAULT_STREAMS: dict[int, tuple[float, float]] = {
     M.MAVLINK_MSG_ID_BATTERY_STATUS: (0.5, 2.0),
     M.MAVLINK_MSG_ID_MISSION_CURRENT: (1.0, 5.0),
     M.MAVLINK_MSG_ID_TUNNEL: (2.0, 10.0),
+    M.MAVLINK_MSG_ID_NAMED_VALUE_INT: (2.0, 10.0),
 }
-"""Telemetry streams: ``{msg_id: (rate_hz in sim time, max_wall_hz)}``. TUNNEL is the site state."""
+"""Telemetry streams: ``{msg_id: (rate_hz in sim time, max_wall_hz)}``. TUNNEL is the site state;
+NAMED_VALUE_INT "GRASP" the grasp sensor (1: a brick is in the gripper, 0: none), as a
+companion computer with a gripper sensor would report it; it is also sent right after every
+gripper command's ACK."""
+
+GRASP_SENSOR_NAME = "GRASP"
 
 _SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -118,7 +127,10 @@ class VehicleConfig:
     the PREARM_CHECK sensor unhealthy, arming answers TEMPORARILY_REJECTED with a
     "Preflight Fail" STATUSTEXT, like PX4 while its estimator settles); ``modes_need_arming``:
     DO_SET_MODE is DENIED while disarmed; ``takeoff_to_param``: NAV_TAKEOFF climbs to
-    MIS_TAKEOFF_ALT (PILOT_TKOFF_ALT) whatever altitude it asks for.
+    MIS_TAKEOFF_ALT (PILOT_TKOFF_ALT) whatever altitude it asks for; ``gripper_ack``
+    ``"outcome"`` (the mock's contract: the ACK tells what happened to the brick) or
+    ``"actuator"`` (as real PX4 and ArduPilot: ACCEPTED once the gripper moved; what happened
+    is told only by the GRASP sensor).
     """
 
     system_id: int
@@ -143,6 +155,7 @@ class VehicleConfig:
     armable_after_s: float = 0.0
     modes_need_arming: bool = False
     takeoff_to_param: bool = False
+    gripper_ack: str = "outcome"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
@@ -153,6 +166,8 @@ class VehicleConfig:
             raise ConfigError(f"gripper failure probability must be in [0, 1], got {self.fail_prob!r}")
         if not (0.0 <= self.packet_loss_pct <= 100.0):
             raise ConfigError(f"packet loss must be a percentage in [0, 100], got {self.packet_loss_pct!r}")
+        if self.gripper_ack not in ("outcome", "actuator"):
+            raise ConfigError(f"gripper_ack must be 'outcome' or 'actuator', got {self.gripper_ack!r}")
         if not (math.isfinite(self.armable_after_s) and self.armable_after_s >= 0):
             raise ConfigError(f"armable_after_s must be >= 0 sim seconds, got {self.armable_after_s!r}")
         for name in ("speedup", "max_wall_rate_hz", "horizontal_speed_m_s", "climb_rate_m_s", "descent_rate_m_s",
@@ -903,7 +918,13 @@ class MockVehicle:
         return oc.mav_result
 
     def _cmd_gripper(self, p, frame, is_int, now_s, after) -> int:
-        return self._gripper(p[1], now_s)
+        after.append(self._build_grasp)  # the sensor reports right after the ACK
+        r = self._gripper(p[1], now_s)
+        return M.MAV_RESULT_ACCEPTED if self.config.gripper_ack == "actuator" else r
+
+    def _build_grasp(self) -> None:
+        self._emit(M.MAVLink_named_value_int_message(self._time_boot_ms(), GRASP_SENSOR_NAME.encode(),
+                                                     int(self.gripper.holding)))
 
     def _cmd_request_message(self, p, frame, is_int, now_s, after) -> int:
         build = self._builders.get(int(p[0]))
@@ -1055,6 +1076,7 @@ class MockVehicle:
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self._build_mission_current,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._build_autopilot_version,
             M.MAVLINK_MSG_ID_TUNNEL: self._build_site_state,
+            M.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._build_grasp,
         }
 
     def _init_streams(self, now_s: float) -> None:

@@ -59,7 +59,7 @@ class Assignment:
 
 @dataclass(frozen=True, slots=True)
 class Reallocation:
-    """A task taken from ``uav`` at ``t_s`` (``reason``: ``overrun`` or ``lost``)."""
+    """A task taken from ``uav`` at ``t_s`` (``reason``: ``overrun``, ``lost`` or ``gave_up``)."""
 
     brick: int
     uav: int
@@ -205,7 +205,7 @@ class CentralizedPlanner:
         """Process one robot message at mission time ``now`` (s) and return the reply."""
         self.check(now)
         if isinstance(msg, Lost):
-            self._mark_failed(msg.uav, now, "lost")
+            self._mark_failed(msg.uav, now, msg.reason)
             self.lost.add(msg.uav)
             return Ack()
         self._heard_from(msg.uav)

@@ -53,9 +53,11 @@ class Dropped:
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class Lost:
-    """The ground link reports robot ``uav`` lost (e.g. heartbeat timeout)."""
+    """The ground link reports robot ``uav`` lost (``reason`` ``lost``: e.g. heartbeat
+    timeout), or the robot retires itself (``gave_up``: its gripper failed every attempt)."""
 
     uav: int
+    reason: str = "lost"
 
 
 RobotMessage = TaskRequest | PlaceCheck | Placed | Dropped | Lost

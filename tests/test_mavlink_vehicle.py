@@ -363,3 +363,33 @@ def test_flavour_from_the_heartbeat():
     assert flavour_of(mavlink2.MAV_AUTOPILOT_PX4) == "px4"
     assert flavour_of(mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA) == "ardupilot"
     assert flavour_of(mavlink2.MAV_AUTOPILOT_GENERIC) == "generic"
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
+async def test_grasp_sensor_tells_the_truth_where_the_ack_only_says_the_actuator_moved(backend):
+    """The strict mock ACKs every DO_GRIPPER ACCEPTED (as PX4/ArduPilot: the actuator moved)
+    and tells the grasp only by its GRASP sensor. With --grasp sensor the failed grasps (p =
+    0.3) are seen and retried, and every brick reported placed is on the mock's wall."""
+    from vehicles.flight_profile import FlightProfile
+
+    log = EventLog()
+    r, mock = await demo(MissionConfig(uavs=2, seed=5, fail_prob=0.3, max_mission_s=70.0), backend=backend,
+                         speedup=SPEEDUP, log=log, mock_profile="strict", profile=FlightProfile(grasp="sensor"))
+    placed = [e["brick"] for e in log if e["event"] == "place_ok"]
+    assert len(placed) >= 3 and sum(u.pick_fails for u in r.per_uav) > 0
+    assert len(set(placed)) == len(placed) and mock["site_placed"] >= len(placed) - 1
+
+
+@pytest.mark.asyncio
+async def test_a_gripper_that_always_fails_ends_in_a_clear_give_up():
+    """ArduPilot with its gripper disabled answers every DO_GRIPPER FAILED: each UAV gives up
+    after --max-attempts grasps, goes home, and the mission ends saying so (no endless loop)."""
+    s = load_structure("icuas2020")
+    log = EventLog()
+    async with fleet_for(s, 2, fail_prob=1.0, seed=1, autopilot="ardupilot") as fleet:
+        r = await fly(MissionConfig(uavs=2, max_attempts=4, max_mission_s=120.0), fleet.connection_strings,
+                      speedup=SPEEDUP, log=log)
+    assert not r.complete and r.end_reason == "all UAVs lost"
+    assert sorted(e["uav"] for e in log.of("gave_up")) == [1, 2]
+    assert all(u.pick_fails == 4 for u in r.per_uav)

@@ -210,3 +210,50 @@ def test_a_brick_that_falls_on_a_filled_slot_is_found_placed():
     out = run_virtual(deliver(FellVehicle(), s.brick(7), gate, Clock(), log, stats))
     assert out is Delivery.FOUND_PLACED and stats.dropped == 1
     assert [e["event"] for e in log] == ["place_fail", "dropped", "found_placed"]
+
+
+def _fleet_with_grippers(fail_probs, seed=0):
+    """Simulated vehicles with their own gripper failure probabilities (1.0: broken)."""
+    import random
+
+    from mission.runner import prepare, spawn_point
+    from vehicles.clock import Clock
+    from vehicles.simulated import SimulatedSite, SimulatedVehicle
+
+    cfg = MissionConfig(uavs=len(fail_probs), seed=seed, max_attempts=6)
+    prep = prepare(cfg)
+    clock = Clock()
+    site = SimulatedSite(prep.structure, prep.graph)
+    vs = [SimulatedVehicle(k, site, clock, start=spawn_point(prep.structure, k, len(fail_probs)),
+                           rng=random.Random(f"{seed}/{k}"), fail_prob=p)
+          for k, p in enumerate(fail_probs, start=1)]
+    return cfg, vs, clock, site
+
+
+@pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
+def test_a_broken_gripper_gives_up_and_its_task_goes_to_another_uav(strategy):
+    from dataclasses import replace
+
+    from mission.runner import run_mission
+
+    cfg, vs, clock, site = _fleet_with_grippers([1.0, 0.0, 0.0])
+    cfg = replace(cfg, strategy=strategy)
+    log = EventLog()
+    r = run_virtual(run_mission(cfg, vehicles=vs, clock=clock, log=log))
+    assert r.complete and len(site.placed) == r.bricks
+    [gave] = log.of("gave_up")
+    assert gave["uav"] == 1 and "6 grasp attempts in a row failed" in gave["reason"]
+    assert r.per_uav[0].lost and r.per_uav[0].pick_fails == 6
+    if strategy == "centralized":
+        assert [e["reason"] for e in log.of("reallocated") if e["uav"] == 1] == ["gave_up"]
+
+
+def test_every_gripper_broken_ends_the_mission_with_a_clear_reason_not_a_loop():
+    from mission.runner import run_mission
+
+    cfg, vs, clock, site = _fleet_with_grippers([1.0, 1.0])
+    log = EventLog()
+    r = run_virtual(run_mission(cfg, vehicles=vs, clock=clock, log=log))
+    assert not r.complete and r.end_reason == "all UAVs lost" and not site.placed
+    assert sorted(e["uav"] for e in log.of("gave_up")) == [1, 2]
+    assert sum(u.pick_fails for u in r.per_uav) == 12 and r.makespan_s is None

@@ -10,7 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from vehicles.grasp import GRASP_SOURCES
+
 __all__ = ["FlightProfile", "apply_profile"]
+
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,7 +27,9 @@ class FlightProfile:
     period of goto resends until arrival; ``expected_speed_m_s``: for flight time budgets;
     ``connect_timeout_s``: wait for the first heartbeat; ``ready_timeout_s``: how long start-up
     waits for the vehicle to become ready (pre-arm checks, home, a mode it needs) while it
-    retries refused commands with back-off."""
+    retries refused commands with back-off; ``grasp``: what tells whether a brick is held
+    (:data:`vehicles.grasp.GRASP_SOURCES`); ``grasp_timeout_s``: how long to wait for the grasp sensor's
+    report after a gripper command."""
 
     flight_alt_m: float = 3.0
     arrival_tolerance_m: float = 0.2
@@ -38,6 +43,12 @@ class FlightProfile:
     expected_speed_m_s: float = 2.0
     connect_timeout_s: float = 30.0
     ready_timeout_s: float = 60.0
+    grasp: str = "ack"
+    grasp_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.grasp not in GRASP_SOURCES:
+            raise ValueError(f"grasp source must be one of {', '.join(GRASP_SOURCES)}, got {self.grasp!r}")
 
 
 def apply_profile(target: Any, profile: FlightProfile | None, overrides: dict[str, Any]) -> FlightProfile:

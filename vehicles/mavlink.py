@@ -21,10 +21,13 @@ sequences that PX4 and ArduPilot (and skymason's mock autopilot) understand:
   :mod:`vehicles.site_protocol`) and decode it;
 - ``land``: RETURN_TO_LAUNCH.
 
-The gripper's COMMAND_ACK tells the outcome: ACCEPTED = holding (grab) or placed (release);
-FAILED = not holding (grab) or still holding (release); DENIED on a release = the brick fell
-(the slot was filled, or no slot there): :attr:`Health.holding_brick` turns false and the
-mission fetches a new brick. A vehicle silent for ``link_timeout_s`` raises
+What a grab or a release did comes from the profile's grasp source
+(:data:`~vehicles.flight_profile.GRASP_SOURCES`). With ``ack`` (the default, skymason's mock)
+the gripper's COMMAND_ACK tells it: ACCEPTED = holding (grab) or placed (release); FAILED = not
+holding (grab) or still holding (release); DENIED on a release = the brick fell (the slot was
+filled, or no slot there): :attr:`Health.holding_brick` turns false and the mission fetches a
+new brick. A real autopilot's ACK only says the actuator moved: use ``sensor`` (a grasp
+sensor's NAMED_VALUE_INT ``GRASP``) or, knowingly, ``unconfirmed``. A vehicle silent for ``link_timeout_s`` raises
 :class:`~vehicles.base.VehicleLost`; pymavlink errors never leave this module. All durations
 are mission seconds of the link's clock (scaled like the autopilot's speed factor).
 """
@@ -44,6 +47,7 @@ from planner.geometry import Ned
 from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import FlightProfile, apply_profile
+from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome
 from vehicles.mavlink_link import MavlinkLink, SystemState
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
@@ -262,11 +266,38 @@ class MavlinkVehicle(Vehicle):
     async def _gripper(self, action: int) -> int:
         return await self._command(M.MAV_CMD_DO_GRIPPER, (1, action))
 
+    async def _grasp(self, action: int) -> bool:
+        """One DO_GRIPPER and what it did, by the profile's grasp source
+        (:func:`~vehicles.grasp.grasp_outcome`): for a grab, whether a brick is now held; for a
+        release, whether the brick left the gripper onto the slot. Updates ``holding_brick``."""
+        sent = self.clock.now()
+        r = await self._gripper(action)
+        held = await self._grasp_sensor(sent) if self.grasp == "sensor" else None
+        ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
+        return ok
+
+    async def _grasp_sensor(self, since: float) -> bool:
+        """The grasp sensor's first report after ``since``: True if a brick is held."""
+        name = GRASP_SENSOR_NAME
+
+        def fresh(s: SystemState) -> bool:
+            v = s.named_ints.get(name)
+            return v is not None and v[1] >= since
+
+        try:
+            await self._until(fresh, self.grasp_timeout_s, f"the {name} sensor")
+        except VehicleLost:
+            raise
+        except VehicleError:
+            raise VehicleError(self.uav_id, f"no {name} grasp sensor report (NAMED_VALUE_INT) within "
+                                            f"{self.grasp_timeout_s:g} s of the gripper command: is the sensor running? "
+                                            "(else choose --grasp ack or unconfirmed)") from None
+        return self._state.named_ints[name][0] == 1
+
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         start = self.position
         await self.fly_to(stock.above(self.grasp_height_m))
-        ok = await self._gripper(M.GRIPPER_ACTION_GRAB) == _ACCEPTED
-        self._holding = ok
+        ok = await self._grasp(M.GRIPPER_ACTION_GRAB)
         await self._climb(start)
         return ok
 
@@ -282,10 +313,7 @@ class MavlinkVehicle(Vehicle):
         approach = slot_approach(brick, self.approach_m)
         await self.fly_to(approach)
         await self.fly_to(brick.pose.position.above(self.release_height_m))
-        r = await self._gripper(M.GRIPPER_ACTION_RELEASE)
-        ok = r == _ACCEPTED
-        if r != M.MAV_RESULT_FAILED:
-            self._holding = False  # placed, or fell
+        ok = await self._grasp(M.GRIPPER_ACTION_RELEASE)
         await self._climb(approach)
         return ok
 

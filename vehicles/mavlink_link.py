@@ -97,6 +97,7 @@ class SystemState:
     statustext: list[str] = field(default_factory=list)  # the last STATUSTEXT lines, oldest first
     heartbeat_from: dict[tuple[str, int], float] = field(default_factory=dict)  # address -> last autopilot HEARTBEAT
     duplicate: tuple[tuple[str, int], tuple[str, int]] | None = None  # two addresses sending as this id
+    named_ints: dict[str, tuple[int, float]] = field(default_factory=dict)  # NAMED_VALUE_INT name -> (value, t_s)
 
 
 class _Udp(asyncio.DatagramProtocol):
@@ -285,6 +286,8 @@ class MavlinkLink:
                 s.tunnel.append(msg)
                 if len(s.tunnel) > 64:
                     del s.tunnel[:-64]
+            elif t == "NAMED_VALUE_INT":
+                s.named_ints[str(msg.name).rstrip("\x00")] = (int(msg.value), now)
             elif t == "STATUSTEXT":
                 s.statustext.append(str(msg.text).rstrip("\x00"))
                 del s.statustext[:-8]

@@ -73,6 +73,7 @@ from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import FlightProfile, apply_profile
 from vehicles.clock import Clock
+from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, gripper_outcome
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
 __all__ = [
@@ -131,27 +132,6 @@ def position_to_ned(origin: GeoOrigin, lat_deg: float, lon_deg: float, alt_m: fl
     return Ned(n, e, d)
 
 
-def gripper_outcome(action: int, mav_result: int, holding_before: bool) -> tuple[bool, bool]:
-    """``(ok, holding_after)`` of a DO_GRIPPER ``action`` (0 release, 1 grab) answered ``mav_result``.
-
-    Same contract as the pymavlink adapter and the mock's gripper: a grab is ``ok`` (and the
-    brick held) only if ACCEPTED; a release is ``ok`` (brick placed, nothing held) only if
-    ACCEPTED, FAILED leaves the brick in the gripper, anything else (DENIED: the slot was
-    filled or there is none) means the brick fell.
-
-    >>> gripper_outcome(GRIPPER_ACTION_GRAB, MAV_RESULT_ACCEPTED, False)
-    (True, True)
-    >>> gripper_outcome(GRIPPER_ACTION_RELEASE, MAV_RESULT_FAILED, True)
-    (False, True)
-    >>> gripper_outcome(GRIPPER_ACTION_RELEASE, MAV_RESULT_DENIED, True)
-    (False, False)
-    """
-    ok = mav_result == MAV_RESULT_ACCEPTED
-    if action == GRIPPER_ACTION_GRAB:
-        return ok, ok
-    if action == GRIPPER_ACTION_RELEASE:
-        return ok, holding_before and mav_result == MAV_RESULT_FAILED
-    raise ValueError(f"unknown gripper action {action}")
 
 
 def gripper_result_to_mav_result(result: Any) -> int | None:
@@ -368,6 +348,7 @@ class MavsdkVehicle(Vehicle):
         self._connected = False
         self._hb_autopilot: int | None = None
         self._holding = False
+        self._named_ints: dict[str, tuple[int, float]] = {}  # NAMED_VALUE_INT name -> (value, mission s)
         self._set_up = False
         self._started = False
         self._closed = False
@@ -423,6 +404,16 @@ class MavsdkVehicle(Vehicle):
         try:
             f = json.loads(msg.fields_json)
             self._acks[int(f["command"])] = int(f["result"])
+        except (ValueError, KeyError, TypeError):
+            return
+        self._heard()
+
+    def _on_named_int(self, msg: Any) -> None:
+        if msg.system_id != self.uav_id:
+            return
+        try:
+            f = json.loads(msg.fields_json)
+            self._named_ints[str(f["name"]).rstrip("\x00")] = (int(f["value"]), self.clock.now())
         except (ValueError, KeyError, TypeError):
             return
         self._heard()
@@ -601,6 +592,7 @@ class MavsdkVehicle(Vehicle):
             d.subscribe_message("HEARTBEAT", self._post(self._on_heartbeat))
             d.subscribe_message("TUNNEL", self._post(self._on_tunnel))
             d.subscribe_message("COMMAND_ACK", self._post(self._on_ack))
+            d.subscribe_message("NAMED_VALUE_INT", self._post(self._on_named_int))
             system.subscribe_is_connected(self._post(self._on_connected))
 
         await run(subscribe)
@@ -746,10 +738,30 @@ class MavsdkVehicle(Vehicle):
             raise VehicleLost(self.uav_id, f"{what}: no answer ({getattr(res, 'name', res)})")
         return r
 
+    async def _grasp(self, action: int) -> bool:
+        """One gripper action and what it did, by the grasp source (as the pymavlink adapter)."""
+        sent = self.clock.now()
+        r = await self._gripper(action)
+        held = None
+        if self.grasp == "sensor":
+            name = GRASP_SENSOR_NAME
+            try:
+                await self._until(lambda: (v := self._named_ints.get(name)) is not None and v[1] >= sent,
+                                  self.grasp_timeout_s, f"the {name} sensor")
+            except VehicleLost:
+                raise
+            except VehicleError:
+                raise VehicleError(self.uav_id, f"no {name} grasp sensor report (NAMED_VALUE_INT) within "
+                                                f"{self.grasp_timeout_s:g} s of the gripper command: is the sensor "
+                                                "running? (else choose --grasp ack or unconfirmed)") from None
+            held = self._named_ints[name][0] == 1
+        ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
+        return ok
+
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         start = self.position
         await self.fly_to(stock.above(self.grasp_height_m))
-        ok, self._holding = gripper_outcome(GRIPPER_ACTION_GRAB, await self._gripper(GRIPPER_ACTION_GRAB), self._holding)
+        ok = await self._grasp(GRIPPER_ACTION_GRAB)
         await self.fly_to(start)
         return ok
 
@@ -757,8 +769,7 @@ class MavsdkVehicle(Vehicle):
         approach = slot_approach(brick, self.approach_m)
         await self.fly_to(approach)
         await self.fly_to(brick.pose.position.above(self.release_height_m))
-        r = await self._gripper(GRIPPER_ACTION_RELEASE)
-        ok, self._holding = gripper_outcome(GRIPPER_ACTION_RELEASE, r, True)
+        ok = await self._grasp(GRIPPER_ACTION_RELEASE)
         await self.fly_to(approach)
         return ok
 

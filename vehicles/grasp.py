@@ -1,0 +1,83 @@
+"""What a grasp or a release did: the outcome of a DO_GRIPPER, by grasp source.
+
+Both MAVLink adapters decide with :func:`grasp_outcome`, so they agree on every case.
+
+How a MAVLink adapter knows the outcome of a grasp or a release:
+
+``ack``
+    the DO_GRIPPER COMMAND_ACK tells it (skymason's mock autopilot: ACCEPTED = held / placed,
+    FAILED = not held / still held, DENIED on a release = the brick fell). A real PX4 or
+    ArduPilot ACK means only "actuator commanded" (ArduPilot answers FAILED only when the
+    gripper is disabled; PX4 ACCEPTED once the actuator moved): neither senses the brick.
+``sensor``
+    a grasp sensor reports it, e.g. a companion computer with a switch or load cell in the
+    gripper: NAMED_VALUE_INT named ``GRASP`` from the vehicle's system id, 1 = a brick is
+    held, 0 = none, sent after every gripper action (the mock emulates it). A release that
+    empties the gripper counts as placed; the site observation confirms it where there is one.
+``unconfirmed``
+    trust the actuator: an ACCEPTED grab is taken as held and an ACCEPTED release as placed.
+    Nothing confirms either; use it only where the placement is checked otherwise.
+"""
+
+from __future__ import annotations
+
+__all__ = ["GRASP_SOURCES", "GRASP_SENSOR_NAME", "grasp_outcome", "gripper_outcome"]
+
+GRASP_SOURCES = ("ack", "sensor", "unconfirmed")
+GRASP_SENSOR_NAME = "GRASP"
+"""NAMED_VALUE_INT name of the grasp sensor (1 = a brick is held, 0 = none)."""
+
+GRIPPER_ACTION_RELEASE = 0
+GRIPPER_ACTION_GRAB = 1
+_ACCEPTED, _FAILED = 0, 4  # MAV_RESULT
+
+
+def gripper_outcome(action: int, mav_result: int, holding_before: bool) -> tuple[bool, bool]:
+    """``(ok, holding_after)`` of a DO_GRIPPER ``action`` (0 release, 1 grab) answered
+    ``mav_result``, by the ACK contract of skymason's mock (grasp source ``ack``): a grab is
+    ``ok`` (and the brick held) only if ACCEPTED; a release is ``ok`` (brick placed, nothing
+    held) only if ACCEPTED, FAILED leaves the brick in the gripper, anything else (DENIED: the
+    slot was filled or there is none) means the brick fell.
+
+    >>> gripper_outcome(GRIPPER_ACTION_GRAB, 0, False)
+    (True, True)
+    >>> gripper_outcome(GRIPPER_ACTION_RELEASE, 4, True)
+    (False, True)
+    >>> gripper_outcome(GRIPPER_ACTION_RELEASE, 2, True)
+    (False, False)
+    """
+    ok = mav_result == _ACCEPTED
+    if action == GRIPPER_ACTION_GRAB:
+        return ok, ok
+    if action == GRIPPER_ACTION_RELEASE:
+        return ok, holding_before and mav_result == _FAILED
+    raise ValueError(f"unknown gripper action {action}")
+
+
+def grasp_outcome(source: str, action: int, mav_result: int, holding_before: bool,
+                  sensor_held: bool | None = None) -> tuple[bool, bool]:
+    """``(ok, holding_after)`` of a gripper ``action`` by grasp ``source``; ``sensor_held``
+    is the grasp sensor's first report after the command (needed for ``sensor``).
+
+    >>> grasp_outcome("sensor", GRIPPER_ACTION_GRAB, 0, False, sensor_held=False)  # ACK says moved; no brick
+    (False, False)
+    >>> grasp_outcome("sensor", GRIPPER_ACTION_RELEASE, 0, True, sensor_held=False)
+    (True, False)
+    >>> grasp_outcome("unconfirmed", GRIPPER_ACTION_GRAB, 0, False)
+    (True, True)
+    >>> grasp_outcome("unconfirmed", GRIPPER_ACTION_GRAB, 4, False)  # ArduPilot, gripper disabled
+    (False, False)
+    """
+    if source == "ack":
+        return gripper_outcome(action, mav_result, holding_before)
+    if action not in (GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE):
+        raise ValueError(f"unknown gripper action {action}")
+    grab = action == GRIPPER_ACTION_GRAB
+    if source == "sensor":
+        if sensor_held is None:
+            raise ValueError("the sensor grasp source needs the sensor's report")
+        return (sensor_held, sensor_held) if grab else (not sensor_held, sensor_held)
+    if source == "unconfirmed":
+        ok = mav_result == _ACCEPTED
+        return (ok, ok) if grab else (ok, holding_before and not ok)
+    raise ValueError(f"grasp source must be one of {', '.join(GRASP_SOURCES)}, got {source!r}")
