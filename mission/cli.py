@@ -120,6 +120,10 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
                      help="MAVLink connection string, one per UAV (UAV k = k-th) or one shared: udpin:HOST:PORT, "
                           "udpout:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD (MAVSDK: udpin://HOST:PORT)")
     run.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits (pymavlink backend)")
+    run.add_argument("--origin", metavar="LAT,LON,ALT", default=None,
+                     help="MAVLink vehicles: the site origin (the structure's local NED origin) in degrees and metres "
+                          "AMSL; every vehicle flies in this one frame (default: the structure file's origin, else UAV "
+                          "1's home position)")
     run.set_defaults(func=cmd_run, **_preset_defaults(preset_name))
 
     demo = sub.add_parser("demo", help="start a mock autopilot fleet and fly the mission on it over MAVLink")
@@ -208,6 +212,9 @@ def cmd_run(a: argparse.Namespace) -> int:
     cfg = _config(a)
     cfg.validate()
     key = None
+    origin = _origin(a.origin)
+    if a.backend == "sim" and origin is not None:
+        raise ConfigError("--origin needs --backend mavlink or mavsdk")
     if a.signing_key:
         try:
             key = bytes.fromhex(a.signing_key)
@@ -238,6 +245,20 @@ def cmd_run(a: argparse.Namespace) -> int:
         out = plot_mission(result, prepare(cfg).structure, log.records, a.plot)
         print(f"mission picture -> {out}", file=sys.stderr if a.json else sys.stdout)
     return code
+
+
+def _origin(text: str | None):  # -> GeoOrigin | None
+    if text is None:
+        return None
+    from vehicles.geo import GeoOrigin
+
+    try:
+        lat, lon, alt = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError(f"bad --origin {text!r}: expected LAT,LON,ALT, e.g. 47.397742,8.545594,488") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and abs(alt) < 1e5):
+        raise ConfigError(f"bad --origin {text!r}: latitude -90..90, longitude -180..180, altitude in metres AMSL")
+    return GeoOrigin(lat, lon, alt)
 
 
 def cmd_demo(a: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ from mission.runner import prepare, run_mission
 from vehicles.base import Vehicle
 from vehicles.clock import Clock
 from vehicles.flight_profile import FlightProfile
+from vehicles.geo import GeoOrigin
 
 __all__ = ["fly", "demo", "BACKENDS", "MissionSetupError"]
 
@@ -64,12 +65,31 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
     raise ConfigError(f"unknown backend {backend!r}; choose sim, {', '.join(BACKENDS)}")
 
 
+async def _require_site_observation(vehicles: Sequence[Vehicle]) -> None:
+    """The communication-less strategy sees the wall through each vehicle (``observe_site``):
+    a vehicle that cannot is a set-up error, said before take-off work starts, not a UAV
+    lost in the middle of the mission."""
+    results = await asyncio.gather(*(v.observe_site() for v in vehicles), return_exceptions=True)
+    blind = [(v.uav_id, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
+    if blind:
+        ids = ", ".join(str(k) for k, _ in blind)
+        raise MissionSetupError(
+            f"the communication-less strategy needs to observe the construction, but UAV(s) {ids} gave no site "
+            f"state ({blind[0][1]}): run a construction-state source that speaks the TUNNEL site protocol "
+            "(vehicles/site_protocol.py; skymason's mock has one), or use --strategy centralized")
+
+
 async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
               log: EventLog | None = None, signing_key: bytes | None = None,
               on_start: Callable[[Clock], object] | None = None,
-              profile: FlightProfile | None = None) -> MissionResult:
+              profile: FlightProfile | None = None, origin: GeoOrigin | None = None) -> MissionResult:
     """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring); ``profile``
-    sets how the vehicles fly (heights, tolerances, the grasp source)."""
+    sets how the vehicles fly (heights, tolerances, the grasp source).
+
+    One site frame: every vehicle converts positions around the same geodetic site origin,
+    ``origin`` (``--origin``), else the structure's (``origin`` in its file), else UAV 1's home
+    position, read first and then given to the others (a vehicle's own home is where it was
+    switched on, metres from the others')."""
     cfg.validate()
     if not urls:
         raise ConfigError("a MAVLink backend needs --connect URL (one per UAV, or one shared)")
@@ -85,13 +105,32 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
     try:
         vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key,
                                   closers, profile)
+        origin_from = "option"
+        if origin is None and prep.structure.geo_origin is not None:
+            origin, origin_from = GeoOrigin(*prep.structure.geo_origin), "structure"
+        first: list[Vehicle] = []
+        if origin is None:  # UAV 1 reads its home; that is everybody's site origin
+            first = vehicles[:1]
+            try:
+                await vehicles[0].start()
+            except Exception as exc:
+                raise MissionSetupError(str(exc)) from None
+            origin, origin_from = vehicles[0].origin, "UAV 1 home"
+        for v in vehicles:
+            v.origin = origin
         # connect, arm and take off every UAV first: a vehicle that never answers is a set-up
         # error, not a mission event; mission time starts once all are airborne
-        results = await asyncio.gather(*(v.start() for v in vehicles), return_exceptions=True)
-        failed = [(v.uav_id, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
+        rest = [v for v in vehicles if v not in first]
+        results = await asyncio.gather(*(v.start() for v in rest), return_exceptions=True)
+        failed = [(v.uav_id, r) for v, r in zip(rest, results) if isinstance(r, BaseException)]
         if failed:
             raise MissionSetupError("; ".join(f"{r}" for _, r in failed))
-        return await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start)
+        if cfg.strategy == "decentralized":
+            await _require_site_observation(vehicles)
+        result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start)
+        result.extra["site_origin"] = [origin.lat_deg, origin.lon_deg, origin.alt_m]
+        result.extra["site_origin_from"] = origin_from
+        return result
     finally:
         for close in reversed(closers):
             await close()
@@ -130,7 +169,7 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
                 clock.call_at(o.at_s, fleet.outage, o.uav, o.duration_s)
 
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
-                           on_start=inject_faults, profile=profile)
+                           on_start=inject_faults, profile=profile, origin=GeoOrigin(*fleet.configs[0].home))
         mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
         result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})
         return result, mock

@@ -67,11 +67,12 @@ AUTOPILOTS = ("px4", "ardupilot")
 PROFILES: dict[str, dict[str, object]] = {
     "default": {},
     "strict": {"armable_after_s": 3.0, "modes_need_arming": True, "takeoff_to_param": True,
-               "gripper_ack": "actuator"},
+               "gripper_ack": "actuator", "home_at_spawn": True},
 }
 """Named sets of :class:`VehicleConfig` fields. ``strict``: not armable for 3 s after boot,
-mode switches denied while disarmed, take-off to the take-off parameter's height, and a
-gripper whose ACK only says the actuator moved (the grasp is told by the GRASP sensor)."""
+mode switches denied while disarmed, take-off to the take-off parameter's height, a gripper
+whose ACK only says the actuator moved (the grasp is told by the GRASP sensor), and each
+vehicle's home where it booted."""
 FORCE_DISARM_MAGIC = 21196
 """ARM_DISARM param2 value that forces a disarm in the air (PX4/ArduPilot convention)."""
 _INT32_MAX = 2**31 - 1
@@ -130,7 +131,9 @@ class VehicleConfig:
     MIS_TAKEOFF_ALT (PILOT_TKOFF_ALT) whatever altitude it asks for; ``gripper_ack``
     ``"outcome"`` (the mock's contract: the ACK tells what happened to the brick) or
     ``"actuator"`` (as real PX4 and ArduPilot: ACCEPTED once the gripper moved; what happened
-    is told only by the GRASP sensor).
+    is told only by the GRASP sensor); ``home_at_spawn``: HOME_POSITION is where the vehicle
+    booted (its spawn point), as on a real vehicle, instead of the site origin, so vehicles'
+    homes are metres apart and only a common site origin puts them in one frame.
     """
 
     system_id: int
@@ -156,6 +159,7 @@ class VehicleConfig:
     modes_need_arming: bool = False
     takeoff_to_param: bool = False
     gripper_ack: str = "outcome"
+    home_at_spawn: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
@@ -1046,8 +1050,14 @@ class MockVehicle:
         self._lpn = M.MAVLink_local_position_ned_message(0, 0, 0, 0, 0, 0, 0)
         self._att = M.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0)
         self._vfr = M.MAVLink_vfr_hud_message(0, 0, 0, 0, 0, 0)
-        self._homemsg = M.MAVLink_home_position_message(self._home_lat, self._home_lon, round(home.alt_m * 1000), 0, 0, 0,
-                                                        [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0)
+        if self.config.home_at_spawn:  # as a real vehicle: home is where it booted, not the site origin
+            sp = self.spawn
+            g = ned_to_global(home, sp)
+            hlat, hlon, halt = round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), round(g.alt_m * 1000)
+            local = (float(sp.north_m), float(sp.east_m), float(sp.down_m))
+        else:
+            hlat, hlon, halt, local = self._home_lat, self._home_lon, round(home.alt_m * 1000), (0.0, 0.0, 0.0)
+        self._homemsg = M.MAVLink_home_position_message(hlat, hlon, halt, *local, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0)
         self._origin = M.MAVLink_gps_global_origin_message(self._home_lat, self._home_lon, round(home.alt_m * 1000), 0)
         self._bat = M.MAVLink_battery_status_message(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
                                                      [4200, 4200, 4200, 4200] + [65535] * 6, 0, 0, -1, 100, 0,

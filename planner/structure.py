@@ -138,6 +138,10 @@ class Structure:
     bricks of several segments (an interlocking corner), and the gripper-length step applies
     across the joint. ``False`` makes every segment a wall of its own, whatever touches
     (skymason 0.1's model, kept for comparisons).
+
+    ``geo_origin`` is the site origin on the Earth, ``(latitude_deg, longitude_deg,
+    altitude_m AMSL)`` of the local NED origin, where the structure is surveyed; MAVLink
+    vehicles convert every position around it (``None``: the first vehicle's home).
     Build instances with :meth:`Structure.build`, which derives poses and validates.
     """
 
@@ -149,6 +153,7 @@ class Structure:
     gripper_length_m: float = 0.30
     extra_dependencies: tuple[tuple[int, int], ...] = ()
     rows_across_segments: bool = True
+    geo_origin: tuple[float, float, float] | None = None
     contacts: Contacts = field(default_factory=Contacts, repr=False, compare=False)
     _by_id: dict[int, Brick] = field(default_factory=dict, repr=False, compare=False)
     _segments_by_id: dict[int, Segment] = field(default_factory=dict, repr=False, compare=False)
@@ -171,6 +176,7 @@ class Structure:
         safe_point_offset_m: float = 2.0,
         extra_dependencies: Iterable[tuple[int, int]] = (),
         rows_across_segments: bool = True,
+        geo_origin: tuple[float, float, float] | None = None,
         source: str | None = None,
     ) -> Structure:
         """Build and validate a structure.
@@ -235,7 +241,14 @@ class Structure:
             for x in (i, j):
                 if x not in seen:
                     raise StructureError(f"dependency ({i}, {j}) names an unknown brick", rule="unknown-brick", brick=x, source=source)
-        return cls(name, segs, tuple(built), stock, sp, gripper_length_m, extra, bool(rows_across_segments), contacts)
+        if geo_origin is not None:
+            lat, lon, alt = (float(v) for v in geo_origin)
+            if not (all(math.isfinite(v) for v in (lat, lon, alt)) and -90 <= lat <= 90 and -180 <= lon <= 180):
+                raise StructureError("origin must be [latitude_deg, longitude_deg, altitude_m] with |lat| <= 90, "
+                                     "|lon| <= 180", rule="format", source=source)
+            geo_origin = (lat, lon, alt)
+        return cls(name, segs, tuple(built), stock, sp, gripper_length_m, extra, bool(rows_across_segments), geo_origin,
+                   contacts)
 
     # -- queries ------------------------------------------------------------------------
     def brick(self, brick_id: int) -> Brick:

@@ -7,6 +7,8 @@ The format (YAML shown; TOML is the same keys)::
     rows_across_segments: true   # optional: rows run on where two segments' bricks touch
                                  # (corners, joints); false: each segment a wall of its own
     stock: [-8.0, 1.8, 0.0]      # pick point, local NED metres
+    origin: [47.3977, 8.5456, 488.0]  # optional: latitude, longitude (deg), altitude (m AMSL)
+                                 # of the local NED origin; MAVLink vehicles share this frame
     segments:
       - id: 1
         origin: [0.0, 0.0, 0.0]  # base start point, local NED metres (down < 0 on a support)
@@ -77,7 +79,8 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
     src = source
     if not isinstance(data, dict):
         raise StructureError("top level must be a mapping", rule="format", source=src)
-    known = {"name", "gripper_length_m", "rows_across_segments", "stock", "segments", "rows", "bricks", "dependencies"}
+    known = {"name", "gripper_length_m", "rows_across_segments", "origin", "stock", "segments", "rows", "bricks",
+             "dependencies"}
     unknown = set(data) - known
     if unknown:
         raise StructureError(f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}", rule="format", source=src)
@@ -151,6 +154,7 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
     struct = Structure.build(
         str(data.get("name", default_name)), segments, bricks, stock=stock, safe_points=safe,
         gripper_length_m=gripper, source=src, rows_across_segments=across,
+        geo_origin=None if data.get("origin") is None else tuple(_ned(data["origin"], "origin", src).as_tuple()),
         extra_dependencies=_pairs(data.get("dependencies") or [], src),
     )
     # The assembly graph must be acyclic; checked here so a bad file fails when read.
@@ -177,6 +181,7 @@ def structure_to_dict(structure: Structure) -> dict[str, Any]:
         "name": structure.name,
         "gripper_length_m": structure.gripper_length_m,
         "rows_across_segments": structure.rows_across_segments,
+        **({"origin": list(structure.geo_origin)} if structure.geo_origin is not None else {}),
         "stock": list(structure.stock.as_tuple()),
         "segments": [
             {

@@ -320,12 +320,18 @@ async def test_a_second_mission_on_a_built_wall_starts_from_what_it_sees(strateg
 async def test_strict_start_up_waits_retries_and_takes_off_to_the_autopilots_height(autopilot):
     """The strict profile: not armable for 3 s after boot (pre-arm checks unhealthy, arming
     TEMPORARILY_REJECTED), mode switches DENIED while disarmed, take-off to MIS_TAKEOFF_ALT
-    (2.5 m) whatever is asked (3 m). Start-up waits for readiness, retries with back-off,
-    takes off without Hold on PX4, and accepts the autopilot's own take-off height."""
+    (2.5 m) whatever is asked (3 m), homes where the vehicles booted, a gripper ACK that only
+    says the actuator moved. Start-up waits for readiness, retries with back-off, takes off
+    without Hold on PX4, and accepts the autopilot's own take-off height; the site origin and
+    the grasp sensor do the rest."""
     s = load_structure("icuas2020")
     log = EventLog()
+    from vehicles.flight_profile import FlightProfile
+    from vehicles.geo import GeoOrigin
+
     async with fleet_for(s, 2, fail_prob=0.0, seed=2, autopilot=autopilot, profile="strict") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, speedup=SPEEDUP, log=log)
+        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
+                      origin=GeoOrigin(*fleet.configs[0].home), profile=FlightProfile(grasp="sensor"))
         placed = [e["brick"] for e in log if e["event"] == "place_ok"]
         assert len(placed) >= 3 and {e["uav"] for e in log if e["event"] == "place_ok"} == {1, 2}
         assert set(placed) <= fleet.site.placed_brick_ids()
@@ -393,3 +399,39 @@ async def test_a_gripper_that_always_fails_ends_in_a_clear_give_up():
     assert not r.complete and r.end_reason == "all UAVs lost"
     assert sorted(e["uav"] for e in log.of("gave_up")) == [1, 2]
     assert all(u.pick_fails == 4 for u in r.per_uav)
+
+
+@pytest.mark.asyncio
+async def test_communication_less_without_a_site_source_is_a_set_up_error():
+    """A vehicle that cannot show the construction (here a mock with another site) stops the
+    communication-less strategy before the mission with one clear error, not 'all UAVs lost'."""
+    async with MockFleet(n=2, speedup=SPEEDUP) as fleet:  # an empty site: 0 slots, not icuas2020's 23
+        with pytest.raises(MissionSetupError, match=r"communication-less strategy needs to observe the construction.*"
+                                                    r"UAV\(s\) 1, 2"):
+            await fly(MissionConfig(uavs=2, strategy="decentralized"), fleet.connection_strings, speedup=SPEEDUP)
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
+async def test_one_site_frame_for_vehicles_whose_homes_are_apart(backend):
+    """The strict mock puts each vehicle's HOME_POSITION where it booted (2 m apart). Given the
+    site origin, every vehicle flies in that one frame: each brick lands in its slot."""
+    from vehicles.flight_profile import FlightProfile
+
+    log = EventLog()
+    r, mock = await demo(MissionConfig(uavs=2, seed=3, fail_prob=0.0, max_mission_s=50.0), backend=backend,
+                         speedup=SPEEDUP, log=log, mock_profile="strict", profile=FlightProfile(grasp="sensor"))
+    placed = [e["brick"] for e in log if e["event"] == "place_ok"]
+    assert len(placed) >= 3 and mock["site_dropped"] == 0 and set(placed) <= set(range(1, 24))
+    assert r.extra["site_origin_from"] == "option"
+
+
+@pytest.mark.asyncio
+async def test_without_an_origin_uav_1s_home_is_everybodys_frame():
+    s = load_structure("icuas2020")
+    async with fleet_for(s, 2, profile="strict") as fleet:
+        r = await fly(MissionConfig(uavs=2, max_mission_s=5.0), fleet.connection_strings, speedup=SPEEDUP)
+        home1 = fleet.vehicles[0]._homemsg
+        assert r.extra["site_origin_from"] == "UAV 1 home"
+        lat, lon, alt = r.extra["site_origin"]
+        assert (round(lat * 1e7), round(lon * 1e7)) == (home1.latitude, home1.longitude)

@@ -440,7 +440,8 @@ async def test_strict_start_up_on_mavsdk(autopilot):
     log = EventLog()
     async with fleet_for(2, fail_prob=0.0, seed=4, autopilot=autopilot, profile="strict") as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS, grasp="sensor",
+                                        origin=GeoOrigin(*fleet.configs[0].home))
         try:
             await run_mission(MissionConfig(uavs=2, max_mission_s=60.0), vehicles=vs, clock=clock, log=log)
         finally:
