@@ -424,23 +424,28 @@ def test_fleet_homes_ports_and_clean_shutdown():
 SPEEDUP = 20.0
 
 
-async def _fly(backend: str, n: int = 2, *, home_bug: bool = False) -> None:
-    """A 7-brick wall, 2 UAVs with homes 5 m apart, p = 0.25: the mission must complete, and
-    physically so: every place_ok a release of a brick really held (GRASP), at a brick pose of
-    one site frame (taken as UAV 1's home, the adapters being given no origin)."""
+async def _fly(backend: str, n: int = 2, *, home_bug: bool = False, grasp: str = "sensor",
+               give_origin: bool = False) -> list[str]:
+    """A 7-brick wall, 2 UAVs with homes 5 m apart, p = 0.25. Returns what is wrong with the
+    mission: it must complete, and physically so: every place_ok a release of a brick really
+    held (GRASP), at a brick pose of one site frame (UAV 1's home, or the origin given)."""
     from mission.config import MissionConfig
     from mission.events import EventLog
     from mission.mavlink_backend import fly
     from tests.helpers import G, wall
+    from vehicles.flight_profile import FlightProfile
+    from vehicles.geo import GeoOrigin
 
     s = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [G, G, G])])
     log = EventLog()
     async with ServerFleet(n, speedup=SPEEDUP, fail_prob=0.25, seed=1, mavsdk_home_altitude_bug=home_bug) as fleet:
         urls = fleet.pymavlink_urls if backend == "mavlink" else fleet.mavsdk_urls
+        site = fleet[1].home  # (lat, lon, alt): where the site is surveyed in these tests
+        origin = GeoOrigin(*site) if give_origin else None
         r = await asyncio.wait_for(fly(MissionConfig(structure=s, uavs=n, fail_prob=0.25, max_mission_s=150.0), urls,
-                                       backend=backend, speedup=SPEEDUP, log=log), timeout=40.0)
-        site = fleet[1].home
-        releases = []  # (uav, position in UAV 1's frame, a brick was held)
+                                       backend=backend, speedup=SPEEDUP, log=log, origin=origin,
+                                       profile=FlightProfile(grasp=grasp)), timeout=60.0)
+        releases = []  # (uav, position in the site frame, a brick was held)
         for ap in fleet:
             for n_, e_, d_, held in ap.releases:
                 releases.append((ap.system_id, lla_to_ned(site, *ned_to_lla(ap.home, n_, e_, d_)), held))
@@ -461,54 +466,32 @@ async def _fly(backend: str, n: int = 2, *, home_bug: bool = False) -> None:
     if off:
         problems.append(f"{len(off)} bricks released away from every brick pose of the site frame, "
                         f"e.g. UAV {off[0][0]} at {off[0][1]}")
-    assert not problems, "; ".join(problems)
-
-
-# How each backend ends on this autopilot today (recorded; strict=False: an XPASS means fixed)
-PYMAVLINK_TODAY = (
-    "pymavlink backend: the mission 'completes' (7/7 place_ok) but is not built: MavlinkVehicle.pick takes "
-    "the DO_GRIPPER ACK for the grasp, and this autopilot ACKs ACCEPTED whenever the actuator moves, holding "
-    "or not (its NAMED_VALUE_INT GRASP sensor says 0 and is not read): '4 releases with nothing held (a grab "
-    "ACCEPTED without a brick, GRASP = 0), e.g. UAV 1 at (0.0, 1.5, -0.33)'. Before fly() took one site "
-    "origin for all UAVs (mission/mavlink_backend.py, in progress), each UAV also built around its own "
-    "HOME_POSITION: 'bricks released away from every brick pose of the site frame, e.g. UAV 2 at "
-    "(-0.01, 6.5, -0.1)'")
-MAVSDK_TODAY = (
-    "MAVSDK backend: as the pymavlink backend, grab ACCEPTED taken as held: '4 releases with nothing held "
-    "(a grab ACCEPTED without a brick, GRASP = 0), e.g. UAV 1 at (0.0, 1.5, -0.33)' (and, before the one "
-    "site origin, UAV 2 building 5 m east in its own home's frame)")
-PYMAVLINK_HOME_BUG = (
-    "with MAVSDK's HOME_POSITION altitude (0 mm): the origin is 488 m too low, the first DO_REPOSITION "
-    "(0.2 m AMSL) sends the UAV into the ground, it lands and auto-disarms, every later reposition is refused: "
-    "vehicle_error 'UAV 1: reposition rejected (MAV_RESULT 1)', mission ends 'all UAVs lost', 0 bricks")
-MAVSDK_HOME_BUG = (
-    "with MAVSDK's HOME_POSITION altitude (0 mm): as the pymavlink backend, the UAV is flown into the ground "
-    "and disarmed; then vehicle_error 'UAV 1: goto rejected (COMMAND_DENIED)' (Action.goto_location gets "
-    "TEMPORARILY_REJECTED), mission ends 'all UAVs lost', 0 bricks")
+    return problems
 
 
 @pytest.mark.asyncio
-@pytest.mark.xfail(strict=False, reason=PYMAVLINK_TODAY)
-async def test_full_mission_with_the_pymavlink_backend():
-    await _fly("mavlink")
+@pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
+async def test_a_whole_mission_on_an_autopilot_we_did_not_write(backend):
+    """Both backends build the wall on the MAVSDK-server autopilot: it says GENERIC, refuses
+    Hold and early arming, climbs to MIS_TAKEOFF_ALT, ACKs every DO_GRIPPER; with the grasp
+    sensor and one site frame (UAV 1's home), every brick is really held and lands in its slot."""
+    assert await _fly(backend) == []
 
 
 @pytest.mark.asyncio
-@pytest.mark.xfail(strict=False, reason=MAVSDK_TODAY)
-async def test_full_mission_with_the_mavsdk_backend():
-    await _fly("mavsdk")
+@pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
+async def test_a_surveyed_site_origin_makes_the_home_altitude_irrelevant(backend):
+    """MAVSDK's server packs HOME_POSITION's altitude wrong (0 mm for 488 m). A site origin
+    given to the mission (--origin, or the structure file's) is the frame: the mission builds."""
+    assert await _fly(backend, home_bug=True, give_origin=True) == []
 
 
 @pytest.mark.asyncio
-@pytest.mark.xfail(strict=False, reason=PYMAVLINK_HOME_BUG)
-async def test_full_mission_with_the_pymavlink_backend_and_mavsdk_home_altitude():
-    await _fly("mavlink", home_bug=True)
-
-
-@pytest.mark.asyncio
-@pytest.mark.xfail(strict=False, reason=MAVSDK_HOME_BUG)
-async def test_full_mission_with_the_mavsdk_backend_and_mavsdk_home_altitude():
-    await _fly("mavsdk", home_bug=True)
+async def test_the_ack_alone_is_blind_on_a_real_autopilot():
+    """Why --grasp sensor: trusting the DO_GRIPPER ACK (--grasp ack, our mock's contract) on an
+    autopilot whose ACK only says the actuator moved releases empty grippers over the slots."""
+    problems = await _fly("mavlink", grasp="ack")
+    assert any("releases with nothing held" in p for p in problems), problems
 
 
 def test_nothing_left_running_after_the_missions(_threads_at_start):

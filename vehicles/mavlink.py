@@ -270,19 +270,20 @@ class MavlinkVehicle(Vehicle):
         """One DO_GRIPPER and what it did, by the profile's grasp source
         (:func:`~vehicles.grasp.grasp_outcome`): for a grab, whether a brick is now held; for a
         release, whether the brick left the gripper onto the slot. Updates ``holding_brick``."""
-        sent = self.clock.now()
         r = await self._gripper(action)
-        held = await self._grasp_sensor(sent) if self.grasp == "sensor" else None
+        held = await self._grasp_sensor(self._state.ack_arrival.get(M.MAV_CMD_DO_GRIPPER, 0)) if self.grasp == "sensor" else None
         ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
         return ok
 
-    async def _grasp_sensor(self, since: float) -> bool:
-        """The grasp sensor's first report after ``since``: True if a brick is held."""
+    async def _grasp_sensor(self, after: int) -> bool:
+        """The grasp sensor's first report that arrived after message no. ``after`` (the
+        gripper command's ACK; a periodic report sent before the gripper moved is stale):
+        True if a brick is held."""
         name = GRASP_SENSOR_NAME
 
         def fresh(s: SystemState) -> bool:
             v = s.named_ints.get(name)
-            return v is not None and v[1] >= since
+            return v is not None and v[1] > after
 
         try:
             await self._until(fresh, self.grasp_timeout_s, f"the {name} sensor")

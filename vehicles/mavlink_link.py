@@ -97,7 +97,9 @@ class SystemState:
     statustext: list[str] = field(default_factory=list)  # the last STATUSTEXT lines, oldest first
     heartbeat_from: dict[tuple[str, int], float] = field(default_factory=dict)  # address -> last autopilot HEARTBEAT
     duplicate: tuple[tuple[str, int], tuple[str, int]] | None = None  # two addresses sending as this id
-    named_ints: dict[str, tuple[int, float]] = field(default_factory=dict)  # NAMED_VALUE_INT name -> (value, t_s)
+    named_ints: dict[str, tuple[int, int]] = field(default_factory=dict)  # NAMED_VALUE_INT name -> (value, arrival no.)
+    ack_arrival: dict[int, int] = field(default_factory=dict)  # command id -> arrival no. of its last COMMAND_ACK
+    arrivals: int = 0  # messages received from this system, in order
 
 
 class _Udp(asyncio.DatagramProtocol):
@@ -282,16 +284,18 @@ class MavlinkLink:
                 if tgt not in (0, self.mav.srcSystem):
                     continue
                 s.acks[msg.command] = msg
+                s.ack_arrival[msg.command] = s.arrivals + 1
             elif t == "TUNNEL":
                 s.tunnel.append(msg)
                 if len(s.tunnel) > 64:
                     del s.tunnel[:-64]
             elif t == "NAMED_VALUE_INT":
-                s.named_ints[str(msg.name).rstrip("\x00")] = (int(msg.value), now)
+                s.named_ints[str(msg.name).rstrip("\x00")] = (int(msg.value), s.arrivals + 1)
             elif t == "STATUSTEXT":
                 s.statustext.append(str(msg.text).rstrip("\x00"))
                 del s.statustext[:-8]
             s.messages[t] = msg
+            s.arrivals += 1
             s.last_heard_s = now
             s.changed.set()
             self._any_heard.set()

@@ -348,7 +348,9 @@ class MavsdkVehicle(Vehicle):
         self._connected = False
         self._hb_autopilot: int | None = None
         self._holding = False
-        self._named_ints: dict[str, tuple[int, float]] = {}  # NAMED_VALUE_INT name -> (value, mission s)
+        self._named_ints: dict[str, tuple[int, int]] = {}  # NAMED_VALUE_INT name -> (value, arrival no.)
+        self._ack_arrival: dict[int, int] = {}  # command -> arrival no. of its last COMMAND_ACK
+        self._arrivals = 0  # COMMAND_ACKs and NAMED_VALUE_INTs received, in order
         self._set_up = False
         self._started = False
         self._closed = False
@@ -404,6 +406,8 @@ class MavsdkVehicle(Vehicle):
         try:
             f = json.loads(msg.fields_json)
             self._acks[int(f["command"])] = int(f["result"])
+            self._arrivals += 1
+            self._ack_arrival[int(f["command"])] = self._arrivals
         except (ValueError, KeyError, TypeError):
             return
         self._heard()
@@ -413,7 +417,8 @@ class MavsdkVehicle(Vehicle):
             return
         try:
             f = json.loads(msg.fields_json)
-            self._named_ints[str(f["name"]).rstrip("\x00")] = (int(f["value"]), self.clock.now())
+            self._arrivals += 1
+            self._named_ints[str(f["name"]).rstrip("\x00")] = (int(f["value"]), self._arrivals)
         except (ValueError, KeyError, TypeError):
             return
         self._heard()
@@ -740,13 +745,13 @@ class MavsdkVehicle(Vehicle):
 
     async def _grasp(self, action: int) -> bool:
         """One gripper action and what it did, by the grasp source (as the pymavlink adapter)."""
-        sent = self.clock.now()
         r = await self._gripper(action)
         held = None
         if self.grasp == "sensor":
             name = GRASP_SENSOR_NAME
+            after = self._ack_arrival.get(MAV_CMD_DO_GRIPPER, 0)  # a report from before the gripper moved is stale
             try:
-                await self._until(lambda: (v := self._named_ints.get(name)) is not None and v[1] >= sent,
+                await self._until(lambda: (v := self._named_ints.get(name)) is not None and v[1] > after,
                                   self.grasp_timeout_s, f"the {name} sensor")
             except VehicleLost:
                 raise
