@@ -11,9 +11,12 @@ UAVs are numbered 1..N everywhere, as their MAVLink system ids. User errors prin
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Awaitable, Callable, Sequence
+from typing import TypeVar
 
 from mock_autopilot.errors import MockAutopilotError
 from planner.errors import SkymasonError
@@ -23,6 +26,8 @@ from mission.metrics import MissionResult
 from vehicles.flight_profile import FlightProfile
 
 __all__ = ["main", "build_parser"]
+
+T = TypeVar("T")
 
 
 _PRESET_OPTIONS = {"heuristic": "heuristic", "risky": "risky", "fault_margin_s": "fault_margin",
@@ -228,12 +233,11 @@ def cmd_run(a: argparse.Namespace) -> int:
                 raise ConfigError("--connect needs --backend mavlink or mavsdk")
             result = simulate(cfg, log=log)
         else:
-            import asyncio
-
             from mission.mavlink_backend import fly
 
-            result = asyncio.run(fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
-                                     log=log, signing_key=key))
+            result = _run_stoppable(lambda stop: fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
+                                                     log=log, signing_key=key, profile=FlightProfile(grasp=a.grasp),
+                                                     origin=origin, stop=stop))
     finally:
         if stream:
             stream.close()
@@ -245,6 +249,38 @@ def cmd_run(a: argparse.Namespace) -> int:
         out = plot_mission(result, prepare(cfg).structure, log.records, a.plot)
         print(f"mission picture -> {out}", file=sys.stderr if a.json else sys.stdout)
     return code
+
+
+def _run_stoppable(mission: Callable[[asyncio.Event], Awaitable[T]]) -> T:
+    """Run a MAVLink mission; SIGINT/SIGTERM set its stop event: no more work, vehicles sent
+    home, the event log flushed and the summary printed (a second signal aborts at once)."""
+
+    async def main() -> T:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        installed = []
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, _on_signal, stop, loop, sig)
+                installed.append(sig)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass
+        try:
+            return await mission(stop)
+        finally:
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+
+    return asyncio.run(main())
+
+
+def _on_signal(stop: asyncio.Event, loop: asyncio.AbstractEventLoop, sig: signal.Signals) -> None:
+    if stop.is_set():  # the second one: stop waiting for the vehicles
+        for t in asyncio.all_tasks(loop):
+            t.cancel()
+        return
+    print(f"skymason: {sig.name}: stopping the mission, sending the vehicles home", file=sys.stderr)
+    stop.set()
 
 
 def _origin(text: str | None):  # -> GeoOrigin | None
@@ -262,8 +298,6 @@ def _origin(text: str | None):  # -> GeoOrigin | None
 
 
 def cmd_demo(a: argparse.Namespace) -> int:
-    import asyncio
-
     from mission.events import EventLog
     from mission.mavlink_backend import demo
 
@@ -271,9 +305,9 @@ def cmd_demo(a: argparse.Namespace) -> int:
     cfg.validate()
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
-        result, _ = asyncio.run(demo(cfg, backend=a.backend, speedup=_speedup(a, 20.0), autopilot=a.autopilot,
-                                     log=EventLog(stream), packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile,
-                                     profile=FlightProfile(grasp=a.grasp)))
+        result, _ = _run_stoppable(lambda stop: demo(
+            cfg, backend=a.backend, speedup=_speedup(a, 20.0), autopilot=a.autopilot, log=EventLog(stream),
+            packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile, profile=FlightProfile(grasp=a.grasp), stop=stop))
     finally:
         if stream:
             stream.close()

@@ -10,7 +10,7 @@ events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``re
 vehicle answers: it drops its brick and starts again), ``rejoined`` (it answered again), ``go_home``,
 ``observe`` (communication-less), ``gave_up`` (every one of ``--max-attempts`` grasps or
 releases of a brick failed: the UAV retires, its task is re-allocated), ``done`` (the
-structure is complete), ``mission_end``.
+structure is complete), ``stopped`` (SIGINT/SIGTERM ended the mission), ``mission_end``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ __all__ = ["EventLog", "EVENT_NAMES"]
 EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
     "place_fail", "dropped", "found_placed", "reallocated", "crashed", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
-    "gave_up",
+    "gave_up", "stopped",
 })
 
 

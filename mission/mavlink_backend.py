@@ -65,6 +65,15 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
     raise ConfigError(f"unknown backend {backend!r}; choose sim, {', '.join(BACKENDS)}")
 
 
+async def _bring_home(vehicles: Sequence[Vehicle], clock: Clock, timeout_s: float = 10.0) -> None:
+    """Every vehicle to a safe state: RETURN_TO_LAUNCH (best effort, ``timeout_s`` mission s)."""
+    try:
+        async with clock.fail_after(timeout_s):
+            await asyncio.gather(*(v.land() for v in vehicles), return_exceptions=True)
+    except TimeoutError:
+        pass
+
+
 async def _require_site_observation(vehicles: Sequence[Vehicle]) -> None:
     """The communication-less strategy sees the wall through each vehicle (``observe_site``):
     a vehicle that cannot is a set-up error, said before take-off work starts, not a UAV
@@ -82,14 +91,19 @@ async def _require_site_observation(vehicles: Sequence[Vehicle]) -> None:
 async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
               log: EventLog | None = None, signing_key: bytes | None = None,
               on_start: Callable[[Clock], object] | None = None,
-              profile: FlightProfile | None = None, origin: GeoOrigin | None = None) -> MissionResult:
+              profile: FlightProfile | None = None, origin: GeoOrigin | None = None,
+              stop: asyncio.Event | None = None) -> MissionResult:
     """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring); ``profile``
     sets how the vehicles fly (heights, tolerances, the grasp source).
 
     One site frame: every vehicle converts positions around the same geodetic site origin,
     ``origin`` (``--origin``), else the structure's (``origin`` in its file), else UAV 1's home
     position, read first and then given to the others (a vehicle's own home is where it was
-    switched on, metres from the others')."""
+    switched on, metres from the others').
+
+    ``stop`` (set on SIGINT/SIGTERM by the CLI) ends the mission: no more work is handed out,
+    and every vehicle is sent to a safe state (RETURN_TO_LAUNCH, which holds, returns and
+    lands), bounded in time; the result (``stopped``) still comes back, with the event log."""
     cfg.validate()
     if not urls:
         raise ConfigError("a MAVLink backend needs --connect URL (one per UAV, or one shared)")
@@ -127,7 +141,10 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
             raise MissionSetupError("; ".join(f"{r}" for _, r in failed))
         if cfg.strategy == "decentralized":
             await _require_site_observation(vehicles)
-        result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start)
+        result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start,
+                                   stop=stop)
+        if stop is not None and stop.is_set():
+            await _bring_home(vehicles, clock)
         result.extra["site_origin"] = [origin.lat_deg, origin.lon_deg, origin.alt_m]
         result.extra["site_origin_from"] = origin_from
         return result
@@ -139,7 +156,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
 async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float = 20.0, autopilot: str = "px4",
                log: EventLog | None = None, packet_loss_pct: float = 0.0,
                max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
-               profile: FlightProfile | None = None) -> tuple[MissionResult, dict]:
+               profile: FlightProfile | None = None, stop: asyncio.Event | None = None) -> tuple[MissionResult, dict]:
     """Start a mock fleet for ``cfg`` (its structure, UAV count, p, seed and faults) on free
     loopback ports and fly the mission on it. Returns the result and the mock's own counts.
 
@@ -169,7 +186,7 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
                 clock.call_at(o.at_s, fleet.outage, o.uav, o.duration_s)
 
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
-                           on_start=inject_faults, profile=profile, origin=GeoOrigin(*fleet.configs[0].home))
+                           on_start=inject_faults, profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop)
         mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
         result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})
         return result, mock

@@ -117,8 +117,12 @@ async def run_mission(
     log: EventLog | None = None,
     prepared: Prepared | None = None,
     on_start: Callable[[Clock], object] | None = None,
+    stop: asyncio.Event | None = None,
 ) -> MissionResult:
     """Run one mission to its end and return its metrics.
+
+    Setting ``stop`` (e.g. on SIGINT/SIGTERM) ends it at once: no more work is handed out,
+    the robots are stopped where they are, and the result says ``stopped``.
 
     Without ``vehicles``, a simulated fleet (seeded by ``cfg.seed``, with ``cfg``'s faults)
     is built. Vehicles must be numbered 1..N by ``uav_id``.
@@ -184,10 +188,15 @@ async def run_mission(
     tasks = [asyncio.ensure_future(c) for c in coros]
     robots = asyncio.gather(*tasks)
     complete_wait = asyncio.ensure_future(wall_complete.wait())
+    stop_wait = asyncio.ensure_future(stop.wait()) if stop is not None else None
     try:
         async with clock.fail_after(limit):
-            await asyncio.wait([robots, complete_wait], return_when=asyncio.FIRST_COMPLETED)
-            if not robots.done():
+            await asyncio.wait([robots, complete_wait] + ([stop_wait] if stop_wait else []),
+                               return_when=asyncio.FIRST_COMPLETED)
+            if stop is not None and stop.is_set() and not wall_complete.is_set():
+                end_reason = "stopped (SIGINT/SIGTERM)"
+                log.emit(clock.now(), None, "stopped", reason=end_reason)
+            elif not robots.done():
                 # the wall is complete: the robots still out have a grace period to be sent
                 # home; one frozen in an outage or waiting for a lost link is then stopped
                 await asyncio.wait([robots], timeout=clock.to_loop_seconds(GRACE_S))
@@ -197,9 +206,11 @@ async def run_mission(
         end_reason = f"time limit {limit:.0f} s reached"
     finally:
         complete_wait.cancel()
+        if stop_wait is not None:
+            stop_wait.cancel()
         for t in tasks:
             t.cancel()
-        await asyncio.gather(*tasks, complete_wait, return_exceptions=True)
+        await asyncio.gather(*tasks, complete_wait, *([stop_wait] if stop_wait else []), return_exceptions=True)
         if robots.done() and not robots.cancelled():
             robots.exception()  # retrieved: the robots' own errors were raised above
         link.close()

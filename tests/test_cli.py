@@ -69,3 +69,29 @@ def test_experiment_optimal_prints_schedule_bound_and_ratios(capsys, tmp_path):
     assert len(sims) == 11 and all(r["consistent"] and r["vs_bound"] >= 1.0 for r in sims)
     assert (tmp_path / "optimal.json").exists() and "best schedule found" in (tmp_path / "optimal.txt").read_text()
     assert main(["experiment", "optimal", "--time-limit", "-1"]) == 2
+
+
+def test_sigterm_stops_a_mavlink_mission_cleanly(tmp_path):
+    """SIGTERM during a MAVLink mission: no more work, vehicles sent home, the event log flushed
+    and the summary printed, within seconds."""
+    import signal
+    import time
+
+    ev = tmp_path / "ev.jsonl"
+    p = subprocess.Popen([sys.executable, "-m", "mission", "demo", "--json", "--events", str(ev), "--speedup", "20"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (ev.exists() and '"assigned"' in ev.read_text()):
+            time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1, err  # not complete
+    s = json.loads(out)
+    assert s["end_reason"] == "stopped (SIGINT/SIGTERM)" and s["placed"] < s["bricks"]
+    events = [json.loads(l)["event"] for l in ev.read_text().splitlines()]
+    assert "stopped" in events and events[-1] == "mission_end"
+    assert "SIGTERM: stopping the mission" in err
