@@ -105,6 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--climb-rate", type=float, default=1.0, metavar="M_S", help="climb and descent rate, m/s")
     p.add_argument("--stock-radius", type=float, default=1.0, metavar="M", help="grab radius around the stock point, metres")
     p.add_argument("--max-wall-rate", type=float, default=50.0, metavar="HZ", help="cap on any stream's wall-clock rate")
+    p.add_argument("--gcs-port", type=int, default=14550, metavar="PORT",
+                   help="a second, ground-station link per vehicle, sending to PORT like PX4 SITL's (QGroundControl, "
+                        "MAVProxy --master=udpin:127.0.0.1:PORT watch while skymason flies); 0 = none (default: 14550)")
+    p.add_argument("--first-sysid", type=int, default=1, metavar="ID",
+                   help="system id of the first vehicle (the k-th is ID + k - 1), for several mock processes (default 1)")
     p.add_argument("--profile", choices=("default", "strict"), default="default",
                    help="strict: not armable for 3 s after boot, mode switches denied while disarmed, "
                         "take-off to MIS_TAKEOFF_ALT whatever is asked (a stricter, PX4-like start-up)")
@@ -132,7 +137,8 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
         client_port_base=args.target_port, bind_port_base=args.bind_port_base, home=home, spawn=spawn,
         horizontal_speed_m_s=args.speed, climb_rate_m_s=args.climb_rate, descent_rate_m_s=args.climb_rate,
         gripper=GripperTolerances(stock_radius_m=args.stock_radius), crashes=crashes, outages=outages,
-        max_wall_rate_hz=args.max_wall_rate, profile=args.profile,
+        max_wall_rate_hz=args.max_wall_rate, profile=args.profile, gcs_port=args.gcs_port or None,
+        first_sysid=args.first_sysid,
     )
 
 
@@ -150,7 +156,9 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
                 print(f"mock-autopilot: {fleet.n} x {fleet.configs[0].autopilot}, speedup {fleet.speedup:g}, {fleet.site!r}", flush=True)
                 for v, (host, port), cport in zip(fleet.vehicles, fleet.vehicle_addresses, fleet.client_ports):
                     p = v.position
-                    print(f"  UAV {v.system_id}: listens {host}:{port}, sends to {fleet.host}:{cport}, "
+                    g = fleet.endpoints[fleet.vehicles.index(v)].gcs_address
+                    gcs = f"; ground station {g[0]}:{g[1]} -> {fleet.host}:{fleet.gcs_port}" if g else ""
+                    print(f"  UAV {v.system_id}: listens {host}:{port}, sends to {fleet.host}:{cport}{gcs}, "
                           f"spawn NED ({p.north_m:.2f}, {p.east_m:.2f}, {p.down_m:.2f})", flush=True)
             try:
                 await asyncio.wait_for(stop.wait(), timeout=duration)

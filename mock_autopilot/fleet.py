@@ -100,6 +100,8 @@ class MockFleet:
         outages: Iterable[tuple[int, float, float]] = (),
         max_wall_rate_hz: float = 50.0,
         profile: str = "default",
+        gcs_port: int | None = None,
+        first_sysid: int = 1,
         **vehicle_options: Any,
     ):
         if not (isinstance(n, int) and 1 <= n <= 250):
@@ -113,6 +115,12 @@ class MockFleet:
             raise ConfigError(f"unknown mock profile {profile!r}; known: {', '.join(PROFILES)}")
         vehicle_options = {**PROFILES[profile], **vehicle_options}
         self.profile = profile
+        if not (isinstance(first_sysid, int) and 1 <= first_sysid and first_sysid + n - 1 <= 250):
+            raise ConfigError(f"system ids {first_sysid}..{first_sysid + n - 1} do not fit in 1..250")
+        if gcs_port is not None and not (1 <= gcs_port <= 65535):
+            raise ConfigError(f"ground-station port must be in 1..65535, got {gcs_port}")
+        self.gcs_port = gcs_port
+        self.first_sysid = first_sysid
         self.n = n
         self.site = site if site is not None else Site([], (0.0, 0.0, 0.0))
         self.speedup = float(speedup)
@@ -129,7 +137,7 @@ class MockFleet:
                 raise ConfigError(f"fault for UAV {k}, but the fleet has UAVs 1..{n}")
         self.configs = [
             VehicleConfig(
-                system_id=k, autopilot=autopilot, spawn=spawn.position(k), home=GeoOrigin(*home),
+                system_id=first_sysid + k - 1, autopilot=autopilot, spawn=spawn.position(k), home=GeoOrigin(*home),
                 horizontal_speed_m_s=horizontal_speed_m_s, climb_rate_m_s=climb_rate_m_s, descent_rate_m_s=descent_rate_m_s,
                 fail_prob=fail_prob, packet_loss_pct=packet_loss_pct, seed=seed, speedup=speedup,
                 max_wall_rate_hz=max_wall_rate_hz, gripper=gripper or GripperTolerances(),
@@ -160,7 +168,9 @@ class MockFleet:
             for k, cfg in enumerate(self.configs, start=1):
                 v = MockVehicle(cfg, self.site, now_s=0.0)
                 bind_port = self._bind_port_base + k - 1 if self._bind_port_base else 0
-                ep = VehicleEndpoint(v, self.clock, bind=(self.host, bind_port), remote=(self.host, self.client_ports[k - 1]), on_datagram=bus)
+                gcs = ((self.host, 0), (self.host, self.gcs_port)) if self.gcs_port is not None else None
+                ep = VehicleEndpoint(v, self.clock, bind=(self.host, bind_port), remote=(self.host, self.client_ports[k - 1]),
+                                     on_datagram=bus, gcs=gcs)
                 self.vehicles.append(v)
                 self.endpoints.append(ep)
                 await ep.start()
@@ -207,13 +217,18 @@ class MockFleet:
         return [f"udpin://{self.host}:{p}" for p in self.client_ports]
 
     @property
+    def gcs_addresses(self) -> list[tuple[str, int] | None]:
+        """Each vehicle's ground-station link socket ``(host, port)`` (``None`` without ``gcs_port``)."""
+        return [ep.gcs_address for ep in self.endpoints]
+
+    @property
     def vehicle_addresses(self) -> list[tuple[str, int]]:
         """``(host, port)`` each vehicle's socket is bound to (for ``udpout:`` clients)."""
         return [ep.local_address for ep in self.endpoints]
 
     # -- access and faults --------------------------------------------------------------
     def vehicle(self, k: int) -> MockVehicle:
-        """UAV ``k`` (1-based, = system id)."""
+        """UAV ``k`` (1-based; its system id is ``first_sysid + k - 1``, k by default)."""
         if not 1 <= k <= len(self.vehicles):
             raise ConfigError(f"no UAV {k}: the fleet has UAVs 1..{len(self.vehicles)}")
         return self.vehicles[k - 1]

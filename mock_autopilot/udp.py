@@ -60,10 +60,15 @@ class VehicleEndpoint:
     ``bind`` is the local ``(host, port)`` (port 0 = any free port), ``remote`` the default
     destination. ``on_datagram`` replaces the default input path (the fleet uses it to make a
     shared-port fleet a bus: a datagram reaching any vehicle socket is fed to every vehicle).
+    ``gcs`` = ``(bind, remote)`` opens a second, ground-station link on its own socket, as PX4
+    SITL gives every instance (UDP 18570 + k to 14550): everything the vehicle sends goes out
+    on both links, commands come in on both, and a ground station on the second link changes
+    only that link's reply address, never the first's: it can watch without taking over.
     """
 
     def __init__(self, vehicle: MockVehicle, clock: SimClock, *, bind: tuple[str, int], remote: tuple[str, int],
-                 on_datagram: Callable[[VehicleEndpoint, bytes, tuple], None] | None = None):
+                 on_datagram: Callable[[VehicleEndpoint, bytes, tuple], None] | None = None,
+                 gcs: tuple[tuple[str, int], tuple[str, int]] | None = None):
         self.vehicle = vehicle
         self.clock = clock
         self.bind = bind
@@ -75,6 +80,8 @@ class VehicleEndpoint:
         self._timer_when = math.inf
         self.datagrams_in = 0
         self.datagrams_out = 0
+        self.gcs_bind, self.gcs_remote = gcs if gcs is not None else (None, None)
+        self.gcs_transport: asyncio.DatagramTransport | None = None
 
     async def start(self) -> None:
         loop = self.clock.loop
@@ -83,6 +90,27 @@ class VehicleEndpoint:
         except OSError as exc:
             raise ConfigError(f"UAV {self.vehicle.system_id}: cannot bind UDP {self.bind[0]}:{self.bind[1]}: {exc.strerror or exc}") from None
         self.transport = transport  # type: ignore[assignment]
+        if self.gcs_bind is not None:
+            try:
+                gt, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self._received_gcs), local_addr=self.gcs_bind)
+            except OSError as exc:
+                raise ConfigError(f"UAV {self.vehicle.system_id}: cannot bind the ground-station UDP "
+                                  f"{self.gcs_bind[0]}:{self.gcs_bind[1]}: {exc.strerror or exc}") from None
+            self.gcs_transport = gt  # type: ignore[assignment]
+        self._reschedule()
+
+    @property
+    def gcs_address(self) -> tuple[str, int] | None:
+        """The bound ``(host, port)`` of the ground-station link's socket (``None``: no such link)."""
+        if self.gcs_transport is None:
+            return None
+        host, port = self.gcs_transport.get_extra_info("sockname")[:2]
+        return host, port
+
+    def _received_gcs(self, data: bytes, addr: tuple) -> None:
+        self.datagrams_in += 1
+        self.gcs_remote = (addr[0], addr[1])
+        self._send(self.vehicle.receive_bytes(data, self.clock.now()))
         self._reschedule()
 
     @property
@@ -115,11 +143,17 @@ class VehicleEndpoint:
         if t is None or not datagrams:
             return
         remote = self.remote
+        gt, gremote = self.gcs_transport, self.gcs_remote
         for d in datagrams:
             try:
                 t.sendto(d, remote)
             except OSError:
                 pass
+            if gt is not None and gremote is not None:
+                try:
+                    gt.sendto(d, gremote)
+                except OSError:
+                    pass
         self.datagrams_out += len(datagrams)
 
     def _on_timer(self) -> None:
@@ -155,6 +189,9 @@ class VehicleEndpoint:
         if self.transport is not None:
             self.transport.close()
             self.transport = None
+        if self.gcs_transport is not None:
+            self.gcs_transport.close()
+            self.gcs_transport = None
 
 
 def free_udp_ports(count: int, host: str = "127.0.0.1") -> list[int]:

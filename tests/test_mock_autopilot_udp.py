@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mock_autopilot.cli import build_parser, fleet_from_args, main, parse_crash, parse_outage
 from mock_autopilot.errors import ConfigError, FaultSpecError
-from mock_autopilot.fleet import SpawnLayout
+from mock_autopilot.fleet import MockFleet, SpawnLayout
 from vehicles.geo import DEFAULT_HOME, ned_to_global
 from mock_autopilot.site import Site, SiteSlot
 from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, decode_site_state, pad_payload
@@ -180,3 +180,16 @@ async def test_shared_port_bus_delivers_a_packet_sent_to_every_vehicle_once():
             sock.close()
         assert [ep.datagrams_in - b for ep, b in zip(fleet.endpoints, before)] == [1, 1]
         assert fleet.vehicle(1).armed and not fleet.vehicle(2).armed
+
+
+@pytest.mark.asyncio
+async def test_first_sysid_for_separate_mock_processes():
+    from vehicles.clock import Clock
+    from vehicles.mavlink_link import MavlinkLink
+
+    async with MockFleet(n=2, first_sysid=5) as fleet:
+        assert [v.system_id for v in fleet.vehicles] == [5, 6]
+        async with MavlinkLink(fleet.connection_strings[1], Clock()) as link:
+            assert await link.wait_for(6, lambda s: s.heartbeat is not None, 5.0)
+    with pytest.raises(Exception, match="system ids 250..251 do not fit"):
+        MockFleet(n=2, first_sysid=250)
