@@ -198,6 +198,11 @@ def _add_backend_options(p: argparse.ArgumentParser, default: str) -> None:
                    help="MAVLink vehicles: what tells a grasp or release worked: ack (the DO_GRIPPER ACK, skymason's "
                         "mock), sensor (a grasp sensor's NAMED_VALUE_INT GRASP; a real autopilot's ACK only says the "
                         "actuator moved), unconfirmed (trust the actuator) (default: ack)")
+    p.add_argument("--gripper-offset", type=float, default=0.0, metavar="M",
+                   help="MAVLink vehicles: how far below the vehicle's position its gripper point is, m (default: 0)")
+    p.add_argument("--min-clearance", type=float, default=0.0, metavar="M",
+                   help="MAVLink vehicles: refuse a grasp that brings the vehicle lower than this above the ground, m "
+                        "(a land detector disarms below ~0.3 m; default: 0 = no check)")
     p.add_argument("--speedup", type=float, default=None, metavar="K",
                    help="mission clock speed factor, to match an autopilot run K times faster than real time "
                         "(default: 1 for run, 20 for demo)")
@@ -236,7 +241,7 @@ def cmd_run(a: argparse.Namespace) -> int:
             from mission.mavlink_backend import fly
 
             result = _run_stoppable(lambda stop: fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
-                                                     log=log, signing_key=key, profile=FlightProfile(grasp=a.grasp),
+                                                     log=log, signing_key=key, profile=_profile(a),
                                                      origin=origin, stop=stop))
     finally:
         if stream:
@@ -283,6 +288,13 @@ def _on_signal(stop: asyncio.Event, loop: asyncio.AbstractEventLoop, sig: signal
     stop.set()
 
 
+def _profile(a: argparse.Namespace) -> FlightProfile:
+    for name, v in (("--gripper-offset", a.gripper_offset), ("--min-clearance", a.min_clearance)):
+        if not (v == v and 0.0 <= v < 10.0):
+            raise ConfigError(f"{name} must be 0..10 m, got {v}")
+    return FlightProfile(grasp=a.grasp, gripper_offset_m=a.gripper_offset, min_clearance_m=a.min_clearance)
+
+
 def _origin(text: str | None):  # -> GeoOrigin | None
     if text is None:
         return None
@@ -307,7 +319,7 @@ def cmd_demo(a: argparse.Namespace) -> int:
     try:
         result, _ = _run_stoppable(lambda stop: demo(
             cfg, backend=a.backend, speedup=_speedup(a, 20.0), autopilot=a.autopilot, log=EventLog(stream),
-            packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile, profile=FlightProfile(grasp=a.grasp), stop=stop))
+            packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile, profile=_profile(a), stop=stop))
     finally:
         if stream:
             stream.close()

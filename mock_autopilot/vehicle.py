@@ -67,12 +67,12 @@ AUTOPILOTS = ("px4", "ardupilot")
 PROFILES: dict[str, dict[str, object]] = {
     "default": {},
     "strict": {"armable_after_s": 3.0, "modes_need_arming": True, "takeoff_to_param": True,
-               "gripper_ack": "actuator", "home_at_spawn": True},
+               "gripper_ack": "actuator", "home_at_spawn": True, "gripper_offset_m": 0.3},
 }
 """Named sets of :class:`VehicleConfig` fields. ``strict``: not armable for 3 s after boot,
 mode switches denied while disarmed, take-off to the take-off parameter's height, a gripper
-whose ACK only says the actuator moved (the grasp is told by the GRASP sensor), and each
-vehicle's home where it booted."""
+whose ACK only says the actuator moved (the grasp is told by the GRASP sensor) 0.3 m below
+the vehicle's position, and each vehicle's home where it booted."""
 FORCE_DISARM_MAGIC = 21196
 """ARM_DISARM param2 value that forces a disarm in the air (PX4/ArduPilot convention)."""
 _INT32_MAX = 2**31 - 1
@@ -133,7 +133,9 @@ class VehicleConfig:
     ``"actuator"`` (as real PX4 and ArduPilot: ACCEPTED once the gripper moved; what happened
     is told only by the GRASP sensor); ``home_at_spawn``: HOME_POSITION is where the vehicle
     booted (its spawn point), as on a real vehicle, instead of the site origin, so vehicles'
-    homes are metres apart and only a common site origin puts them in one frame.
+    homes are metres apart and only a common site origin puts them in one frame;
+    ``gripper_offset_m``: the gripper point is that far below the vehicle's position (a real
+    vehicle's body stays above the brick it holds).
     """
 
     system_id: int
@@ -160,6 +162,7 @@ class VehicleConfig:
     takeoff_to_param: bool = False
     gripper_ack: str = "outcome"
     home_at_spawn: bool = False
+    gripper_offset_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
@@ -912,7 +915,7 @@ class MockVehicle:
 
     def _gripper(self, action: float, now_s: float) -> int:
         k = self.kin
-        res = self.gripper.command(action, k.north, k.east, k.down, now_s)
+        res = self.gripper.command(action, k.north, k.east, k.down + self.config.gripper_offset_m, now_s)
         oc = res.outcome
         sev = M.MAV_SEVERITY_INFO if oc.mav_result == M.MAV_RESULT_ACCEPTED else M.MAV_SEVERITY_WARNING
         where = f" (brick {res.brick_id})" if res.brick_id is not None else ""

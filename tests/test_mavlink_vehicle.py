@@ -331,7 +331,7 @@ async def test_strict_start_up_waits_retries_and_takes_off_to_the_autopilots_hei
 
     async with fleet_for(s, 2, fail_prob=0.0, seed=2, autopilot=autopilot, profile="strict") as fleet:
         r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
-                      origin=GeoOrigin(*fleet.configs[0].home), profile=FlightProfile(grasp="sensor"))
+                      origin=GeoOrigin(*fleet.configs[0].home), profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
         placed = [e["brick"] for e in log if e["event"] == "place_ok"]
         assert len(placed) >= 3 and {e["uav"] for e in log if e["event"] == "place_ok"} == {1, 2}
         assert set(placed) <= fleet.site.placed_brick_ids()
@@ -381,7 +381,7 @@ async def test_grasp_sensor_tells_the_truth_where_the_ack_only_says_the_actuator
 
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=2, seed=5, fail_prob=0.3, max_mission_s=70.0), backend=backend,
-                         speedup=SPEEDUP, log=log, mock_profile="strict", profile=FlightProfile(grasp="sensor"))
+                         speedup=SPEEDUP, log=log, mock_profile="strict", profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
     placed = [e["brick"] for e in log if e["event"] == "place_ok"]
     assert len(placed) >= 3 and sum(u.pick_fails for u in r.per_uav) > 0
     assert len(set(placed)) == len(placed) and mock["site_placed"] >= len(placed) - 1
@@ -420,7 +420,7 @@ async def test_one_site_frame_for_vehicles_whose_homes_are_apart(backend):
 
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=2, seed=3, fail_prob=0.0, max_mission_s=50.0), backend=backend,
-                         speedup=SPEEDUP, log=log, mock_profile="strict", profile=FlightProfile(grasp="sensor"))
+                         speedup=SPEEDUP, log=log, mock_profile="strict", profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
     placed = [e["brick"] for e in log if e["event"] == "place_ok"]
     assert len(placed) >= 3 and mock["site_dropped"] == 0 and set(placed) <= set(range(1, 24))
     assert r.extra["site_origin_from"] == "option"
@@ -435,3 +435,14 @@ async def test_without_an_origin_uav_1s_home_is_everybodys_frame():
         assert r.extra["site_origin_from"] == "UAV 1 home"
         lat, lon, alt = r.extra["site_origin"]
         assert (round(lat * 1e7), round(lon * 1e7)) == (home1.latitude, home1.longitude)
+
+
+def test_a_grasp_below_the_minimum_clearance_is_refused():
+    from planner.geometry import Ned
+    from vehicles.flight_profile import FlightProfile, grasp_point
+
+    p = FlightProfile(gripper_offset_m=0.3, min_clearance_m=0.4)
+    assert grasp_point(p, Ned(1.0, 2.0, -0.2), 0.0, 1) == Ned(1.0, 2.0, pytest.approx(-0.5))
+    with pytest.raises(VehicleError, match=r"UAV 1: the grasp would bring the vehicle 0.40 m above the ground, below its "
+                                           r"minimum clearance 0.5 m"):
+        grasp_point(FlightProfile(gripper_offset_m=0.2, min_clearance_m=0.5), Ned(0.0, 0.0, -0.2), 0.0, 1)

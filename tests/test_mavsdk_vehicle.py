@@ -227,7 +227,7 @@ async def test_pick_place_observe_and_a_denied_release_through_the_adapter():
             assert v.origin == pytest.approx(DEFAULT_HOME, abs=1e-4)
             assert await v.observe_site() == frozenset()
             hover = S.stock.above(2.0)
-            await v.fly_to(hover)
+            await v.fly_to(hover, precise=True)  # (transit points use GPS-grade 0.5 m / 0.3 m)
             assert v.position.horizontal_distance_to(hover) <= 0.2 and abs(v.position.down_m - hover.down_m) <= 0.05
             m = fleet.vehicle(1).position  # the mock's truth agrees with the adapter's NED
             assert Ned(*m).distance_to(v.position) < 0.05
@@ -440,7 +440,7 @@ async def test_strict_start_up_on_mavsdk(autopilot):
     log = EventLog()
     async with fleet_for(2, fail_prob=0.0, seed=4, autopilot=autopilot, profile="strict") as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS, grasp="sensor",
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS, grasp="sensor", gripper_offset_m=0.3,
                                         origin=GeoOrigin(*fleet.configs[0].home))
         try:
             await run_mission(MissionConfig(uavs=2, max_mission_s=60.0), vehicles=vs, clock=clock, log=log)

@@ -10,17 +10,27 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from planner.geometry import Ned
+from vehicles.base import VehicleError
+
 from vehicles.grasp import GRASP_SOURCES
 
-__all__ = ["FlightProfile", "apply_profile"]
+__all__ = ["FlightProfile", "apply_profile", "grasp_point"]
 
 
 
 @dataclass(frozen=True, slots=True)
 class FlightProfile:
     """``flight_alt_m``: take-off altitude above the site origin; ``arrival_tolerance_m`` /
-    ``vertical_tolerance_m``: how close the position telemetry must be to call a point
-    reached; ``grasp_height_m``: gripper height above the stock point at a grab;
+    ``vertical_tolerance_m``: how close the position telemetry must be to call a point of
+    transit reached (stock hover, safe points: 0.5 m / 0.3 m, what GPS gives);
+    ``precise_tolerance_m`` / ``precise_vertical_tolerance_m``: the same at the grasp and
+    release points (0.2 m / 0.05 m: placing bricks needs RTK-grade positioning);
+    ``gripper_offset_m``: how far below the vehicle's position (its origin) the gripper
+    point is; ``min_clearance_m``: the lowest the vehicle origin may go above the stock's
+    ground (a grasp that needs less is refused with an error, before a land detector
+    disarms the vehicle; 0: no check); ``grasp_height_m``: gripper height above the stock
+    point at a grab;
     ``release_height_m``: gripper height above the brick pose at a release; ``approach_m``:
     height of the approach point above a slot; ``link_timeout_s``: silence that makes the
     vehicle lost; ``ack_timeout_s``: wait for a COMMAND_ACK before a resend; ``resend_s``:
@@ -32,8 +42,12 @@ class FlightProfile:
     report after a gripper command."""
 
     flight_alt_m: float = 3.0
-    arrival_tolerance_m: float = 0.2
-    vertical_tolerance_m: float = 0.05
+    arrival_tolerance_m: float = 0.5
+    vertical_tolerance_m: float = 0.3
+    precise_tolerance_m: float = 0.2
+    precise_vertical_tolerance_m: float = 0.05
+    gripper_offset_m: float = 0.0
+    min_clearance_m: float = 0.0
     grasp_height_m: float = 0.2
     release_height_m: float = 0.0
     approach_m: float = 1.0
@@ -63,3 +77,16 @@ def apply_profile(target: Any, profile: FlightProfile | None, overrides: dict[st
         setattr(target, name, getattr(p, name))
     target.profile = p
     return p
+
+
+def grasp_point(profile: Any, gripper_point: Ned, ground_down_m: float, uav_id: int) -> Ned:
+    """Where the vehicle goes for its gripper to be at ``gripper_point`` (``gripper_offset_m``
+    higher), refused if that is less than ``min_clearance_m`` above the ground at
+    ``ground_down_m`` (local NED metres)."""
+    target = gripper_point.above(profile.gripper_offset_m)
+    clearance = ground_down_m - target.down_m
+    if clearance < profile.min_clearance_m - 1e-9:
+        raise VehicleError(uav_id, f"the grasp would bring the vehicle {clearance:.2f} m above the ground, below its "
+                                   f"minimum clearance {profile.min_clearance_m:g} m: raise the gripper offset or the "
+                                   "grasp height")
+    return target

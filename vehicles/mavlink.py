@@ -46,7 +46,7 @@ from planner.durations import slot_approach
 from planner.geometry import Ned
 from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
-from vehicles.flight_profile import FlightProfile, apply_profile
+from vehicles.flight_profile import FlightProfile, apply_profile, grasp_point
 from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome
 from vehicles.mavlink_link import MavlinkLink, SystemState
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
@@ -235,11 +235,13 @@ class MavlinkVehicle(Vehicle):
                              tolerance_m=max(self.vertical_tolerance_m, 0.1), timeout_s=60.0 + self.flight_alt_m * 5,
                              uav_id=self.uav_id, check_alive=self._check_alive)
 
-    async def fly_to(self, target: Ned) -> None:
+    async def fly_to(self, target: Ned, *, precise: bool = False) -> None:
+        """Fly to ``target``; ``precise`` (a grasp or release point) uses the tighter tolerances."""
         if self.origin is None:
             raise VehicleError(self.uav_id, "not started (no site origin yet)")
         g = ned_to_global(self.origin, target)
-        tol, vtol = self.arrival_tolerance_m, self.vertical_tolerance_m
+        tol, vtol = ((self.precise_tolerance_m, self.precise_vertical_tolerance_m) if precise
+                     else (self.arrival_tolerance_m, self.vertical_tolerance_m))
 
         def arrived(s: SystemState) -> bool:
             p = self._ned_of(s)
@@ -297,7 +299,7 @@ class MavlinkVehicle(Vehicle):
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         start = self.position
-        await self.fly_to(stock.above(self.grasp_height_m))
+        await self.fly_to(grasp_point(self, stock.above(self.grasp_height_m), stock.down_m, self.uav_id), precise=True)
         ok = await self._grasp(M.GRIPPER_ACTION_GRAB)
         await self._climb(start)
         return ok
@@ -313,7 +315,7 @@ class MavlinkVehicle(Vehicle):
     async def place(self, brick: Brick) -> bool:
         approach = slot_approach(brick, self.approach_m)
         await self.fly_to(approach)
-        await self.fly_to(brick.pose.position.above(self.release_height_m))
+        await self.fly_to(brick.pose.position.above(self.release_height_m + self.gripper_offset_m), precise=True)
         ok = await self._grasp(M.GRIPPER_ACTION_RELEASE)
         await self._climb(approach)
         return ok

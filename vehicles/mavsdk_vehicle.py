@@ -71,7 +71,7 @@ from planner.durations import slot_approach
 from planner.geometry import Ned
 from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
-from vehicles.flight_profile import FlightProfile, apply_profile
+from vehicles.flight_profile import FlightProfile, apply_profile, grasp_point
 from vehicles.clock import Clock
 from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, gripper_outcome
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
@@ -691,11 +691,13 @@ class MavsdkVehicle(Vehicle):
         self._started = True
 
     # -- flight ------------------------------------------------------------------------------
-    async def fly_to(self, target: Ned) -> None:
+    async def fly_to(self, target: Ned, *, precise: bool = False) -> None:
+        """Fly to ``target``; ``precise`` (a grasp or release point) uses the tighter tolerances."""
         if self.origin is None or not self._set_up:
             raise VehicleError(self.uav_id, "not started (no site origin yet)")
         lat, lon, alt = ned_to_goto(self.origin, target)
-        tol, vtol = self.arrival_tolerance_m, self.vertical_tolerance_m
+        tol, vtol = ((self.precise_tolerance_m, self.precise_vertical_tolerance_m) if precise
+                     else (self.arrival_tolerance_m, self.vertical_tolerance_m))
 
         def arrived() -> bool:
             p = self._ned()
@@ -765,7 +767,7 @@ class MavsdkVehicle(Vehicle):
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         start = self.position
-        await self.fly_to(stock.above(self.grasp_height_m))
+        await self.fly_to(grasp_point(self, stock.above(self.grasp_height_m), stock.down_m, self.uav_id), precise=True)
         ok = await self._grasp(GRIPPER_ACTION_GRAB)
         await self.fly_to(start)
         return ok
@@ -773,7 +775,7 @@ class MavsdkVehicle(Vehicle):
     async def place(self, brick: Brick) -> bool:
         approach = slot_approach(brick, self.approach_m)
         await self.fly_to(approach)
-        await self.fly_to(brick.pose.position.above(self.release_height_m))
+        await self.fly_to(brick.pose.position.above(self.release_height_m + self.gripper_offset_m), precise=True)
         ok = await self._grasp(GRIPPER_ACTION_RELEASE)
         await self.fly_to(approach)
         return ok
