@@ -25,17 +25,20 @@ __all__ = ["run_centralized_robot"]
 async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: Structure, clock: Clock,
                                 log: EventLog, stats: UavStats, *, hover_m: float = 2.0,
                                 mission_done: Callable[[], bool] = lambda: False,
-                                rejoin_window_s: float = 120.0, max_attempts: int = 0) -> UavStats:
+                                rejoin_window_s: float = 120.0, max_attempts: int = 0,
+                                confirm_place: bool = False) -> UavStats:
     """Run one robot until it is sent home, or lost for good. A vehicle lost and back within
     ``rejoin_window_s`` seconds rejoins the mission."""
     return await with_recovery(
-        vehicle, lambda: _life_cycle(vehicle, link, structure, clock, log, stats, hover_m, max_attempts), clock, log, stats,
+        vehicle, lambda: _life_cycle(vehicle, link, structure, clock, log, stats, hover_m, max_attempts,
+                                     confirm_place), clock, log, stats,
         on_lost=lambda reason: link.send(Lost(uav=vehicle.uav_id, reason=reason)), mission_done=mission_done,
         window_s=rejoin_window_s)
 
 
 async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure, clock: Clock,
-                      log: EventLog, stats: UavStats, hover_m: float, max_attempts: int) -> UavStats:
+                      log: EventLog, stats: UavStats, hover_m: float, max_attempts: int,
+                      confirm_place: bool) -> UavStats:
     uav = vehicle.uav_id
     await vehicle.start()
     while True:
@@ -70,7 +73,7 @@ async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure,
             return GateAnswer.CLOSED, 0.0
 
         outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m,
-                                       max_attempts=max_attempts)
+                                       max_attempts=max_attempts, confirm=confirm_place)
 
         if outcome in (Delivery.PLACED, Delivery.FOUND_PLACED):
             await link.send(Placed(uav=uav, brick=brick.id))

@@ -106,6 +106,7 @@ class MissionConfig:
     rejoin_window_s: float = 120.0
     max_mission_s: float | None = None
     max_attempts: int = 20
+    confirm_place: bool = False
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0
     partition: str = "metis"

@@ -47,18 +47,20 @@ class NoLink:
 async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgent, structure: Structure,
                                   clock: Clock, log: EventLog, stats: UavStats, *, observe_period_s: float = 1.0,
                                   hover_m: float = 2.0, mission_done: Callable[[], bool] = lambda: False,
-                                  rejoin_window_s: float = 120.0, max_attempts: int = 0) -> UavStats:
+                                  rejoin_window_s: float = 120.0, max_attempts: int = 0,
+                                confirm_place: bool = False) -> UavStats:
     """Run one robot until the wall is complete, or it is lost for good. A vehicle lost and
     back within ``rejoin_window_s`` seconds carries on (it tells nobody: there is nobody)."""
     return await with_recovery(
-        vehicle, lambda: _life_cycle(vehicle, agent, structure, clock, log, stats, observe_period_s, hover_m, max_attempts),
+        vehicle, lambda: _life_cycle(vehicle, agent, structure, clock, log, stats, observe_period_s, hover_m, max_attempts,
+                                     confirm_place),
         clock,
         log, stats, mission_done=mission_done, window_s=rejoin_window_s)
 
 
 async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure: Structure, clock: Clock,
                       log: EventLog, stats: UavStats, observe_period_s: float, hover_m: float,
-                      max_attempts: int) -> UavStats:
+                      max_attempts: int, confirm_place: bool) -> UavStats:
     uav = vehicle.uav_id
     graph = agent.graph
     await vehicle.start()
@@ -90,7 +92,7 @@ async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure
             return GateAnswer.HOLD, observe_period_s
 
         outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m,
-                                       max_attempts=max_attempts)
+                                       max_attempts=max_attempts, confirm=confirm_place)
         assert outcome in (Delivery.PLACED, Delivery.DROPPED, Delivery.FOUND_PLACED)
 
 
@@ -109,7 +111,7 @@ def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Seque
         run_decentralized_robot(v, a, prep.structure, clock, log, stats[v.uav_id],
                                 observe_period_s=float(cfg.options.get("observe_period_s", 1.0)),
                                 hover_m=prep.model.hover_m, mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s,
-                                max_attempts=cfg.max_attempts)
+                                max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place)
         for v, a in zip(vehicles, agents)
     ]
     return coros, NoLink(agents)

@@ -96,7 +96,7 @@ async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clo
 
 async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log: EventLog, stats: UavStats,
                   *, give_up: Callable[[float], bool] | None = None, fetch_s: float = 0.0,
-                  max_attempts: int = 0) -> Delivery:
+                  max_attempts: int = 0, confirm: bool = False) -> Delivery:
     """At the wall with ``brick``: ask ``gate`` before each place attempt.
 
     ``GO`` places (retrying failed releases, asking the gate again before each retry),
@@ -105,7 +105,9 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
     kept and ``ABANDONED`` returned. On ``PLACED``, a :class:`~mission.metrics.Work` record
     of ``fetch_s`` (the fetch that brought the brick) and the place attempts is kept. After
     ``max_attempts`` failed releases of a held brick (0: no cap) it drops the brick and raises
-    :class:`GripperGaveUp`.
+    :class:`GripperGaveUp`. With ``confirm``, a release is a placement only once the site
+    observation shows the brick on the wall; else the brick counts as lost and another is
+    fetched.
     """
     uav = vehicle.uav_id
     attempt = 1
@@ -141,6 +143,12 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             stats.active_s += clock.now() - t0
             placing_s += clock.now() - t0
         stats.places += 1
+        if ok and confirm and brick.id not in await _seen(vehicle):
+            # the gripper says released, the wall does not show it: nothing was held (a grasp
+            # sensor that lied, an ACK that only says the actuator moved), or it fell
+            stats.dropped += 1
+            log.emit(clock.now(), uav, "dropped", brick.id, reason="place not confirmed by the site observation")
+            return Delivery.BRICK_LOST
         if ok:
             log.emit(clock.now(), uav, "place_ok", brick.id, attempt=attempt)
             stats.work.append(Work(brick.id, uav, fetch_s, placing_s, clock.now() - t0))
@@ -158,16 +166,20 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             log.emit(clock.now(), uav, "dropped", brick.id, reason="fell on release")
             # a release over a filled slot lets the brick fall: is the slot filled? (e.g. a UAV
             # placed it and was lost before it could report it)
-            try:
-                seen = await vehicle.observe_site()
-            except VehicleLost:
-                raise
-            except VehicleError:
-                seen = frozenset()  # no construction sensing: try again with a new brick
-            if brick.id in seen:
+            if brick.id in await _seen(vehicle):
                 log.emit(clock.now(), uav, "found_placed", brick.id)
                 return Delivery.FOUND_PLACED
             return Delivery.BRICK_LOST
+
+
+async def _seen(vehicle: Vehicle) -> frozenset[int]:
+    """What the vehicle sees on the wall; nothing if it has no construction sensing."""
+    try:
+        return await vehicle.observe_site()
+    except VehicleLost:
+        raise
+    except VehicleError:
+        return frozenset()
 
 
 def _give_up(log: EventLog, clock: Clock, uav: int, brick: Brick, why: str) -> None:
@@ -176,12 +188,15 @@ def _give_up(log: EventLog, clock: Clock, uav: int, brick: Brick, why: str) -> N
 
 
 async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, gate: Gate, clock: Clock,
-                         log: EventLog, stats: UavStats, hover_m: float = 2.0, *, max_attempts: int = 0) -> Delivery:
+                         log: EventLog, stats: UavStats, hover_m: float = 2.0, *, max_attempts: int = 0,
+                         confirm: bool = False) -> Delivery:
     """The whole macro-action: fetch, deliver; fetch again if a release let the brick fall.
-    ``max_attempts`` caps the grasps, and the releases, of one brick (0: no cap)."""
+    ``max_attempts`` caps the grasps, and the releases, of one brick (0: no cap); ``confirm``
+    makes the site observation confirm each placement."""
     while True:
         fetch_s = await fetch(vehicle, structure, brick, clock, log, stats, hover_m, max_attempts)
-        outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s, max_attempts=max_attempts)
+        outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s, max_attempts=max_attempts,
+                                confirm=confirm)
         if outcome is not Delivery.BRICK_LOST:
             return outcome
 

@@ -177,7 +177,7 @@ async def run_mission(
         link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s)
         coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,
                                        mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s,
-                                       max_attempts=cfg.max_attempts)
+                                       max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place)
                  for v in vehicles]
     else:
         from mission.decentralized_robot import decentralized_coroutines

@@ -135,7 +135,8 @@ class VehicleConfig:
     booted (its spawn point), as on a real vehicle, instead of the site origin, so vehicles'
     homes are metres apart and only a common site origin puts them in one frame;
     ``gripper_offset_m``: the gripper point is that far below the vehicle's position (a real
-    vehicle's body stays above the brick it holds).
+    vehicle's body stays above the brick it holds); ``grasp_sensor_lies_at``: the GRASP
+    report after the n-th gripper command says the opposite of the truth, once (0: never).
     """
 
     system_id: int
@@ -163,6 +164,7 @@ class VehicleConfig:
     gripper_ack: str = "outcome"
     home_at_spawn: bool = False
     gripper_offset_m: float = 0.0
+    grasp_sensor_lies_at: int = 0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
@@ -238,6 +240,7 @@ class MockVehicle:
         self._pending: str | None = None  # fault to apply after the current output is flushed
         self.mission = MissionServer(self._mav, timeout_s=c.protocol_timeout_wall_s * c.speedup)
         self.mission_current = 0
+        self._gripper_commands = 0
         self.mission_state = M.MISSION_STATE_NO_MISSION
         self._item_phase: str | None = None
         self._item_hold_until = math.inf
@@ -925,13 +928,18 @@ class MockVehicle:
         return oc.mav_result
 
     def _cmd_gripper(self, p, frame, is_int, now_s, after) -> int:
-        after.append(self._build_grasp)  # the sensor reports right after the ACK
+        self._gripper_commands += 1
+        lie = self._gripper_commands == self.config.grasp_sensor_lies_at
+        after.append(self._build_lying_grasp if lie else self._build_grasp)  # the sensor reports right after the ACK
         r = self._gripper(p[1], now_s)
         return M.MAV_RESULT_ACCEPTED if self.config.gripper_ack == "actuator" else r
 
-    def _build_grasp(self) -> None:
-        self._emit(M.MAVLink_named_value_int_message(self._time_boot_ms(), GRASP_SENSOR_NAME.encode(),
-                                                     int(self.gripper.holding)))
+    def _build_grasp(self, lie: bool = False) -> None:
+        held = self.gripper.holding != lie
+        self._emit(M.MAVLink_named_value_int_message(self._time_boot_ms(), GRASP_SENSOR_NAME.encode(), int(held)))
+
+    def _build_lying_grasp(self) -> None:
+        self._build_grasp(lie=True)
 
     def _cmd_request_message(self, p, frame, is_int, now_s, after) -> int:
         build = self._builders.get(int(p[0]))

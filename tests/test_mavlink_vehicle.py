@@ -446,3 +446,32 @@ def test_a_grasp_below_the_minimum_clearance_is_refused():
     with pytest.raises(VehicleError, match=r"UAV 1: the grasp would bring the vehicle 0.40 m above the ground, below its "
                                            r"minimum clearance 0.5 m"):
         grasp_point(FlightProfile(gripper_offset_m=0.2, min_clearance_m=0.5), Ned(0.0, 0.0, -0.2), 0.0, 1)
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("confirm", [False, True])
+async def test_a_grasp_sensor_that_lies_once(confirm):
+    """UAV 1's first grab fails, and the GRASP sensor says it holds a brick (once). Trusting it,
+    the UAV 'places' a brick that is not there; with --confirm-place the site observation
+    catches it and another brick is fetched: every brick reported placed is on the wall."""
+    from vehicles.flight_profile import FlightProfile
+    from vehicles.geo import GeoOrigin
+
+    s = load_structure("icuas2020")
+    log = EventLog()
+    async with fleet_for(s, 1, fail_prob=0.5, seed=SEED_FIRST_GRAB_FAILS, profile="strict",
+                         grasp_sensor_lies_at=1) as fleet:
+        await fly(MissionConfig(uavs=1, seed=SEED_FIRST_GRAB_FAILS, max_mission_s=40.0, confirm_place=confirm),
+                  fleet.connection_strings, speedup=SPEEDUP, log=log, origin=GeoOrigin(*fleet.configs[0].home),
+                  profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
+        reported = {e["brick"] for e in log if e["event"] == "place_ok"}
+        on_the_wall = fleet.site.placed_brick_ids()
+    assert log.of("pick_ok")[0]["attempt"] == 1  # the lie: the failed first grab passed for a success
+    if confirm:
+        assert reported and reported <= on_the_wall
+        assert any(e.get("reason") == "place not confirmed by the site observation" for e in log.of("dropped"))
+    else:
+        assert reported - on_the_wall  # a brick reported placed that is not there
+
+
+SEED_FIRST_GRAB_FAILS = 0
