@@ -72,6 +72,8 @@ from mavsdk.plugins.mission_raw_server import MissionRawServer, MissionRawServer
 from mavsdk.plugins.param_server import ParamServer
 from mavsdk.plugins import telemetry_server as tsrv
 
+from mock_autopilot.udp import free_udp_ports  # where to listen only: none of the autopilot behaviour is the mock's
+
 __all__ = [
     "ServerAutopilot",
     "ServerFleet",
@@ -196,20 +198,6 @@ def homes_in_a_row(n: int, first: Sequence[float] = DEFAULT_HOME, spacing_m: flo
     [0.0, 5.0, 10.0]
     """
     return [Home(*ned_to_lla(first, 0.0, spacing_m * i, 0.0)) for i in range(n)]
-
-
-def free_udp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
-    """``n`` distinct UDP ports free on ``host`` right now."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind((host, 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 # -- records ------------------------------------------------------------------------------------
