@@ -113,7 +113,7 @@ async def test_observe_site_and_gripper_through_the_adapter():
             await v.start()
             assert await v.observe_site() == frozenset()
             hover = s.stock.above(2.0)
-            await v.fly_to(hover)
+            await v.fly_to(hover, precise=True)  # (points of transit are reached within 0.5 m / 0.3 m)
             assert v.position.distance_to(hover) < 0.25
             assert await v.pick(s.brick(2), s.stock)
             assert (await v.health()).holding_brick

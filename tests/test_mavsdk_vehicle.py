@@ -234,7 +234,9 @@ async def test_pick_place_observe_and_a_denied_release_through_the_adapter():
             b = S.brick(IDS[0])
             assert await v.pick(b, S.stock)
             assert (await v.health()).holding_brick and fleet.vehicle(1).holding_brick
-            assert v.position.distance_to(hover) < 0.25  # climbed back
+            # climbed back: a point of transit, reached within the transit tolerances
+            assert v.position.horizontal_distance_to(hover) <= v.arrival_tolerance_m + 0.05
+            assert abs(v.position.down_m - hover.down_m) <= v.vertical_tolerance_m + 0.05
             await v.fly_to(S.safe_point(b))
             assert await v.place(b)
             assert not (await v.health()).holding_brick
@@ -322,7 +324,7 @@ async def test_two_vehicles_on_one_url_share_one_mavsdk_instance():
             await asyncio.gather(*(v.start() for v in vs))
             targets = [S.stock.above(3.0), S.stock.above(3.0).with_down(-4.0)]
             targets[1] = Ned(targets[1].north_m - 2.0, targets[1].east_m, targets[1].down_m)
-            await asyncio.gather(*(v.fly_to(t) for v, t in zip(vs, targets)))
+            await asyncio.gather(*(v.fly_to(t, precise=True) for v, t in zip(vs, targets)))
             for k, t in enumerate(targets, 1):
                 assert Ned(*fleet.vehicle(k).position).distance_to(t) < 0.25
             # MAVSDK sends each packet to both vehicle sockets; the shared-port bus delivers it once,
