@@ -103,6 +103,7 @@ class MavlinkVehicle(Vehicle):
         self._holding = False
         self.flavour: str | None = None
         self.warnings: list[str] = []  # what start-up noticed and worked around
+        self.vehicle_speed_m_s: float | None = None  # the autopilot's cruise speed, where it says
 
     # -- helpers ------------------------------------------------------------------------------
     def _silent(self) -> bool:
@@ -197,11 +198,37 @@ class MavlinkVehicle(Vehicle):
                 self.warnings.append(f"Hold mode refused (MAV_RESULT {r}); taking off without it")
         guided = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED)
         in_guided = self.flavour == "ardupilot" and await self._command(M.MAV_CMD_DO_SET_MODE, guided) == _ACCEPTED
+        await self._read_cruise_speed()
         await self._until_accepted(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm", deadline)
         if self.flavour == "ardupilot" and not in_guided:  # it takes off in GUIDED only; some allow it armed only
             await self._until_accepted(M.MAV_CMD_DO_SET_MODE, guided, "set GUIDED mode", deadline)
         await self._take_off(deadline)
         self._started = True
+
+    async def _read_param(self, name: str) -> float | None:
+        """One parameter's value (PARAM_REQUEST_READ), or ``None`` if it is not answered."""
+        self.link.send(self.link.mav.param_request_read_encode(self.uav_id, 1, name.encode(), -1), self.uav_id)
+
+        def got(s: SystemState) -> bool:
+            m = s.messages.get("PARAM_VALUE")
+            return m is not None and str(m.param_id).rstrip("\x00") == name
+
+        try:
+            await self._until(got, self.ack_timeout_s, f"parameter {name}")
+        except VehicleLost:
+            raise
+        except VehicleError:
+            return None
+        return float(self._state.messages["PARAM_VALUE"].param_value)
+
+    async def _read_cruise_speed(self) -> None:
+        """Respect the vehicle's own cruise speed (PX4 MPC_XY_CRUISE, ArduPilot WPNAV_SPEED in
+        cm/s) in the flight-time budgets: a slower vehicle gets longer ones. Best effort."""
+        name, scale = ("WPNAV_SPEED", 0.01) if self.flavour == "ardupilot" else ("MPC_XY_CRUISE", 1.0)
+        v = await self._read_param(name)
+        if v is not None and math.isfinite(v) and v * scale > 0.05:
+            self.vehicle_speed_m_s = v * scale
+            self.expected_speed_m_s = min(self.expected_speed_m_s, v * scale)
 
     def _refuse_duplicate(self) -> None:
         dup = self._state.duplicate
