@@ -246,7 +246,7 @@ class MavlinkVehicle(Vehicle):
             r = await self._command(command, params)
             if r != _ACCEPTED:
                 said = f"; the autopilot said: {self._state.statustext[-1]!r}" if self._state.statustext else ""
-                raise CommandRejected(self.uav_id, f"{what} rejected (MAV_RESULT {r}){said}",)
+                raise CommandRejected(self.uav_id, f"{what} rejected (MAV_RESULT {r}){said}")
 
         await retry_refused(self.clock, attempt, deadline_s=deadline, check_alive=self._check_alive,
                             final=lambda exc: f"(MAV_RESULT {M.MAV_RESULT_UNSUPPORTED})" in str(exc))
