@@ -155,13 +155,14 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             return Delivery.PLACED
         stats.place_fails += 1
         log.emit(clock.now(), uav, "place_fail", brick.id, attempt=attempt)
-        if max_attempts and attempt >= max_attempts and (await vehicle.health()).holding_brick:
+        holding = (await vehicle.health()).holding_brick
+        if max_attempts and attempt >= max_attempts and holding:
             await vehicle.drop()
             stats.dropped += 1
             log.emit(clock.now(), uav, "dropped", brick.id, reason="gripper gave up")
             _give_up(log, clock, uav, brick, f"{attempt} release attempts in a row failed")
         attempt += 1
-        if not (await vehicle.health()).holding_brick:
+        if not holding:
             stats.dropped += 1
             log.emit(clock.now(), uav, "dropped", brick.id, reason="fell on release")
             # a release over a filled slot lets the brick fall: is the slot filled? (e.g. a UAV

@@ -21,7 +21,9 @@ How a MAVLink adapter knows the outcome of a grasp or a release:
 
 from __future__ import annotations
 
-__all__ = ["GRASP_SOURCES", "GRASP_SENSOR_NAME", "grasp_outcome", "gripper_outcome"]
+from vehicles.base import VehicleError
+
+__all__ = ["GRASP_SOURCES", "GRASP_SENSOR_NAME", "grasp_outcome", "gripper_outcome", "no_sensor_report"]
 
 GRASP_SOURCES = ("ack", "sensor", "unconfirmed")
 GRASP_SENSOR_NAME = "GRASP"
@@ -81,3 +83,9 @@ def grasp_outcome(source: str, action: int, mav_result: int, holding_before: boo
         ok = mav_result == _ACCEPTED
         return (ok, ok) if grab else (ok, holding_before and not ok)
     raise ValueError(f"grasp source must be one of {', '.join(GRASP_SOURCES)}, got {source!r}")
+
+
+def no_sensor_report(uav_id: int, timeout_s: float) -> VehicleError:
+    """The error of a grasp sensor that did not report after a gripper command."""
+    return VehicleError(uav_id, f"no {GRASP_SENSOR_NAME} grasp sensor report (NAMED_VALUE_INT) within {timeout_s:g} s "
+                                "of the gripper command: is the sensor running? (else choose --grasp ack or unconfirmed)")

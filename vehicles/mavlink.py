@@ -47,7 +47,7 @@ from planner.geometry import Ned
 from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import FlightProfile, apply_profile, grasp_point
-from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome
+from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
 from vehicles.mavlink_link import MavlinkLink, SystemState
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
@@ -319,9 +319,7 @@ class MavlinkVehicle(Vehicle):
         except VehicleLost:
             raise
         except VehicleError:
-            raise VehicleError(self.uav_id, f"no {name} grasp sensor report (NAMED_VALUE_INT) within "
-                                            f"{self.grasp_timeout_s:g} s of the gripper command: is the sensor running? "
-                                            "(else choose --grasp ack or unconfirmed)") from None
+            raise no_sensor_report(self.uav_id, self.grasp_timeout_s) from None
         return self._state.named_ints[name][0] == 1
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:

@@ -73,7 +73,7 @@ from planner.structure import Brick
 from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import FlightProfile, apply_profile, grasp_point
 from vehicles.clock import Clock
-from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, gripper_outcome
+from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, gripper_outcome, no_sensor_report
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
 __all__ = [
@@ -758,9 +758,7 @@ class MavsdkVehicle(Vehicle):
             except VehicleLost:
                 raise
             except VehicleError:
-                raise VehicleError(self.uav_id, f"no {name} grasp sensor report (NAMED_VALUE_INT) within "
-                                                f"{self.grasp_timeout_s:g} s of the gripper command: is the sensor "
-                                                "running? (else choose --grasp ack or unconfirmed)") from None
+                raise no_sensor_report(self.uav_id, self.grasp_timeout_s) from None
             held = self._named_ints[name][0] == 1
         ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
         return ok
