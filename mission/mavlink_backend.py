@@ -28,6 +28,7 @@ from vehicles.base import Vehicle
 from vehicles.clock import Clock
 from vehicles.flight_profile import FlightProfile
 from vehicles.geo import GeoOrigin
+from vehicles.site_source import SiteSource
 
 __all__ = ["fly", "demo", "BACKENDS", "MissionSetupError"]
 
@@ -79,22 +80,31 @@ async def _require_site_observation(vehicles: Sequence[Vehicle]) -> None:
     a vehicle that cannot is a set-up error, said before take-off work starts, not a UAV
     lost in the middle of the mission."""
     results = await asyncio.gather(*(v.observe_site() for v in vehicles), return_exceptions=True)
-    blind = [(v.uav_id, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
+    blind = [(v, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
     if blind:
-        ids = ", ".join(str(k) for k, _ in blind)
+        ids = ", ".join(str(v.uav_id) for v, _ in blind)
+        source = getattr(blind[0][0].site_source, "name", "no site source")
         raise MissionSetupError(
             f"the communication-less strategy needs to observe the construction, but UAV(s) {ids} gave no site "
-            f"state ({blind[0][1]}): run a construction-state source that speaks the TUNNEL site protocol "
-            "(vehicles/site_protocol.py; skymason's mock has one), or use --strategy centralized")
+            f"state from their {source} ({blind[0][1]}): run a construction-state source that speaks the TUNNEL "
+            "site protocol (vehicles/site_protocol.py; skymason's mock has one), plug in your own "
+            "(vehicles/site_source.py, fly(site_source=...)), or use --strategy centralized")
 
 
 async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
               log: EventLog | None = None, signing_key: bytes | None = None,
               on_start: Callable[[Clock], object] | None = None,
               profile: FlightProfile | None = None, origin: GeoOrigin | None = None,
-              stop: asyncio.Event | None = None) -> MissionResult:
+              stop: asyncio.Event | None = None,
+              site_source: Callable[[Vehicle], SiteSource] | None = None) -> MissionResult:
     """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring); ``profile``
     sets how the vehicles fly (heights, tolerances, the grasp source).
+
+    Site observation (the communication-less strategy's only input): by default each vehicle
+    asks over its own link with the TUNNEL site protocol; ``site_source(vehicle)`` gives each
+    vehicle a :class:`~vehicles.site_source.SiteSource` of your own instead (a camera, a
+    motion-capture system). It is tried once before the mission: no answer is a
+    :class:`MissionSetupError`, not a lost UAV.
 
     One site frame: every vehicle converts positions around the same geodetic site origin,
     ``origin`` (``--origin``), else the structure's (``origin`` in its file), else UAV 1's home
@@ -119,6 +129,9 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
     try:
         vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key,
                                   closers, profile)
+        if site_source is not None:
+            for v in vehicles:
+                v.site_source = site_source(v)
         origin_from = "option"
         if origin is None and prep.structure.geo_origin is not None:
             origin, origin_from = GeoOrigin(*prep.structure.geo_origin), "structure"

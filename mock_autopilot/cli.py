@@ -154,6 +154,9 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
         async with fleet:
             if not quiet:
                 print(f"mock-autopilot: {fleet.n} x {fleet.configs[0].autopilot}, speedup {fleet.speedup:g}, {fleet.site!r}", flush=True)
+                o = fleet.site_origin
+                print(f"  site origin {o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g}: fly with --origin "
+                      f"{o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g} (each vehicle's home is its spawn point)", flush=True)
                 for v, (host, port), cport in zip(fleet.vehicles, fleet.vehicle_addresses, fleet.client_ports):
                     p = v.position
                     g = fleet.endpoints[fleet.vehicles.index(v)].gcs_address

@@ -20,7 +20,10 @@ source addresses (pymavlink's ``udpin``) still reaches every vehicle.
 
 Spawn: UAV ``k`` boots on the ground at local NED ``SpawnLayout.position(k)`` = ``(north_m,
 east_m + spacing_m * (k - 1), 0)``, by default a line eastwards from the site origin, 3 m
-apart. HOME_POSITION of every vehicle is the single site origin ``home``.
+apart. ``home`` is the site origin (the frame of the site and of GPS_GLOBAL_ORIGIN); each
+vehicle's HOME_POSITION is where it booted, its spawn point, as on real vehicles: homes are
+metres apart, and a mission must fly in the site frame (``--origin`` = :attr:`MockFleet.site_origin`)
+to find the stock and the wall. ``home_at_spawn=False`` puts every HOME_POSITION at the origin.
 """
 
 from __future__ import annotations
@@ -206,6 +209,11 @@ class MockFleet:
         await asyncio.sleep(0)
 
     # -- addresses ----------------------------------------------------------------------
+    @property
+    def site_origin(self) -> GeoOrigin:
+        """The site's geodetic origin: give it to the mission (``--origin``, ``fly(origin=)``)."""
+        return self.configs[0].home
+
     @property
     def connection_strings(self) -> list[str]:
         """pymavlink connection strings, one per UAV: ``udpin:HOST:CLIENT_PORT`` (the client listens)."""

@@ -162,7 +162,7 @@ class VehicleConfig:
     modes_need_arming: bool = False
     takeoff_to_param: bool = False
     gripper_ack: str = "outcome"
-    home_at_spawn: bool = False
+    home_at_spawn: bool = True
     gripper_offset_m: float = 0.0
     grasp_sensor_lies_at: int = 0
 

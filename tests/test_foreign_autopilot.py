@@ -424,8 +424,26 @@ def test_fleet_homes_ports_and_clean_shutdown():
 SPEEDUP = 20.0
 
 
+def _camera(fleet: ServerFleet, structure, site) -> Callable[[], set[int]]:
+    """A construction observer that is not skymason's: it sees a brick on the wall where one of
+    the foreign autopilots released a held brick nearest to the brick's pose, within 0.3 m (site frame)."""
+    poses = {b.id: (b.pose.position.north_m, b.pose.position.east_m, b.pose.position.down_m) for b in structure.bricks}
+
+    def seen() -> set[int]:
+        out = set()
+        for ap in fleet:
+            for n_, e_, d_, held in list(ap.releases):
+                p = lla_to_ned(site, *ned_to_lla(ap.home, n_, e_, d_))
+                k = min(poses, key=lambda b: math.dist(p, poses[b]))
+                if held and math.dist(p, poses[k]) <= 0.3:
+                    out.add(k)
+        return out
+
+    return seen
+
+
 async def _fly(backend: str, n: int = 2, *, home_bug: bool = False, grasp: str = "sensor",
-               give_origin: bool = False) -> list[str]:
+               give_origin: bool = False, strategy: str = "centralized", camera: bool = False) -> list[str]:
     """A 7-brick wall, 2 UAVs with homes 5 m apart, p = 0.25. Returns what is wrong with the
     mission: it must complete, and physically so: every place_ok a release of a brick really
     held (GRASP), at a brick pose of one site frame (UAV 1's home, or the origin given)."""
@@ -442,14 +460,24 @@ async def _fly(backend: str, n: int = 2, *, home_bug: bool = False, grasp: str =
         urls = fleet.pymavlink_urls if backend == "mavlink" else fleet.mavsdk_urls
         site = fleet[1].home  # (lat, lon, alt): where the site is surveyed in these tests
         origin = GeoOrigin(*site) if give_origin else None
-        r = await asyncio.wait_for(fly(MissionConfig(structure=s, uavs=n, fail_prob=0.25, max_mission_s=150.0), urls,
+        source = None
+        if camera:
+            from vehicles.site_source import CallbackSiteSource
+
+            seen = _camera(fleet, s, site)
+            source = lambda v: CallbackSiteSource(seen, uav_id=v.uav_id, name="test camera")  # noqa: E731
+        r = await asyncio.wait_for(fly(MissionConfig(structure=s, uavs=n, fail_prob=0.25, max_mission_s=150.0,
+                                                     strategy=strategy), urls,
                                        backend=backend, speedup=SPEEDUP, log=log, origin=origin,
-                                       profile=FlightProfile(grasp=grasp)), timeout=60.0)
+                                       profile=FlightProfile(grasp=grasp), site_source=source), timeout=60.0)
         releases = []  # (uav, position in the site frame, a brick was held)
         for ap in fleet:
             for n_, e_, d_, held in ap.releases:
                 releases.append((ap.system_id, lla_to_ned(site, *ned_to_lla(ap.home, n_, e_, d_)), held))
     placed = [e for e in log if e["event"] == "place_ok"]
+    if os.environ.get("SKYMASON_DEBUG_LOG"):
+        for e in log:
+            print(e)
     problems = []
     if not r.complete:
         problems.append(f"mission not complete: {r.end_reason}; first errors: "
@@ -463,9 +491,10 @@ async def _fly(backend: str, n: int = 2, *, home_bug: bool = False, grasp: str =
     poses = [(b.pose.position.north_m, b.pose.position.east_m, b.pose.position.down_m) for b in s.bricks]
     off = [(u, tuple(round(v, 2) for v in p)) for u, p, held in releases
            if held and min(math.dist(p, q) for q in poses) > 0.3]
-    if off:
-        problems.append(f"{len(off)} bricks released away from every brick pose of the site frame, "
-                        f"e.g. UAV {off[0][0]} at {off[0][1]}")
+    dropped = sum(1 for e in log if e["event"] == "dropped")  # let go on purpose: the slot was filled
+    if len(off) != dropped:
+        problems.append(f"{len(off)} bricks released away from every brick pose of the site frame ({dropped} "
+                        f"dropped on purpose), e.g. UAV {off[0][0]} at {off[0][1]}")
     return problems
 
 
@@ -484,6 +513,25 @@ async def test_a_surveyed_site_origin_makes_the_home_altitude_irrelevant(backend
     """MAVSDK's server packs HOME_POSITION's altitude wrong (0 mm for 488 m). A site origin
     given to the mission (--origin, or the structure file's) is the frame: the mission builds."""
     assert await _fly(backend, home_bug=True, give_origin=True) == []
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
+async def test_the_communication_less_strategy_with_a_site_source_of_its_own(backend):
+    """The foreign autopilot does not speak skymason's TUNNEL site protocol. A site source
+    plugged in (here a test 'camera' that sees the bricks the autopilots released at their
+    poses) lets the communication-less strategy build the wall on it."""
+    assert await _fly(backend, strategy="decentralized", camera=True) == []
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
+async def test_no_site_source_is_a_set_up_error_naming_it(backend):
+    """Without one, the mission refuses before any brick work, naming the missing source."""
+    from mission.mavlink_backend import MissionSetupError
+
+    with pytest.raises(MissionSetupError, match=r"UAV\(s\) 1, 2 gave no site state from their TUNNEL site protocol"):
+        await _fly(backend, strategy="decentralized")
 
 
 @pytest.mark.asyncio

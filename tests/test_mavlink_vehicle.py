@@ -40,7 +40,7 @@ async def test_full_mission_three_mock_vehicles_over_udp():
     s = load_structure("icuas2020")
     log = EventLog()
     async with fleet_for(s, 3, fail_prob=0.25, seed=3) as fleet:
-        r = await fly(MissionConfig(uavs=3), fleet.connection_strings, speedup=SPEEDUP, log=log)
+        r = await fly(MissionConfig(uavs=3), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log)
         assert r.complete, r.end_reason
         assert_built_once_in_order(s, log, fleet.site)
         assert r.per_uav[0].pick_fails + r.per_uav[1].pick_fails + r.per_uav[2].pick_fails > 0  # p = 0.25 on the mock
@@ -55,7 +55,7 @@ async def test_one_shared_link_serves_every_vehicle_ardupilot_flavour():
     log = EventLog()
     async with fleet_for(s, 2, fail_prob=0.1, seed=1, shared_port=True, autopilot="ardupilot") as fleet:
         [url] = set(fleet.connection_strings)
-        await fly(MissionConfig(uavs=2, max_mission_s=60.0), [url], speedup=SPEEDUP, log=log)
+        await fly(MissionConfig(uavs=2, max_mission_s=60.0), [url], speedup=SPEEDUP, log=log, origin=fleet.site_origin)
         placed = [e for e in log if e["event"] == "place_ok"]
         assert {e["uav"] for e in placed} == {1, 2}
         assert len(placed) >= 4
@@ -71,7 +71,7 @@ async def test_crashed_vehicle_is_reported_lost_and_its_task_reallocated():
     async with fleet_for(s, 3, fail_prob=0.0, seed=2) as fleet:
         clock = Clock(SPEEDUP)
         links = [await MavlinkLink(u, clock).open() for u in fleet.connection_strings]
-        vs = [MavlinkVehicle(l, k, site_bricks=[b.id for b in s.bricks]) for k, l in enumerate(links, 1)]
+        vs = [MavlinkVehicle(l, k, site_bricks=[b.id for b in s.bricks], origin=fleet.site_origin) for k, l in enumerate(links, 1)]
         crash_at = {}
 
         async def crash_later():
@@ -98,7 +98,7 @@ async def test_action_raises_vehicle_lost():
     async with fleet_for(s, 1) as fleet:
         clock = Clock(SPEEDUP)
         async with MavlinkLink(fleet.connection_strings[0], clock) as link:
-            v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks])
+            v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks], origin=fleet.site_origin)
             await v.start()
             fleet.crash(1)
             with pytest.raises(VehicleLost, match="UAV 1"):
@@ -112,7 +112,7 @@ async def test_observe_site_and_gripper_through_the_adapter():
     async with fleet_for(s, 1, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
         async with MavlinkLink(fleet.connection_strings[0], clock) as link:
-            v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks])
+            v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks], origin=fleet.site_origin)
             await v.start()
             assert await v.observe_site() == frozenset()
             hover = s.stock.above(2.0)
@@ -235,7 +235,7 @@ async def test_signed_mission_runs_on_the_mock():
     s = load_structure("icuas2020")
     log = EventLog()
     async with fleet_for(s, 1) as fleet:
-        await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
+        await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
                   signing_key=os.urandom(32))
     assert log.of("place_ok")
 
@@ -309,10 +309,10 @@ async def test_lossy_link_is_not_a_lost_vehicle():
 async def test_a_second_mission_on_a_built_wall_starts_from_what_it_sees(strategy):
     s = load_structure("icuas2020")
     async with fleet_for(s, 3, fail_prob=0.0, seed=1) as fleet:
-        r1 = await fly(MissionConfig(uavs=3), fleet.connection_strings, speedup=SPEEDUP)
+        r1 = await fly(MissionConfig(uavs=3), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP)
         assert r1.complete
         log = EventLog()
-        r2 = await fly(MissionConfig(uavs=3, strategy=strategy), fleet.connection_strings, speedup=SPEEDUP, log=log)
+        r2 = await fly(MissionConfig(uavs=3, strategy=strategy), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log)
     assert r2.complete and r2.dropped_bricks == 0 and not log.of("place_ok")
     assert log.of("mission_start")[0]["already_placed"] == sorted(b.id for b in s.bricks)
 
@@ -330,11 +330,10 @@ async def test_strict_start_up_waits_retries_and_takes_off_to_the_autopilots_hei
     s = load_structure("icuas2020")
     log = EventLog()
     from vehicles.flight_profile import FlightProfile
-    from vehicles.geo import GeoOrigin
 
     async with fleet_for(s, 2, fail_prob=0.0, seed=2, autopilot=autopilot, profile="strict") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, speedup=SPEEDUP, log=log,
-                      origin=GeoOrigin(*fleet.configs[0].home), profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
+        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
+                      profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
         placed = [e["brick"] for e in log if e["event"] == "place_ok"]
         assert len(placed) >= 3 and {e["uav"] for e in log if e["event"] == "place_ok"} == {1, 2}
         assert set(placed) <= fleet.site.placed_brick_ids()
@@ -397,7 +396,7 @@ async def test_a_gripper_that_always_fails_ends_in_a_clear_give_up():
     s = load_structure("icuas2020")
     log = EventLog()
     async with fleet_for(s, 2, fail_prob=1.0, seed=1, autopilot="ardupilot") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_attempts=4, max_mission_s=120.0), fleet.connection_strings,
+        r = await fly(MissionConfig(uavs=2, max_attempts=4, max_mission_s=120.0), fleet.connection_strings, origin=fleet.site_origin,
                       speedup=SPEEDUP, log=log)
     assert not r.complete and r.end_reason == "all UAVs lost"
     assert sorted(e["uav"] for e in log.of("gave_up")) == [1, 2]
@@ -411,7 +410,7 @@ async def test_communication_less_without_a_site_source_is_a_set_up_error():
     async with MockFleet(n=2, speedup=SPEEDUP) as fleet:  # an empty site: 0 slots, not icuas2020's 23
         with pytest.raises(MissionSetupError, match=r"communication-less strategy needs to observe the construction.*"
                                                     r"UAV\(s\) 1, 2"):
-            await fly(MissionConfig(uavs=2, strategy="decentralized"), fleet.connection_strings, speedup=SPEEDUP)
+            await fly(MissionConfig(uavs=2, strategy="decentralized"), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP)
 
 
 @pytest.mark.asyncio
@@ -433,7 +432,7 @@ async def test_one_site_frame_for_vehicles_whose_homes_are_apart(backend):
 async def test_without_an_origin_uav_1s_home_is_everybodys_frame():
     s = load_structure("icuas2020")
     async with fleet_for(s, 2, profile="strict") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_mission_s=5.0), fleet.connection_strings, speedup=SPEEDUP)
+        r = await fly(MissionConfig(uavs=2, max_mission_s=5.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP)
         home1 = fleet.vehicles[0]._homemsg
         assert r.extra["site_origin_from"] == "UAV 1 home"
         lat, lon, alt = r.extra["site_origin"]
@@ -458,14 +457,13 @@ async def test_a_grasp_sensor_that_lies_once(confirm):
     the UAV 'places' a brick that is not there; with --confirm-place the site observation
     catches it and another brick is fetched: every brick reported placed is on the wall."""
     from vehicles.flight_profile import FlightProfile
-    from vehicles.geo import GeoOrigin
 
     s = load_structure("icuas2020")
     log = EventLog()
     async with fleet_for(s, 1, fail_prob=0.5, seed=SEED_FIRST_GRAB_FAILS, profile="strict",
                          grasp_sensor_lies_at=1) as fleet:
         await fly(MissionConfig(uavs=1, seed=SEED_FIRST_GRAB_FAILS, max_mission_s=40.0, confirm_place=confirm),
-                  fleet.connection_strings, speedup=SPEEDUP, log=log, origin=GeoOrigin(*fleet.configs[0].home),
+                  fleet.connection_strings, speedup=SPEEDUP, log=log, origin=fleet.site_origin,
                   profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
         reported = {e["brick"] for e in log if e["event"] == "place_ok"}
         on_the_wall = fleet.site.placed_brick_ids()

@@ -29,9 +29,8 @@ from planner.geometry import Ned  # noqa: E402
 from planner.library import load_structure  # noqa: E402
 from vehicles.base import CommandRejected, VehicleError, VehicleLost  # noqa: E402
 from vehicles.clock import Clock  # noqa: E402
+from vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE  # noqa: E402
 from vehicles.mavsdk_vehicle import (  # noqa: E402
-    GRIPPER_ACTION_GRAB,
-    GRIPPER_ACTION_RELEASE,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
@@ -92,7 +91,7 @@ async def test_full_mission_three_px4_vehicles_over_udp():
     log = EventLog()
     async with fleet_for(3, fail_prob=0.25, seed=1) as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             t0 = time.perf_counter()
             r = await run_mission(MissionConfig(uavs=3), vehicles=vs, clock=clock, log=log)
@@ -113,7 +112,7 @@ async def test_ardupilot_flavour_short_mission():
     log = EventLog()
     async with fleet_for(2, fail_prob=0.1, seed=2, autopilot="ardupilot") as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             r = await run_mission(MissionConfig(uavs=2, max_mission_s=60.0), vehicles=vs, clock=clock, log=log)
         finally:
@@ -133,7 +132,7 @@ async def test_crash_in_a_mission_is_reported_lost_and_the_task_reallocated():
     log = EventLog()
     async with fleet_for(3, fail_prob=0.0, seed=2) as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         crash_at = {}
 
         async def crash_later():
@@ -169,7 +168,7 @@ async def test_lossy_link_no_false_drops():
     log = EventLog()
     async with fleet_for(2, fail_prob=0.0, seed=5, packet_loss_pct=10.0) as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             r = await run_mission(MissionConfig(uavs=2, max_mission_s=80.0), vehicles=vs, clock=clock, log=log)
         finally:
@@ -185,7 +184,7 @@ async def test_decentralized_strategy_observes_the_site_through_tunnel():
     log = EventLog()
     async with fleet_for(2, fail_prob=0.0, seed=3) as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             await run_mission(MissionConfig(uavs=2, strategy="decentralized", max_mission_s=45.0), vehicles=vs,
                               clock=clock, log=log)
@@ -201,7 +200,7 @@ async def test_decentralized_strategy_observes_the_site_through_tunnel():
 async def test_crashed_vehicle_raises_vehicle_lost_from_the_current_action():
     async with fleet_for(1) as fleet:
         clock = Clock(SPEEDUP)
-        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             await v.start()
             assert (await v.health()).alive and (await v.health()).armed
@@ -226,7 +225,7 @@ async def test_crashed_vehicle_raises_vehicle_lost_from_the_current_action():
 async def test_pick_place_observe_and_a_denied_release_through_the_adapter():
     async with fleet_for(1, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
-        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             await v.start()
             assert v.origin == pytest.approx(DEFAULT_HOME, abs=1e-4)
@@ -263,7 +262,7 @@ async def test_gripper_plugin_mode_cannot_see_a_fallen_brick():
     of a filled slot as FAILED, so the adapter believes the brick is still held."""
     async with fleet_for(1, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
-        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS, gripper="plugin")
+        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS, gripper="plugin")
         try:
             await v.start()
             b = S.brick(IDS[0])
@@ -304,7 +303,7 @@ async def test_lost_gripper_acks_are_resent_not_executed_twice(monkeypatch):
     monkeypatch.setattr(MockVehicle, "_command", counting_command)
     async with fleet_for(1, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
-        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS)
+        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             await v.start()
             b = S.brick(IDS[0])
@@ -323,7 +322,7 @@ async def test_two_vehicles_on_one_url_share_one_mavsdk_instance():
     async with fleet_for(2, shared_port=True) as fleet:
         clock = Clock(SPEEDUP)
         [url] = set(fleet.mavsdk_connection_strings)
-        vs = await connect_mavsdk_fleet([url, url], clock, site_bricks=IDS)
+        vs = await connect_mavsdk_fleet([url, url], clock, site_bricks=IDS, origin=fleet.site_origin)
         try:
             assert vs[0].conn is vs[1].conn
             await asyncio.gather(*(v.start() for v in vs))
@@ -369,7 +368,7 @@ def test_interpreter_exits_promptly_without_close():
 
         async def main():
             fleet = await MockFleet(1, speedup=30).start()
-            [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, Clock(30), site_bricks=[])
+            [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, Clock(30), site_bricks=[], origin=fleet.site_origin)
             await v.start()
             print("started", v.flavour)
 
@@ -447,8 +446,7 @@ async def test_strict_start_up_on_mavsdk(autopilot):
     log = EventLog()
     async with fleet_for(2, fail_prob=0.0, seed=4, autopilot=autopilot, profile="strict") as fleet:
         clock = Clock(SPEEDUP)
-        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, site_bricks=IDS, grasp="sensor", gripper_offset_m=0.3,
-                                        origin=GeoOrigin(*fleet.configs[0].home))
+        vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS, grasp="sensor", gripper_offset_m=0.3)
         try:
             await run_mission(MissionConfig(uavs=2, max_mission_s=60.0), vehicles=vs, clock=clock, log=log)
         finally:

@@ -118,7 +118,7 @@ async def test_mavproxy_watches_a_mission_through_the_ground_station_link(tmp_pa
 
         reader = asyncio.ensure_future(read())
         try:
-            r = await fly(MissionConfig(uavs=2, fail_prob=0.0, max_mission_s=40.0), fleet.connection_strings,
+            r = await fly(MissionConfig(uavs=2, fail_prob=0.0, max_mission_s=40.0), fleet.connection_strings, origin=fleet.site_origin,
                           speedup=20.0)
             out = "".join(lines)
             assert "Detected vehicle 1:1" in out and "Detected vehicle 2:1" in out, out

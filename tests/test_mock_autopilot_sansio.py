@@ -214,8 +214,13 @@ def test_telemetry_streams_and_identity():
     assert sys.onboard_control_sensors_health == sys.onboard_control_sensors_present
     gps = next(m for m in got if m.get_type() == "GPS_RAW_INT")
     assert gps.fix_type == M.GPS_FIX_TYPE_3D_FIX
-    home = next(m for m in got if m.get_type() == "HOME_POSITION")
-    assert (home.latitude, home.longitude, home.altitude) == (round(DEFAULT_HOME.lat_deg * 1e7), round(DEFAULT_HOME.lon_deg * 1e7), 488000)
+    home = next(m for m in got if m.get_type() == "HOME_POSITION")  # where it booted, 5 m south of the site origin
+    from vehicles.geo import ned_to_global
+    from planner.geometry import Ned
+
+    g = ned_to_global(DEFAULT_HOME, Ned(-5.0, 0.0, 0.0))
+    assert (home.latitude, home.longitude, home.altitude) == (round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), 488000)
+    assert (home.x, home.y, home.z) == pytest.approx((-5.0, 0.0, 0.0))
     lpn = [m for m in got if m.get_type() == "LOCAL_POSITION_NED"][-1]
     assert (lpn.x, lpn.y, lpn.z) == pytest.approx((-5.0, 0.0, 0.0))
     ess = next(m for m in got if m.get_type() == "EXTENDED_SYS_STATE")

@@ -23,10 +23,14 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from planner.errors import SkymasonError
 from planner.geometry import Ned
 from planner.structure import Brick
+
+if TYPE_CHECKING:
+    from vehicles.site_source import SiteSource
 
 __all__ = ["Vehicle", "Health", "VehicleError", "VehicleLost", "CommandRejected"]
 
@@ -85,9 +89,17 @@ class Vehicle(abc.ABC):
     async def place(self, brick: Brick) -> bool:
         """One release attempt of the held brick at ``brick.pose``; ``True`` if it is placed."""
 
-    @abc.abstractmethod
+    site_source: SiteSource | None = None
+    """Where this vehicle's view of the construction comes from (:mod:`vehicles.site_source`)."""
+
     async def observe_site(self) -> frozenset[int]:
-        """The ids of the bricks the vehicle sees placed on the structure (its sensors)."""
+        """The ids of the bricks the vehicle sees placed on the structure, from its
+        :attr:`site_source`; :class:`~vehicles.site_source.SiteUnobservable` if it has none."""
+        if self.site_source is None:
+            from vehicles.site_source import SiteUnobservable
+
+            raise SiteUnobservable(self.uav_id, "no site observation source is configured")
+        return await self.site_source.observe()
 
     @abc.abstractmethod
     async def health(self) -> Health:

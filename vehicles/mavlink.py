@@ -41,13 +41,13 @@ from collections.abc import Callable, Sequence
 from pymavlink.dialects.v20 import common as mavlink2
 
 from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
-from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler, pad_payload
-from planner.durations import slot_approach
+from vehicles.site_protocol import pad_payload
 from planner.geometry import Ned
-from planner.structure import Brick
-from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
-from vehicles.flight_profile import FlightProfile, apply_profile, grasp_point
-from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
+from vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
+from vehicles.flight_profile import FlightProfile, apply_profile
+from vehicles.grasp import GRASP_SENSOR_NAME
+from vehicles.mavlink_actions import MavlinkActions
+from vehicles.site_source import SiteSource
 from vehicles.mavlink_link import MavlinkLink, SystemState
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
@@ -73,7 +73,7 @@ def prearm_ok(s: SystemState) -> bool:
     return bool(st.onboard_control_sensors_health & _PREARM)
 
 
-class MavlinkVehicle(Vehicle):
+class MavlinkVehicle(MavlinkActions):
     """UAV ``uav_id`` (= MAVLink system id) behind ``link``.
 
     ``site_bricks`` is the structure's brick ids in order (slot order of the site protocol);
@@ -90,17 +90,17 @@ class MavlinkVehicle(Vehicle):
         site_bricks: Sequence[int] = (),
         origin: GeoOrigin | None = None,
         profile: FlightProfile | None = None,
+        site_source: SiteSource | None = None,
         **options: float,
     ) -> None:
         self.link = link
         self.clock = link.clock
         self.uav_id = uav_id
-        self.site_bricks = tuple(site_bricks)
         self.origin = origin
         apply_profile(self, profile, options)
         self._state: SystemState = link.system(uav_id)
         self._started = False
-        self._holding = False
+        self._init_actions(site_bricks, site_source)
         self.flavour: str | None = None
         self.warnings: list[str] = []  # what start-up noticed and worked around
         self.vehicle_speed_m_s: float | None = None  # the autopilot's cruise speed, where it says
@@ -149,11 +149,6 @@ class MavlinkVehicle(Vehicle):
             return None
         n, e, d = global_to_ned(self.origin, g.lat / 1e7, g.lon / 1e7, g.alt / 1e3)
         return Ned(n, e, d)
-
-    @property
-    def position(self) -> Ned:
-        p = self._ned_of(self._state)
-        return p if p is not None else Ned(0.0, 0.0, 0.0)
 
     # -- the Vehicle interface ------------------------------------------------------------------
     async def start(self) -> None:
@@ -262,117 +257,38 @@ class MavlinkVehicle(Vehicle):
                              tolerance_m=max(self.vertical_tolerance_m, 0.1), timeout_s=60.0 + self.flight_alt_m * 5,
                              uav_id=self.uav_id, check_alive=self._check_alive)
 
-    async def fly_to(self, target: Ned, *, precise: bool = False) -> None:
-        """Fly to ``target``; ``precise`` (a grasp or release point) uses the tighter tolerances."""
-        if self.origin is None:
-            raise VehicleError(self.uav_id, "not started (no site origin yet)")
+    # -- the MAVLink primitives of MavlinkActions --------------------------------------------------
+    async def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        await self._until(lambda s: predicate(), timeout_s, what)
+
+    def _ned(self) -> Ned | None:
+        return self._ned_of(self._state)
+
+    async def _send_goto(self, target: Ned, deadline_s: float) -> None:
+        """DO_REPOSITION as COMMAND_INT in the global frame (lost ACKs are resent by ``_command``)."""
         g = ned_to_global(self.origin, target)
-        tol, vtol = ((self.precise_tolerance_m, self.precise_vertical_tolerance_m) if precise
-                     else (self.arrival_tolerance_m, self.vertical_tolerance_m))
-
-        def arrived(s: SystemState) -> bool:
-            p = self._ned_of(s)
-            return p is not None and p.horizontal_distance_to(target) <= tol and abs(p.down_m - target.down_m) <= vtol
-
-        budget = 30.0 + 3.0 * self.position.distance_to(target) / self.expected_speed_m_s
-        deadline = self.clock.now() + budget
-        while True:
-            r = await self._command(
-                M.MAV_CMD_DO_REPOSITION, (-1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, 0, 0, g.alt_m),
-                use_int=True, frame=M.MAV_FRAME_GLOBAL, x=round(g.lat_deg * 1e7), y=round(g.lon_deg * 1e7),
-            )
-            if r != _ACCEPTED:
-                raise CommandRejected(self.uav_id, f"reposition rejected (MAV_RESULT {r})")
-            try:
-                await self._until(arrived, min(self.resend_s, max(0.1, deadline - self.clock.now())), "arrival")
-                return
-            except VehicleLost:
-                raise
-            except VehicleError:
-                if self.clock.now() >= deadline:
-                    raise VehicleError(self.uav_id, f"did not reach {target} within {budget:.0f} s") from None
+        r = await self._command(
+            M.MAV_CMD_DO_REPOSITION, (-1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, 0, 0, g.alt_m),
+            use_int=True, frame=M.MAV_FRAME_GLOBAL, x=round(g.lat_deg * 1e7), y=round(g.lon_deg * 1e7),
+        )
+        if r != _ACCEPTED:
+            raise CommandRejected(self.uav_id, f"reposition rejected (MAV_RESULT {r})")
 
     async def _gripper(self, action: int) -> int:
         return await self._command(M.MAV_CMD_DO_GRIPPER, (1, action))
 
-    async def _grasp(self, action: int) -> bool:
-        """One DO_GRIPPER and what it did, by the profile's grasp source
-        (:func:`~vehicles.grasp.grasp_outcome`): for a grab, whether a brick is now held; for a
-        release, whether the brick left the gripper onto the slot. Updates ``holding_brick``."""
-        r = await self._gripper(action)
-        held = await self._grasp_sensor(self._state.ack_arrival.get(M.MAV_CMD_DO_GRIPPER, 0)) if self.grasp == "sensor" else None
-        ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
-        return ok
+    def _grasp_report(self) -> tuple[int, int, int] | None:
+        v = self._state.named_ints.get(GRASP_SENSOR_NAME)
+        return None if v is None else (v[0], v[1], self._state.ack_arrival.get(M.MAV_CMD_DO_GRIPPER, 0))
 
-    async def _grasp_sensor(self, after: int) -> bool:
-        """The grasp sensor's first report that arrived after message no. ``after`` (the
-        gripper command's ACK; a periodic report sent before the gripper moved is stale):
-        True if a brick is held."""
-        name = GRASP_SENSOR_NAME
+    async def send_tunnel(self, payload_type: int, payload: bytes) -> None:
+        self.link.send(self.link.mav.tunnel_encode(self.uav_id, 1, payload_type, len(payload), pad_payload(payload)),
+                       self.uav_id)
 
-        def fresh(s: SystemState) -> bool:
-            v = s.named_ints.get(name)
-            return v is not None and v[1] > after
-
-        try:
-            await self._until(fresh, self.grasp_timeout_s, f"the {name} sensor")
-        except VehicleLost:
-            raise
-        except VehicleError:
-            raise no_sensor_report(self.uav_id, self.grasp_timeout_s) from None
-        return self._state.named_ints[name][0] == 1
-
-    async def pick(self, brick: Brick, stock: Ned) -> bool:
-        start = self.position
-        await self.fly_to(grasp_point(self, stock.above(self.grasp_height_m), stock.down_m, self.uav_id), precise=True)
-        ok = await self._grasp(M.GRIPPER_ACTION_GRAB)
-        await self._climb(start)
-        return ok
-
-    async def _climb(self, target: Ned) -> None:
-        """Climb back after a grab or release. Its outcome is already known: a link trouble
-        now must not hide it, so it surfaces at the next action instead."""
-        try:
-            await self.fly_to(target)
-        except VehicleError:
-            pass
-
-    async def place(self, brick: Brick) -> bool:
-        approach = slot_approach(brick, self.approach_m)
-        await self.fly_to(approach)
-        await self.fly_to(brick.pose.position.above(self.release_height_m + self.gripper_offset_m), precise=True)
-        ok = await self._grasp(M.GRIPPER_ACTION_RELEASE)
-        await self._climb(approach)
-        return ok
-
-    async def drop(self) -> None:
-        await self._gripper(M.GRIPPER_ACTION_RELEASE)
-        self._holding = False
-
-    async def observe_site(self) -> frozenset[int]:
-        if not self.site_bricks:
-            raise VehicleError(self.uav_id, "observe_site needs the structure's brick ids (site_bricks)")
-        s = self._state
-        asm = SiteStateAssembler(self.site_bricks)
-        for attempt in range(5):
-            s.tunnel.clear()
-            self.link.send(self.link.mav.tunnel_encode(self.uav_id, 1, SITE_REQUEST_PAYLOAD_TYPE, 0, pad_payload(b"")), self.uav_id)
-
-            def got(st: SystemState) -> bool:
-                for m in st.tunnel:
-                    if m.payload_type == SITE_STATE_PAYLOAD_TYPE:
-                        asm.feed(m)
-                st.tunnel.clear()
-                return asm.complete
-
-            try:
-                await self._until(got, self.ack_timeout_s, "the site state")
-                return asm.placed_ids
-            except VehicleLost:
-                raise
-            except VehicleError:
-                continue
-        raise VehicleError(self.uav_id, "no site state after 5 requests")
+    def take_tunnel(self) -> list:
+        got = list(self._state.tunnel)
+        self._state.tunnel.clear()
+        return got
 
     async def check_alive(self) -> None:
         if self._started:

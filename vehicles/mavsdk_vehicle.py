@@ -66,14 +66,13 @@ from collections.abc import Awaitable, Callable, Sequence
 from typing import Any
 
 from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
-from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler
-from planner.durations import slot_approach
 from planner.geometry import Ned
-from planner.structure import Brick
-from vehicles.base import CommandRejected, Health, Vehicle, VehicleError, VehicleLost
-from vehicles.flight_profile import FlightProfile, apply_profile, grasp_point
+from vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
+from vehicles.flight_profile import FlightProfile, apply_profile
 from vehicles.clock import Clock
-from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, gripper_outcome, no_sensor_report
+from vehicles.grasp import GRASP_SENSOR_NAME, gripper_outcome
+from vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
+from vehicles.site_source import SiteSource
 from vehicles.startup import flavour_of, retry_refused, wait_for_climb
 
 __all__ = [
@@ -101,8 +100,6 @@ MAV_CMD_DO_GRIPPER = 211
 MAV_CMD_REQUEST_MESSAGE = 512
 MAVLINK_MSG_ID_HOME_POSITION = 242
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-GRIPPER_ACTION_RELEASE = 0
-GRIPPER_ACTION_GRAB = 1
 ARDUPILOT_GUIDED = 4
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 _TUNNEL_PAYLOAD_LEN = 128
@@ -295,7 +292,7 @@ def _set_mavsdk_timeout(mavsdk_obj: Any, timeout_s: float) -> bool:
 
 
 # -- the vehicle ------------------------------------------------------------------------------------
-class MavsdkVehicle(Vehicle):
+class MavsdkVehicle(MavlinkActions):
     """UAV ``uav_id`` (= MAVLink system id) behind ``connection`` (a :class:`MavsdkConnection`
     or a URL; a URL gets a connection of its own, opened by :meth:`start`).
 
@@ -315,6 +312,7 @@ class MavsdkVehicle(Vehicle):
         origin: GeoOrigin | None = None,
         profile: FlightProfile | None = None,
         gripper: str = "direct",
+        site_source: SiteSource | None = None,
         **options: float,
     ) -> None:
         if gripper not in ("direct", "plugin"):
@@ -326,7 +324,6 @@ class MavsdkVehicle(Vehicle):
         self.conn.acquire()
         self.clock = clock
         self.uav_id = uav_id
-        self.site_bricks = tuple(site_bricks)
         self.origin = origin
         self.gripper_mode = gripper
         self.flavour: str | None = None
@@ -347,7 +344,7 @@ class MavsdkVehicle(Vehicle):
         self._acks: dict[int, int] = {}  # command id -> MAV_RESULT of its last COMMAND_ACK
         self._connected = False
         self._hb_autopilot: int | None = None
-        self._holding = False
+        self._init_actions(site_bricks, site_source)
         self._named_ints: dict[str, tuple[int, int]] = {}  # NAMED_VALUE_INT name -> (value, arrival no.)
         self._ack_arrival: dict[int, int] = {}  # command -> arrival no. of its last COMMAND_ACK
         self._arrivals = 0  # COMMAND_ACKs and NAMED_VALUE_INTs received, in order
@@ -540,11 +537,6 @@ class MavsdkVehicle(Vehicle):
             return None
         return position_to_ned(self.origin, p.latitude_deg, p.longitude_deg, float(p.absolute_altitude_m))
 
-    @property
-    def position(self) -> Ned:
-        p = self._ned()
-        return p if p is not None else Ned(0.0, 0.0, 0.0)
-
     # -- set-up ------------------------------------------------------------------------------
     async def _find_system(self) -> Any:
         deadline = self.clock.now() + self.connect_timeout_s
@@ -690,36 +682,43 @@ class MavsdkVehicle(Vehicle):
                              uav_id=self.uav_id, check_alive=self._check_alive)
         self._started = True
 
-    # -- flight ------------------------------------------------------------------------------
-    async def fly_to(self, target: Ned, *, precise: bool = False) -> None:
-        """Fly to ``target``; ``precise`` (a grasp or release point) uses the tighter tolerances."""
-        if self.origin is None or not self._set_up:
-            raise VehicleError(self.uav_id, "not started (no site origin yet)")
+    # -- the MAVLink primitives of MavlinkActions --------------------------------------------
+    def _ready(self) -> bool:
+        return self.origin is not None and self._set_up
+
+    async def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        await self._until(predicate, timeout_s, what)
+
+    async def _send_goto(self, target: Ned, deadline_s: float) -> None:
+        """``Action.goto_location`` (DO_REPOSITION); MAVSDK's own retries all unanswered while
+        telemetry flows is a lossy link, not a lost vehicle: arrival tells, the goto is resent."""
         lat, lon, alt = ned_to_goto(self.origin, target)
-        tol, vtol = ((self.precise_tolerance_m, self.precise_vertical_tolerance_m) if precise
-                     else (self.arrival_tolerance_m, self.vertical_tolerance_m))
-
-        def arrived() -> bool:
-            p = self._ned()
-            return p is not None and p.horizontal_distance_to(target) <= tol and abs(p.down_m - target.down_m) <= vtol
-
-        budget = 30.0 + 3.0 * self.position.distance_to(target) / self.expected_speed_m_s
-        deadline = self.clock.now() + budget
-        while True:
-            try:
-                await self._call("goto", self._action.goto_location, lat, lon, alt, math.nan)
-            except VehicleLost:
-                self._check_alive()  # silent: lost. Else MAVSDK's retries all went unanswered
-                if self.clock.now() >= deadline:  # on a lossy link: arrival tells, resend below
-                    raise
-            try:
-                await self._until(arrived, min(self.resend_s, max(0.1, deadline - self.clock.now())), "arrival")
-                return
-            except VehicleLost:
+        try:
+            await self._call("goto", self._action.goto_location, lat, lon, alt, math.nan)
+        except VehicleLost:
+            self._check_alive()
+            if self.clock.now() >= deadline_s:
                 raise
-            except VehicleError:
-                if self.clock.now() >= deadline:
-                    raise VehicleError(self.uav_id, f"did not reach {target} within {budget:.0f} s") from None
+
+    def _grasp_report(self) -> tuple[int, int, int] | None:
+        v = self._named_ints.get(GRASP_SENSOR_NAME)
+        return None if v is None else (v[0], v[1], self._ack_arrival.get(MAV_CMD_DO_GRIPPER, 0))
+
+    async def send_tunnel(self, payload_type: int, payload: bytes) -> None:
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        if not self._set_up:
+            raise VehicleError(self.uav_id, "not started")
+        fields = {"target_system": self.uav_id, "target_component": 1, "payload_type": payload_type,
+                  "payload_length": len(payload),
+                  "payload": list(payload) + [0] * (_TUNNEL_PAYLOAD_LEN - len(payload))}
+        msg = MavlinkMessage(message_name="TUNNEL", system_id=0, component_id=0, target_system_id=self.uav_id,
+                             target_component_id=1, fields_json=json.dumps(fields))
+        await self._call("TUNNEL", self._direct.send_message, msg)
+
+    def take_tunnel(self) -> list:
+        got, self._tunnel = self._tunnel, []
+        return got
 
     # -- gripper -----------------------------------------------------------------------------
     async def _gripper(self, action: int) -> int:
@@ -744,76 +743,6 @@ class MavsdkVehicle(Vehicle):
             self._check_alive()
             raise VehicleLost(self.uav_id, f"{what}: no answer ({getattr(res, 'name', res)})")
         return r
-
-    async def _grasp(self, action: int) -> bool:
-        """One gripper action and what it did, by the grasp source (as the pymavlink adapter)."""
-        r = await self._gripper(action)
-        held = None
-        if self.grasp == "sensor":
-            name = GRASP_SENSOR_NAME
-            after = self._ack_arrival.get(MAV_CMD_DO_GRIPPER, 0)  # a report from before the gripper moved is stale
-            try:
-                await self._until(lambda: (v := self._named_ints.get(name)) is not None and v[1] > after,
-                                  self.grasp_timeout_s, f"the {name} sensor")
-            except VehicleLost:
-                raise
-            except VehicleError:
-                raise no_sensor_report(self.uav_id, self.grasp_timeout_s) from None
-            held = self._named_ints[name][0] == 1
-        ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
-        return ok
-
-    async def pick(self, brick: Brick, stock: Ned) -> bool:
-        start = self.position
-        await self.fly_to(grasp_point(self, stock.above(self.grasp_height_m), stock.down_m, self.uav_id), precise=True)
-        ok = await self._grasp(GRIPPER_ACTION_GRAB)
-        await self.fly_to(start)
-        return ok
-
-    async def place(self, brick: Brick) -> bool:
-        approach = slot_approach(brick, self.approach_m)
-        await self.fly_to(approach)
-        await self.fly_to(brick.pose.position.above(self.release_height_m + self.gripper_offset_m), precise=True)
-        ok = await self._grasp(GRIPPER_ACTION_RELEASE)
-        await self.fly_to(approach)
-        return ok
-
-    async def drop(self) -> None:
-        await self._gripper(GRIPPER_ACTION_RELEASE)
-        self._holding = False
-
-    # -- sensing -----------------------------------------------------------------------------
-    async def observe_site(self) -> frozenset[int]:
-        if not self.site_bricks:
-            raise VehicleError(self.uav_id, "observe_site needs the structure's brick ids (site_bricks)")
-        if not self._set_up:
-            raise VehicleError(self.uav_id, "not started")
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
-
-        fields = {"target_system": self.uav_id, "target_component": 1, "payload_type": SITE_REQUEST_PAYLOAD_TYPE,
-                  "payload_length": 0, "payload": [0] * _TUNNEL_PAYLOAD_LEN}
-        request = MavlinkMessage(message_name="TUNNEL", system_id=0, component_id=0, target_system_id=self.uav_id,
-                                 target_component_id=1, fields_json=json.dumps(fields))
-        asm = SiteStateAssembler(self.site_bricks)
-
-        def got() -> bool:
-            for m in self._tunnel:
-                if m.payload_type == SITE_STATE_PAYLOAD_TYPE:
-                    asm.feed(m)
-            self._tunnel.clear()
-            return asm.complete
-
-        for _attempt in range(5):
-            self._tunnel.clear()
-            await self._call("site-state request", self._direct.send_message, request)
-            try:
-                await self._until(got, self.ack_timeout_s, "the site state")
-                return asm.placed_ids
-            except VehicleLost:
-                raise
-            except VehicleError:
-                continue
-        raise VehicleError(self.uav_id, "no site state after 5 requests")
 
     async def health(self) -> Health:
         now = self.clock.now()

@@ -1,0 +1,187 @@
+"""The pick-and-place over MAVLink, written once for both adapters.
+
+:class:`MavlinkActions` holds what the pymavlink adapter (:mod:`vehicles.mavlink`) and the
+MAVSDK adapter (:mod:`vehicles.mavsdk_vehicle`) do alike once the vehicle is in the air:
+
+- ``fly_to``: send a goto (DO_REPOSITION) and re-send it every ``resend_s`` until the
+  *position telemetry* is within the tolerances of the target (transit: ``arrival_tolerance_m``
+  / ``vertical_tolerance_m``; grasp and release points: the ``precise_`` ones), within a
+  budget of 30 s plus three times the flight time at ``expected_speed_m_s``. Arrival is never
+  taken from a command acknowledgement;
+- ``pick``: down to the grasp point (``gripper_offset_m`` above the gripper point, refused
+  below ``min_clearance_m``), DO_GRIPPER grab, climb back to where it started;
+- ``place``: the approach point above the slot, down until the gripper point is at the
+  brick's pose, DO_GRIPPER release, climb back to the approach point;
+- what a grab or a release did, by the profile's grasp source (:mod:`vehicles.grasp`): the
+  ACK, a grasp sensor's NAMED_VALUE_INT ``GRASP`` that arrived after the ACK, or nothing;
+- the site observation through ``site_source`` (by default the TUNNEL site protocol,
+  :class:`~vehicles.site_source.TunnelSiteSource`, over the adapter's link).
+
+An adapter provides the MAVLink primitives: :meth:`_send_goto`, :meth:`wait_until`,
+:meth:`_ned`, :meth:`_gripper`, :meth:`_grasp_report`, :meth:`send_tunnel`,
+:meth:`take_tunnel`. Positions are local NED metres around the site origin ``origin``; times
+mission seconds of the adapter's clock.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable, Sequence
+
+from planner.durations import slot_approach
+from planner.geometry import Ned
+from planner.structure import Brick
+from vehicles.base import Vehicle, VehicleError, VehicleLost
+from vehicles.flight_profile import grasp_point
+from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
+from vehicles.site_source import SiteSource, TunnelSiteSource
+
+__all__ = ["MavlinkActions", "GRIPPER_ACTION_GRAB", "GRIPPER_ACTION_RELEASE", "flight_budget_s"]
+
+GRIPPER_ACTION_RELEASE = 0
+GRIPPER_ACTION_GRAB = 1
+
+
+def flight_budget_s(distance_m: float, speed_m_s: float) -> float:
+    """How long a flight of ``distance_m`` may take before it is an error: 30 s plus three
+    times the flight time at ``speed_m_s``.
+
+    >>> flight_budget_s(20.0, 2.0)
+    60.0
+    """
+    return 30.0 + 3.0 * distance_m / speed_m_s
+
+
+class MavlinkActions(Vehicle):
+    """The flight and gripper sequences of a MAVLink vehicle (see the module docstring).
+
+    Subclasses set ``clock``, ``uav_id``, ``origin`` and the :class:`~vehicles.flight_profile.FlightProfile`
+    fields (``apply_profile``), call :meth:`_init_actions`, and implement the primitives."""
+
+    origin: object | None
+    _holding: bool
+
+    def _init_actions(self, site_bricks: Sequence[int], site_source: SiteSource | None) -> None:
+        self.site_bricks = tuple(site_bricks)
+        self._holding = False
+        self.site_source = site_source if site_source is not None else TunnelSiteSource(self, self.site_bricks)
+
+    # -- primitives of an adapter ---------------------------------------------------------------
+    @abc.abstractmethod
+    def _ned(self) -> Ned | None:
+        """The latest position telemetry in local NED metres around ``origin`` (None: none yet)."""
+
+    @abc.abstractmethod
+    async def _send_goto(self, target: Ned, deadline_s: float) -> None:
+        """Send one goto (DO_REPOSITION) to ``target``. CommandRejected if it is refused; a lost
+        answer on a link that still carries telemetry is not an error before ``deadline_s``."""
+
+    @abc.abstractmethod
+    async def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Wait for ``predicate`` on the telemetry; VehicleLost on silence, VehicleError on time-out."""
+
+    @abc.abstractmethod
+    async def _gripper(self, action: int) -> int:
+        """One DO_GRIPPER (``GRIPPER_ACTION_GRAB`` / ``_RELEASE``); its ACK's MAV_RESULT."""
+
+    @abc.abstractmethod
+    def _grasp_report(self) -> tuple[int, int, int] | None:
+        """The grasp sensor: ``(value, arrival no. of the report, arrival no. of the last
+        DO_GRIPPER ACK)``, arrival numbers counting the adapter's received ACKs and reports in
+        order; None if no report came yet."""
+
+    @abc.abstractmethod
+    async def send_tunnel(self, payload_type: int, payload: bytes) -> None:
+        """Send a TUNNEL message to the vehicle (the site protocol)."""
+
+    @abc.abstractmethod
+    def take_tunnel(self) -> list:
+        """TUNNEL messages received from the vehicle since the last call."""
+
+    def _ready(self) -> bool:
+        return self.origin is not None
+
+    @property
+    def position(self) -> Ned:
+        p = self._ned()
+        return p if p is not None else Ned(0.0, 0.0, 0.0)
+
+    # -- flight -------------------------------------------------------------------------------
+    async def fly_to(self, target: Ned, *, precise: bool = False) -> None:
+        """Fly to ``target`` (local NED metres); ``precise`` (a grasp or release point) uses the
+        tighter tolerances. VehicleError if it is not there within :func:`flight_budget_s`."""
+        if not self._ready():
+            raise VehicleError(self.uav_id, "not started (no site origin yet)")
+        tol, vtol = ((self.precise_tolerance_m, self.precise_vertical_tolerance_m) if precise
+                     else (self.arrival_tolerance_m, self.vertical_tolerance_m))
+
+        def arrived() -> bool:
+            p = self._ned()
+            return p is not None and p.horizontal_distance_to(target) <= tol and abs(p.down_m - target.down_m) <= vtol
+
+        budget = flight_budget_s(self.position.distance_to(target), self.expected_speed_m_s)
+        deadline = self.clock.now() + budget
+        while True:
+            await self._send_goto(target, deadline)
+            try:
+                await self.wait_until(arrived, min(self.resend_s, max(0.1, deadline - self.clock.now())), "arrival")
+                return
+            except VehicleLost:
+                raise
+            except VehicleError:
+                if self.clock.now() >= deadline:
+                    raise VehicleError(self.uav_id, f"did not reach {target} within {budget:.0f} s") from None
+
+    async def _climb(self, target: Ned) -> None:
+        """Climb back after a grab or release. Its outcome is already known: a link trouble
+        now must not hide it, so it surfaces at the next action instead."""
+        try:
+            await self.fly_to(target)
+        except VehicleError:
+            pass
+
+    # -- gripper ------------------------------------------------------------------------------
+    async def _grasp(self, action: int) -> bool:
+        """One DO_GRIPPER and what it did, by the grasp source (:func:`~vehicles.grasp.grasp_outcome`):
+        for a grab, whether a brick is now held; for a release, whether it left the gripper onto
+        the slot. Updates ``holding_brick``."""
+        r = await self._gripper(action)
+        held = await self._grasp_sensor() if self.grasp == "sensor" else None
+        ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
+        return ok
+
+    async def _grasp_sensor(self) -> bool:
+        """The grasp sensor's first report that arrived after the gripper command's ACK (a
+        periodic report sent before the gripper moved is stale): True if a brick is held."""
+        def fresh() -> bool:
+            g = self._grasp_report()
+            return g is not None and g[1] > g[2]
+
+        try:
+            await self.wait_until(fresh, self.grasp_timeout_s, f"the {GRASP_SENSOR_NAME} sensor")
+        except VehicleLost:
+            raise
+        except VehicleError:
+            raise no_sensor_report(self.uav_id, self.grasp_timeout_s) from None
+        report = self._grasp_report()
+        assert report is not None
+        return report[0] == 1
+
+    async def pick(self, brick: Brick, stock: Ned) -> bool:
+        start = self.position
+        await self.fly_to(grasp_point(self, stock.above(self.grasp_height_m), stock.down_m, self.uav_id), precise=True)
+        ok = await self._grasp(GRIPPER_ACTION_GRAB)
+        await self._climb(start)
+        return ok
+
+    async def place(self, brick: Brick) -> bool:
+        approach = slot_approach(brick, self.approach_m)
+        await self.fly_to(approach)
+        await self.fly_to(brick.pose.position.above(self.release_height_m + self.gripper_offset_m), precise=True)
+        ok = await self._grasp(GRIPPER_ACTION_RELEASE)
+        await self._climb(approach)
+        return ok
+
+    async def drop(self) -> None:
+        await self._gripper(GRIPPER_ACTION_RELEASE)
+        self._holding = False
