@@ -67,12 +67,12 @@ AUTOPILOTS = ("px4", "ardupilot")
 PROFILES: dict[str, dict[str, object]] = {
     "default": {},
     "strict": {"armable_after_s": 3.0, "modes_need_arming": True, "takeoff_to_param": True,
-               "gripper_ack": "actuator", "home_at_spawn": True, "gripper_offset_m": 0.3},
+               "gripper_ack": "actuator", "gripper_offset_m": 0.3},
 }
 """Named sets of :class:`VehicleConfig` fields. ``strict``: not armable for 3 s after boot,
-mode switches denied while disarmed, take-off to the take-off parameter's height, a gripper
-whose ACK only says the actuator moved (the grasp is told by the GRASP sensor) 0.3 m below
-the vehicle's position, and each vehicle's home where it booted."""
+mode switches denied while disarmed, take-off to the take-off parameter's height, and a
+gripper whose ACK only says the actuator moved (the grasp is told by the GRASP sensor) 0.3 m
+below the vehicle's position. (Every profile has each vehicle's home where it booted.)"""
 FORCE_DISARM_MAGIC = 21196
 """ARM_DISARM param2 value that forces a disarm in the air (PX4/ArduPilot convention)."""
 _INT32_MAX = 2**31 - 1

@@ -16,6 +16,7 @@ from mission.mavlink_backend import MissionSetupError, demo, fly
 from mission.runner import run_mission
 from vehicles.base import VehicleError, VehicleLost
 from vehicles.clock import Clock
+from vehicles.geo import GeoOrigin
 from vehicles.mavlink import MavlinkVehicle
 from vehicles.mavlink_link import LinkError, MavlinkLink, parse_connection_string
 
@@ -75,7 +76,11 @@ async def test_crashed_vehicle_is_reported_lost_and_its_task_reallocated():
         crash_at = {}
 
         async def crash_later():
-            await clock.sleep(25.0)
+            # crash UAV 2 on the way to a brick it was given after 20 s (it then holds a task)
+            await clock.sleep(20.0)
+            while not any(e["event"] == "assigned" and e["uav"] == 2 and e["t"] >= 20.0 for e in log):
+                await clock.sleep(0.2)
+            await clock.sleep(2.0)
             crash_at["t"] = clock.now()
             fleet.crash(2)
 
@@ -365,6 +370,25 @@ def test_a_duplicate_system_id_is_refused_with_both_addresses():
     asyncio.run(go())
 
 
+def test_two_vehicles_with_one_id_behind_one_address_are_refused_by_their_boot_clocks():
+    """A router or a radio puts every vehicle behind one address: the interleaved boot clocks
+    of their position telemetry still tell two autopilots answering as one system id."""
+    async def go():
+        clock = Clock()
+        link = MavlinkLink("udpin:127.0.0.1:0", clock)
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        addr = ("127.0.0.1", 15001)
+        link._feed(_heartbeat_bytes(1), addr)
+        for k in range(12):
+            boot_ms = 1000 + 100 * (k // 2) + (6000 if k % 2 else 0)  # two autopilots booted 6 s apart
+            link._feed(mav.global_position_int_encode(boot_ms, 473977420, 85455940, 488000, 0, 0, 0, 0, 0).pack(mav), addr)
+        v = MavlinkVehicle(link, 1, origin=GeoOrigin(47.397742, 8.545594, 488.0))
+        with pytest.raises(VehicleError, match=r"two vehicles answer as system id 1 \(their position telemetry carries "
+                                               r"two boot clocks\)"):
+            await v._watch_for_duplicates()
+    asyncio.run(go())
+
+
 def test_flavour_from_the_heartbeat():
     from vehicles.startup import flavour_of
 
@@ -432,7 +456,7 @@ async def test_one_site_frame_for_vehicles_whose_homes_are_apart(backend):
 async def test_without_an_origin_uav_1s_home_is_everybodys_frame():
     s = load_structure("icuas2020")
     async with fleet_for(s, 2, profile="strict") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_mission_s=5.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP)
+        r = await fly(MissionConfig(uavs=2, max_mission_s=5.0), fleet.connection_strings, speedup=SPEEDUP)
         home1 = fleet.vehicles[0]._homemsg
         assert r.extra["site_origin_from"] == "UAV 1 home"
         lat, lon, alt = r.extra["site_origin"]

@@ -455,3 +455,39 @@ async def test_strict_start_up_on_mavsdk(autopilot):
         assert len(placed) >= 3 and {e["uav"] for e in log if e["event"] == "place_ok"} == {1, 2}
         assert set(placed) <= fleet.site.placed_brick_ids()
     assert no_mavsdk_threads()
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_the_vehicles_own_cruise_speed_sets_the_flight_budgets(autopilot):
+    """MPC_XY_CRUISE (PX4) or WPNAV_SPEED (ArduPilot, cm/s), read with MAVSDK's Param plugin."""
+    async with fleet_for(1, autopilot=autopilot, horizontal_speed_m_s=1.2) as fleet:
+        [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, Clock(SPEEDUP), origin=fleet.site_origin,
+                                         site_bricks=IDS)
+        try:
+            await v.start()
+            assert v.vehicle_speed_m_s == pytest.approx(1.2, abs=1e-3)
+            assert v.expected_speed_m_s == pytest.approx(1.2, abs=1e-3)
+        finally:
+            await v.close()
+
+
+@pytest.mark.asyncio
+async def test_two_autopilots_with_one_system_id_are_refused():
+    """Two mock processes both at system id 1, sending to one MAVSDK port. MAVSDK does not
+    say who sent what; their two boot clocks in the position telemetry do: a clear refusal."""
+    from mock_autopilot.udp import free_udp_ports
+
+    [port] = free_udp_ports(1)
+    async with fleet_for(1, client_port_base=port) as first:
+        await asyncio.sleep(0.3)  # booted 0.3 s (9 mission s) apart
+        async with fleet_for(1, client_port_base=port):
+            [v] = await connect_mavsdk_fleet([f"udpin://127.0.0.1:{port}"], Clock(SPEEDUP), origin=first.site_origin,
+                                             site_bricks=IDS)
+            try:
+                with pytest.raises(VehicleError, match=r"two vehicles answer as system id 1 \(their position telemetry "
+                                                       r"carries two boot clocks\); give each vehicle its own id"):
+                    await v.start()
+                assert not v._armed
+            finally:
+                await v.close()

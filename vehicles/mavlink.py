@@ -49,7 +49,7 @@ from vehicles.grasp import GRASP_SENSOR_NAME
 from vehicles.mavlink_actions import MavlinkActions
 from vehicles.site_source import SiteSource
 from vehicles.mavlink_link import MavlinkLink, SystemState
-from vehicles.startup import flavour_of, retry_refused, wait_for_climb
+from vehicles.startup import duplicate_id_message, flavour_of, retry_refused, wait_for_climb
 
 __all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED", "flavour_of", "prearm_ok"]
 
@@ -103,7 +103,6 @@ class MavlinkVehicle(MavlinkActions):
         self._init_actions(site_bricks, site_source)
         self.flavour: str | None = None
         self.warnings: list[str] = []  # what start-up noticed and worked around
-        self.vehicle_speed_m_s: float | None = None  # the autopilot's cruise speed, where it says
 
     # -- helpers ------------------------------------------------------------------------------
     def _silent(self) -> bool:
@@ -186,6 +185,7 @@ class MavlinkVehicle(MavlinkActions):
             h = self._state.messages["HOME_POSITION"]
             self.origin = GeoOrigin(h.latitude / 1e7, h.longitude / 1e7, h.altitude / 1e3)
         await self._until(lambda s: "GLOBAL_POSITION_INT" in s.messages, 10.0, "a position")
+        await self._watch_for_duplicates()
         await self._until(prearm_ok, max(0.0, deadline - self.clock.now()), "the pre-arm checks to pass")
         if self.flavour == "px4":  # PX4 takes off from any mode; Hold is only a nicety
             r = await self._command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *PX4_HOLD))
@@ -216,21 +216,25 @@ class MavlinkVehicle(MavlinkActions):
             return None
         return float(self._state.messages["PARAM_VALUE"].param_value)
 
-    async def _read_cruise_speed(self) -> None:
-        """Respect the vehicle's own cruise speed (PX4 MPC_XY_CRUISE, ArduPilot WPNAV_SPEED in
-        cm/s) in the flight-time budgets: a slower vehicle gets longer ones. Best effort."""
-        name, scale = ("WPNAV_SPEED", 0.01) if self.flavour == "ardupilot" else ("MPC_XY_CRUISE", 1.0)
-        v = await self._read_param(name)
-        if v is not None and math.isfinite(v) and v * scale > 0.05:
-            self.vehicle_speed_m_s = v * scale
-            self.expected_speed_m_s = min(self.expected_speed_m_s, v * scale)
-
     def _refuse_duplicate(self) -> None:
+        """Two vehicles with this system id: by their addresses, or (behind one address, a
+        router or a radio) by their boot clocks (:class:`~vehicles.startup.BootClockWatch`)."""
         dup = self._state.duplicate
         if dup is not None:
             (h1, p1), (h2, p2) = dup
-            raise VehicleError(self.uav_id, f"two vehicles answer as system id {self.uav_id} ({h1}:{p1} and {h2}:{p2}); "
-                                            "give each vehicle its own id (PX4 MAV_SYS_ID, ArduPilot SYSID_THISMAV)")
+            raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, f"{h1}:{p1} and {h2}:{p2}"))
+        if self._state.boot_clock.duplicate:
+            raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, "their position telemetry carries two boot clocks"))
+
+    async def _watch_for_duplicates(self) -> None:
+        """Look at a second of position telemetry (10 samples, at most 3 s) for two senders."""
+        try:
+            await self._until(lambda s: s.boot_clock.samples >= 10 or s.boot_clock.duplicate, 3.0, "position telemetry")
+        except VehicleLost:
+            raise
+        except VehicleError:
+            pass  # a slow stream: judge on what came
+        self._refuse_duplicate()
 
     async def _until_accepted(self, command: int, params: tuple[float, ...], what: str, deadline: float) -> None:
         """Send ``command`` until it is ACCEPTED: a vehicle that is not ready yet refuses

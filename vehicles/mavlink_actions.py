@@ -26,6 +26,7 @@ mission seconds of the adapter's clock.
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Callable, Sequence
 
 from planner.durations import slot_approach
@@ -62,6 +63,7 @@ class MavlinkActions(Vehicle):
     _holding: bool
 
     def _init_actions(self, site_bricks: Sequence[int], site_source: SiteSource | None) -> None:
+        self.vehicle_speed_m_s: float | None = None  # the autopilot's cruise speed, where it says
         self.site_bricks = tuple(site_bricks)
         self._holding = False
         self.site_source = site_source if site_source is not None else TunnelSiteSource(self, self.site_bricks)
@@ -97,6 +99,19 @@ class MavlinkActions(Vehicle):
     @abc.abstractmethod
     def take_tunnel(self) -> list:
         """TUNNEL messages received from the vehicle since the last call."""
+
+    @abc.abstractmethod
+    async def _read_param(self, name: str) -> float | None:
+        """One parameter's value, or None if the vehicle does not answer (VehicleLost on silence)."""
+
+    async def _read_cruise_speed(self) -> None:
+        """Respect the vehicle's own cruise speed (PX4 MPC_XY_CRUISE, ArduPilot WPNAV_SPEED in
+        cm/s) in the flight-time budgets: a slower vehicle gets longer ones. Best effort."""
+        name, scale = ("WPNAV_SPEED", 0.01) if getattr(self, "flavour", None) == "ardupilot" else ("MPC_XY_CRUISE", 1.0)
+        v = await self._read_param(name)
+        if v is not None and math.isfinite(v) and v * scale > 0.05:
+            self.vehicle_speed_m_s = v * scale
+            self.expected_speed_m_s = min(self.expected_speed_m_s, v * scale)
 
     def _ready(self) -> bool:
         return self.origin is not None

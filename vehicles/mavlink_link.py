@@ -41,6 +41,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from planner.errors import SkymasonError
 from vehicles.clock import Clock
+from vehicles.startup import BootClockWatch
 
 __all__ = ["MavlinkLink", "SystemState", "LinkError", "parse_connection_string", "Endpoint", "GCS_SYSTEM_ID"]
 
@@ -100,6 +101,7 @@ class SystemState:
     named_ints: dict[str, tuple[int, int]] = field(default_factory=dict)  # NAMED_VALUE_INT name -> (value, arrival no.)
     ack_arrival: dict[int, int] = field(default_factory=dict)  # command id -> arrival no. of its last COMMAND_ACK
     arrivals: int = 0  # messages received from this system, in order
+    boot_clock: BootClockWatch = field(default_factory=BootClockWatch)  # two senders as one id, by time_boot_ms
 
 
 class _Udp(asyncio.DatagramProtocol):
@@ -291,6 +293,8 @@ class MavlinkLink:
                     del s.tunnel[:-64]
             elif t == "NAMED_VALUE_INT":
                 s.named_ints[str(msg.name).rstrip("\x00")] = (int(msg.value), s.arrivals + 1)
+            elif t == "GLOBAL_POSITION_INT":
+                s.boot_clock.feed(msg.time_boot_ms, now)
             elif t == "STATUSTEXT":
                 s.statustext.append(str(msg.text).rstrip("\x00"))
                 del s.statustext[:-8]

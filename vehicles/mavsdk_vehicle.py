@@ -73,7 +73,7 @@ from vehicles.clock import Clock
 from vehicles.grasp import GRASP_SENSOR_NAME, gripper_outcome
 from vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
 from vehicles.site_source import SiteSource
-from vehicles.startup import flavour_of, retry_refused, wait_for_climb
+from vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of, retry_refused, wait_for_climb
 
 __all__ = [
     "MavsdkVehicle",
@@ -333,6 +333,7 @@ class MavsdkVehicle(MavlinkActions):
         self._telemetry: Any = None
         self._action: Any = None
         self._direct: Any = None
+        self._param: Any = None
         self._gripper_plugin: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._changed = asyncio.Event()
@@ -344,6 +345,7 @@ class MavsdkVehicle(MavlinkActions):
         self._acks: dict[int, int] = {}  # command id -> MAV_RESULT of its last COMMAND_ACK
         self._connected = False
         self._hb_autopilot: int | None = None
+        self._boot_clock = BootClockWatch()  # two autopilots as one system id (MAVSDK hides addresses)
         self._init_actions(site_bricks, site_source)
         self._named_ints: dict[str, tuple[int, int]] = {}  # NAMED_VALUE_INT name -> (value, arrival no.)
         self._ack_arrival: dict[int, int] = {}  # command -> arrival no. of its last COMMAND_ACK
@@ -396,6 +398,14 @@ class MavsdkVehicle(MavlinkActions):
             except (ValueError, KeyError, TypeError):
                 pass
         self._heard()
+
+    def _on_global_position(self, msg: Any) -> None:
+        if msg.system_id != self.uav_id:
+            return
+        try:
+            self._boot_clock.feed(int(json.loads(msg.fields_json)["time_boot_ms"]), self.clock.now())
+        except (ValueError, KeyError, TypeError):
+            pass
 
     def _on_ack(self, msg: Any) -> None:
         if msg.system_id != self.uav_id or msg.target_system_id not in (0, self.conn.system_id):
@@ -567,6 +577,7 @@ class MavsdkVehicle(MavlinkActions):
         from mavsdk.plugins.action import Action
         from mavsdk.plugins.gripper import Gripper
         from mavsdk.plugins.mavlink_direct import MavlinkDirect
+        from mavsdk.plugins.param import Param
         from mavsdk.plugins.telemetry import Telemetry
 
         self._loop = asyncio.get_running_loop()
@@ -577,6 +588,7 @@ class MavsdkVehicle(MavlinkActions):
         self._telemetry = await run(Telemetry, system)
         self._action = await run(Action, system)
         self._direct = await run(MavlinkDirect, system)
+        self._param = await run(Param, system)
         if self.gripper_mode == "plugin":
             self._gripper_plugin = await run(Gripper, system)
         t, d = self._telemetry, self._direct
@@ -587,6 +599,7 @@ class MavsdkVehicle(MavlinkActions):
             t.subscribe_armed(self._post(self._on_armed))
             t.subscribe_battery(self._post(self._on_battery))
             d.subscribe_message("HEARTBEAT", self._post(self._on_heartbeat))
+            d.subscribe_message("GLOBAL_POSITION_INT", self._post(self._on_global_position))
             d.subscribe_message("TUNNEL", self._post(self._on_tunnel))
             d.subscribe_message("COMMAND_ACK", self._post(self._on_ack))
             d.subscribe_message("NAMED_VALUE_INT", self._post(self._on_named_int))
@@ -632,6 +645,15 @@ class MavsdkVehicle(MavlinkActions):
                         raise VehicleError(self.uav_id, "timed out after 10 s waiting for the home position") from None
             self.origin = self.home
         await self._until(lambda: self._position is not None, 10.0, "a position")
+        try:  # a second of position telemetry tells two autopilots with one system id apart
+            await self._until(lambda: self._boot_clock.samples >= 10 or self._boot_clock.duplicate, 3.0,
+                              "position telemetry")
+        except VehicleLost:
+            raise
+        except VehicleError:
+            pass
+        if self._boot_clock.duplicate:
+            raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, "their position telemetry carries two boot clocks"))
         deadline = self.clock.now() + self.ready_timeout_s
 
         def retry(what: str, fn: Callable[..., Any], *args: Any) -> Awaitable[Any]:
@@ -660,6 +682,7 @@ class MavsdkVehicle(MavlinkActions):
                 raise
             except VehicleError:
                 pass
+        await self._read_cruise_speed()
         await retry("arm", self._action.arm)
         if self.flavour == "ardupilot" and not in_guided:
             await retry_refused(self.clock, guided, deadline_s=deadline, check_alive=self._check_alive)
@@ -699,6 +722,15 @@ class MavsdkVehicle(MavlinkActions):
             self._check_alive()
             if self.clock.now() >= deadline_s:
                 raise
+
+    async def _read_param(self, name: str) -> float | None:
+        """A float parameter through the Param plugin (best effort: None if it is not answered)."""
+        try:
+            return float(await self._call(f"read {name}", self._param.get_param_float, name))
+        except VehicleLost:
+            raise
+        except VehicleError:
+            return None
 
     def _grasp_report(self) -> tuple[int, int, int] | None:
         v = self._named_ints.get(GRASP_SENSOR_NAME)

@@ -18,7 +18,7 @@ from typing import TypeVar
 from vehicles.base import VehicleError, VehicleLost
 from vehicles.clock import Clock
 
-__all__ = ["retry_refused", "wait_for_climb", "flavour_of", "BACKOFF_S"]
+__all__ = ["retry_refused", "wait_for_climb", "flavour_of", "BACKOFF_S", "BootClockWatch", "duplicate_id_message"]
 
 T = TypeVar("T")
 
@@ -42,6 +42,12 @@ def flavour_of(autopilot: int) -> str:
     if autopilot == _MAV_AUTOPILOT_PX4:
         return "px4"
     return "generic"
+
+
+def duplicate_id_message(uav_id: int, where: str) -> str:
+    """The one refusal for two vehicles answering as one system id (``where``: how it was told)."""
+    return (f"two vehicles answer as system id {uav_id} ({where}); give each vehicle its own id "
+            "(PX4 MAV_SYS_ID, ArduPilot SYSID_THISMAV)")
 
 
 async def retry_refused(clock: Clock, attempt: Callable[[], Awaitable[T]], *, deadline_s: float,
@@ -88,3 +94,46 @@ async def wait_for_climb(clock: Clock, height_m: Callable[[], float | None], *, 
             raise VehicleError(uav_id, f"timed out after {timeout_s:g} s waiting for the take-off ({at} of {target_m:g} m)")
         await clock.sleep(period_s)
         check_alive()
+
+
+class BootClockWatch:
+    """Tells two autopilots sending as one system id apart by their boot clocks.
+
+    Every autopilot stamps its telemetry with ``time_boot_ms``, its own milliseconds since
+    boot. One sender's stamps only grow (a reboot sets them back once); two senders, each
+    with its own boot time, interleave and the stamps jump back and forth. :meth:`feed` each
+    stamp of one message type (GLOBAL_POSITION_INT); :attr:`duplicate` turns true once the
+    stamps went back by more than ``jump_ms`` ``count`` times within ``window_s`` mission
+    seconds. This works where addresses cannot tell (MAVSDK does not expose them; a router
+    or a radio puts every vehicle behind one address); two autopilots booted within
+    ``jump_ms`` of each other are not told apart.
+
+    >>> w = BootClockWatch()
+    >>> for t, ms in enumerate([1000, 7000, 1100, 7100, 1200, 7200, 1300]):
+    ...     w.feed(ms, t * 0.05)
+    >>> w.duplicate
+    True
+    >>> w = BootClockWatch()
+    >>> for t, ms in enumerate([1000, 1100, 1200, 50, 150, 250]):  # one reboot
+    ...     w.feed(ms, t * 0.1)
+    >>> w.duplicate
+    False
+    """
+
+    def __init__(self, *, jump_ms: int = 200, count: int = 3, window_s: float = 10.0) -> None:
+        self.jump_ms = jump_ms
+        self.count = count
+        self.window_s = window_s
+        self.samples = 0
+        self.duplicate = False
+        self._last: int | None = None
+        self._backs: list[float] = []
+
+    def feed(self, time_boot_ms: int, now_s: float) -> None:
+        self.samples += 1
+        last, self._last = self._last, int(time_boot_ms)
+        if last is None or self.duplicate or last - self._last <= self.jump_ms:
+            return
+        self._backs = [t for t in self._backs if now_s - t <= self.window_s] + [now_s]
+        if len(self._backs) >= self.count:
+            self.duplicate = True
