@@ -49,7 +49,7 @@ from vehicles.grasp import GRASP_SENSOR_NAME
 from vehicles.mavlink_actions import MavlinkActions
 from vehicles.site_source import SiteSource
 from vehicles.mavlink_link import MavlinkLink, SystemState
-from vehicles.startup import duplicate_id_message, flavour_of, retry_refused, wait_for_climb
+from vehicles.startup import duplicate_id_message, flavour_of
 
 __all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED", "flavour_of", "prearm_ok"]
 
@@ -187,17 +187,7 @@ class MavlinkVehicle(MavlinkActions):
         await self._until(lambda s: "GLOBAL_POSITION_INT" in s.messages, 10.0, "a position")
         await self._watch_for_duplicates()
         await self._until(prearm_ok, max(0.0, deadline - self.clock.now()), "the pre-arm checks to pass")
-        if self.flavour == "px4":  # PX4 takes off from any mode; Hold is only a nicety
-            r = await self._command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *PX4_HOLD))
-            if r != _ACCEPTED:
-                self.warnings.append(f"Hold mode refused (MAV_RESULT {r}); taking off without it")
-        guided = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED)
-        in_guided = self.flavour == "ardupilot" and await self._command(M.MAV_CMD_DO_SET_MODE, guided) == _ACCEPTED
-        await self._read_cruise_speed()
-        await self._until_accepted(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm", deadline)
-        if self.flavour == "ardupilot" and not in_guided:  # it takes off in GUIDED only; some allow it armed only
-            await self._until_accepted(M.MAV_CMD_DO_SET_MODE, guided, "set GUIDED mode", deadline)
-        await self._take_off(deadline)
+        await self._arm_and_take_off(deadline)
         self._started = True
 
     async def _read_param(self, name: str) -> float | None:
@@ -236,30 +226,29 @@ class MavlinkVehicle(MavlinkActions):
             pass  # a slow stream: judge on what came
         self._refuse_duplicate()
 
-    async def _until_accepted(self, command: int, params: tuple[float, ...], what: str, deadline: float) -> None:
-        """Send ``command`` until it is ACCEPTED: a vehicle that is not ready yet refuses
-        (TEMPORARILY_REJECTED, DENIED, FAILED), so ask again with back-off until ``deadline``
-        (:func:`~vehicles.startup.retry_refused`); UNSUPPORTED is final. CommandRejected names
-        the last answer and the autopilot's last STATUSTEXT."""
-        async def attempt() -> None:
-            r = await self._command(command, params)
-            if r != _ACCEPTED:
-                said = f"; the autopilot said: {self._state.statustext[-1]!r}" if self._state.statustext else ""
-                raise CommandRejected(self.uav_id, f"{what} rejected (MAV_RESULT {r}){said}")
+    async def _accepted(self, command: int, params: tuple[float, ...], what: str) -> None:
+        """One attempt of ``command``; CommandRejected unless ACCEPTED, naming the answer and
+        the autopilot's last STATUSTEXT."""
+        r = await self._command(command, params)
+        if r != _ACCEPTED:
+            said = f"; the autopilot said: {self._state.statustext[-1]!r}" if self._state.statustext else ""
+            raise CommandRejected(self.uav_id, f"{what} rejected (MAV_RESULT {r}){said}")
 
-        await retry_refused(self.clock, attempt, deadline_s=deadline, check_alive=self._check_alive,
-                            final=lambda exc: f"(MAV_RESULT {M.MAV_RESULT_UNSUPPORTED})" in str(exc))
+    async def _set_mode(self, mode: str) -> None:
+        custom = PX4_HOLD if mode == "hold" else (ARDUPILOT_GUIDED,)
+        await self._accepted(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *custom),
+                             f"set {'Hold' if mode == 'hold' else 'GUIDED'} mode")
 
-    async def _take_off(self, deadline: float) -> None:
+    async def _arm(self) -> None:
+        await self._accepted(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm")
+
+    async def _take_off(self) -> None:
         """NAV_TAKEOFF to ``flight_alt_m`` above the site origin (PX4: the AMSL altitude;
-        ArduPilot: relative), retried while refused; then :func:`~vehicles.startup.wait_for_climb`."""
+        ArduPilot: relative)."""
         alt = self.origin.alt_m + self.flight_alt_m
         params = ((0, 0, 0, 0, 0, 0, self.flight_alt_m) if self.flavour == "ardupilot"
                   else (-1, 0, 0, math.nan, math.nan, math.nan, alt))
-        await self._until_accepted(M.MAV_CMD_NAV_TAKEOFF, params, "take off", deadline)
-        await wait_for_climb(self.clock, lambda: -self.position.down_m, target_m=self.flight_alt_m,
-                             tolerance_m=max(self.vertical_tolerance_m, 0.1), timeout_s=60.0 + self.flight_alt_m * 5,
-                             uav_id=self.uav_id, check_alive=self._check_alive)
+        await self._accepted(M.MAV_CMD_NAV_TAKEOFF, params, "take off")
 
     # -- the MAVLink primitives of MavlinkActions --------------------------------------------------
     async def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:

@@ -15,11 +15,18 @@ MAVSDK adapter (:mod:`vehicles.mavsdk_vehicle`) do alike once the vehicle is in 
 - what a grab or a release did, by the profile's grasp source (:mod:`vehicles.grasp`): the
   ACK, a grasp sensor's NAMED_VALUE_INT ``GRASP`` that arrived after the ACK, or nothing;
 - the site observation through ``site_source`` (by default the TUNNEL site protocol,
-  :class:`~vehicles.site_source.TunnelSiteSource`, over the adapter's link).
+  :class:`~vehicles.site_source.TunnelSiteSource`, over the adapter's link);
+- the end of start-up, per flavour, as QGroundControl and MAVSDK do it
+  (:meth:`_arm_and_take_off`): on PX4 a best-effort *Hold* (PX4 takes off from any mode); on
+  ArduPilot *GUIDED* before arming, or after it where the autopilot wants that; arm; take
+  off; every refusal retried with back-off until the readiness deadline
+  (:func:`~vehicles.startup.retry_refused`); the climb done at the requested height or above
+  (:func:`~vehicles.startup.wait_for_climb`).
 
 An adapter provides the MAVLink primitives: :meth:`_send_goto`, :meth:`wait_until`,
 :meth:`_ned`, :meth:`_gripper`, :meth:`_grasp_report`, :meth:`send_tunnel`,
-:meth:`take_tunnel`. Positions are local NED metres around the site origin ``origin``; times
+:meth:`take_tunnel`, :meth:`_read_param`, :meth:`_check_alive`, and one attempt each of
+:meth:`_set_mode`, :meth:`_arm`, :meth:`_take_off`. Positions are local NED metres around the site origin ``origin``; times
 mission seconds of the adapter's clock.
 """
 
@@ -27,7 +34,7 @@ from __future__ import annotations
 
 import abc
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 
 from planner.durations import slot_approach
 from planner.geometry import Ned
@@ -36,6 +43,7 @@ from vehicles.base import Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import grasp_point
 from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
 from vehicles.site_source import SiteSource, TunnelSiteSource
+from vehicles.startup import retry_refused, wait_for_climb
 
 __all__ = ["MavlinkActions", "GRIPPER_ACTION_GRAB", "GRIPPER_ACTION_RELEASE", "flight_budget_s"]
 
@@ -112,6 +120,59 @@ class MavlinkActions(Vehicle):
         if v is not None and math.isfinite(v) and v * scale > 0.05:
             self.vehicle_speed_m_s = v * scale
             self.expected_speed_m_s = min(self.expected_speed_m_s, v * scale)
+
+    @abc.abstractmethod
+    def _check_alive(self) -> None:
+        """Raise VehicleLost if the vehicle has been silent for ``link_timeout_s``."""
+
+    @abc.abstractmethod
+    async def _set_mode(self, mode: str) -> None:
+        """One attempt to switch to ``"hold"`` (PX4) or ``"guided"`` (ArduPilot); CommandRejected if refused."""
+
+    @abc.abstractmethod
+    async def _arm(self) -> None:
+        """One arming attempt; CommandRejected if refused."""
+
+    @abc.abstractmethod
+    async def _take_off(self) -> None:
+        """One take-off command to ``flight_alt_m`` above the site origin; CommandRejected if refused."""
+
+    def _refusal_is_final(self, exc: VehicleError) -> bool:
+        """A refusal no retry will change (UNSUPPORTED)."""
+        return "UNSUPPORTED" in str(exc) or "(MAV_RESULT 3)" in str(exc)
+
+    async def _arm_and_take_off(self, deadline_s: float) -> None:
+        """Modes, arming, take-off and climb for the vehicle's flavour (module docstring);
+        refusals retried until mission time ``deadline_s``."""
+        def retry(once: Callable[[], Awaitable[None]]) -> Awaitable[None]:
+            return retry_refused(self.clock, once, deadline_s=deadline_s, check_alive=self._check_alive,
+                                 final=self._refusal_is_final)
+
+        in_guided = False
+        try:
+            if self.flavour == "px4":  # PX4 takes off from any mode: Hold is a nicety
+                await self._set_mode("hold")
+            elif self.flavour == "ardupilot":  # GUIDED before arming, if the autopilot takes it then
+                await self._set_mode("guided")
+                in_guided = True
+        except VehicleLost:
+            raise
+        except VehicleError as exc:
+            if self.flavour == "px4":
+                self.warnings.append(f"{exc}; taking off without it")
+        await self._read_cruise_speed()
+        await retry(self._arm)
+        if self.flavour == "ardupilot" and not in_guided:  # it takes off in GUIDED only; some allow it armed only
+            await retry(lambda: self._set_mode("guided"))
+        await retry(self._take_off)
+
+        def height() -> float | None:
+            p = self._ned()
+            return None if p is None else -p.down_m
+
+        await wait_for_climb(self.clock, height, target_m=self.flight_alt_m,
+                             tolerance_m=max(self.vertical_tolerance_m, 0.1), timeout_s=60.0 + self.flight_alt_m * 5,
+                             uav_id=self.uav_id, check_alive=self._check_alive)
 
     def _ready(self) -> bool:
         return self.origin is not None

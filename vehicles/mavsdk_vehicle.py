@@ -62,7 +62,7 @@ import json
 import logging
 import math
 import types
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
@@ -73,7 +73,7 @@ from vehicles.clock import Clock
 from vehicles.grasp import GRASP_SENSOR_NAME, gripper_outcome
 from vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
 from vehicles.site_source import SiteSource
-from vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of, retry_refused, wait_for_climb
+from vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of
 
 __all__ = [
     "MavsdkVehicle",
@@ -345,6 +345,7 @@ class MavsdkVehicle(MavlinkActions):
         self._acks: dict[int, int] = {}  # command id -> MAV_RESULT of its last COMMAND_ACK
         self._connected = False
         self._hb_autopilot: int | None = None
+        self._takeoff_alt_set = False
         self._boot_clock = BootClockWatch()  # two autopilots as one system id (MAVSDK hides addresses)
         self._init_actions(site_bricks, site_source)
         self._named_ints: dict[str, tuple[int, int]] = {}  # NAMED_VALUE_INT name -> (value, arrival no.)
@@ -655,57 +656,40 @@ class MavsdkVehicle(MavlinkActions):
         if self._boot_clock.duplicate:
             raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, "their position telemetry carries two boot clocks"))
         deadline = self.clock.now() + self.ready_timeout_s
-
-        def retry(what: str, fn: Callable[..., Any], *args: Any) -> Awaitable[Any]:
-            return retry_refused(self.clock, lambda: self._call(what, fn, *args), deadline_s=deadline,
-                                 check_alive=self._check_alive, final=lambda exc: "UNSUPPORTED" in str(exc))
-
-        async def guided() -> None:
-            r = await self._command_long(MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED),
-                                         "set GUIDED mode")
-            if r != MAV_RESULT_ACCEPTED:
-                raise CommandRejected(self.uav_id, f"set GUIDED mode rejected (MAV_RESULT {r})")
-
-        in_guided = False
-        if self.flavour == "px4":  # PX4 takes off from any mode: Hold is a nicety
-            try:
-                await self._call("set Hold mode", self._action.hold)
-            except VehicleLost:
-                raise
-            except VehicleError as exc:
-                self.warnings.append(f"{exc}; taking off without it")
-        elif self.flavour == "ardupilot":  # GUIDED before arming, or after it where the autopilot wants that
-            try:
-                await guided()
-                in_guided = True
-            except VehicleLost:
-                raise
-            except VehicleError:
-                pass
-        await self._read_cruise_speed()
-        await retry("arm", self._action.arm)
-        if self.flavour == "ardupilot" and not in_guided:
-            await retry_refused(self.clock, guided, deadline_s=deadline, check_alive=self._check_alive)
-        home_alt = self.home.alt_m if self.home is not None else self.origin.alt_m
-        try:  # a parameter write: best effort (the climb is accepted at the autopilot's own height too)
-            await self._call("set take-off altitude", self._action.set_takeoff_altitude,
-                             self.flight_alt_m + self.origin.alt_m - home_alt)
-        except VehicleLost:
-            raise
-        except VehicleError as exc:
-            self.warnings.append(str(exc))
-        await retry("take off", self._action.takeoff)
-
-        def height() -> float | None:
-            p = self._ned()
-            return None if p is None else -p.down_m
-
-        await wait_for_climb(self.clock, height, target_m=self.flight_alt_m,
-                             tolerance_m=max(self.vertical_tolerance_m, 0.1), timeout_s=60.0 + self.flight_alt_m * 5,
-                             uav_id=self.uav_id, check_alive=self._check_alive)
+        await self._arm_and_take_off(deadline)
         self._started = True
 
     # -- the MAVLink primitives of MavlinkActions --------------------------------------------
+    async def _set_mode(self, mode: str) -> None:
+        """PX4 Hold through ``Action.hold``; ArduPilot GUIDED through a raw DO_SET_MODE (MAVSDK
+        has no GUIDED)."""
+        if mode == "hold":
+            await self._call("set Hold mode", self._action.hold)
+            return
+        r = await self._command_long(MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED),
+                                     "set GUIDED mode")
+        if r != MAV_RESULT_ACCEPTED:
+            raise CommandRejected(self.uav_id, f"set GUIDED mode rejected (MAV_RESULT {r})")
+
+    async def _arm(self) -> None:
+        await self._call("arm", self._action.arm)
+
+    async def _take_off(self) -> None:
+        """``Action.takeoff``, after setting the take-off altitude (relative to home) to put the
+        vehicle ``flight_alt_m`` above the site origin: a parameter write, best effort (the
+        climb is accepted at the autopilot's own height too)."""
+        if not self._takeoff_alt_set:
+            home_alt = self.home.alt_m if self.home is not None else self.origin.alt_m
+            try:
+                await self._call("set take-off altitude", self._action.set_takeoff_altitude,
+                                 self.flight_alt_m + self.origin.alt_m - home_alt)
+            except VehicleLost:
+                raise
+            except VehicleError as exc:
+                self.warnings.append(str(exc))
+            self._takeoff_alt_set = True
+        await self._call("take off", self._action.takeoff)
+
     def _ready(self) -> bool:
         return self.origin is not None and self._set_up
 
