@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import asyncio
+import logging
 
 from planner.errors import SkymasonError
 from mission.config import ConfigError, MissionConfig
@@ -37,6 +38,8 @@ class MissionSetupError(SkymasonError):
     """A vehicle could not be connected, armed or taken off before the mission."""
 
 BACKENDS = ("mavlink", "mavsdk")
+
+logger = logging.getLogger(__name__)
 
 
 async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site_bricks: list[int],
@@ -143,6 +146,9 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
             except Exception as exc:
                 raise MissionSetupError(str(exc)) from None
             origin, origin_from = vehicles[0].origin, "UAV 1 home"
+            logger.warning("no site origin given (--origin, or origin: in the structure file): UAV 1's home %.7f,%.7f,%g "
+                           "is the site frame, which is right only if UAV 1 was switched on at the site origin",
+                           origin.lat_deg, origin.lon_deg, origin.alt_m)
         for v in vehicles:
             v.origin = origin
         # connect, arm and take off every UAV first: a vehicle that never answers is a set-up
