@@ -71,6 +71,9 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-attempts", type=int, default=20, metavar="N",
                    help="grasps (and releases) of one brick a UAV tries before it takes its gripper for broken, "
                         "retires and has its task re-allocated; 0 = no cap (default: 20)")
+    p.add_argument("--stall-timeout", type=float, default=240.0, metavar="S",
+                   help="end a mission in which no UAV has made progress for S mission seconds (every UAV crashed, "
+                        "retired or unreachable); 0 = never (default: 240)")
     p.add_argument("--confirm-place", action="store_true",
                    help="a release counts as a placement only once the site observation shows the brick on the wall "
                         "(else another brick is fetched): for grippers and sensors that can be wrong")
@@ -97,7 +100,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         fail_prob=a.fail_prob, seed=a.seed, crashes=tuple(parse_crash(c) for c in a.crash),
         outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
-        max_attempts=a.max_attempts, confirm_place=a.confirm_place,
+        max_attempts=a.max_attempts, confirm_place=a.confirm_place, stall_timeout_s=a.stall_timeout,
         link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )

@@ -106,6 +106,7 @@ class MissionConfig:
     rejoin_window_s: float = 120.0
     max_mission_s: float | None = None
     max_attempts: int = 20
+    stall_timeout_s: float = 240.0
     confirm_place: bool = False
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0
@@ -124,7 +125,8 @@ class MissionConfig:
             positive["link timeout (--link-timeout)"] = self.link_timeout_s
         non_negative = {"pick duration (--pick-s)": self.pick_s, "place duration (--place-s)": self.place_s,
                         "fault margin (--fault-margin)": self.fault_margin_s, "threshold (--threshold)": self.threshold_s,
-                        "link latency": self.link_latency_s, "rejoin window": self.rejoin_window_s}
+                        "link latency": self.link_latency_s, "rejoin window": self.rejoin_window_s,
+                        "stall time-out (--stall-timeout)": self.stall_timeout_s}
         for name, v in positive.items():
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} must be a positive number, got {v}")

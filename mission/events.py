@@ -10,7 +10,12 @@ events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``re
 vehicle answers: it drops its brick and starts again), ``rejoined`` (it answered again), ``go_home``,
 ``observe`` (communication-less), ``gave_up`` (every one of ``--max-attempts`` grasps or
 releases of a brick failed: the UAV retires, its task is re-allocated), ``done`` (the
-structure is complete), ``stopped`` (SIGINT/SIGTERM ended the mission), ``mission_end``.
+structure is complete), ``stopped`` (SIGINT/SIGTERM ended the mission), ``stalled`` (no UAV
+made progress for ``--stall-timeout``: the mission ends), ``resumed`` (a killed mission goes on
+from its journal, ``run --resume``), ``mission_end``.
+
+A log with a stream writes and flushes each event as it happens: a process killed mid-mission
+leaves every event up to its last one on disk.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ __all__ = ["EventLog", "EVENT_NAMES"]
 EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
     "place_fail", "dropped", "found_placed", "reallocated", "crashed", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
-    "gave_up", "stopped",
+    "gave_up", "stopped", "stalled", "resumed",
 })
 
 
@@ -46,6 +51,7 @@ class EventLog:
         self.records.append(rec)
         if self._stream is not None:
             self._stream.write(json.dumps(rec) + "\n")
+            self._stream.flush()
         for listener in self.listeners:
             listener(rec)
 

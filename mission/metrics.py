@@ -62,6 +62,27 @@ class UavStats:
         if end_s > start_s:
             self.timeline.append(Span(start_s, end_s, state, brick))
 
+    def silent_since(self, t_s: float, end_s: float) -> None:
+        """The UAV was found silent at the mission's end (``end_s``), last heard at ``t_s``:
+        it was lost from then on. What its timeline and counters said it did after ``t_s``
+        (an action it never finished: a crash nobody reported) is taken back."""
+        kept: list[Span] = []
+        for sp in self.timeline:
+            if sp.end_s <= t_s:
+                kept.append(sp)
+                continue
+            cut = sp.end_s - max(sp.start_s, t_s)
+            if sp.state in ("flying", "picking", "placing"):
+                self.active_s = max(0.0, self.active_s - cut)
+            elif sp.state in ("holding", "waiting") and sp.end_s < end_s:  # (one cut short at the end was not counted)
+                self.waiting_s = max(0.0, self.waiting_s - cut)
+            if sp.start_s < t_s:
+                kept.append(Span(sp.start_s, t_s, sp.state, sp.brick))
+        self.timeline = kept
+        self.span("lost", t_s, end_s)
+        self.lost = True
+        self.finished_s = t_s
+
     def counters(self) -> dict[str, Any]:
         """The per-UAV figures of the summary (everything but the timeline and work)."""
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("timeline", "work")}

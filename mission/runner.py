@@ -37,6 +37,10 @@ __all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point", "GRA
 GRACE_S = 30.0
 """Mission seconds the robots still out get, once the wall is complete, before being stopped."""
 
+QUIET_EVENTS = frozenset({"wait", "hold", "mission_start"})
+"""Events that are no sign of progress: a robot told to wait, or holding at the wall, asks
+again every second forever if nothing else happens."""
+
 
 @dataclass
 class Prepared:
@@ -152,7 +156,11 @@ async def run_mission(
     n_bricks = len(prep.structure.bricks)
     wall_complete = asyncio.Event()
 
+    last_progress = [0.0]
+
     def watch(rec: dict) -> None:  # the runtime, not a robot, notices that the wall is complete
+        if rec["event"] not in QUIET_EVENTS:
+            last_progress[0] = rec["t"]
         if rec["event"] in ("place_ok", "found_placed") and rec["brick"] not in placed_ids:
             placed_ids.add(rec["brick"])
             if len(placed_ids) == n_bricks:
@@ -189,13 +197,32 @@ async def run_mission(
     robots = asyncio.gather(*tasks)
     complete_wait = asyncio.ensure_future(wall_complete.wait())
     stop_wait = asyncio.ensure_future(stop.wait()) if stop is not None else None
+    stalled = asyncio.Event()
+
+    async def stall_watch() -> None:
+        """End a mission that can no longer progress: no robot has done anything (a grasp, a
+        flight's end, an assignment...) for ``cfg.stall_timeout_s``: every UAV crashed
+        without its link saying so (``--link-timeout 0``), or all wait on each other."""
+        while True:
+            quiet = clock.now() - last_progress[0]
+            if quiet >= cfg.stall_timeout_s - 1e-6:  # (a clock in whole nanoseconds lands a hair short)
+                stalled.set()
+                return
+            await clock.sleep(max(cfg.stall_timeout_s - quiet, 1e-3))
+
+    stall_task = asyncio.ensure_future(stall_watch()) if cfg.stall_timeout_s else None
+    stall_wait = asyncio.ensure_future(stalled.wait())
     try:
         async with clock.fail_after(limit):
-            await asyncio.wait([robots, complete_wait] + ([stop_wait] if stop_wait else []),
+            await asyncio.wait([robots, complete_wait, stall_wait] + ([stop_wait] if stop_wait else []),
                                return_when=asyncio.FIRST_COMPLETED)
             if stop is not None and stop.is_set() and not wall_complete.is_set():
                 end_reason = "stopped (SIGINT/SIGTERM)"
                 log.emit(clock.now(), None, "stopped", reason=end_reason)
+            elif stalled.is_set() and not wall_complete.is_set():
+                end_reason = (f"stalled: no UAV made progress for {cfg.stall_timeout_s:g} s (every UAV crashed, "
+                              "retired or unreachable)")
+                log.emit(clock.now(), None, "stalled", reason=end_reason)
             elif not robots.done():
                 # the wall is complete: the robots still out have a grace period to be sent
                 # home; one frozen in an outage or waiting for a lost link is then stopped
@@ -205,15 +232,26 @@ async def run_mission(
     except TimeoutError:
         end_reason = f"time limit {limit:.0f} s reached"
     finally:
-        complete_wait.cancel()
-        if stop_wait is not None:
-            stop_wait.cancel()
+        extra = [complete_wait, stall_wait] + ([stop_wait] if stop_wait else []) + ([stall_task] if stall_task else [])
+        for t in extra:
+            t.cancel()
+        unfinished = [v for v, t in zip(vehicles, tasks) if not t.done()]
         for t in tasks:
             t.cancel()
-        await asyncio.gather(*tasks, complete_wait, *([stop_wait] if stop_wait else []), return_exceptions=True)
+        await asyncio.gather(*tasks, *extra, return_exceptions=True)
         if robots.done() and not robots.cancelled():
             robots.exception()  # retrieved: the robots' own errors were raised above
         link.close()
+    end_s = clock.now()
+    for v in unfinished:  # stopped at the end while silent: lost since its last sign of life
+        st = stats[v.uav_id]
+        if not st.lost:
+            try:
+                h = await v.health()
+            except Exception:  # a health snapshot never raises; a broken adapter must not hide the result
+                continue
+            if not h.alive:
+                st.silent_since(min(h.last_heard_s, end_s), end_s)
 
     log.listeners.remove(watch)
     done_at = [r["t"] for r in log.records if r["event"] == "done"]

@@ -21,7 +21,11 @@ Completion-time beliefs ct(r, b): a task assigned at t_a to a robot at p is beli
 to place at t_a + until_place(p, b) and done one expected place later, or one expected
 place after its last assigned dependency is done, whichever is later. A task still not
 reported done ``fault_margin_s`` seconds after its belief marks its robot as failed: the
-task is re-opened (a *re-allocation*). A robot marked failed that speaks again is taken
+task is re-opened (a *re-allocation*). A task whose belief is unbounded (a dependency is
+open: nobody is bringing it) is watched by its robot's voice instead: a robot neither heard
+since it was due at the wall (``ready_s``) nor for ``silence_s`` seconds (at least
+``fault_margin_s``) is presumed failed too. A robot holding a brick at the wall asks every ``wait_s`` and stays above
+suspicion; one that crashed on the way can no longer block the bricks that need its brick. A robot marked failed that speaks again is taken
 back, and so is a UAV reported lost whose link comes back; if the brick it carries was placed
 meanwhile it is told :class:`Closed` and drops it.
 """
@@ -83,7 +87,8 @@ class CentralizedPlanner:
 
     ``heuristic`` is a name (``h0``..``h3`` or a registered one) or a :class:`Heuristic`;
     ``seed`` drives h0. ``wait_s`` is the retry delay of Wait/Hold replies, ``fault_margin_s``
-    the overrun (seconds past the completion belief) after which a robot is presumed failed.
+    the overrun (seconds past the completion belief) after which a robot is presumed failed,
+    ``silence_s`` the silence after which a robot whose task has an unbounded belief is.
     """
 
     def __init__(
@@ -96,6 +101,7 @@ class CentralizedPlanner:
         wait_s: float = 1.0,
         fault_margin_s: float = 30.0,
         abandon_after_s: float = 10.0,
+        silence_s: float = 30.0,
         seed: int = 0,
     ) -> None:
         self.graph = graph
@@ -108,7 +114,9 @@ class CentralizedPlanner:
         self.wait_s = wait_s
         self.fault_margin_s = fault_margin_s
         self.abandon_after_s = abandon_after_s
+        self.silence_s = max(silence_s, fault_margin_s)
         self._orphaned_since: dict[tuple[int, int], float] = {}  # (uav, held brick) -> first seen orphaned
+        self._last_heard: dict[int, float] = {}  # uav -> mission time of its last message
         self.stats = PlannerStats()
         self.closed: set[int] = set()
         self.assigned: dict[int, Assignment] = {}
@@ -208,7 +216,7 @@ class CentralizedPlanner:
             self._mark_failed(msg.uav, now, msg.reason)
             self.lost.add(msg.uav)
             return Ack()
-        self._heard_from(msg.uav)
+        self._heard_from(msg.uav, now)
         if isinstance(msg, TaskRequest):
             return self._request(msg, now)
         if isinstance(msg, PlaceCheck):
@@ -336,9 +344,12 @@ class CentralizedPlanner:
         elif self._missing_ca[b] == 0:
             self._near.add(b)
 
-    def _heard_from(self, uav: int) -> None:
+    def _heard_from(self, uav: int, now: float) -> None:
         self.lost.discard(uav)  # a UAV whose link came back rejoins the mission
         self.failed.discard(uav)
+        self._last_heard[uav] = now
+        if uav in self.task_of:
+            self._deadline_cache = (-1, None)  # a silence deadline moved
 
     def _mark_failed(self, uav: int, now: float, reason: str) -> None:
         self.failed.add(uav)
@@ -350,14 +361,24 @@ class CentralizedPlanner:
             self.stats.reallocation_log.append(r)
 
     # -- fault detection --------------------------------------------------------------------
+    def _overdue_at(self, b: int, memo: dict[int, float]) -> float:
+        """When the robot of assigned brick ``b`` is presumed failed: its completion belief
+        plus the margin; for an unbounded belief, the margin after the later of its
+        readiness and its last message."""
+        t = self._done(b, memo)
+        if math.isinf(t):
+            a = self.assigned[b]
+            return max(a.ready_s, self._last_heard.get(a.uav, a.assigned_s)) + self.silence_s
+        return t + self.fault_margin_s
+
     def next_deadline(self) -> float | None:
         """The earliest mission time at which :meth:`check` may presume a robot failed."""
         version, cached = self._deadline_cache
         if version == self._version:
             return cached
         memo: dict[int, float] = {}
-        t = min((self._done(b, memo) for b in self.assigned), default=math.inf)
-        dl = None if math.isinf(t) else t + self.fault_margin_s
+        t = min((self._overdue_at(b, memo) for b in self.assigned), default=math.inf)
+        dl = None if math.isinf(t) else t
         self._deadline_cache = (self._version, dl)
         return dl
 
@@ -369,7 +390,7 @@ class CentralizedPlanner:
             return out
         while self.assigned:
             memo: dict[int, float] = {}
-            late = [a for b, a in self.assigned.items() if self._done(b, memo) + self.fault_margin_s <= now]
+            late = [a for b, a in self.assigned.items() if self._overdue_at(b, memo) <= now]
             if not late:
                 break
             for a in late:

@@ -1,0 +1,95 @@
+"""A mission that can no longer progress says so and ends promptly (issue 9, liveness)."""
+
+import pytest
+
+from mission.cli import main
+from mission.config import CrashSpec, MissionConfig
+from mission.events import EventLog
+from mission.runner import simulate
+from planner.assembly_graph import AssemblyGraph
+from planner.centralized import CentralizedPlanner
+from planner.durations import DurationModel
+from planner.messages import Hold, PlaceCheck, Task, TaskRequest
+from tests.helpers import G, wall
+
+
+def _two_layer_planner(**kw):
+    s = wall([(0, 0.0, [G]), (1, 0.0, [G])])
+    return s, CentralizedPlanner(AssemblyGraph(s), DurationModel(2.0, 4.0, 4.0, 0.0), heuristic="h3", **kw)
+
+
+def test_a_silent_robot_whose_task_waits_on_an_open_brick_is_presumed_failed():
+    """UAV 2 takes the top brick (risky: its support is assigned to UAV 1) and is never heard
+    again. UAV 1 overruns and is presumed failed: the top brick's belief is unbounded now.
+    It is not forgotten: UAV 2 is presumed failed once silent for silence_s past its readiness."""
+    s, p = _two_layer_planner(fault_margin_s=5.0, silence_s=20.0)
+    top = s.bricks[-1].id
+    a = p.handle(TaskRequest(uav=1, position=s.stock), 0.0)
+    c = p.handle(TaskRequest(uav=2, position=s.stock), 8.0)
+    assert isinstance(a, Task) and isinstance(c, Task) and c.brick == top and c.risky
+    ready = p.assigned[top].ready_s
+    p.check(p.next_deadline())  # UAV 1 overran: the support is open again
+    assert p.failed == {1} and p.assigned.keys() == {top}
+    assert p.next_deadline() == pytest.approx(max(ready, 8.0) + 20.0)
+    assert p.check(ready + 19.0) == []
+    [r] = p.check(ready + 20.0)
+    assert r.brick == top and r.uav == 2 and r.reason == "overrun" and not p.assigned
+
+
+def test_a_robot_holding_at_the_wall_stays_above_suspicion():
+    """The holder of a brick whose support nobody is bringing asks every second: it is heard,
+    so never presumed failed; after abandon_after_s it lets the brick go (Abandon)."""
+    s, p = _two_layer_planner(fault_margin_s=5.0, silence_s=20.0)
+    top = s.bricks[-1].id
+    p.handle(TaskRequest(uav=1, position=s.stock), 0.0)
+    assert isinstance(p.handle(TaskRequest(uav=2, position=s.stock), 8.0), Task)
+    t = p.assigned[top].ready_s
+    p.check(p.next_deadline())
+    assert p.failed == {1}
+    answers = []
+    for i in range(60):
+        answers.append(p.handle(PlaceCheck(uav=2, brick=top), t + i))
+    assert 2 not in p.failed
+    names = [type(a).__name__ for a in answers]
+    assert isinstance(answers[0], Hold) and names.index("Abandon") == 10
+
+
+def test_the_lone_survivor_is_not_held_forever():
+    """The issue's repro: the survivor held a brick at the wall forever for a dependency
+    assigned to a UAV that crashed unseen (--link-timeout 0). Now the crashed UAVs are
+    presumed failed, the survivor goes on, and the mission ends well before its limit;
+    the crashed idle UAVs are not reported active."""
+    cfg = MissionConfig(structure="gen:segments=1,layers=4,length=3,seed=5", uavs=3, seed=15, fail_prob=0.9,
+                        link_timeout_s=None, crashes=(CrashSpec(2, 71.8), CrashSpec(3, 0.0)))
+    log = EventLog()
+    r = simulate(cfg, log=log)
+    assert "time limit" not in r.end_reason
+    assert r.placed >= 9  # it was stuck at 3
+    assert r.per_uav[1].lost and r.per_uav[2].lost
+    assert r.per_uav[2].active_s == 0.0 and r.per_uav[1].active_s < 100.0
+    last = max(e["t"] for e in log if e["event"] not in ("wait", "hold", "mission_end", "stalled"))
+    assert log.of("mission_end")[0]["t"] <= last + cfg.stall_timeout_s + 1.0
+
+
+@pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
+def test_every_uav_crashed_unseen_ends_promptly_as_stalled(strategy, capsys):
+    """--link-timeout 0 and every UAV crashed: it ended at the time limit (up to 28,032 s);
+    now at the stall time-out after the last progress, saying why."""
+    code = main(["run", "--strategy", strategy, "--uavs", "3", "--link-timeout", "0", "--crash", "1@10",
+                 "--crash", "2@20", "--crash", "3@30", "--json"])
+    import json
+
+    out = json.loads(capsys.readouterr().out)
+    assert code == 1 or code == 0
+    assert out["end_reason"].startswith("stalled: no UAV made progress for 240 s")
+    assert all(u["lost"] for u in out["per_uav"])
+
+
+def test_the_stall_time_out_is_an_option_and_0_turns_it_off():
+    cfg = MissionConfig(uavs=2, link_timeout_s=None, crashes=(CrashSpec(1, 5.0), CrashSpec(2, 5.0)),
+                        stall_timeout_s=60.0, max_mission_s=400.0)
+    r = simulate(cfg)
+    assert r.end_reason.startswith("stalled: no UAV made progress for 60 s")
+    r = simulate(MissionConfig(uavs=2, link_timeout_s=None, crashes=(CrashSpec(1, 5.0), CrashSpec(2, 5.0)),
+                               stall_timeout_s=0.0, max_mission_s=400.0))
+    assert r.end_reason == "time limit 400 s reached"
