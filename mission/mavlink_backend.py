@@ -23,6 +23,7 @@ import logging
 from planner.errors import SkymasonError
 from mission.config import ConfigError, MissionConfig
 from mission.events import EventLog
+from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult
 from mission.runner import prepare, run_mission
 from vehicles.base import Vehicle
@@ -43,7 +44,7 @@ logger = logging.getLogger(__name__)
 
 
 async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site_bricks: list[int],
-                   signing_key: bytes | None, closers: list, profile: FlightProfile | None = None) -> list[Vehicle]:
+                   signing_key: bytes | str | None, closers: list, profile: FlightProfile | None = None) -> list[Vehicle]:
     if backend == "mavlink":
         from vehicles.mavlink import MavlinkVehicle
         from vehicles.mavlink_link import MavlinkLink
@@ -59,7 +60,10 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
             vs.append(MavlinkVehicle(link, k, site_bricks=site_bricks, profile=profile))
         return vs
     if backend == "mavsdk":
-        from vehicles.mavsdk_vehicle import connect_mavsdk_fleet
+        from vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED, connect_mavsdk_fleet
+
+        if signing_key is not None:
+            raise ConfigError(SIGNING_UNSUPPORTED)
 
         shared = list(urls) * n if len(urls) == 1 else list(urls)  # one URL: all UAVs on it, by system id
         vs = list(await connect_mavsdk_fleet(shared, clock, site_bricks=site_bricks,
@@ -67,6 +71,22 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
         closers.extend(v.close for v in vs)
         return vs
     raise ConfigError(f"unknown backend {backend!r}; choose sim, {', '.join(BACKENDS)}")
+
+
+def _check_signing(backend: str, signing_key: bytes | str | None) -> None:
+    """A signing key the backend can use, said before anything starts (MAVSDK cannot sign)."""
+    if signing_key is None:
+        return
+    if backend == "mavsdk":
+        from vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED
+
+        raise ConfigError(SIGNING_UNSUPPORTED)
+    from vehicles.signing import SigningKeyError, parse_signing_key
+
+    try:
+        parse_signing_key(signing_key)
+    except SigningKeyError as exc:
+        raise ConfigError(f"--signing-key: {exc}") from None
 
 
 async def _bring_home(vehicles: Sequence[Vehicle], clock: Clock, timeout_s: float = 10.0) -> None:
@@ -95,11 +115,12 @@ async def _require_site_observation(vehicles: Sequence[Vehicle]) -> None:
 
 
 async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
-              log: EventLog | None = None, signing_key: bytes | None = None,
+              log: EventLog | None = None, signing_key: bytes | str | None = None,
               on_start: Callable[[Clock], object] | None = None,
               profile: FlightProfile | None = None, origin: GeoOrigin | None = None,
               stop: asyncio.Event | None = None,
-              site_source: Callable[[Vehicle], SiteSource] | None = None) -> MissionResult:
+              site_source: Callable[[Vehicle], SiteSource] | None = None,
+              journal: Journal | None = None, resumed: Resumed | None = None) -> MissionResult:
     """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring); ``profile``
     sets how the vehicles fly (heights, tolerances, the grasp source).
 
@@ -124,10 +145,13 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
         raise ConfigError(f"{len(urls)} connection strings for {cfg.uavs} UAVs: give one per UAV, or one shared")
     if cfg.crashes or cfg.outages:
         raise ConfigError("--crash/--outage are simulated faults; inject faults in the autopilot (mock: skymason mock-autopilot --crash)")
+    _check_signing(backend, signing_key)
     prep = prepare(cfg)
     if cfg.strategy == "decentralized":
         prep.partition(cfg.partition, cfg.uavs)  # the offline plan: before any link is live
     clock = Clock(speedup)
+    if resumed is not None:  # mission time goes on from the journal: no jump for the vehicles' timestamps
+        clock.start(resumed.last_t_s)
     closers: list = []
     try:
         vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key,
@@ -161,7 +185,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
         if cfg.strategy == "decentralized":
             await _require_site_observation(vehicles)
         result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start,
-                                   stop=stop)
+                                   stop=stop, journal=journal, resumed=resumed)
         if stop is not None and stop.is_set():
             await _bring_home(vehicles, clock)
         result.extra["site_origin"] = [origin.lat_deg, origin.lon_deg, origin.alt_m]
@@ -175,18 +199,21 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
 async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float = 20.0, autopilot: str = "px4",
                log: EventLog | None = None, packet_loss_pct: float = 0.0,
                max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
-               profile: FlightProfile | None = None, stop: asyncio.Event | None = None) -> tuple[MissionResult, dict]:
+               profile: FlightProfile | None = None, stop: asyncio.Event | None = None,
+               signing_key: bytes | str | None = None) -> tuple[MissionResult, dict]:
     """Start a mock fleet for ``cfg`` (its structure, UAV count, p, seed and faults) on free
     loopback ports and fly the mission on it. Returns the result and the mock's own counts.
 
     ``max_wall_rate_hz`` caps each telemetry stream in wall time: position at 10 Hz of sim
     time is 200 Hz of wall time at 20x; a lower cap saves CPU but delays arrival detection
     (in mission time) at high speed-ups. ``mock_profile`` is the mock's (e.g. ``strict``),
-    ``profile`` the vehicles' (e.g. the grasp source)."""
+    ``profile`` the vehicles' (e.g. the grasp source). ``signing_key`` (32 bytes, 64 hex
+    digits or a passphrase) signs both ends: the mock fleet and the mission's links."""
     from mock_autopilot.fleet import MockFleet, SpawnLayout
     from mock_autopilot.site import site_from_structure
 
     cfg.validate()
+    _check_signing(backend, signing_key)
     prep = prepare(cfg)
     st = prep.structure.stock
     site = site_from_structure(prep.structure)
@@ -194,7 +221,7 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
                          seed=cfg.seed, spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
                          packet_loss_pct=packet_loss_pct,
                          horizontal_speed_m_s=cfg.cruise_speed_m_s, max_wall_rate_hz=max_wall_rate_hz,
-                         profile=mock_profile) as fleet:
+                         profile=mock_profile, signing_key=signing_key) as fleet:
         urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
         def inject_faults(clock: Clock) -> None:
             # the faults are the mock's, at the given *mission* times (the mission clock starts
@@ -205,7 +232,10 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
                 clock.call_at(o.at_s, fleet.outage, o.uav, o.duration_s)
 
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
-                           on_start=inject_faults, profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop)
+                           on_start=inject_faults, profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop,
+                           signing_key=signing_key)
         mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
+        if fleet.signing:
+            mock["signing_rejected"] = sum(c for k, c in fleet.signing_stats().items() if k != "ok")
         result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})
         return result, mock

@@ -7,6 +7,7 @@ time spent executing pick-and-place actions), averaged over the UAVs.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -56,11 +57,16 @@ class UavStats:
     finished_s: float | None = None
     timeline: list[Span] = field(default_factory=list, repr=False)
     work: list[Work] = field(default_factory=list, repr=False)
+    on_span: Callable[[int, Span], None] | None = field(default=None, repr=False, compare=False)
 
     def span(self, state: str, start_s: float, end_s: float, brick: int | None = None) -> None:
-        """Record that the UAV was ``state`` from ``start_s`` to ``end_s`` (no-op if empty)."""
+        """Record that the UAV was ``state`` from ``start_s`` to ``end_s`` (no-op if empty);
+        ``on_span`` (the mission journal) hears of it."""
         if end_s > start_s:
-            self.timeline.append(Span(start_s, end_s, state, brick))
+            sp = Span(start_s, end_s, state, brick)
+            self.timeline.append(sp)
+            if self.on_span is not None:
+                self.on_span(self.uav, sp)
 
     def silent_since(self, t_s: float, end_s: float) -> None:
         """The UAV was found silent at the mission's end (``end_s``), last heard at ``t_s``:
@@ -85,7 +91,7 @@ class UavStats:
 
     def counters(self) -> dict[str, Any]:
         """The per-UAV figures of the summary (everything but the timeline and work)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("timeline", "work")}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("timeline", "work", "on_span")}
 
     @property
     def active_ratio(self) -> float | None:

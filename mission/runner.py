@@ -25,6 +25,7 @@ from planner.structure import Structure
 from mission.centralized_robot import run_centralized_robot
 from mission.config import MissionConfig
 from mission.events import EventLog
+from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult, UavStats
 from mission.planner_link import PlannerLink
 from mission.virtual_time import VirtualTimeLoop
@@ -122,8 +123,15 @@ async def run_mission(
     prepared: Prepared | None = None,
     on_start: Callable[[Clock], object] | None = None,
     stop: asyncio.Event | None = None,
+    journal: Journal | None = None,
+    resumed: Resumed | None = None,
 ) -> MissionResult:
     """Run one mission to its end and return its metrics.
+
+    ``journal`` records every event and timeline stretch durably as it happens
+    (:mod:`mission.journal`); ``resumed`` (read from a journal) continues a mission that was
+    cut short: its placed bricks stay placed, the mission clock goes on from the journal's
+    last time, and the metrics cover the whole mission.
 
     Setting ``stop`` (e.g. on SIGINT/SIGTERM) ends it at once: no more work is handed out,
     the robots are stopped where they are, and the result says ``stopped``.
@@ -134,13 +142,22 @@ async def run_mission(
     cfg.validate()
     prep = prepared or prepare(cfg)
     clock = clock or Clock()
-    clock.start()
+    # a resumed mission goes on from its journal's last time (or later: a backend that started
+    # the clock there already, so that its vehicles' timestamps do not jump)
+    clock.start(max(resumed.last_t_s, clock.now() if clock._loop is not None else 0.0) if resumed is not None else 0.0)
     if on_start is not None:  # e.g. schedule a mock autopilot's faults in mission time
         on_start(clock)
     log = log if log is not None else EventLog()
+    if journal is not None:
+        log.listeners.append(journal.record)
     site = None
     if vehicles is None:
         site, vehicles = simulated_fleet(cfg, prep, clock)
+        if resumed is not None:  # the simulated wall is as the journal left it
+            from vehicles.simulated import Placement
+
+            for b, (u, t) in resumed.placed.items():
+                site.placed[b] = Placement(b, u or 0, t, False)
     ids = sorted(v.uav_id for v in vehicles)
     if ids != list(range(1, len(ids) + 1)):
         raise ValueError(f"vehicles must be numbered 1..N, got {ids}")
@@ -148,15 +165,26 @@ async def run_mission(
     expected = prep.expected_lower_bound_s(n)
     limit = cfg.max_mission_s if cfg.max_mission_s is not None else 20.0 * expected + 600.0
     stats = {v.uav_id: UavStats(v.uav_id) for v in vehicles}
+    if resumed is not None:  # the counters and timelines of the mission so far
+        for k, old in resumed.stats.items():
+            if k in stats:
+                stats[k] = old
+    for st in stats.values():
+        st.on_span = journal.record_span if journal is not None else None
     # a wall may be partly built already (a resumed mission): start from what is seen on it
     already = await _initial_state(vehicles) if site is None else frozenset()
-    log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy, seed=cfg.seed,
-             already_placed=sorted(already))
+    if resumed is not None:
+        already = frozenset(already | set(resumed.placed))
+        log.emit(clock.now(), None, "resumed", structure=prep.structure.name, uavs=n, strategy=cfg.strategy,
+                 seed=cfg.seed, already_placed=sorted(already), run=resumed.runs)
+    else:
+        log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy,
+                 seed=cfg.seed, already_placed=sorted(already))
     placed_ids: set[int] = set(already)
     n_bricks = len(prep.structure.bricks)
     wall_complete = asyncio.Event()
 
-    last_progress = [0.0]
+    last_progress = [clock.now()]
 
     def watch(rec: dict) -> None:  # the runtime, not a robot, notices that the wall is complete
         if rec["event"] not in QUIET_EVENTS:
@@ -255,6 +283,8 @@ async def run_mission(
 
     log.listeners.remove(watch)
     done_at = [r["t"] for r in log.records if r["event"] == "done"]
+    if resumed is not None and not done_at:
+        done_at = [r["t"] for r in resumed.records if r["event"] == "done"]
     placed = len(placed_ids)
     work = {w.brick: (w.fetch_s, w.place_s, w.last_attempt_s) for st in stats.values() for w in st.work
             if w.brick not in already}
@@ -271,13 +301,15 @@ async def run_mission(
         makespan_s=done_at[0] if complete else None,
         lower_bound_s=hindsight_lower_bound(prep.graph, work, n, gated_on_reports=cfg.strategy == "centralized").bound_s,
         expected_lower_bound_s=expected,
-        reallocations=link.reallocations,
+        reallocations=link.reallocations + (resumed.reallocations if resumed is not None else 0),
         dropped_bricks=sum(s.dropped for s in stats.values()),
         per_uav=[stats[k] for k in sorted(stats)],
         seed=cfg.seed,
         end_reason=end_reason,
     )
     log.emit(clock.now(), None, "mission_end", complete=complete, reason=end_reason)
+    if journal is not None:
+        log.listeners.remove(journal.record)
     if site is not None:
         result.extra["premature_placements"] = sum(p.premature for p in site.placed.values())
         result.extra["releases_on_filled_slots"] = len(site.rejected)
@@ -296,12 +328,13 @@ async def _initial_state(vehicles: Sequence[Vehicle]) -> frozenset[int]:
 
 
 def simulate(cfg: MissionConfig, *, loop: VirtualTimeLoop | None = None, events: IO[str] | None = None,
-             log: EventLog | None = None) -> MissionResult:
+             log: EventLog | None = None, journal: Journal | None = None, resumed: Resumed | None = None) -> MissionResult:
     """Run ``cfg`` on simulated vehicles and virtual time (milliseconds for a 300 s mission)."""
     own = loop is None
     lp = loop or VirtualTimeLoop()
     try:
-        return lp.run_until_complete(run_mission(cfg, log=log if log is not None else EventLog(events)))
+        return lp.run_until_complete(run_mission(cfg, log=log if log is not None else EventLog(events),
+                                                 journal=journal, resumed=resumed))
     finally:
         if own:
             lp.close()

@@ -48,10 +48,11 @@ class Clock:
             self._t0 = loop.time()
         return loop
 
-    def start(self) -> None:
-        """Set mission time zero to now (call from inside the running loop)."""
+    def start(self, at_s: float = 0.0) -> None:
+        """Make the mission time now ``at_s`` seconds (0: a new mission; a resumed one goes
+        on from where it stopped). Call from inside the running loop."""
         self._loop = asyncio.get_running_loop()
-        self._t0 = self._loop.time()
+        self._t0 = self._loop.time() - at_s / self.speedup
 
     def now(self) -> float:
         """Mission seconds since :meth:`start` (or since first use)."""
