@@ -66,6 +66,7 @@ class Journal:
     def __init__(self, path: str | Path, conn: sqlite3.Connection) -> None:
         self.path = Path(path)
         self._db = conn
+        self.frozen = False  # a simulated process death (skymason faults): nothing more is written
 
     # -- opening ------------------------------------------------------------------------------
     @classmethod
@@ -73,7 +74,15 @@ class Journal:
         p = Path(path)
         if p.exists() and p.stat().st_size > 0:
             raise JournalError(f"{p}: a journal is already there; resume it with --resume {p}, or choose a new file")
-        db = cls._connect(p)
+        return cls._init(p, cls._connect(p), argv)
+
+    @classmethod
+    def in_memory(cls, argv: list[str]) -> Journal:
+        """A journal that lives in this process only (the fault campaign's simulated kills)."""
+        return cls._init(Path(":memory:"), sqlite3.connect(":memory:"), argv)
+
+    @classmethod
+    def _init(cls, p: Path, db: sqlite3.Connection, argv: list[str]) -> Journal:
         try:
             with db:
                 db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
@@ -120,11 +129,15 @@ class Journal:
     # -- writing ------------------------------------------------------------------------------
     def record(self, rec: dict[str, Any]) -> None:
         """Journal one event, durably, before returning."""
+        if self.frozen:
+            return
         with self._db:
             self._db.execute("INSERT INTO events (t, uav, event, brick, record) VALUES (?, ?, ?, ?, ?)",
                              (rec["t"], rec["uav"], rec["event"], rec["brick"], json.dumps(rec)))
 
     def record_span(self, uav: int, span: Span) -> None:
+        if self.frozen:
+            return
         with self._db:
             self._db.execute("INSERT INTO spans (uav, state, start_s, end_s, brick) VALUES (?, ?, ?, ?, ?)",
                              (uav, span.state, span.start_s, span.end_s, span.brick))

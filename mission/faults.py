@@ -1,0 +1,282 @@
+"""``skymason faults``: a seeded campaign of missions under faults, checked after every run.
+
+Scenario ``k`` of campaign seed ``s`` is drawn from ``random.Random(f"{s}/faults/{k}")``: the
+strategy, the structure (the paper's wall, its split variant, generated walls of 1-3 segments
+and 1-4 layers), 1-5 UAVs, the failure probability p (0-0.9), crashes and outages of random
+UAVs at random times, the link time-out (3 s, or none: failures seen only by the planner's
+beliefs, the paper's setting), and, in a quarter of them, a *kill*: the process dies at a
+random event (its journal stops there, :attr:`~mission.journal.Journal.frozen`) and the
+mission is resumed from the journal on a fresh fleet, as ``skymason run --resume`` does.
+
+After every run the invariants are checked against the simulated wall, not against what the
+robots said:
+
+- every brick placed at most once (one ``place_ok`` per brick, no release on a filled slot
+  accepted as a placement);
+- never before its dependencies (the wall's own record of premature placements, and the
+  order of the journal's placements on the assembly graph);
+- the journal equal to the site: the bricks it says placed are the bricks on the wall.
+
+Outcomes: *completed*; *completed given a survivor* (a UAV that neither crashed, stayed out
+after an outage, nor retired its gripper is left at the end: the wall must then be complete);
+*violations* (an invariant broken); *stalls* (a survivor left and the wall incomplete: the
+mission stopped at its time limit or its stall time-out); *crashes of our code* (an exception
+out of the mission). ``--mock N`` adds N scenarios flown over MAVLink against the mock
+autopilot, with packet loss.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+import traceback
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+from mission.config import CrashSpec, MissionConfig, OutageSpec
+from mission.events import EventLog
+from mission.journal import Journal
+
+__all__ = ["Scenario", "scenario", "run_scenario", "run_campaign", "format_campaign"]
+
+STRUCTURES = ("icuas2020", "icuas2020-split")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One campaign mission: its config and, if it is killed, the event index of the kill."""
+
+    index: int
+    cfg: MissionConfig
+    kill_at_event: int | None = None
+
+    def describe(self) -> str:
+        c = self.cfg
+        faults = " ".join([f"--crash {x.uav}@{x.at_s:g}" for x in c.crashes]
+                          + [f"--outage {o.uav}@{o.at_s:g}:{o.duration_s:g}" for o in c.outages])
+        lt = "0" if c.link_timeout_s is None else f"{c.link_timeout_s:g}"
+        kill = f" (killed at event {self.kill_at_event}, resumed)" if self.kill_at_event is not None else ""
+        return (f"skymason run --strategy {c.strategy} --structure {c.structure} --uavs {c.uavs} "
+                f"--fail-prob {c.fail_prob:g} --seed {c.seed} --link-timeout {lt} {faults}".rstrip() + kill)
+
+
+def scenario(seed: int, k: int) -> Scenario:
+    """Scenario ``k`` of campaign ``seed`` (module docstring)."""
+    rng = random.Random(f"{seed}/faults/{k}")
+    if rng.random() < 0.4:
+        structure = rng.choice(STRUCTURES)
+    else:
+        structure = (f"gen:segments={rng.randint(1, 3)},layers={rng.randint(1, 4)},"
+                     f"length={rng.choice([1.8, 2.4, 3.0, 4.2])},seed={rng.randint(0, 999)}")
+    uavs = rng.randint(1, 5)
+    p = rng.choice([0.0, 0.1, 0.25, 0.25, 0.5, 0.75, 0.9])
+    crashes = tuple(CrashSpec(u, round(rng.uniform(0.0, 400.0), 1)) for u in range(1, uavs + 1) if rng.random() < 0.2)
+    crashed = {c.uav for c in crashes}
+    outages = tuple(OutageSpec(u, round(rng.uniform(0.0, 300.0), 1), round(rng.choice([2.0, 10.0, 60.0, 200.0]), 1))
+                    for u in range(1, uavs + 1) if u not in crashed and rng.random() < 0.2)
+    cfg = MissionConfig(
+        structure=structure, uavs=uavs, strategy=rng.choice(["centralized", "decentralized"]), fail_prob=p,
+        seed=rng.randint(0, 10**6), crashes=crashes, outages=outages,
+        link_timeout_s=None if rng.random() < 0.2 else 3.0,
+    )
+    kill = rng.randint(3, 200) if rng.random() < 0.25 else None
+    return Scenario(k, cfg, kill)
+
+
+class _Killed(Exception):
+    """The simulated process death of a scenario."""
+
+
+def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[int | None, float]]):
+    from mission.runner import simulated_fleet
+    from vehicles.simulated import Placement
+
+    site, vehicles = simulated_fleet(cfg, prep, clock)
+    for b, (u, t) in placed.items():
+        site.placed[b] = Placement(b, u or 0, t, False)
+    return site, vehicles
+
+
+async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, resumed: Any, kill_at: int | None):
+    """One process's part of the mission: returns (result or None if killed, its site)."""
+    from mission.runner import run_mission
+    from vehicles.clock import Clock
+
+    clock = Clock()
+    site, vehicles = _fleet(cfg, prep, clock, resumed.placed if resumed is not None else {})
+    task = asyncio.current_task()
+    count = [0]
+
+    def killer(rec: dict) -> None:
+        count[0] += 1
+        if kill_at is not None and count[0] >= kill_at and not journal.frozen:
+            journal.frozen = True  # the process is dead: nothing more reaches the disk
+            assert task is not None
+            task.get_loop().call_soon(task.cancel)
+
+    log.listeners.append(killer)
+    try:
+        result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, journal=journal,
+                                   resumed=resumed)
+    except asyncio.CancelledError:
+        if journal.frozen:
+            return None, site
+        raise
+    finally:
+        log.listeners.remove(killer)
+    return result, site
+
+
+def run_scenario(sc: Scenario) -> dict[str, Any]:
+    """Run one scenario (killed and resumed if it says so) and check it (module docstring)."""
+    from mission.runner import prepare
+    from mission.virtual_time import VirtualTimeLoop
+
+    out: dict[str, Any] = {"index": sc.index, "killed": sc.kill_at_event is not None}
+    loop = VirtualTimeLoop()
+    try:
+        prep = prepare(sc.cfg)
+        journal = Journal.in_memory(["run"])
+        result, site = loop.run_until_complete(_fly(sc.cfg, prep, journal, EventLog(), None, sc.kill_at_event))
+        sites = [site]
+        if result is None:  # killed: a new process resumes from the journal
+            journal.frozen = False
+            resumed = journal.resumed()
+            journal.begin_run()
+            loop.close()
+            loop = VirtualTimeLoop()
+            result, site = loop.run_until_complete(_fly(sc.cfg, prep, journal, EventLog(), resumed, None))
+            sites.append(site)
+        out.update(_check(prep, journal, result, sites))
+    except Exception as exc:  # a crash of our code: reported with where it happened
+        out.update(crash=f"{type(exc).__name__}: {exc}", where=traceback.format_exc(limit=-3))
+    finally:
+        loop.close()
+    return out
+
+
+def _check(prep: Any, journal: Journal, result: Any, sites: list) -> dict[str, Any]:
+    recs = journal.records()
+    order = [r["brick"] for r in recs if r["event"] == "place_ok"]
+    violations = []
+    dup = [b for b, n in Counter(order).items() if n > 1]
+    if dup:
+        violations.append(f"bricks placed twice: {sorted(dup)[:5]}")
+    premature = sum(p.premature for s in sites for p in s.placed.values())
+    if premature or not prep.graph.is_order_valid(list(dict.fromkeys(order))):
+        violations.append(f"a brick placed before its dependencies ({premature} on the wall)")
+    on_wall = set(sites[-1].placed)
+    journaled = {r["brick"] for r in recs if r["event"] in ("place_ok", "found_placed")}
+    if journaled != on_wall:
+        violations.append(f"journal and wall differ: journal only {sorted(journaled - on_wall)[:5]}, "
+                          f"wall only {sorted(on_wall - journaled)[:5]}")
+    survivors = [u.uav for u in result.per_uav if not u.lost]
+    return {"complete": result.complete, "survivor": bool(survivors), "violations": violations,
+            "end_reason": result.end_reason,
+            "stall": bool(survivors) and not result.complete}
+
+
+def _run_chunk(scs: list[Scenario]) -> list[dict[str, Any]]:
+    return [run_scenario(s) for s in scs]
+
+
+def _mock_scenario(seed: int, k: int) -> tuple[Scenario, float]:
+    rng = random.Random(f"{seed}/faults/mock/{k}")
+    uavs = rng.randint(1, 3)
+    crashes = tuple(CrashSpec(u, round(rng.uniform(5.0, 120.0), 1)) for u in range(2, uavs + 1) if rng.random() < 0.3)
+    cfg = MissionConfig(structure=rng.choice(["icuas2020", "gen:segments=1,layers=2,length=2.4,seed=1"]), uavs=uavs,
+                        strategy=rng.choice(["centralized", "decentralized"]), fail_prob=rng.choice([0.0, 0.25, 0.5]),
+                        seed=rng.randint(0, 10**6), crashes=crashes, max_mission_s=900.0)
+    return Scenario(-k - 1, cfg), rng.choice([0.0, 5.0, 15.0, 30.0])
+
+
+def run_mock_scenario(sc: Scenario, packet_loss_pct: float) -> dict[str, Any]:
+    """A scenario over MAVLink against the mock (in-process, loopback UDP, 20x), its
+    invariants checked against the mock's own wall."""
+    from mission.mavlink_backend import demo
+
+    out: dict[str, Any] = {"index": sc.index, "killed": False, "mock": True, "packet_loss_pct": packet_loss_pct}
+    log = EventLog()
+    try:
+        result, mock = asyncio.run(demo(sc.cfg, speedup=20.0, log=log, packet_loss_pct=packet_loss_pct))
+        order = [r["brick"] for r in log if r["event"] == "place_ok"]
+        violations = [f"bricks placed twice: {sorted(b for b, n in Counter(order).items() if n > 1)[:5]}"] \
+            if len(set(order)) != len(order) else []
+        if mock["site_placed"] < len(set(order)):
+            violations.append(f"{len(set(order)) - mock['site_placed']} placements the mock's wall does not hold")
+        survivors = [u.uav for u in result.per_uav if not u.lost]
+        out.update(complete=result.complete, survivor=bool(survivors), violations=violations,
+                   end_reason=result.end_reason, stall=bool(survivors) and not result.complete)
+    except Exception as exc:
+        out.update(crash=f"{type(exc).__name__}: {exc}", where=traceback.format_exc(limit=-3))
+    return out
+
+
+def run_campaign(runs: int, *, seed: int = 0, jobs: int | None = None, mock: int = 0,
+                 progress: bool = False) -> dict[str, Any]:
+    """Run ``runs`` simulated scenarios (and ``mock`` MAVLink ones) and tally them."""
+    from mission.experiments import ExperimentPool
+
+    scs = [scenario(seed, k) for k in range(runs)]
+    chunk = 20
+    chunks = [scs[i:i + chunk] for i in range(0, len(scs), chunk)]
+    results: list[dict[str, Any]] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=runs + mock, desc="fault scenarios", unit="mission", leave=False)
+    try:
+        with ExperimentPool(jobs) as pool:
+            for c, res in zip(chunks, pool.map(_run_chunk, chunks)):
+                results.extend(res)
+                if bar:
+                    bar.update(len(c))
+        for k in range(mock):
+            sc, loss = _mock_scenario(seed, k)
+            results.append(run_mock_scenario(sc, loss))
+            if bar:
+                bar.update(1)
+    finally:
+        if bar:
+            bar.close()
+    by_index = {s.index: s for s in scs}
+    by_index.update({_mock_scenario(seed, k)[0].index: _mock_scenario(seed, k)[0] for k in range(mock)})
+    crashed = [r for r in results if "crash" in r]
+    ok = [r for r in results if "crash" not in r]
+    with_survivor = [r for r in ok if r["survivor"]]
+    tally = {
+        "seed": seed, "scenarios": len(results), "simulated": runs, "mock": mock,
+        "killed_and_resumed": sum(r["killed"] for r in results),
+        "completed": sum(r["complete"] for r in ok),
+        "with_a_survivor": len(with_survivor),
+        "completed_given_a_survivor": sum(r["complete"] for r in with_survivor),
+        "violations": sum(bool(r["violations"]) for r in ok),
+        "stalls": sum(r["stall"] for r in ok),
+        "crashes_of_our_code": len(crashed),
+        "examples": [],
+    }
+    for r in [r for r in ok if r["violations"] or r["stall"]][:5] + crashed[:5]:
+        what = r.get("crash") or "; ".join(r["violations"]) or f"stall: {r['end_reason']}"
+        tally["examples"].append({"scenario": r["index"], "what": what, "repro": by_index[r["index"]].describe(),
+                                  **({"where": r["where"]} if "where" in r else {})})
+    return tally
+
+
+def format_campaign(t: dict[str, Any]) -> str:
+    pct = (lambda a, b: f"{100.0 * a / b:.2f} %" if b else "-")
+    lines = [
+        f"skymason faults: seed {t['seed']}, {t['scenarios']} scenarios ({t['simulated']} simulated, {t['mock']} on the "
+        f"mock over MAVLink; {t['killed_and_resumed']} killed and resumed from their journal)",
+        f"  completed                    {t['completed']:>7}  ({pct(t['completed'], t['scenarios'])})",
+        f"  completed given a survivor   {t['completed_given_a_survivor']:>7} of {t['with_a_survivor']}  "
+        f"({pct(t['completed_given_a_survivor'], t['with_a_survivor'])})",
+        f"  violations                   {t['violations']:>7}",
+        f"  stalls                       {t['stalls']:>7}",
+        f"  crashes of our code          {t['crashes_of_our_code']:>7}",
+    ]
+    for e in t["examples"]:
+        lines.append(f"  scenario {e['scenario']}: {e['what']}\n    {e['repro']}")
+    return "\n".join(lines)
+
