@@ -31,7 +31,7 @@ import asyncio
 import random
 import traceback
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from mission.config import CrashSpec, MissionConfig, OutageSpec
@@ -188,23 +188,69 @@ def _mock_scenario(seed: int, k: int) -> tuple[Scenario, float]:
     cfg = MissionConfig(structure=rng.choice(["icuas2020", "gen:segments=1,layers=2,length=2.4,seed=1"]), uavs=uavs,
                         strategy=rng.choice(["centralized", "decentralized"]), fail_prob=rng.choice([0.0, 0.25, 0.5]),
                         seed=rng.randint(0, 10**6), crashes=crashes, max_mission_s=900.0)
-    return Scenario(-k - 1, cfg), rng.choice([0.0, 5.0, 15.0, 30.0])
+    kill = rng.randint(10, 60) if rng.random() < 0.3 else None
+    return Scenario(-k - 1, cfg, kill), rng.choice([0.0, 5.0, 15.0, 30.0])
+
+
+async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0) -> tuple[Any, Any, Journal]:
+    """The scenario over MAVLink on an in-process mock fleet; a kill cancels the mission (its
+    journal frozen at that event) and a second mission resumes it on the same, still flying, fleet."""
+    from mission.mavlink_backend import fly
+    from mission.runner import prepare
+    from mock_autopilot.fleet import MockFleet, SpawnLayout
+    from mock_autopilot.site import site_from_structure
+
+    cfg = sc.cfg
+    prep = prepare(cfg)
+    st = prep.structure.stock
+    site = site_from_structure(prep.structure)
+    journal = Journal.in_memory(["run"])
+    async with MockFleet(n=cfg.uavs, site=site, speedup=speedup, fail_prob=cfg.fail_prob, seed=cfg.seed,
+                         spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
+                         packet_loss_pct=packet_loss_pct, horizontal_speed_m_s=cfg.cruise_speed_m_s,
+                         max_wall_rate_hz=200.0) as fleet:
+        def faults(clock: Any) -> None:
+            for c in cfg.crashes:
+                clock.call_at(c.at_s, fleet.crash, c.uav)
+
+        flat = replace(cfg, crashes=())
+        log = EventLog()
+        count = [0]
+        task = asyncio.current_task()
+
+        def killer(rec: dict) -> None:
+            count[0] += 1
+            if sc.kill_at_event is not None and count[0] >= sc.kill_at_event and not journal.frozen:
+                journal.frozen = True
+                task.get_loop().call_soon(stop.set)
+
+        stop = asyncio.Event()
+        log.listeners.append(killer)
+        result = await fly(flat, fleet.connection_strings, speedup=speedup, log=log, on_start=faults,
+                           origin=fleet.site_origin, journal=journal, stop=stop)
+        if journal.frozen:  # the mission process died here; a new one takes over
+            journal.frozen = False
+            resumed = journal.resumed()
+            journal.begin_run()
+            result = await fly(flat, fleet.connection_strings, speedup=speedup, log=EventLog(), origin=fleet.site_origin,
+                               journal=journal, resumed=resumed)
+        return result, site, journal
 
 
 def run_mock_scenario(sc: Scenario, packet_loss_pct: float) -> dict[str, Any]:
-    """A scenario over MAVLink against the mock (in-process, loopback UDP, 20x), its
-    invariants checked against the mock's own wall."""
-    from mission.mavlink_backend import demo
-
-    out: dict[str, Any] = {"index": sc.index, "killed": False, "mock": True, "packet_loss_pct": packet_loss_pct}
-    log = EventLog()
+    """A scenario over MAVLink against the mock (in-process, loopback UDP, 20x), killed and
+    resumed if it says so; its invariants checked against the mock's own wall."""
+    out: dict[str, Any] = {"index": sc.index, "killed": sc.kill_at_event is not None, "mock": True,
+                           "packet_loss_pct": packet_loss_pct}
     try:
-        result, mock = asyncio.run(demo(sc.cfg, speedup=20.0, log=log, packet_loss_pct=packet_loss_pct))
-        order = [r["brick"] for r in log if r["event"] == "place_ok"]
+        result, site, journal = asyncio.run(_fly_mock(sc, packet_loss_pct))
+        recs = journal.records()
+        order = [r["brick"] for r in recs if r["event"] == "place_ok"]
         violations = [f"bricks placed twice: {sorted(b for b, n in Counter(order).items() if n > 1)[:5]}"] \
             if len(set(order)) != len(order) else []
-        if mock["site_placed"] < len(set(order)):
-            violations.append(f"{len(set(order)) - mock['site_placed']} placements the mock's wall does not hold")
+        on_wall = site.placed_brick_ids()
+        if not set(order) <= on_wall:
+            violations.append(f"placements the mock's wall does not hold: {sorted(set(order) - on_wall)[:5]}")
         survivors = [u.uav for u in result.per_uav if not u.lost]
         out.update(complete=result.complete, survivor=bool(survivors), violations=violations,
                    end_reason=result.end_reason, stall=bool(survivors) and not result.complete)

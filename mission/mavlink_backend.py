@@ -180,10 +180,13 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
         rest = [v for v in vehicles if v not in first]
         results = await asyncio.gather(*(v.start() for v in rest), return_exceptions=True)
         failed = [(v.uav_id, r) for v, r in zip(rest, results) if isinstance(r, BaseException)]
-        if failed:
+        if failed and (resumed is None or len(failed) == len(vehicles)):
             raise MissionSetupError("; ".join(f"{r}" for _, r in failed))
+        for k, r in failed:  # a resumed mission goes on without the UAVs lost meanwhile (their robots find them lost)
+            logger.warning("UAV %d does not answer on resuming: %s", k, r)
         if cfg.strategy == "decentralized":
-            await _require_site_observation(vehicles)
+            dead = {k for k, _ in failed}
+            await _require_site_observation([v for v in vehicles if v.uav_id not in dead])
         result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start,
                                    stop=stop, journal=journal, resumed=resumed)
         if stop is not None and stop.is_set():
