@@ -130,7 +130,9 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     run.add_argument("--connect", action="append", default=[], metavar="URL",
                      help="MAVLink connection string, one per UAV (UAV k = k-th) or one shared: udpin:HOST:PORT, "
                           "udpout:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD (MAVSDK: udpin://HOST:PORT)")
-    run.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits (pymavlink backend)")
+    run.add_argument("--signing-key", metavar="KEY",
+                     help="MAVLink 2 signing (pymavlink backend): 64 hex digits, or a passphrase (its SHA-256, as "
+                          "MAVProxy's 'signing setup'); outgoing packets signed, unsigned or badly signed ones refused")
     run.add_argument("--origin", metavar="LAT,LON,ALT", default=None,
                      help="MAVLink vehicles: the site origin (the structure's local NED origin) in degrees and metres "
                           "AMSL; every vehicle flies in this one frame (default: the structure file's origin, else UAV "
@@ -142,6 +144,9 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     _add_backend_options(demo, default="mavlink")
     demo.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4", help="mock heartbeat flavour")
     demo.add_argument("--packet-loss", type=float, default=0.0, metavar="PCT", help="mock packet loss per link, percent")
+    demo.add_argument("--signing-key", metavar="KEY", default=None,
+                      help="MAVLink 2 signing on both ends, the mock and the mission (pymavlink backend): 64 hex digits "
+                           "or a passphrase")
     demo.add_argument("--mock-profile", choices=["default", "strict"], default="default",
                       help="strict: a PX4-like start-up (not armable for 3 s, modes denied while disarmed, take-off to "
                            "MIS_TAKEOFF_ALT) and a gripper whose ACK only says the actuator moved (use --grasp sensor)")
@@ -231,11 +236,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     origin = _origin(a.origin)
     if a.backend == "sim" and origin is not None:
         raise ConfigError("--origin needs --backend mavlink or mavsdk")
-    if a.signing_key:
-        try:
-            key = bytes.fromhex(a.signing_key)
-        except ValueError:
-            raise ConfigError("--signing-key must be 64 hex digits (32 bytes)") from None
+    if a.signing_key is not None:
+        key = _signing_key(a.signing_key, a.backend)
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     log = EventLog(stream)
     try:
@@ -260,6 +262,22 @@ def cmd_run(a: argparse.Namespace) -> int:
         out = plot_mission(result, prepare(cfg).structure, log.records, a.plot)
         print(f"mission picture -> {out}", file=sys.stderr if a.json else sys.stdout)
     return code
+
+
+def _signing_key(text: str, backend: str) -> bytes:
+    """``--signing-key``'s 32-byte key (64 hex digits or a passphrase); refused where it cannot sign."""
+    from vehicles.signing import SigningKeyError, parse_signing_key
+
+    if backend == "sim":
+        raise ConfigError("--signing-key needs --backend mavlink")
+    if backend == "mavsdk":
+        from vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED
+
+        raise ConfigError(SIGNING_UNSUPPORTED)
+    try:
+        return parse_signing_key(text)
+    except SigningKeyError as exc:
+        raise ConfigError(f"--signing-key: {exc}") from None
 
 
 def _run_stoppable(mission: Callable[[asyncio.Event], Awaitable[T]]) -> T:
@@ -321,11 +339,13 @@ def cmd_demo(a: argparse.Namespace) -> int:
 
     cfg = _config(a)
     cfg.validate()
+    key = None if a.signing_key is None else _signing_key(a.signing_key, a.backend)
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
         result, _ = _run_stoppable(lambda stop: demo(
             cfg, backend=a.backend, speedup=_speedup(a, 20.0), autopilot=a.autopilot, log=EventLog(stream),
-            packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile, profile=_profile(a), stop=stop))
+            packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile, profile=_profile(a), stop=stop,
+            signing_key=key))
     finally:
         if stream:
             stream.close()

@@ -7,6 +7,12 @@ Starts a fleet like N PX4 SITL instances: UAV k is system k, listens on
 
 Faults: ``--crash K@T`` (UAV K crashes at sim second T), ``--outage K@T:D`` (UAV K is silent
 from sim second T for D sim seconds), both repeatable; ``--packet-loss PCT``, ``--fail-prob P``.
+
+Security: a vehicle answers only its configured client address (``--target-port``; 0 = none,
+it answers the first client that connects to it, ``udpout:``) and ground-station address.
+``--signing-key KEY`` (64 hex digits or a passphrase, as MAVProxy's ``signing setup``) turns
+MAVLink 2 signing on; INJECT_FAILURE over MAVLink is then taken from signed packets only, and
+without signing only with ``--allow-fault-injection``.
 """
 
 from __future__ import annotations
@@ -93,7 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--structure", default="icuas2020", metavar="SPEC", help="planner structure name or file for the site; 'none' = empty site")
     p.add_argument("--shared-port", action="store_true", help="all vehicles send to --target-port (one client port)")
     p.add_argument("--target-host", default="127.0.0.1", help="client host (default 127.0.0.1)")
-    p.add_argument("--target-port", type=int, default=DEFAULT_CLIENT_PORT_BASE, metavar="PORT", help="client port of UAV 1; UAV k uses PORT + k - 1 (default 14540)")
+    p.add_argument("--target-port", type=int, default=DEFAULT_CLIENT_PORT_BASE, metavar="PORT",
+                   help="client port of UAV 1; UAV k uses PORT + k - 1 (default 14540); the vehicles answer only that "
+                        "address; 0 = none: each answers the first client that connects to its port (udpout:), for good")
     p.add_argument("--bind-port-base", type=int, default=DEFAULT_VEHICLE_PORT_BASE, metavar="PORT", help="local port of UAV 1 (k: PORT + k - 1; 0 = any free port; default 18570)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S wall seconds (default: run until Ctrl-C)")
     p.add_argument("--crash", action="append", default=[], metavar="K@T", help="UAV K crashes at sim second T (repeatable)")
@@ -113,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", choices=("default", "strict"), default="default",
                    help="strict: not armable for 3 s after boot, mode switches denied while disarmed, "
                         "take-off to MIS_TAKEOFF_ALT whatever is asked (a stricter, PX4-like start-up)")
+    p.add_argument("--signing-key", metavar="KEY", default=None,
+                   help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy's 'signing setup'); "
+                        "every packet sent is signed, unsigned / badly signed / replayed packets are dropped and counted")
+    p.add_argument("--allow-fault-injection", action="store_true",
+                   help="without signing, accept INJECT_FAILURE (motor off, link off) from the configured link addresses "
+                        "(default: DENIED; with --signing-key it is accepted from signed packets)")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
     return p
 
@@ -131,6 +145,8 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
         spawn = SpawnLayout.behind_stock(site.stock, n, spacing_m=2.0 if args.spawn_spacing is None else args.spawn_spacing)
     else:
         spawn = SpawnLayout(spacing_m=3.0 if args.spawn_spacing is None else args.spawn_spacing)
+    if args.target_port == 0 and args.shared_port:
+        raise ConfigError("--shared-port needs a --target-port to send to")
     return MockFleet(
         n, site=site, autopilot=args.autopilot, speedup=args.speedup, fail_prob=args.fail_prob,
         packet_loss_pct=args.packet_loss, seed=args.seed, shared_port=args.shared_port, host=args.target_host,
@@ -138,7 +154,8 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
         horizontal_speed_m_s=args.speed, climb_rate_m_s=args.climb_rate, descent_rate_m_s=args.climb_rate,
         gripper=GripperTolerances(stock_radius_m=args.stock_radius), crashes=crashes, outages=outages,
         max_wall_rate_hz=args.max_wall_rate, profile=args.profile, gcs_port=args.gcs_port or None,
-        first_sysid=args.first_sysid,
+        first_sysid=args.first_sysid, client_link="udpout" if args.target_port == 0 else "udpin",
+        signing_key=args.signing_key, allow_fault_injection=args.allow_fault_injection,
     )
 
 
@@ -157,11 +174,16 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
                 o = fleet.site_origin
                 print(f"  site origin {o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g}: fly with --origin "
                       f"{o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g} (each vehicle's home is its spawn point)", flush=True)
-                for v, (host, port), cport in zip(fleet.vehicles, fleet.vehicle_addresses, fleet.client_ports):
+                if fleet.signing:
+                    print("  MAVLink 2 signing on (key not shown): unsigned, badly signed and replayed packets are dropped",
+                          flush=True)
+                for i, (v, (host, port)) in enumerate(zip(fleet.vehicles, fleet.vehicle_addresses)):
                     p = v.position
-                    g = fleet.endpoints[fleet.vehicles.index(v)].gcs_address
+                    g = fleet.endpoints[i].gcs_address
                     gcs = f"; ground station {g[0]}:{g[1]} -> {fleet.host}:{fleet.gcs_port}" if g else ""
-                    print(f"  UAV {v.system_id}: listens {host}:{port}, sends to {fleet.host}:{cport}{gcs}, "
+                    to = (f"sends to {fleet.host}:{fleet.client_ports[i]}" if fleet.client_ports
+                          else f"answers the first client that connects (udpout:{host}:{port})")
+                    print(f"  UAV {v.system_id}: listens {host}:{port}, {to}{gcs}, "
                           f"spawn NED ({p.north_m:.2f}, {p.east_m:.2f}, {p.down_m:.2f})", flush=True)
             try:
                 await asyncio.wait_for(stop.wait(), timeout=duration)

@@ -10,8 +10,18 @@ Layout: UAV ``k`` (1..n) is MAVLink system ``k``, component 1. Its socket is bou
 ``host:vehicle_port`` (``bind_port_base + k - 1``, or a free port when ``bind_port_base`` is 0,
 the default) and it sends to ``host:client_port``: ``client_port_base + k - 1`` (PX4 SITL uses
 14540 + k - 1), or free ports chosen for you when ``client_port_base`` is ``None`` (the default,
-for tests). The client *listens* there (pymavlink ``udpin:``, MAVSDK ``udpin://``); the vehicle
-replies to whichever address last sent to it.
+for tests). The client *listens* there (pymavlink ``udpin:``, MAVSDK ``udpin://``) and sends
+from there; the vehicle answers only that address (and its ground-station link's), whoever
+else sends to it. ``client_link="udpout"`` configures no client port: the client connects to
+the vehicle's port (pymavlink ``udpout:``, MAVSDK ``udpout://``, :attr:`MockFleet.connection_strings`
+say so), and the vehicle answers the first sender of a valid MAVLink packet, for good.
+
+Signing and privileges: ``signing_key`` (32 bytes, 64 hex digits or a passphrase; never in a
+``repr``) turns MAVLink 2 signing on for every vehicle: all they send is signed, and they
+hear only validly signed packets (:meth:`MockFleet.signing_stats` counts the rest).
+INJECT_FAILURE is then taken from signed packets; without signing it is DENIED unless
+``allow_fault_injection=True``. Parameter writes come from signed packets, or without signing
+from the configured link addresses only.
 
 With ``shared_port=True`` every vehicle sends to the one client port ``client_ports[0]`` and the
 fleet behaves like one MAVLink bus: a datagram reaching any vehicle socket is given to all
@@ -105,6 +115,9 @@ class MockFleet:
         profile: str = "default",
         gcs_port: int | None = None,
         first_sysid: int = 1,
+        client_link: str = "udpin",
+        signing_key: bytes | str | None = None,
+        allow_fault_injection: bool = False,
         **vehicle_options: Any,
     ):
         if not (isinstance(n, int) and 1 <= n <= 250):
@@ -123,6 +136,12 @@ class MockFleet:
         if gcs_port is not None and not (1 <= gcs_port <= 65535):
             raise ConfigError(f"ground-station port must be in 1..65535, got {gcs_port}")
         self.gcs_port = gcs_port
+        if client_link not in ("udpin", "udpout"):
+            raise ConfigError(f"client_link must be 'udpin' (the vehicle sends to a listening client) or 'udpout' "
+                              f"(the client connects to the vehicle), got {client_link!r}")
+        if client_link == "udpout" and shared_port:
+            raise ConfigError("a shared-port fleet sends to one client port: it needs client_link='udpin'")
+        self.client_link = client_link
         self.first_sysid = first_sysid
         self.n = n
         self.site = site if site is not None else Site([], (0.0, 0.0, 0.0))
@@ -144,7 +163,8 @@ class MockFleet:
                 horizontal_speed_m_s=horizontal_speed_m_s, climb_rate_m_s=climb_rate_m_s, descent_rate_m_s=descent_rate_m_s,
                 fail_prob=fail_prob, packet_loss_pct=packet_loss_pct, seed=seed, speedup=speedup,
                 max_wall_rate_hz=max_wall_rate_hz, gripper=gripper or GripperTolerances(),
-                crash_at_s=crashes.get(k), outages=tuple(outage_map.get(k, ())), **vehicle_options,
+                crash_at_s=crashes.get(k), outages=tuple(outage_map.get(k, ())), signing_key=signing_key,
+                allow_fault_injection=allow_fault_injection, **vehicle_options,
             )
             for k in range(1, n + 1)
         ]
@@ -161,7 +181,9 @@ class MockFleet:
             return self
         self.clock = SimClock(self.speedup)
         n = self.n
-        if self._client_port_base is None:
+        if self.client_link == "udpout":
+            ports = []
+        elif self._client_port_base is None:
             ports = free_udp_ports(1 if self.shared_port else n, self.host)
         else:
             ports = [self._client_port_base] if self.shared_port else [self._client_port_base + i for i in range(n)]
@@ -172,8 +194,8 @@ class MockFleet:
                 v = MockVehicle(cfg, self.site, now_s=0.0)
                 bind_port = self._bind_port_base + k - 1 if self._bind_port_base else 0
                 gcs = ((self.host, 0), (self.host, self.gcs_port)) if self.gcs_port is not None else None
-                ep = VehicleEndpoint(v, self.clock, bind=(self.host, bind_port), remote=(self.host, self.client_ports[k - 1]),
-                                     on_datagram=bus, gcs=gcs)
+                remote = (self.host, self.client_ports[k - 1]) if self.client_ports else None
+                ep = VehicleEndpoint(v, self.clock, bind=(self.host, bind_port), remote=remote, on_datagram=bus, gcs=gcs)
                 self.vehicles.append(v)
                 self.endpoints.append(ep)
                 await ep.start()
@@ -216,13 +238,43 @@ class MockFleet:
 
     @property
     def connection_strings(self) -> list[str]:
-        """pymavlink connection strings, one per UAV: ``udpin:HOST:CLIENT_PORT`` (the client listens)."""
+        """pymavlink connection strings, one per UAV: ``udpin:HOST:CLIENT_PORT`` (the client
+        listens), or with ``client_link="udpout"`` ``udpout:HOST:VEHICLE_PORT``."""
+        if self.client_link == "udpout":
+            return [f"udpout:{h}:{p}" for h, p in self.vehicle_addresses]
         return [f"udpin:{self.host}:{p}" for p in self.client_ports]
 
     @property
     def mavsdk_connection_strings(self) -> list[str]:
-        """MAVSDK 4 connection URLs, one per UAV: ``udpin://HOST:CLIENT_PORT``."""
+        """MAVSDK 4 connection URLs, one per UAV: ``udpin://HOST:CLIENT_PORT`` (``udpout://HOST:VEHICLE_PORT``)."""
+        if self.client_link == "udpout":
+            return [f"udpout://{h}:{p}" for h, p in self.vehicle_addresses]
         return [f"udpin://{self.host}:{p}" for p in self.client_ports]
+
+    @property
+    def signing(self) -> bool:
+        """True if the vehicles sign and verify MAVLink 2 packets (``signing_key``)."""
+        return self.configs[0].signing_key is not None
+
+    def signing_stats(self, k: int | None = None) -> dict[str, int]:
+        """UAV ``k``'s signature verdicts (:attr:`MockVehicle.signing_stats`: ``ok``, ``unsigned``,
+        ``bad_signature``, ``replayed``, ``stale``), or the fleet's sums when ``k`` is None."""
+        if k is not None:
+            return self.vehicle(k).signing_stats
+        total: dict[str, int] = {}
+        for v in self.vehicles:
+            for name, c in v.signing_stats.items():
+                total[name] = total.get(name, 0) + c
+        return total
+
+    def refused(self, k: int | None = None) -> dict[str, int]:
+        """Privileged requests refused for their source (``INJECT_FAILURE``, ``PARAM_SET``), per UAV or summed."""
+        vs = [self.vehicle(k)] if k is not None else self.vehicles
+        total: dict[str, int] = {}
+        for v in vs:
+            for name, c in v.refused.items():
+                total[name] = total.get(name, 0) + c
+        return total
 
     @property
     def gcs_addresses(self) -> list[tuple[str, int] | None]:
@@ -264,6 +316,7 @@ class MockFleet:
         await asyncio.sleep(seconds / self.speedup)
 
     def __repr__(self) -> str:
-        return f"MockFleet(n={self.n}, speedup={self.speedup}, ports={self.client_ports}, site={self.site!r})"
+        signing = ", signing=on" if self.signing else ""
+        return f"MockFleet(n={self.n}, speedup={self.speedup}, ports={self.client_ports}{signing}, site={self.site!r})"
 
 

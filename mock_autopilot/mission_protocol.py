@@ -31,6 +31,8 @@ RELATIVE_ALT_FRAMES = frozenset({
 """Frames whose altitude is above home (terrain frames are treated alike: the ground is flat)."""
 LOCAL_FRAMES = frozenset({mavlink2.MAV_FRAME_LOCAL_NED})
 _FLOAT_XY_FRAMES = GLOBAL_FRAMES | RELATIVE_ALT_FRAMES
+MAX_ITEMS = 2000
+"""Most items a mission (fence, rally) list may hold: a larger MISSION_COUNT is answered NO_SPACE."""
 
 
 @dataclass(slots=True)
@@ -114,6 +116,10 @@ class MissionServer:
         mtype = getattr(msg, "mission_type", 0) or 0
         mav = self.mav
         if t == "MISSION_COUNT":
+            if mtype not in self.lists:
+                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_UNSUPPORTED, mtype)]
+            if msg.count > MAX_ITEMS:
+                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_NO_SPACE, mtype)]
             if msg.count == 0:
                 self._store(mtype, [])
                 self._upload = None
@@ -151,6 +157,8 @@ class MissionServer:
                                             it.param1, it.param2, it.param3, it.param4, it.x * scale, it.y * scale, it.z, mtype)]
         if t == "MISSION_CLEAR_ALL":
             types = list(self.lists) if mtype == mavlink2.MAV_MISSION_TYPE_ALL else [mtype]
+            if not all(k in self.lists for k in types):
+                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_UNSUPPORTED, mtype)]
             for k in types:
                 self._store(k, [])
             self._upload = None

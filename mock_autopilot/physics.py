@@ -6,6 +6,10 @@ with the horizontal speed limit ``horizontal_speed_m_s`` and, independently, the
 limit ``climb_rate_m_s`` (up) or ``descent_rate_m_s`` (down), stopping exactly on the target.
 This is exact for any time step, so the vehicle can be stepped at telemetry deadlines only.
 Disarmed, it sits where it is (on the ground). Yaw turns instantly to a requested heading.
+
+Limits: the speeds are capped by ``max_speed_m_s`` (horizontal) and ``max_vertical_m_s``, and
+targets are kept within ``max_range_m`` horizontally of the origin and ``max_height_m`` above
+the ground (a non-finite coordinate keeps the current one), whatever a command asks for.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ class Kinematics:
     __slots__ = (
         "north", "east", "down", "yaw", "vn", "ve", "vd", "tn", "te", "td",
         "horizontal_speed_m_s", "climb_rate_m_s", "descent_rate_m_s", "speed_override_m_s",
+        "max_speed_m_s", "max_vertical_m_s", "max_range_m", "max_height_m",
     )
 
     def __init__(self, north: float, east: float, down: float = GROUND_DOWN_M, *, yaw: float = 0.0,
@@ -47,11 +52,23 @@ class Kinematics:
         self.climb_rate_m_s = _check_speed("climb rate", climb_rate_m_s)
         self.descent_rate_m_s = _check_speed("descent rate", descent_rate_m_s)
         self.speed_override_m_s: float | None = None
+        self.max_speed_m_s = math.inf
+        self.max_vertical_m_s = math.inf
+        self.max_range_m = math.inf
+        self.max_height_m = math.inf
 
     # -- setpoint -----------------------------------------------------------------------
     def set_target(self, north: float, east: float, down: float, yaw: float | None = None) -> None:
-        """Fly to ``(north, east, down)`` metres; ``down`` is clamped to the ground. ``yaw`` radians or ``None``."""
-        self.tn, self.te, self.td = float(north), float(east), min(float(down), GROUND_DOWN_M)
+        """Fly to ``(north, east, down)`` metres; ``down`` is clamped to the ground and to
+        ``max_height_m``, the horizontal point to ``max_range_m`` from the origin; a
+        non-finite coordinate keeps the current one. ``yaw`` radians or ``None``."""
+        n = float(north) if math.isfinite(north) else self.north
+        e = float(east) if math.isfinite(east) else self.east
+        d = float(down) if math.isfinite(down) else self.down
+        r = math.hypot(n, e)
+        if r > self.max_range_m:
+            n, e = n * self.max_range_m / r, e * self.max_range_m / r
+        self.tn, self.te, self.td = n, e, max(-self.max_height_m, min(d, GROUND_DOWN_M))
         if yaw is not None and math.isfinite(yaw):
             self.yaw = math.atan2(math.sin(yaw), math.cos(yaw))
 
@@ -62,7 +79,10 @@ class Kinematics:
 
     @property
     def h_speed(self) -> float:
-        return self.speed_override_m_s or self.horizontal_speed_m_s
+        return min(self.speed_override_m_s or self.horizontal_speed_m_s, self.max_speed_m_s)
+
+    def _v_rate(self, dz: float) -> float:
+        return min(self.descent_rate_m_s if dz > 0 else self.climb_rate_m_s, self.max_vertical_m_s)
 
     # -- queries ------------------------------------------------------------------------
     @property
@@ -81,7 +101,7 @@ class Kinematics:
         """Seconds until the target is reached at the current limits (0 if there)."""
         h = math.hypot(self.tn - self.north, self.te - self.east)
         dz = self.td - self.down
-        v = abs(dz) / (self.descent_rate_m_s if dz > 0 else self.climb_rate_m_s)
+        v = abs(dz) / self._v_rate(dz)
         return max(h / self.h_speed, v)
 
     def at_target(self, tol_m: float = 1e-6) -> bool:
@@ -109,8 +129,7 @@ class Kinematics:
             self.vn = self.ve = 0.0
         dz = self.td - self.down
         if dz != 0.0:
-            rate = self.descent_rate_m_s if dz > 0 else self.climb_rate_m_s
-            mz = min(abs(dz), rate * dt)
+            mz = min(abs(dz), self._v_rate(dz) * dt)
             self.down = self.td if mz == abs(dz) else self.down + math.copysign(mz, dz)
             self.vd = math.copysign(mz, dz) / dt
         else:

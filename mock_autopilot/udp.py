@@ -1,16 +1,29 @@
 """Thin asyncio UDP driver around a sans-IO :class:`~mock_autopilot.vehicle.MockVehicle`.
 
-Each vehicle owns one UDP socket bound to its local address. It replies to whatever address
-last sent it a datagram; before it has heard anything it sends to its default remote (the
-client port, 14540 + k - 1 like PX4 SITL). Timing uses the event loop's clock through
-:class:`SimClock`: sim seconds = (wall seconds since start) x speedup. The vehicle is ticked
-with ``loop.call_at`` at its own ``next_deadline()`` (no task, no busy loop; at least
-:data:`MIN_WALL_TICK_S` apart).
+Each vehicle owns one UDP socket bound to its local address and sends to the address its
+link is configured for: the client port (14540 + k - 1 like PX4 SITL), and that of its
+ground-station link if it has one. A datagram from any other address is still read (MAVLink
+has no addresses), but never changes where the vehicle sends: a stray or hostile datagram
+cannot take the vehicle's telemetry away from its ground station. A link configured without
+a remote (``remote=None``: a ``udpout:`` client connects to the vehicle's port) latches onto
+the first sender of a valid MAVLink packet (with signing on: of a validly signed one) and
+keeps it; with signing on it moves only to another sender of validly signed packets.
+
+Privileges: a datagram from a configured (or latched) link address is ``from_link`` for
+:meth:`MockVehicle.receive_bytes` (unsigned parameter writes and, opted in, fault injection
+need that).
+
+Timing uses the event loop's clock through :class:`SimClock`: sim seconds = (wall seconds
+since start) x speedup. The vehicle is ticked with ``loop.call_at`` at its own
+``next_deadline()`` (no task, no busy loop; at least :data:`MIN_WALL_TICK_S` apart). An
+exception in one tick is counted (:attr:`VehicleEndpoint.tick_errors`), logged once, and
+never stops the timer.
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import socket
 from collections.abc import Callable
@@ -22,6 +35,8 @@ __all__ = ["SimClock", "VehicleEndpoint", "free_udp_ports", "MIN_WALL_TICK_S"]
 
 MIN_WALL_TICK_S = 0.002
 """Shortest wall-clock gap between two ticks of one vehicle, seconds."""
+
+logger = logging.getLogger(__name__)
 
 
 class SimClock:
@@ -57,16 +72,17 @@ class _Protocol(asyncio.DatagramProtocol):
 class VehicleEndpoint:
     """One vehicle on one UDP socket.
 
-    ``bind`` is the local ``(host, port)`` (port 0 = any free port), ``remote`` the default
-    destination. ``on_datagram`` replaces the default input path (the fleet uses it to make a
-    shared-port fleet a bus: a datagram reaching any vehicle socket is fed to every vehicle).
+    ``bind`` is the local ``(host, port)`` (port 0 = any free port), ``remote`` the address it
+    sends to (``None``: latch onto the first valid sender, see the module docstring).
+    ``on_datagram`` replaces the default input path (the fleet uses it to make a shared-port
+    fleet a bus: a datagram reaching any vehicle socket is fed to every vehicle).
     ``gcs`` = ``(bind, remote)`` opens a second, ground-station link on its own socket, as PX4
     SITL gives every instance (UDP 18570 + k to 14550): everything the vehicle sends goes out
-    on both links, commands come in on both, and a ground station on the second link changes
-    only that link's reply address, never the first's: it can watch without taking over.
+    on both links, commands come in on both, and the links' remotes stay as configured, so a
+    ground station on the second link watches without taking the first over.
     """
 
-    def __init__(self, vehicle: MockVehicle, clock: SimClock, *, bind: tuple[str, int], remote: tuple[str, int],
+    def __init__(self, vehicle: MockVehicle, clock: SimClock, *, bind: tuple[str, int], remote: tuple[str, int] | None,
                  on_datagram: Callable[[VehicleEndpoint, bytes, tuple], None] | None = None,
                  gcs: tuple[tuple[str, int], tuple[str, int]] | None = None):
         self.vehicle = vehicle
@@ -74,6 +90,9 @@ class VehicleEndpoint:
         self.bind = bind
         self.remote = remote
         self.default_remote = remote
+        self.latched = False  # remote=None: a sender has been latched onto
+        self.foreign_datagrams = 0  # datagrams from addresses that are not a link's remote
+        self.tick_errors = 0
         self._on_datagram = on_datagram
         self.transport: asyncio.DatagramTransport | None = None
         self._timer: asyncio.TimerHandle | None = None
@@ -109,9 +128,10 @@ class VehicleEndpoint:
 
     def _received_gcs(self, data: bytes, addr: tuple) -> None:
         self.datagrams_in += 1
-        self.gcs_remote = (addr[0], addr[1])
-        self._send(self.vehicle.receive_bytes(data, self.clock.now()))
-        self._reschedule()
+        from_link = (addr[0], addr[1]) == self.gcs_remote
+        if not from_link:
+            self.foreign_datagrams += 1
+        self._deliver(data, from_link)
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -127,15 +147,50 @@ class VehicleEndpoint:
             self.feed(data, addr)
 
     def feed(self, data: bytes, addr: tuple) -> None:
-        """Give the vehicle one datagram from ``addr`` (which becomes its reply address)."""
+        """Give the vehicle one datagram from ``addr`` (see the module docstring for who it answers)."""
         self.datagrams_in += 1
-        self.remote = (addr[0], addr[1])
-        self._send(self.vehicle.receive_bytes(data, self.clock.now()))
+        addr = (addr[0], addr[1])
+        v = self.vehicle
+        if self.default_remote is not None:  # a configured remote: never re-targeted
+            from_link = addr == self.remote
+            if not from_link:
+                self.foreign_datagrams += 1
+            self._deliver(data, from_link)
+            return
+        from_link = self.latched and addr == self.remote
+        if not from_link:
+            self.foreign_datagrams += 1
+        try:
+            out = v.receive_bytes(data, self.clock.now(), from_link=from_link)
+        except Exception:
+            self._failed("receive")
+            out = []
+        if not from_link and (v.last_datagram_signed if v.signing else (v.last_datagram_valid and not self.latched)):
+            self.remote, self.latched = addr, True  # the first valid sender; with signing: the latest signed one
+        self._send(out)
         self._reschedule()
+
+    def _deliver(self, data: bytes, from_link: bool) -> None:
+        try:
+            out = self.vehicle.receive_bytes(data, self.clock.now(), from_link=from_link)
+        except Exception:
+            self._failed("receive")
+            out = []
+        self._send(out)
+        self._reschedule()
+
+    def _failed(self, what: str) -> None:
+        self.tick_errors += 1
+        if self.tick_errors == 1:
+            logger.exception("UAV %d: the mock vehicle raised in %s (counted in tick_errors; it carries on)",
+                             self.vehicle.system_id, what)
 
     def poke(self) -> None:
         """Tick now (after a programmatic change such as a fault) and reschedule."""
-        self._send(self.vehicle.tick(self.clock.now()))
+        try:
+            self._send(self.vehicle.tick(self.clock.now()))
+        except Exception:
+            self._failed("tick")
         self._reschedule(force=True)
 
     def _send(self, datagrams: list[bytes]) -> None:
@@ -145,10 +200,11 @@ class VehicleEndpoint:
         remote = self.remote
         gt, gremote = self.gcs_transport, self.gcs_remote
         for d in datagrams:
-            try:
-                t.sendto(d, remote)
-            except OSError:
-                pass
+            if remote is not None:
+                try:
+                    t.sendto(d, remote)
+                except OSError:
+                    pass
             if gt is not None and gremote is not None:
                 try:
                     gt.sendto(d, gremote)
@@ -161,13 +217,22 @@ class VehicleEndpoint:
         self._timer_when = math.inf
         if self.transport is None:
             return
-        self._send(self.vehicle.tick(self.clock.now()))
+        try:
+            self._send(self.vehicle.tick(self.clock.now()))
+        except Exception:  # one bad tick must not end the telemetry: count it, go on
+            self._failed("tick")
         self._reschedule()
 
     def _reschedule(self, force: bool = False) -> None:
         if self.transport is None:
             return
-        deadline = self.vehicle.next_deadline()
+        try:
+            deadline = float(self.vehicle.next_deadline())
+        except Exception:
+            self._failed("next_deadline")
+            deadline = math.nan
+        if math.isnan(deadline):  # never: tick again soon rather than never
+            deadline = self.clock.now() + self.vehicle.config.speedup * 0.05
         if math.isinf(deadline):
             if self._timer is not None and force:
                 self._timer.cancel()

@@ -30,8 +30,10 @@ DO_GRIPPER (see :mod:`mock_autopilot.gripper`), REQUEST_MESSAGE, SET_MESSAGE_INT
 REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION, INJECT_FAILURE. Anything else gets
 MAV_RESULT_UNSUPPORTED. A COMMAND_LONG with ``confirmation > 0`` identical (sender, command,
 params) to the last executed one is a client resend: it gets the same ACK again and is not
-executed twice. COMMAND_INT has no confirmation counter and is executed every time; the
-supported commands are safe to repeat (GRAB while holding is a no-op).
+executed twice (the answer is cached per (sender, command); requests for messages are
+executed again, as what they ask for may have been lost too). COMMAND_INT has no
+confirmation counter and is executed every time; the supported commands are safe to repeat
+(GRAB while holding is a no-op).
 
 Simplifications (documented on purpose): no pre-flight auto-disarm and no offboard-loss
 failsafe (both would fire at high speed-ups with clients streaming in wall time); arming is
@@ -41,9 +43,12 @@ SET_POSITION_TARGET messages are ignored).
 
 from __future__ import annotations
 
+import logging
 import math
 import random
-from collections.abc import Mapping
+import struct
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,6 +63,7 @@ from mock_autopilot.params import ParamStore, ardupilot_params, px4_params
 from mock_autopilot.physics import ON_GROUND_TOLERANCE_M, Kinematics
 from mock_autopilot.site import Site
 from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, encode_site_state_from_flags, pad_payload
+from vehicles.signing import MavlinkSigner, SignatureVerifier, SigningKeyError, parse_signing_key
 
 __all__ = ["VehicleConfig", "MockVehicle", "AUTOPILOTS", "DEFAULT_STREAMS", "FORCE_DISARM_MAGIC", "PROFILES",
            "GRASP_SENSOR_NAME"]
@@ -137,6 +143,20 @@ class VehicleConfig:
     ``gripper_offset_m``: the gripper point is that far below the vehicle's position (a real
     vehicle's body stays above the brick it holds); ``grasp_sensor_lies_at``: the GRASP
     report after the n-th gripper command says the opposite of the truth, once (0: never).
+
+    Limits (commanded values are clamped to them, :mod:`mock_autopilot.physics`):
+    ``max_speed_m_s`` horizontal (PX4 ``MPC_XY_VEL_MAX``), ``max_vertical_speed_m_s``,
+    ``max_range_m`` from the site origin and ``max_altitude_m`` above the ground (a geofence).
+    The effective speed limits are never below the configured cruise and climb speeds.
+
+    Who may do what. ``signing_key`` (32 bytes, or 64 hex digits or a passphrase, see
+    :func:`vehicles.signing.parse_signing_key`; never shown in a ``repr``) turns MAVLink 2
+    signing on: every packet sent is signed (link id ``signing_link_id``), and unsigned,
+    badly signed, replayed and stale packets are dropped and counted
+    (:attr:`MockVehicle.signing_stats`). INJECT_FAILURE is then accepted from signed packets;
+    without signing, only with ``allow_fault_injection`` and only from a configured link
+    address (else DENIED). PARAM_SET is accepted from signed packets, or without signing from
+    a configured link address (see :meth:`MockVehicle.receive_bytes`).
     """
 
     system_id: int
@@ -165,8 +185,22 @@ class VehicleConfig:
     home_at_spawn: bool = True
     gripper_offset_m: float = 0.0
     grasp_sensor_lies_at: int = 0
+    max_speed_m_s: float = 12.0
+    max_vertical_speed_m_s: float = 5.0
+    max_range_m: float = 5000.0
+    max_altitude_m: float = 500.0
+    signing_key: bytes | str | None = field(default=None, repr=False, compare=False)
+    signing_link_id: int = 0
+    allow_fault_injection: bool = False
 
     def __post_init__(self) -> None:
+        if self.signing_key is not None:
+            try:
+                object.__setattr__(self, "signing_key", parse_signing_key(self.signing_key))
+            except SigningKeyError as exc:
+                raise ConfigError(str(exc)) from None
+        if not (isinstance(self.signing_link_id, int) and 0 <= self.signing_link_id <= 255):
+            raise ConfigError(f"signing_link_id must be 0..255, got {self.signing_link_id!r}")
         if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
             raise ConfigError(f"system id must be an integer in 1..250, got {self.system_id!r}")
         if self.autopilot not in AUTOPILOTS:
@@ -180,7 +214,8 @@ class VehicleConfig:
         if not (math.isfinite(self.armable_after_s) and self.armable_after_s >= 0):
             raise ConfigError(f"armable_after_s must be >= 0 sim seconds, got {self.armable_after_s!r}")
         for name in ("speedup", "max_wall_rate_hz", "horizontal_speed_m_s", "climb_rate_m_s", "descent_rate_m_s",
-                     "takeoff_alt_m", "battery_endurance_s", "protocol_timeout_wall_s"):
+                     "takeoff_alt_m", "battery_endurance_s", "protocol_timeout_wall_s", "max_speed_m_s",
+                     "max_vertical_speed_m_s", "max_range_m", "max_altitude_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} must be a positive number, got {v!r}")
@@ -204,9 +239,12 @@ class MockVehicle:
     """One simulated multicopter speaking MAVLink 2 (sans-IO; see the module docstring).
 
     ``site`` is the construction site shared by the fleet; ``now_s`` the sim time of boot.
+    ``wall_clock`` (Unix seconds, default :func:`time.time`) is read only for MAVLink 2
+    signing timestamps, which the protocol defines in wall time.
     """
 
-    def __init__(self, config: VehicleConfig, site: Site | None = None, *, now_s: float = 0.0):
+    def __init__(self, config: VehicleConfig, site: Site | None = None, *, now_s: float = 0.0,
+                 wall_clock: Callable[[], float] = time.time):
         self.config = c = config
         self.system_id = c.system_id
         self.site = site if site is not None else Site([], (0.0, 0.0, 0.0))
@@ -218,6 +256,26 @@ class MockVehicle:
         self._rx.robust_parsing = True
         self.kin = Kinematics(*self.spawn, horizontal_speed_m_s=c.horizontal_speed_m_s,
                               climb_rate_m_s=c.climb_rate_m_s, descent_rate_m_s=c.descent_rate_m_s)
+        self.kin.max_speed_m_s = self.max_speed_m_s = max(c.max_speed_m_s, c.horizontal_speed_m_s)
+        self.kin.max_vertical_m_s = self.max_vertical_m_s = max(c.max_vertical_speed_m_s, c.climb_rate_m_s,
+                                                                c.descent_rate_m_s)
+        self.kin.max_range_m = c.max_range_m
+        self.kin.max_height_m = c.max_altitude_m
+        # MAVLink 2 signing (VehicleConfig.signing_key): sign everything sent, verify everything heard
+        self._signer: MavlinkSigner | None = None
+        self._verifier: SignatureVerifier | None = None
+        if c.signing_key is not None:
+            self._signer = MavlinkSigner(self._mav, c.signing_key, link_id=c.signing_link_id, wall_clock=wall_clock)
+            self._verifier = SignatureVerifier(c.signing_key, wall_clock=wall_clock)
+        self.refused: dict[str, int] = {"INJECT_FAILURE": 0, "PARAM_SET": 0}
+        """Privileged requests refused for their source (unsigned / not from a configured link)."""
+        self.errors: dict[str, int] = {"handler": 0, "encode": 0, "build": 0}
+        """Malformed input or output survived: a handler that raised on a message's fields, a
+        message that did not pack (then clamped to its field ranges), a telemetry builder that raised."""
+        self.last_datagram_valid = 0  # MAVLink packets accepted from the last datagram (signature checked)
+        self.last_datagram_signed = 0  # ... of which validly signed
+        self._src_trusted = True  # the message being handled comes from an authorised source
+        self._src_signed = False
         self._gripper_rng = random.Random(f"mock_autopilot:{c.seed}:{c.system_id}:gripper")
         self._loss_rng = random.Random(f"mock_autopilot:{c.seed}:{c.system_id}:link")
         self._loss = c.packet_loss_pct / 100.0
@@ -249,8 +307,8 @@ class MockVehicle:
         self._taking_off = False
         self._disarm_at = math.inf
         self._setpoint: tuple[float, float, float, float | None] | None = None
-        self._last_cmd_key: tuple | None = None
-        self._last_cmd_result = 0
+        self._cmd_cache: dict[tuple[tuple[int, int], int], tuple[tuple, int, float]] = {}
+        self._cmd_cache_s = max(60.0, 10.0 * c.speedup)
         self._flight_time_s = 0.0
         self._apply_params()
         self._reported = (self.armed, self.mode.custom_mode, self.landed_state)
@@ -302,29 +360,67 @@ class MockVehicle:
             raise ConfigError(f"outage duration must be positive, got {duration_s!r}")
         self._silent_until = max(self._silent_until, now_s + duration_s)
 
-    def receive_bytes(self, data: bytes, now_s: float) -> list[bytes]:
-        """Handle one received datagram at sim time ``now_s``; returns the datagrams to send."""
+    @property
+    def signing(self) -> bool:
+        """True if MAVLink 2 signing is on (``VehicleConfig.signing_key``)."""
+        return self._verifier is not None
+
+    @property
+    def signing_stats(self) -> dict[str, int]:
+        """Verdicts on the packets heard with signing on: ``ok``, and the rejected ``unsigned``,
+        ``bad_signature``, ``replayed`` and ``stale`` (all 0 with signing off)."""
+        if self._verifier is None:
+            return {k: 0 for k in ("ok", "unsigned", "bad_signature", "replayed", "stale")}
+        return dict(self._verifier.stats)
+
+    def receive_bytes(self, data: bytes, now_s: float, *, from_link: bool = True) -> list[bytes]:
+        """Handle one received datagram at sim time ``now_s``; returns the datagrams to send.
+
+        ``from_link``: the datagram came from an address this vehicle's links are configured
+        for (its client or ground-station link; the UDP driver tells). Without signing, only
+        such datagrams may write parameters or (with ``allow_fault_injection``) inject
+        failures. With signing, only validly signed packets are handled at all, and they may.
+        After the call, :attr:`last_datagram_valid` / :attr:`last_datagram_signed` count the
+        datagram's accepted (and signed) MAVLink packets.
+        """
+        self.last_datagram_valid = self.last_datagram_signed = 0
         self._advance(now_s)
         if self.is_silent(now_s):
             self._out.clear()
             return []
         if self._loss and self._loss_rng.random() < self._loss:
             return self._flush(now_s)
+        verifier = self._verifier
         for msg in self._parse(data):
+            if verifier is not None:
+                if verifier.check(msg) != "ok":
+                    continue  # unsigned, badly signed, replayed or stale: dropped (counted)
+                self.last_datagram_signed += 1
+            self.last_datagram_valid += 1
+            self._src_signed = verifier is not None
+            self._src_trusted = self._src_signed or (verifier is None and from_link)
             try:
                 self._handle(msg, now_s)
-            except (AttributeError, TypeError, ValueError, OverflowError, IndexError):
-                continue  # a malformed field in a well-formed packet: ignore the message
+            except Exception:  # a malformed field in a well-formed packet: ignore the message
+                self.errors["handler"] += 1
+                continue
+        self._src_trusted, self._src_signed = True, False
         return self._flush(now_s)
 
     def tick(self, now_s: float) -> list[bytes]:
-        """Advance to sim time ``now_s``; returns due telemetry and events as datagrams."""
+        """Advance to sim time ``now_s``; returns due telemetry and events as datagrams.
+
+        Never raises on the vehicle's own state: a telemetry builder that fails is counted
+        (:attr:`errors`) and the other streams go on."""
         self._advance(now_s)
         for msg in self.mission.poll(now_s):
             self._emit(msg)
         for s in self._streams:
             if s.due <= now_s:
-                s.build()
+                try:
+                    s.build()
+                except Exception:
+                    self.errors["build"] += 1
                 s.due += s.interval
                 if s.due <= now_s:
                     s.due = now_s + s.interval
@@ -347,6 +443,8 @@ class MockVehicle:
 
     def set_message_rate(self, msg_id: int, rate_hz: float | None) -> bool:
         """Set the sim-time rate of stream ``msg_id`` (``None`` = default, 0 = off); False if not a stream."""
+        if rate_hz is not None and not math.isfinite(rate_hz):
+            return False
         for s in self._streams:
             if s.msg_id == msg_id:
                 if rate_hz is None:
@@ -363,17 +461,35 @@ class MockVehicle:
     def _apply_params(self) -> None:
         p = self.params
         k = self.kin
-        k.horizontal_speed_m_s = max(0.05, p.semantic("horizontal_speed_m_s") or self.config.horizontal_speed_m_s)
-        k.climb_rate_m_s = max(0.05, p.semantic("climb_rate_m_s") or self.config.climb_rate_m_s)
-        k.descent_rate_m_s = max(0.05, p.semantic("descent_rate_m_s") or self.config.descent_rate_m_s)
-        self.takeoff_alt_m = max(0.5, p.semantic("takeoff_alt_m") or self.config.takeoff_alt_m)
-        self.rtl_alt_m = max(1.0, p.semantic("rtl_alt_m") or 5.0)
-        self.acceptance_radius_m = max(0.05, p.semantic("acceptance_radius_m") or 0.3)
-        self.disarm_delay_s = max(0.0, p.semantic("disarm_delay_s") or 0.0)
+        c = self.config
+
+        def get(key: str, default: float, lo: float, hi: float) -> float:  # clamped to the vehicle's limits
+            v = p.semantic(key)
+            v = v if (v is not None and math.isfinite(v) and v) else default
+            return max(lo, min(hi, v))
+
+        k.horizontal_speed_m_s = get("horizontal_speed_m_s", c.horizontal_speed_m_s, 0.05, self.max_speed_m_s)
+        k.climb_rate_m_s = get("climb_rate_m_s", c.climb_rate_m_s, 0.05, self.max_vertical_m_s)
+        k.descent_rate_m_s = get("descent_rate_m_s", c.descent_rate_m_s, 0.05, self.max_vertical_m_s)
+        self.takeoff_alt_m = get("takeoff_alt_m", c.takeoff_alt_m, 0.5, c.max_altitude_m)
+        self.rtl_alt_m = get("rtl_alt_m", 5.0, 1.0, c.max_altitude_m)
+        self.acceptance_radius_m = get("acceptance_radius_m", 0.3, 0.05, 1000.0)
+        self.disarm_delay_s = get("disarm_delay_s", 0.0, 0.0, 3600.0)
 
     def _emit(self, msg: Any) -> None:
         mav = self._mav
-        buf = msg.pack(mav)
+        if self._signer is not None:
+            self._signer.stamp(self._verifier._timestamp if self._verifier is not None else 0)
+        try:
+            buf = msg.pack(mav)
+        except (struct.error, OverflowError, ValueError, TypeError):
+            # a value out of its field's range (a runaway state): send it clamped, never raise
+            self.errors["encode"] += 1
+            try:
+                _clamp_fields(msg)
+                buf = msg.pack(mav)
+            except Exception:
+                return
         mav.seq = (mav.seq + 1) & 0xFF
         self._out.append(buf)
 
@@ -730,15 +846,21 @@ class MockVehicle:
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if t == "COMMAND_LONG":
-            key = (src, msg.command, msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-            if msg.confirmation > 0 and key == self._last_cmd_key:
-                self._ack(msg.command, self._last_cmd_result, src)
-                return
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+            # a resend (confirmation > 0) of the command last executed for this (sender, command)
+            # with the same parameters: its ACK was lost; answer it again, do not execute twice
+            ckey = (src, msg.command)
+            cached = self._cmd_cache.get(ckey) if msg.command not in _ANSWER_AGAIN else None
+            if (msg.confirmation > 0 and cached is not None and _same_params(cached[0], p)
+                    and now_s - cached[2] <= self._cmd_cache_s):
+                self._cmd_cache[ckey] = (cached[0], cached[1], now_s)
+                self._ack(msg.command, cached[1], src)
+                return
             result = self._command(msg.command, p, M.MAV_FRAME_GLOBAL, False, src, now_s)
-            if result is not None:
-                self._last_cmd_key = key
-                self._last_cmd_result = result
+            self._cmd_cache.pop(ckey, None)
+            self._cmd_cache[ckey] = (p, result, now_s)
+            if len(self._cmd_cache) > 64:
+                self._cmd_cache.pop(next(iter(self._cmd_cache)))
         elif t == "COMMAND_INT":
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
             self._command(msg.command, p, msg.frame, True, src, now_s)
@@ -764,9 +886,12 @@ class MockVehicle:
         elif t == "PARAM_SET":
             name = _param_name(msg.param_id)
             if name in self.params:
-                self.params.set_from_wire(name, msg.param_value, msg.param_type)
-                self._apply_params()
-                self._param_value(self.params.index_of(name))
+                if not self._src_trusted:  # unsigned from an address the links are not configured for
+                    self.refused["PARAM_SET"] += 1
+                elif math.isfinite(msg.param_value):
+                    self.params.set_from_wire(name, msg.param_value, msg.param_type)
+                    self._apply_params()
+                self._param_value(self.params.index_of(name))  # the value now (unchanged if refused)
         elif t == "SET_MODE":
             mode = self.modes.from_custom_mode(msg.custom_mode)
             result = M.MAV_RESULT_DENIED if mode is None else self._set_mode(mode)
@@ -782,11 +907,23 @@ class MockVehicle:
     def _ack(self, command: int, result: int, src: tuple[int, int]) -> None:
         self._emit(self._mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
 
-    def _command(self, cmd: int, p: tuple, frame: int, is_int: bool, src: tuple[int, int], now_s: float) -> int | None:
-        """Execute one command and send its ACK; returns the MAV_RESULT."""
+    def _command(self, cmd: int, p: tuple, frame: int, is_int: bool, src: tuple[int, int], now_s: float) -> int:
+        """Execute one command and send its ACK; returns the MAV_RESULT.
+
+        A command with an infinite parameter (no MAVLink command means anything by one), or
+        whose parameters its handler cannot use (NaN where a number is needed...), is DENIED."""
         after: list[Any] = []
         handler = self._commands.get(cmd)
-        result = M.MAV_RESULT_UNSUPPORTED if handler is None else handler(p, frame, is_int, now_s, after)
+        if handler is None:
+            result = M.MAV_RESULT_UNSUPPORTED
+        elif any(isinstance(v, float) and math.isinf(v) for v in p):
+            result = M.MAV_RESULT_DENIED
+        else:
+            try:
+                result = handler(p, frame, is_int, now_s, after)
+            except (ValueError, OverflowError, TypeError, IndexError):
+                self.errors["handler"] += 1
+                result, after = M.MAV_RESULT_DENIED, []
         self._ack(cmd, result, src)
         for fn in after:
             fn()
@@ -862,8 +999,10 @@ class MockVehicle:
         if is_int and frame not in GLOBAL_FRAMES and frame not in RELATIVE_ALT_FRAMES:
             return M.MAV_RESULT_UNSUPPORTED
         n, e, d = self._global_point(p, frame, is_int)
+        if not (math.isfinite(n) and math.isfinite(e) and math.isfinite(d)):
+            return M.MAV_RESULT_DENIED
         self._set_mode(self.modes.reposition)
-        self.kin.speed_override_m_s = p[0] if (math.isfinite(p[0]) and p[0] > 0) else None
+        self.kin.speed_override_m_s = min(p[0], self.max_speed_m_s) if (math.isfinite(p[0]) and p[0] > 0) else None
         self.kin.set_target(n, e, d, p[3] if math.isfinite(p[3]) else None)
         self._taking_off = False
         return M.MAV_RESULT_ACCEPTED
@@ -900,21 +1039,24 @@ class MockVehicle:
             return self._set_mode(self.modes.hold)
         return self._set_mode(self.modes.mission)
 
-    def _change_speed(self, kind: float, speed: float) -> None:
-        if not (math.isfinite(speed) and speed > 0):
+    def _change_speed(self, kind: float, speed: float) -> bool:
+        """DO_CHANGE_SPEED: speeds clamped to the vehicle's limits; False if refused (NaN, inf)."""
+        if not (math.isfinite(speed) and math.isfinite(kind)):
+            return False
+        if speed <= 0:
             if speed == -2:
                 self.kin.speed_override_m_s = None
-            return
+            return True
         if int(kind) == 2:
-            self.kin.climb_rate_m_s = speed
+            self.kin.climb_rate_m_s = min(speed, self.max_vertical_m_s)
         elif int(kind) == 3:
-            self.kin.descent_rate_m_s = speed
+            self.kin.descent_rate_m_s = min(speed, self.max_vertical_m_s)
         else:
-            self.kin.speed_override_m_s = speed
+            self.kin.speed_override_m_s = min(speed, self.max_speed_m_s)
+        return True
 
     def _cmd_change_speed(self, p, frame, is_int, now_s, after) -> int:
-        self._change_speed(p[0], p[1])
-        return M.MAV_RESULT_ACCEPTED
+        return M.MAV_RESULT_ACCEPTED if self._change_speed(p[0], p[1]) else M.MAV_RESULT_DENIED
 
     def _gripper(self, action: float, now_s: float) -> int:
         k = self.kin
@@ -961,11 +1103,18 @@ class MockVehicle:
         return M.MAV_RESULT_DENIED
 
     def _cmd_message_interval(self, p, frame, is_int, now_s, after) -> int:
+        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            return M.MAV_RESULT_DENIED
         msg_id, interval_us = int(p[0]), p[1]
         rate = None if interval_us == 0 else (0.0 if interval_us < 0 else 1e6 / interval_us)
         return M.MAV_RESULT_ACCEPTED if self.set_message_rate(msg_id, rate) else M.MAV_RESULT_UNSUPPORTED
 
     def _cmd_inject_failure(self, p, frame, is_int, now_s, after) -> int:
+        # signed (signing on), or opted in and from a configured link address (signing off)
+        if not (self._src_signed or (self.config.allow_fault_injection and self._src_trusted)):
+            self.refused["INJECT_FAILURE"] += 1
+            self._statustext(M.MAV_SEVERITY_WARNING, "Failure injection denied: unauthorised source")
+            return M.MAV_RESULT_DENIED
         if not self.params.semantic("failure_injection_enabled") and "SYS_FAILURE_EN" in self.params:
             return M.MAV_RESULT_DENIED
         unit, ftype = int(p[0]), int(p[1])
@@ -1242,6 +1391,58 @@ class MockVehicle:
         mav = self._mav
         for length, padded in payloads:
             self._emit(mav.tunnel_encode(0, 0, SITE_STATE_PAYLOAD_TYPE, length, padded))
+
+
+_INT_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1), "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
+}
+_FLOAT_MAX = 3.4028234663852886e38
+
+
+_ANSWER_AGAIN = frozenset({M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_GET_HOME_POSITION,
+                           M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES})
+"""Requests executed again on every resend: they change nothing, and what they ask for may
+have been lost with the ACK."""
+
+
+def _same_params(a: tuple, b: tuple) -> bool:
+    """Two parameter tuples are one command's (NaN equals NaN: "not used" in both)."""
+    return all(x == y or (x != x and y != y) for x, y in zip(a, b))
+
+
+def _clamp_value(ftype: str, v: Any) -> Any:
+    rng = _INT_RANGES.get(ftype)
+    if rng is not None:
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            return 0
+        if not math.isfinite(f):
+            return rng[1] if f > 0 else (rng[0] if f < 0 else 0)
+        return max(rng[0], min(rng[1], int(f)))
+    if ftype in ("float", "double"):
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            return math.nan
+        if ftype == "float" and math.isfinite(f):
+            return max(-_FLOAT_MAX, min(_FLOAT_MAX, f))
+        return f
+    return v
+
+
+def _clamp_fields(msg: Any) -> None:
+    """Clamp every numeric field of pymavlink message ``msg`` to its wire type's range."""
+    for name, ftype in zip(msg.fieldnames, msg.fieldtypes):  # (array_lengths is in wire order)
+        v = getattr(msg, name)
+        if ftype == "char":
+            continue
+        if isinstance(v, (list, tuple)):
+            setattr(msg, name, [_clamp_value(ftype, x) for x in v])
+        else:
+            setattr(msg, name, _clamp_value(ftype, v))
 
 
 def _param_name(raw: Any) -> str:

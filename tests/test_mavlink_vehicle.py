@@ -239,9 +239,11 @@ async def test_signing_signs_outgoing_packets():
 async def test_signed_mission_runs_on_the_mock():
     s = load_structure("icuas2020")
     log = EventLog()
-    async with fleet_for(s, 1) as fleet:
+    key = os.urandom(32)
+    async with fleet_for(s, 1, signing_key=key) as fleet:  # a signing link hears only a signing vehicle
         await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
-                  signing_key=os.urandom(32))
+                  signing_key=key)
+        assert fleet.signing_stats(1)["ok"] > 0 and fleet.signing_stats(1)["unsigned"] == 0
     assert log.of("place_ok")
 
 

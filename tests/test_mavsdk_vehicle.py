@@ -156,10 +156,11 @@ async def test_crash_in_a_mission_is_reported_lost_and_the_task_reallocated():
 
 
 @pytest.mark.asyncio
-# Known intermittent failure (about 1 run in 10 of the full suite on this 2-core machine, never
-# alone): at 10 % loss a release whose every ACK resend was lost is now and then counted as a
-# drop. Lost ACKs told apart from failed actions are issue 9's; until then a failure must
-# repeat three times to count.
+# It used to fail about 1 run in 10 of the full suite on this 2-core machine: at 10 % loss a
+# release whose every ACK resend was lost was counted as a drop. Lost ACKs are now told apart
+# from failed actions (confirmation counted up over all resends of a command, the mock's
+# per-(sender, command) answer cache; tests/test_hostile_links.py). The reruns stay for
+# timing under load only.
 @pytest.mark.flaky(reruns=2)
 async def test_lossy_link_no_false_drops():
     """10 % packet loss each way: a gripper command whose ACK was lost is resent with

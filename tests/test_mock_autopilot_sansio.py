@@ -562,17 +562,21 @@ def test_crash_loses_held_brick():
 
 
 def test_inject_failure():
-    h = make()
+    h0 = make()  # without signing, fault injection over MAVLink needs the explicit opt-in
+    airborne(h0)
+    assert acked(h0.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF)) == M.MAV_RESULT_DENIED
+    assert not h0.vehicle.crashed and h0.vehicle.refused["INJECT_FAILURE"] == 1
+    h = make(allow_fault_injection=True)
     airborne(h)
     assert acked(h.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF)) == M.MAV_RESULT_UNSUPPORTED
     assert acked(h.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_TYPE_SLOW)) == M.MAV_RESULT_UNSUPPORTED
     assert acked(h.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_TYPE_OFF)) == M.MAV_RESULT_ACCEPTED
     assert h.run(10.0) == [] and h.vehicle.armed and not h.vehicle.crashed  # silent but flying
-    h2 = make()
+    h2 = make(allow_fault_injection=True)
     airborne(h2)
     assert acked(h2.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, 0)) == 0
     assert h2.vehicle.crashed and h2.run(5.0) == []
-    h3 = make()
+    h3 = make(allow_fault_injection=True)
     h3.send(h3.gcs.param_set_encode(1, 1, b"SYS_FAILURE_EN", 0.0, M.MAV_PARAM_TYPE_REAL32))
     assert acked(h3.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF)) == M.MAV_RESULT_DENIED
 

@@ -128,10 +128,13 @@ class MavlinkVehicle(MavlinkActions):
     async def _command(self, command: int, params: tuple[float, ...] = (), *, rounds: int = 4, **kw: object) -> int:
         """Send a command and return its MAV_RESULT. Lost ACKs are resent (5 resends a round);
         while telemetry still flows, up to ``rounds`` rounds: a lossy link is not a lost
-        vehicle. Raises VehicleLost on silence, VehicleError if the ACK never comes."""
-        for _ in range(rounds):
+        vehicle. ``confirmation`` counts up across the rounds, so every resend is one to the
+        autopilot, which answers it from its last result instead of acting twice (a lost ACK
+        is not a second release). Raises VehicleLost on silence, VehicleError if the ACK
+        never comes."""
+        for r in range(rounds):
             ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s,
-                                          give_up=self._silent, **kw)  # type: ignore[arg-type]
+                                          give_up=self._silent, first_confirmation=6 * r, **kw)  # type: ignore[arg-type]
             if ack is not None:
                 return int(ack.result)
             self._check_alive()

@@ -14,8 +14,16 @@ Connection strings (pymavlink's spellings):
 ``tcp:HOST:PORT``                   connect to a TCP server (ArduPilot SITL's 5760);
 ``serial:/dev/ttyUSB0:57600`` or ``/dev/ttyUSB0,57600``   a serial port (termios, raw, 8N1).
 
-MAVLink 2 signing: pass ``signing_key`` (32 bytes) to sign every outgoing packet and, with
-``accept_unsigned=False``, to drop unsigned or badly signed incoming packets.
+MAVLink 2 signing: pass ``signing_key`` (32 bytes, or 64 hex digits or a passphrase, as
+:func:`vehicles.signing.parse_signing_key` reads them) to sign every outgoing packet and to drop
+unsigned, badly signed, replayed and stale incoming ones (:attr:`MavlinkLink.signing_stats`
+counts them; ``accept_unsigned=True`` lets unsigned ones through, never badly signed ones).
+
+Addresses (``udpin``): the link answers each system at the address it heard it from first. A
+packet with that system id from another address moves it there only once the first address
+has been silent for :attr:`MavlinkLink.readdress_after_s` (a vehicle that rebooted onto a new
+port), or at once with signing (an authentic packet): a stray packet claiming the id cannot
+divert the commands.
 
 A good MAVLink citizen: an open link sends a ground-station HEARTBEAT (MAV_TYPE_GCS) once a
 second of mission time to every vehicle it has heard, as QGroundControl and MAVProxy do
@@ -41,13 +49,15 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from planner.errors import SkymasonError
 from vehicles.clock import Clock
+from vehicles.signing import MavlinkSigner, SignatureVerifier, SigningKeyError, parse_signing_key
 from vehicles.startup import BootClockWatch
 
 __all__ = ["MavlinkLink", "SystemState", "LinkError", "parse_connection_string", "Endpoint", "GCS_SYSTEM_ID"]
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
-_SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10 us units from it
+_MAX_KEYS = 64  # per system: COMMAND_ACKs (by command id) and NAMED_VALUE_INTs (by name) kept
+_MAX_TYPES = 64  # per system: latest messages kept, by type (the least recently heard type goes first)
 
 
 class LinkError(SkymasonError):
@@ -92,6 +102,7 @@ class SystemState:
     heartbeat: Any = None
     messages: dict[str, Any] = field(default_factory=dict)  # latest message of each type
     address: tuple[str, int] | None = None
+    address_heard_s: float = float("-inf")  # last packet from ``address``
     changed: asyncio.Event = field(default_factory=asyncio.Event)
     acks: dict[int, Any] = field(default_factory=dict)  # command id -> last COMMAND_ACK
     tunnel: list[Any] = field(default_factory=list)  # TUNNEL messages since last read
@@ -129,21 +140,24 @@ class _Stream(asyncio.Protocol):
 class MavlinkLink:
     """One MAVLink connection shared by the vehicles behind it (see the module docstring)."""
 
-    def __init__(self, url: str, clock: Clock, *, signing_key: bytes | None = None, accept_unsigned: bool = True,
+    def __init__(self, url: str, clock: Clock, *, signing_key: bytes | str | None = None, accept_unsigned: bool = False,
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID) -> None:
         self.url = url
         self.endpoint = parse_connection_string(url)
         self.clock = clock
-        self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
-        self.mav.robust_parsing = True
+        self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)  # encoder
+        self._rx = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)  # decoder, no key
+        self._rx.robust_parsing = True
+        self._signer: MavlinkSigner | None = None
+        self._verifier: SignatureVerifier | None = None
         if signing_key is not None:
-            if len(signing_key) != 32:
-                raise LinkError("a MAVLink 2 signing key is 32 bytes")
-            self.mav.signing.secret_key = signing_key
-            self.mav.signing.link_id = 0
-            self.mav.signing.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.allow_unsigned_callback = (lambda mav, msgid: True) if accept_unsigned else None
+            try:
+                key = parse_signing_key(signing_key)
+            except SigningKeyError as exc:
+                raise LinkError(str(exc)) from None
+            self._signer = MavlinkSigner(self.mav, key, link_id=0, wall_clock=time.time)
+            self._verifier = SignatureVerifier(key, wall_clock=time.time, accept_unsigned=accept_unsigned)
+        self.readdress_after_s = 3.0
         self.systems: dict[int, SystemState] = {}
         self._transport: Any = None
         self._write: Callable[[bytes, tuple[str, int] | None], None] | None = None
@@ -256,15 +270,30 @@ class MavlinkLink:
             s = self.systems[system_id] = SystemState(system_id)
         return s
 
+    @property
+    def signing(self) -> bool:
+        return self._verifier is not None
+
+    @property
+    def signing_stats(self) -> dict[str, int] | None:
+        """Verdicts on incoming packets with signing on (``ok``, ``unsigned``, ``bad_signature``,
+        ``replayed``, ``stale``); ``None`` without signing."""
+        return None if self._verifier is None else dict(self._verifier.stats)
+
     def _feed(self, data: bytes, addr: tuple[str, int] | None) -> None:
         try:
-            msgs = self.mav.parse_buffer(data) or []
+            msgs = self._rx.parse_buffer(data) or []
         except Exception:  # pymavlink raises MAVError (and others) on garbage: skip the datagram
             self.bad_packets += 1
+            self._rx.buf, self._rx.buf_index = bytearray(), 0
             return
         now = self.clock.now()
+        verifier = self._verifier
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
+                self.bad_packets += 1
+                continue
+            if verifier is not None and verifier.check(msg) != "ok":
                 self.bad_packets += 1
                 continue
             self.packets_in += 1
@@ -273,7 +302,11 @@ class MavlinkLink:
                 continue
             s = self.system(sysid)
             if addr is not None:
-                s.address = addr
+                if s.address is None or addr == s.address or verifier is not None \
+                        or now - s.address_heard_s > self.readdress_after_s:
+                    s.address = addr
+                if addr == s.address:
+                    s.address_heard_s = now
             t = msg.get_type()
             if t == "HEARTBEAT":
                 if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1 and s.heartbeat is not None:
@@ -285,20 +318,30 @@ class MavlinkLink:
                 tgt = getattr(msg, "target_system", 0)
                 if tgt not in (0, self.mav.srcSystem):
                     continue
+                if msg.command not in s.acks and len(s.acks) >= _MAX_KEYS:
+                    s.acks.pop(next(iter(s.acks)))
                 s.acks[msg.command] = msg
+                if msg.command not in s.ack_arrival and len(s.ack_arrival) >= _MAX_KEYS:
+                    s.ack_arrival.pop(next(iter(s.ack_arrival)))
                 s.ack_arrival[msg.command] = s.arrivals + 1
             elif t == "TUNNEL":
                 s.tunnel.append(msg)
                 if len(s.tunnel) > 64:
                     del s.tunnel[:-64]
             elif t == "NAMED_VALUE_INT":
-                s.named_ints[str(msg.name).rstrip("\x00")] = (int(msg.value), s.arrivals + 1)
+                name = str(msg.name).rstrip("\x00")
+                if name not in s.named_ints and len(s.named_ints) >= _MAX_KEYS:
+                    s.named_ints.pop(next(iter(s.named_ints)))
+                s.named_ints[name] = (int(msg.value), s.arrivals + 1)
             elif t == "GLOBAL_POSITION_INT":
                 s.boot_clock.feed(msg.time_boot_ms, now)
             elif t == "STATUSTEXT":
                 s.statustext.append(str(msg.text).rstrip("\x00"))
                 del s.statustext[:-8]
-            s.messages[t] = msg
+            messages = s.messages
+            if messages.pop(t, None) is None and len(messages) >= _MAX_TYPES:
+                messages.pop(next(iter(messages)))  # the type not heard for longest: memory stays bounded
+            messages[t] = msg
             s.arrivals += 1
             s.last_heard_s = now
             s.changed.set()
@@ -319,6 +362,8 @@ class MavlinkLink:
         """Encode and send ``msg`` (a pymavlink message) to ``system_id`` (all known if None)."""
         if self._write is None:
             raise LinkError(f"link {self.url} is not open")
+        if self._signer is not None:
+            self._signer.stamp(self._verifier._timestamp if self._verifier is not None else 0)
         data = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256  # pymavlink's pack() leaves the sequence to its send()
         addr = None
@@ -351,9 +396,12 @@ class MavlinkLink:
 
     async def command(self, system_id: int, command: int, params: tuple[float, ...] = (), *, component: int = 1,
                       timeout_s: float = 1.5, retries: int = 5, use_int: bool = False, frame: int = 0,
-                      x: int = 0, y: int = 0, give_up: Callable[[], bool] | None = None) -> Any:
+                      x: int = 0, y: int = 0, give_up: Callable[[], bool] | None = None,
+                      first_confirmation: int = 0) -> Any:
         """Send a command (COMMAND_LONG, or COMMAND_INT with ``use_int``) and wait for its
-        COMMAND_ACK, resending on timeout (COMMAND_LONG resends count up ``confirmation``).
+        COMMAND_ACK, resending on timeout (COMMAND_LONG resends count up ``confirmation``
+        from ``first_confirmation``, at most 255: a caller that tries again after a first
+        round of resends goes on counting, so the autopilot still knows it is a resend).
         Returns the ACK, or ``None`` if none came after all retries or once ``give_up()`` is
         true (checked before each resend). Ignores IN_PROGRESS acks."""
         s = self.system(system_id)
@@ -366,7 +414,8 @@ class MavlinkLink:
                 msg = self.mav.command_int_encode(system_id, component, frame, command, 0, 0,
                                                   p[0], p[1], p[2], p[3], x, y, p[6])
             else:
-                msg = self.mav.command_long_encode(system_id, component, command, attempt, *p)
+                msg = self.mav.command_long_encode(system_id, component, command,
+                                                   min(255, first_confirmation + attempt), *p)
             self.send(msg, system_id)
             ok = await self.wait_for(
                 system_id,

@@ -45,6 +45,11 @@ timeout (3 s wall) is not configurable and is not used: a vehicle silent for
 ``link_timeout_s`` mission seconds raises :class:`~vehicles.base.VehicleLost` from whatever
 action it is in. MAVSDK exceptions never leave this module.
 
+MAVLink 2 signing: not available. MAVSDK 4's Python binding (``libcmavsdk`` and its ctypes
+wrapper) exposes no signing call (no key, no ``setup_signing``; its C API exports
+configuration, connections, raw bytes and plugins only), so this backend refuses a signing key
+with :data:`SIGNING_UNSUPPORTED`; fly signed with the pymavlink backend (``--backend mavlink``).
+
 Several vehicles: one :class:`MavsdkConnection` (one ``Mavsdk`` instance, its C++ threads and
 the thread pool) per connection URL; vehicles sharing a URL (a shared MAVLink bus) share it
 and are told apart by system id. :func:`connect_mavsdk_fleet` builds the vehicles of a fleet.
@@ -76,6 +81,7 @@ from vehicles.site_source import SiteSource
 from vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of
 
 __all__ = [
+    "SIGNING_UNSUPPORTED",
     "MavsdkVehicle",
     "MavsdkConnection",
     "connect_mavsdk_fleet",
@@ -87,6 +93,10 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+SIGNING_UNSUPPORTED = ("--signing-key: the MAVSDK backend cannot sign: MAVSDK 4's Python binding has no MAVLink 2 "
+                       "signing; use --backend mavlink")
+"""The one-line refusal of a signing key by the MAVSDK backend."""
 
 # MAVLink constants (common.xml), kept local: this module does not need pymavlink
 MAV_RESULT_ACCEPTED = 0
@@ -514,22 +524,27 @@ class MavsdkVehicle(MavlinkActions):
             if deadline - self.clock.now() <= 0:
                 raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
 
-    async def _command_long(self, command: int, params: Sequence[float], what: str, retries: int = 5) -> int:
+    async def _command_long(self, command: int, params: Sequence[float], what: str, retries: int = 5,
+                            rounds: int = 4) -> int:
         """COMMAND_LONG sent with ``MavlinkDirect.send_message``, its COMMAND_ACK awaited here;
         returns the ACK's MAV_RESULT.
 
         Not ``MavlinkDirect.send_command``: that one retransmits with ``confirmation`` still 0,
         so an autopilot whose ACK was lost executes the command again (a second release of a
         placed brick is DENIED: "the brick fell"). As the pymavlink adapter, a resend here
-        counts ``confirmation`` up, and a resent command is not executed twice.
+        counts ``confirmation`` up, and a resent command is not executed twice. As there,
+        ``retries`` resends a round and, while telemetry still flows, up to ``rounds`` rounds
+        (``confirmation`` goes on counting): a lossy link is not a lost vehicle.
         """
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        for attempt in range(retries + 1):
+        for attempt in range((retries + 1) * rounds):
+            if attempt and attempt % (retries + 1) == 0:
+                self._check_alive()  # a round without an ACK: go on only while the vehicle is heard
             self._acks.pop(command, None)
             msg = MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0, target_system_id=self.uav_id,
                                  target_component_id=1,
-                                 fields_json=json.dumps(_command_long(self.uav_id, command, params, attempt)))
+                                 fields_json=json.dumps(_command_long(self.uav_id, command, params, min(255, attempt))))
             await self._call(what, self._direct.send_message, msg)
             try:
                 await self._until(lambda: self._acks.get(command, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS,
@@ -540,7 +555,7 @@ class MavsdkVehicle(MavlinkActions):
             except VehicleError:
                 continue
         self._check_alive()
-        raise VehicleLost(self.uav_id, f"no COMMAND_ACK for {what}")
+        raise VehicleError(self.uav_id, f"no COMMAND_ACK for {what} although the vehicle is heard")
 
     def _ned(self) -> Ned | None:
         p = self._position
