@@ -16,11 +16,12 @@ import json
 import signal
 import sys
 from collections.abc import Awaitable, Callable, Sequence
-from typing import TypeVar
+from typing import NoReturn, TypeVar
 
 from mock_autopilot.errors import MockAutopilotError
 from planner.errors import SkymasonError
 from planner.heuristics import heuristic_names
+from planner.limits import MAX_JOBS, MAX_RUNS, MAX_UAVS, check_geo, short
 from mission.config import PRESETS, ConfigError, MissionConfig, parse_crash, parse_outage, preset
 from mission.metrics import MissionResult
 from vehicles.flight_profile import FlightProfile
@@ -28,6 +29,42 @@ from vehicles.flight_profile import FlightProfile
 __all__ = ["main", "build_parser"]
 
 T = TypeVar("T")
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (``skymason: error: ...``, exit 2), like every
+    other user error."""
+
+    def error(self, message: str) -> NoReturn:
+        command = self.prog.split(" ", 1)[1] + " " if " " in self.prog else ""
+        _say(f"{message} (see 'skymason {command}--help')")
+        self.exit(2)
+
+
+def _say(message: object) -> None:
+    """Print a user error as exactly one line on stderr (control characters escaped)."""
+    text = str(message)
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    print(f"skymason: error: {text}", file=sys.stderr)
+
+
+_FILE_OPTIONS = ("events", "plot", "out", "journal")
+"""Options that name a file to write: an empty name is refused, not taken for 'none'."""
+
+
+_PICTURES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".gif", ".pgf")
+
+
+def _check_file_options(a: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    for name in _FILE_OPTIONS:
+        v = getattr(a, name, None)
+        if v is not None and (not v.strip() or "\0" in v):
+            raise ConfigError(f"--{name}: needs a file name, got {short(v)}")
+        picture = name == "plot" or (name == "out" and getattr(a, "command", None) in ("graph", "partition"))
+        if v is not None and picture and Path(v).suffix.lower() not in _PICTURES:
+            raise ConfigError(f"--{name} {short(v)}: a picture file name ends in {', '.join(_PICTURES)}")
 
 
 _PRESET_OPTIONS = {"heuristic": "heuristic", "risky": "risky", "fault_margin_s": "fault_margin",
@@ -116,7 +153,7 @@ def _partition_names() -> list[str]:
 
 def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     """The command line; ``preset_name`` sets the defaults of a preset (``--preset``)."""
-    parser = argparse.ArgumentParser(prog="skymason", description="Cooperative brick construction with a team of UAVs.")
+    parser = _OneLineParser(prog="skymason", description="Cooperative brick construction with a team of UAVs.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="fly a mission and report its metrics")
@@ -232,6 +269,7 @@ def cmd_run(a: argparse.Namespace) -> int:
 
     cfg = _config(a)
     cfg.validate()
+    _load_structure(cfg)
     key = None
     origin = _origin(a.origin)
     if a.backend == "sim" and origin is not None:
@@ -278,6 +316,13 @@ def _signing_key(text: str, backend: str) -> bytes:
         return parse_signing_key(text)
     except SigningKeyError as exc:
         raise ConfigError(f"--signing-key: {exc}") from None
+
+
+def _load_structure(cfg: MissionConfig) -> None:
+    """Read and check the structure (cached for the mission) before anything is opened or flown."""
+    from mission.runner import prepare
+
+    prepare(cfg)
 
 
 def _run_stoppable(mission: Callable[[asyncio.Event], Awaitable[T]]) -> T:
@@ -327,9 +372,10 @@ def _origin(text: str | None):  # -> GeoOrigin | None
     try:
         lat, lon, alt = (float(x) for x in text.split(","))
     except ValueError:
-        raise ConfigError(f"bad --origin {text!r}: expected LAT,LON,ALT, e.g. 47.397742,8.545594,488") from None
-    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and abs(alt) < 1e5):
-        raise ConfigError(f"bad --origin {text!r}: latitude -90..90, longitude -180..180, altitude in metres AMSL")
+        raise ConfigError(f"--origin {short(text)}: expected LAT,LON,ALT, e.g. 47.397742,8.545594,488") from None
+    problem = check_geo(lat, lon, alt)
+    if problem is not None:
+        raise ConfigError(f"--origin {short(text)}: {problem}")
     return GeoOrigin(lat, lon, alt)
 
 
@@ -339,6 +385,7 @@ def cmd_demo(a: argparse.Namespace) -> int:
 
     cfg = _config(a)
     cfg.validate()
+    _load_structure(cfg)
     key = None if a.signing_key is None else _signing_key(a.signing_key, a.backend)
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
@@ -406,8 +453,8 @@ def cmd_partition(a: argparse.Namespace) -> int:
     from planner.library import load_structure
     from planner.partition import interdependencies, make_partition
 
-    if a.uavs < 1:
-        raise ConfigError("need at least one UAV")
+    if not 1 <= a.uavs <= MAX_UAVS:
+        raise ConfigError(f"--uavs: 1..{MAX_UAVS} UAVs (they are MAVLink system ids), got {a.uavs}")
     g = AssemblyGraph(load_structure(a.structure))
     model = DurationModel()
     p = make_partition(a.method, g, model, a.uavs, seed=a.seed)
@@ -450,12 +497,12 @@ def _thresholds(text: str | None) -> tuple[float, ...]:
 
 
 def cmd_experiment(a: argparse.Namespace) -> int:
-    if a.runs < 1:
-        raise ConfigError("--runs must be at least 1")
-    if a.jobs < 0:
-        raise ConfigError("--jobs must be >= 0 (0: all cores)")
-    if a.uavs is not None and a.uavs < 1:
-        raise ConfigError("need at least one UAV")
+    if not 1 <= a.runs <= MAX_RUNS:
+        raise ConfigError(f"--runs must be 1..{MAX_RUNS:,}, got {a.runs}")
+    if not 0 <= a.jobs <= MAX_JOBS:
+        raise ConfigError(f"--jobs must be 0..{MAX_JOBS} (0: all cores), got {a.jobs}")
+    if a.uavs is not None and not 1 <= a.uavs <= MAX_UAVS:
+        raise ConfigError(f"--uavs: 1..{MAX_UAVS} UAVs (they are MAVLink system ids), got {a.uavs}")
     if a.name == "optimal":
         return _cmd_optimal(a)
     a.structure = a.structure or "icuas2020"
@@ -519,21 +566,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mock_autopilot.cli import main as mock_main
 
         return mock_main(argv[1:], prog="skymason mock-autopilot")
-    pre = argparse.ArgumentParser(add_help=False)
+    pre = _OneLineParser(prog="skymason", add_help=False)
     pre.add_argument("--preset", choices=sorted(PRESETS), default=None)
     known, _ = pre.parse_known_args(argv)
     parser = build_parser(known.preset)
     args = parser.parse_args(argv)
     try:
+        _check_file_options(args)
         return int(args.func(args) or 0)
     except (SkymasonError, MockAutopilotError) as exc:
-        print(f"skymason: error: {exc}", file=sys.stderr)
+        _say(exc)
         return 2
     except OSError as exc:
         if isinstance(exc, BrokenPipeError):  # e.g. `skymason partition | head`
             sys.stderr.close()
             return 0
-        print(f"skymason: error: {exc.strerror or exc}{': ' + exc.filename if exc.filename else ''}", file=sys.stderr)
+        _say(f"{str(exc.filename) + ': ' if exc.filename else ''}{exc.strerror or exc}")
         return 2
     except KeyboardInterrupt:
         return 130

@@ -7,6 +7,8 @@ import re
 from dataclasses import dataclass, field
 
 from planner.errors import SkymasonError
+from planner.limits import (MAX_ACTION_S, MAX_MISSION_S, MAX_SPEED_M_S, MAX_UAVS, MIN_SPEED_M_S, MIN_WAIT_S,
+                            short)
 from planner.structure import Structure
 
 __all__ = ["MissionConfig", "CrashSpec", "OutageSpec", "ConfigError", "parse_crash", "parse_outage", "PRESETS",
@@ -40,10 +42,10 @@ def parse_crash(text: str) -> CrashSpec:
     >>> parse_crash("2@60.5")
     CrashSpec(uav=2, at_s=60.5)
     """
-    m = re.fullmatch(r"\s*(\d+)\s*@\s*([0-9.]+)\s*", text)
+    m = re.fullmatch(rf"\s*(\d{{1,9}})\s*@\s*({_NUMBER})\s*", text)
     if not m:
-        raise ConfigError(f"bad crash {text!r}: expected UAV@SECONDS, e.g. 2@60")
-    return CrashSpec(int(m[1]), float(m[2]))
+        raise ConfigError(f"--crash {short(text)}: expected UAV@SECONDS, e.g. 2@60")
+    return CrashSpec(int(m[1]), _seconds(m[2], text, "--crash"))
 
 
 def parse_outage(text: str) -> OutageSpec:
@@ -52,10 +54,21 @@ def parse_outage(text: str) -> OutageSpec:
     >>> parse_outage("1@30:45")
     OutageSpec(uav=1, at_s=30.0, duration_s=45.0)
     """
-    m = re.fullmatch(r"\s*(\d+)\s*@\s*([0-9.]+)\s*:\s*([0-9.]+)\s*", text)
+    m = re.fullmatch(rf"\s*(\d{{1,9}})\s*@\s*({_NUMBER})\s*:\s*({_NUMBER})\s*", text)
     if not m:
-        raise ConfigError(f"bad outage {text!r}: expected UAV@SECONDS:DURATION, e.g. 1@30:45")
-    return OutageSpec(int(m[1]), float(m[2]), float(m[3]))
+        raise ConfigError(f"--outage {short(text)}: expected UAV@SECONDS:DURATION, e.g. 1@30:45")
+    return OutageSpec(int(m[1]), _seconds(m[2], text, "--outage"), _seconds(m[3], text, "--outage"))
+
+
+_NUMBER = r"(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
+"""A number of seconds as the fault options take it: 60, 60.5, .5, 6e1 (no sign, no inf/nan)."""
+
+
+def _seconds(number: str, text: str, option: str) -> float:
+    v = float(number)
+    if not v <= MAX_MISSION_S:
+        raise ConfigError(f"{option} {short(text)}: times are 0..{MAX_MISSION_S:,.0f} s of mission time")
+    return v
 
 
 PRESETS: dict[str, dict[str, object]] = {
@@ -117,34 +130,54 @@ class MissionConfig:
     options: dict = field(default_factory=dict)
 
     def validate(self) -> None:
-        if self.uavs < 1:
-            raise ConfigError("need at least one UAV")
-        positive = {"cruise speed (--speed)": self.cruise_speed_m_s, "retry delay (--wait)": self.wait_s,
-                    "liveness (--liveness)": self.liveness_s}
+        """Every field within :mod:`planner.limits` (ConfigError naming the option otherwise)."""
+        if not (isinstance(self.uavs, int) and not isinstance(self.uavs, bool) and 1 <= self.uavs <= MAX_UAVS):
+            raise ConfigError(f"--uavs: 1..{MAX_UAVS} UAVs (they are MAVLink system ids), got {short(self.uavs)}")
+        day = f"{MAX_MISSION_S:,.0f} s"
+        # option -> (value, lowest, highest, lowest excluded, what the rule says)
+        ranges = {
+            "--speed": (self.cruise_speed_m_s, MIN_SPEED_M_S, MAX_SPEED_M_S, False,
+                        f"a cruise speed of {MIN_SPEED_M_S}..{MAX_SPEED_M_S:g} m/s"),
+            "--wait": (self.wait_s, MIN_WAIT_S, MAX_ACTION_S, False,
+                       f"a retry delay of {MIN_WAIT_S}..{MAX_ACTION_S:g} s"),
+            "--pick-s": (self.pick_s, 0.0, MAX_ACTION_S, False, f"a pick attempt of 0..{MAX_ACTION_S:g} s"),
+            "--place-s": (self.place_s, 0.0, MAX_ACTION_S, False, f"a place attempt of 0..{MAX_ACTION_S:g} s"),
+            "--liveness": (self.liveness_s, 0.0, MAX_MISSION_S, True, f"a positive number of seconds, at most {day}"),
+            "--fault-margin": (self.fault_margin_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
+            "--threshold": (self.threshold_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
+            "--stall-timeout": (self.stall_timeout_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
+            "link latency": (self.link_latency_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
+            "rejoin window": (self.rejoin_window_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
+        }
         if self.link_timeout_s is not None:
-            positive["link timeout (--link-timeout)"] = self.link_timeout_s
-        non_negative = {"pick duration (--pick-s)": self.pick_s, "place duration (--place-s)": self.place_s,
-                        "fault margin (--fault-margin)": self.fault_margin_s, "threshold (--threshold)": self.threshold_s,
-                        "link latency": self.link_latency_s, "rejoin window": self.rejoin_window_s,
-                        "stall time-out (--stall-timeout)": self.stall_timeout_s}
-        for name, v in positive.items():
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"{name} must be a positive number, got {v}")
-        for name, v in non_negative.items():
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"{name} must be a number >= 0, got {v}")
-        if self.cruise_speed_m_s < 0.01:
-            raise ConfigError(f"cruise speed (--speed) of {self.cruise_speed_m_s} m/s is too slow to fly a mission")
-        if self.max_mission_s is not None and not self.max_mission_s > 0:
-            raise ConfigError("the mission time limit must be positive")
+            ranges["--link-timeout"] = (self.link_timeout_s, 0.0, MAX_MISSION_S, True,
+                                        f"a positive number of seconds, at most {day} (0: never)")
+        if self.max_mission_s is not None:
+            ranges["mission time limit"] = (self.max_mission_s, 0.0, MAX_MISSION_S, True, f"0 < limit <= {day}")
+        for name, (v, lo, hi, lo_open, rule) in ranges.items():
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and lo <= v <= hi
+            if not ok or (lo_open and v == lo):
+                raise ConfigError(f"{name}: must be {rule}, got {short(v)}")
         if not 0.0 <= self.fail_prob < 1.0:
-            raise ConfigError(f"failure probability must be in [0, 1), got {self.fail_prob}")
+            raise ConfigError(f"--fail-prob: failure probability must be in [0, 1), got {self.fail_prob}")
+        crashed: dict[int, float] = {}
         for c in self.crashes:
             if not 1 <= c.uav <= self.uavs:
-                raise ConfigError(f"crash names UAV {c.uav}, but UAVs are numbered 1..{self.uavs}")
+                raise ConfigError(f"--crash {c.uav}@{c.at_s:g}: names UAV {c.uav}, but UAVs are numbered 1..{self.uavs}")
+            if c.uav in crashed:
+                raise ConfigError(f"--crash: UAV {c.uav} crashes twice ({c.uav}@{crashed[c.uav]:g} and "
+                                  f"{c.uav}@{c.at_s:g}); give one --crash per UAV (a crash is for good)")
+            if not (math.isfinite(c.at_s) and 0 <= c.at_s <= MAX_MISSION_S):
+                raise ConfigError(f"--crash {c.uav}@{c.at_s}: times are 0..{day} of mission time")
+            crashed[c.uav] = c.at_s
         for o in self.outages:
             if not 1 <= o.uav <= self.uavs:
-                raise ConfigError(f"outage names UAV {o.uav}, but UAVs are numbered 1..{self.uavs}")
+                raise ConfigError(f"--outage {o.uav}@{o.at_s:g}:{o.duration_s:g}: names UAV {o.uav}, but UAVs are "
+                                  f"numbered 1..{self.uavs}")
+            if not all(math.isfinite(v) and 0 <= v <= MAX_MISSION_S for v in (o.at_s, o.duration_s)) \
+                    or o.duration_s <= 0:
+                raise ConfigError(f"--outage {o.uav}@{o.at_s}:{o.duration_s}: start 0..{day}, duration > 0 and "
+                                  f"at most {day}")
         if not (isinstance(self.max_attempts, int) and self.max_attempts >= 0):
             raise ConfigError(f"--max-attempts must be a whole number >= 0 (0: no cap), got {self.max_attempts!r}")
         if self.strategy not in ("centralized", "decentralized"):

@@ -29,6 +29,7 @@ from mock_autopilot.fleet import DEFAULT_CLIENT_PORT_BASE, DEFAULT_VEHICLE_PORT_
 from vehicles.geo import DEFAULT_HOME, GeoOrigin
 from mock_autopilot.gripper import GripperTolerances
 from mock_autopilot.site import Site, site_from_structure
+from planner.limits import MAX_COORD_M, MAX_MISSION_S, MAX_UAVS, check_geo, short
 
 __all__ = ["main", "build_parser", "parse_crash", "parse_outage", "load_site", "fleet_from_args"]
 
@@ -39,9 +40,10 @@ def parse_crash(spec: str) -> tuple[int, float]:
         k, t = spec.split("@")
         uav, at = int(k), float(t)
     except ValueError:
-        raise FaultSpecError(f"--crash expects K@T (UAV number @ sim seconds), e.g. 2@30, got {spec!r}") from None
-    if uav < 1 or at < 0:
-        raise FaultSpecError(f"--crash {spec!r}: UAV numbers start at 1 and times are >= 0")
+        raise FaultSpecError(f"--crash expects K@T (UAV number @ sim seconds), e.g. 2@30, got {short(spec)}") from None
+    if not (1 <= uav <= MAX_UAVS and 0 <= at <= MAX_MISSION_S):
+        raise FaultSpecError(f"--crash {short(spec)}: UAV numbers are 1..{MAX_UAVS} and times 0..{MAX_MISSION_S:,.0f} "
+                             f"sim seconds")
     return uav, at
 
 
@@ -52,9 +54,10 @@ def parse_outage(spec: str) -> tuple[int, float, float]:
         t, d = rest.split(":")
         uav, at, dur = int(k), float(t), float(d)
     except ValueError:
-        raise FaultSpecError(f"--outage expects K@T:D (UAV @ start : duration, sim seconds), e.g. 1@10:5, got {spec!r}") from None
-    if uav < 1 or at < 0 or dur <= 0:
-        raise FaultSpecError(f"--outage {spec!r}: UAV numbers start at 1, start >= 0, duration > 0")
+        raise FaultSpecError(f"--outage expects K@T:D (UAV @ start : duration, sim seconds), e.g. 1@10:5, got {short(spec)}") from None
+    if not (1 <= uav <= MAX_UAVS and 0 <= at <= MAX_MISSION_S and 0 < dur <= MAX_MISSION_S):
+        raise FaultSpecError(f"--outage {short(spec)}: UAV numbers are 1..{MAX_UAVS}, start 0..{MAX_MISSION_S:,.0f} and "
+                             f"duration 0 < D <= {MAX_MISSION_S:,.0f} sim seconds")
     return uav, at, dur
 
 
@@ -64,7 +67,7 @@ def _floats(spec: str, n: int, what: str) -> tuple[float, ...]:
     except ValueError:
         vals = ()
     if len(vals) != n:
-        raise ConfigError(f"{what} expects {n} comma-separated numbers, got {spec!r}")
+        raise ConfigError(f"{what} expects {n} comma-separated numbers, got {short(spec)}")
     return vals
 
 
@@ -85,8 +88,21 @@ def load_site(spec: str) -> Site:
     return site_from_structure(structure)
 
 
+def _prefix(prog: str) -> str:
+    """``skymason`` for ``skymason mock-autopilot``, else the program name: errors read ``PREFIX: error: ...``."""
+    return prog.split(" ", 1)[0]
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, with a usage error on one line (and exit status 2)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in f"{message} (see '{self.prog} --help')")
+        self.exit(2, f"{_prefix(self.prog)}: error: {text}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _OneLineParser(
         prog="mock-autopilot",
         description="SITL-style multicopter emulator speaking MAVLink 2 over UDP (PX4 or ArduPilot flavour).",
     )
@@ -135,11 +151,25 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
     """The (unstarted) fleet the parsed command line describes."""
     n = args.vehicles
     site = load_site(args.structure)
-    crashes = dict(parse_crash(c) for c in args.crash)
+    crashes: dict[int, float] = {}
+    for c in args.crash:
+        uav, at = parse_crash(c)
+        if uav in crashes:
+            raise FaultSpecError(f"--crash: UAV {uav} crashes twice ({uav}@{crashes[uav]:g} and {short(c)}); "
+                                 f"give one --crash per UAV")
+        crashes[uav] = at
     outages = [parse_outage(o) for o in args.outage]
     home = GeoOrigin(*_floats(args.home, 3, "--home")) if args.home else DEFAULT_HOME
+    problem = check_geo(*home)
+    if problem is not None:
+        raise ConfigError(f"--home {short(args.home)}: {problem}")
+    if args.spawn_spacing is not None and not abs(args.spawn_spacing) * max(n - 1, 1) <= MAX_COORD_M:
+        raise ConfigError(f"--spawn-spacing: the spawn line must stay within {MAX_COORD_M:,.0f} m, got "
+                          f"{args.spawn_spacing}")
     if args.spawn:
         north, east = _floats(args.spawn, 2, "--spawn")
+        if not (abs(north) <= MAX_COORD_M and abs(east) <= MAX_COORD_M):
+            raise ConfigError(f"--spawn {short(args.spawn)}: north and east must be within {MAX_COORD_M:,.0f} m")
         spawn = SpawnLayout(north, east, 3.0 if args.spawn_spacing is None else args.spawn_spacing)
     elif site.slots:
         spawn = SpawnLayout.behind_stock(site.stock, n, spacing_m=2.0 if args.spawn_spacing is None else args.spawn_spacing)
@@ -194,6 +224,17 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
             loop.remove_signal_handler(sig)
 
 
+def _ranges(a: argparse.Namespace) -> list[tuple[str, float, float, float]]:
+    """(option, value, lowest, highest) of the mock's numeric options (limits of the mock's own)."""
+    return [("--speedup", a.speedup, 0.0, 1e6), ("--fail-prob", a.fail_prob, 0.0, 1.0),
+            ("--packet-loss", a.packet_loss, 0.0, 100.0), ("--speed", a.speed, 0.0, 100.0),
+            ("--climb-rate", a.climb_rate, 0.0, 100.0), ("--stock-radius", a.stock_radius, 0.0, 100.0),
+            ("--max-wall-rate", a.max_wall_rate, 0.0, 10_000.0)]
+
+
+_POSITIVE = {"--speedup", "--speed", "--climb-rate", "--max-wall-rate"}
+
+
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Run the mock fleet; returns the exit status (0 ok, 2 bad arguments or ports)."""
     parser = build_parser()
@@ -201,14 +242,19 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
         parser.prog = prog
     args = parser.parse_args(argv)
     try:
-        if args.vehicles < 1:
-            raise ConfigError(f"--vehicles must be at least 1, got {args.vehicles}")
-        if args.duration is not None and args.duration < 0:
-            raise ConfigError(f"--duration must be >= 0 seconds, got {args.duration}")
+        if not 1 <= args.vehicles <= MAX_UAVS:
+            raise ConfigError(f"--vehicles must be 1..{MAX_UAVS} (MAVLink system ids), got {args.vehicles}")
+        if args.duration is not None and not 0 <= args.duration <= MAX_MISSION_S:
+            raise ConfigError(f"--duration must be 0..{MAX_MISSION_S:,.0f} seconds, got {args.duration}")
+        for option, v, lo, hi in _ranges(args):
+            if not (lo <= v <= hi) or (lo == 0 and v == 0 and option in _POSITIVE):  # NaN fails too
+                rule = f"0 < x <= {hi:g}" if option in _POSITIVE else f"{lo:g} <= x <= {hi:g}"
+                raise ConfigError(f"{option} must be a number {rule}, got {v}")
         fleet = fleet_from_args(args)
         asyncio.run(_run(fleet, args.duration, args.quiet))
-    except MockAutopilotError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+    except (MockAutopilotError, OSError) as exc:  # OSError: a port in use, a host that does not resolve...
+        text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(exc))
+        print(f"{_prefix(parser.prog)}: error: {text}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 0

@@ -43,7 +43,7 @@ import networkx as nx
 
 from planner.durations import DurationModel
 from planner.errors import StructureError
-from planner.structure import EPS_M, Brick, Structure, height_step_layers
+from planner.structure import EPS_M, Brick, Structure, height_step_layers, near_in_row
 
 __all__ = ["AssemblyGraph", "central_brick"]
 
@@ -86,11 +86,12 @@ class AssemblyGraph:
             rows.setdefault((b.segment, b.layer), []).append(b)
         for r in rows.values():
             r.sort(key=lambda b: b.start_m)
-        # constraint 1: support
+        starts = {key: [b.start_m for b in r] for key, r in rows.items()}
+        # constraint 1: support (near_in_row: a bisection, not a scan of the row below)
         for (seg, layer), row in rows.items():
-            below = rows.get((seg, layer - 1), ())
+            below, below_starts = rows.get((seg, layer - 1), []), starts.get((seg, layer - 1), [])
             for b in row:
-                for s in below:
+                for s in near_in_row(below, below_starts, b.start_m, b.end_m):
                     if min(b.end_m, s.end_m) - max(b.start_m, s.start_m) > EPS_M:
                         edge(b.id, s.id, 1)
         for upper, lowers in contacts.rests_on.items():
@@ -101,9 +102,9 @@ class AssemblyGraph:
             edge(child, parent, 2)
         # constraint 3: no step of a gripper length or more next to a brick still to place
         for (seg, layer), row in rows.items():
-            above = rows.get((seg, layer + k), ())
+            above, above_starts = rows.get((seg, layer + k), []), starts.get((seg, layer + k), [])
             for b in row:
-                for u in above:
+                for u in near_in_row(above, above_starts, b.start_m - EPS_M, b.end_m + EPS_M):
                     if u.start_m <= b.end_m + EPS_M and u.end_m >= b.start_m - EPS_M:
                         edge(u.id, b.id, 3)
         for upper, lower, layers in contacts.step:
@@ -229,7 +230,12 @@ def _row_growth(structure: Structure, rows: dict[tuple[int, int], list[Brick]],
     joined = nx.Graph()
     joined.add_nodes_from(range(len(runs)))
     joined.add_edges_from((run_of[a], run_of[b]) for a, b in beside)
-    for group in nx.connected_components(joined):
+    groups = list(nx.connected_components(joined))
+    group_of = {i: g for g, group in enumerate(groups) for i in group}
+    beside_in: dict[int, list[tuple[int, int]]] = {}
+    for a, b in beside:  # each group's joints, without a scan of all joints per group
+        beside_in.setdefault(group_of[run_of[a]], []).append((a, b))
+    for g, group in enumerate(groups):
         if len(group) == 1:
             run = runs[next(iter(group))]
             c = run.index(central_brick(run))
@@ -241,9 +247,14 @@ def _row_growth(structure: Structure, rows: dict[tuple[int, int], list[Brick]],
             run = runs[i]
             row.add_nodes_from(b.id for b in run)
             row.add_edges_from((a.id, b.id) for a, b in zip(run, run[1:]))
-        row.add_edges_from((a, b) for a, b in beside if run_of[a] in group)
+        row.add_edges_from(beside_in.get(g, ()))
         out += _grow_from_centre(structure, row)
     return out
+
+
+EXACT_CENTRE_MAX_BRICKS = 300
+"""Rows joined across segments (not a simple path) of more bricks than this get an
+approximate centre for constraint 2, so that building the graph stays near linear."""
 
 
 def _grow_from_centre(structure: Structure, row: nx.Graph) -> list[tuple[int, int]]:
@@ -268,9 +279,23 @@ def _grow_from_centre(structure: Structure, row: nx.Graph) -> list[tuple[int, in
                 + [(order[i - 1], order[i]) for i in range(c + 1, len(order))])
     for a, b in row.edges:
         row.edges[a, b]["w"] = (length[a] + length[b]) / 2.0
-    reach = {b: max(d + length[x] / 2.0 for x, d in nx.single_source_dijkstra_path_length(row, b, weight="w").items())
-             for b in row}
-    centre = min(row, key=lambda b: (round(reach[b], 6), key(b)))
+    if len(row) > EXACT_CENTRE_MAX_BRICKS:
+        # The exact centre below costs one shortest-path search per brick (quadratic: a 8,000
+        # brick ring took 40 s). Larger rows take the middle of a long path found by two
+        # searches (the exact centre on trees, close to it on rings).
+        def far(d: dict[int, float]) -> int:
+            return max(d, key=lambda x: (round(d[x] + length[x] / 2.0, 6), tuple(-v for v in key(x))))
+
+        u = far(nx.single_source_dijkstra_path_length(row, min(row, key=key), weight="w"))
+        du, paths_u = nx.single_source_dijkstra(row, u, weight="w")
+        path = paths_u[far(du)]
+        half = du[path[-1]] / 2.0
+        centre = min(path, key=lambda b: (round(abs(du[b] - half), 6), key(b)))
+    else:
+        reach = {b: max(d + length[x] / 2.0
+                        for x, d in nx.single_source_dijkstra_path_length(row, b, weight="w").items())
+                 for b in row}
+        centre = min(row, key=lambda b: (round(reach[b], 6), key(b)))
     paths = nx.single_source_dijkstra_path(row, centre, weight="w")
     return [(p[-2], b) for b, p in sorted(paths.items(), key=lambda kv: key(kv[0])) if len(p) > 1]
 

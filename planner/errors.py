@@ -25,6 +25,7 @@ class StructureError(SkymasonError, ValueError):
         self.rule = rule
         self.brick = brick
         self.source = source
+        self.detail = message
         prefix = f"{source}: " if source else ""
         where = f"brick {brick}: " if brick is not None else ""
         super().__init__(f"{prefix}{where}{message} [rule: {rule}]")

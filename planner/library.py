@@ -27,6 +27,7 @@ import random
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
+from planner import limits
 from planner.errors import StructureError
 from planner.geometry import Ned
 from planner.structure import BrickType, Segment, Structure
@@ -127,14 +128,27 @@ def _parse_mix(mix: str | Mapping[str, float] | None) -> dict[BrickType, float]:
         items: dict[str, float] = {}
         for part in mix.split("/"):
             name, _, w = part.partition(":")
-            items[name] = float(w or 1.0)
+            if name in items:
+                raise StructureError(f"brick type {limits.short(name)} appears twice in mix", rule="format")
+            try:
+                items[name] = float(w or 1.0)
+            except ValueError:
+                raise StructureError(f"mix weight {limits.short(w)} of {limits.short(name)} is not a number",
+                                     rule="format") from None
         mix = items
     out = {}
     for name, w in mix.items():
         try:
-            out[BrickType.parse(name)] = float(w)
+            t = BrickType.parse(str(name))
         except KeyError:
-            raise StructureError(f"unknown brick type {name!r} in mix", rule="unknown-type") from None
+            raise StructureError(f"unknown brick type {limits.short(name)} in mix", rule="unknown-type") from None
+        if t in out:
+            raise StructureError(f"brick type {t.name.lower()} appears twice in mix", rule="format")
+        v = limits.check_number(w, 0.0, limits.MAX_MIX_WEIGHT)
+        if v is None:
+            raise StructureError(f"mix weight of {t.name.lower()} must be a number 0..{limits.MAX_MIX_WEIGHT:g}, "
+                                 f"got {limits.short(w)}", rule="format")
+        out[t] = v
     if not out or all(w <= 0 for w in out.values()):
         raise StructureError("brick mix has no positive weight", rule="format")
     return out
@@ -161,12 +175,21 @@ def generate_wall(
     >>> len({b.layer for b in w.bricks}), len(w.segments)
     (3, 2)
     """
-    if segments < 1 or layers < 1 or segment_length_m < 0.3:
-        raise StructureError("generated walls need >= 1 segment, >= 1 layer, length >= 0.3 m", rule="format")
+    if limits.check_whole(segments, 1, limits.MAX_SEGMENTS) is None:
+        raise StructureError(f"segments must be 1..{limits.MAX_SEGMENTS:,}, got {limits.short(segments)}", rule="format")
+    if limits.check_whole(layers, 1, limits.MAX_LAYER + 1) is None:
+        raise StructureError(f"layers must be 1..{limits.MAX_LAYER + 1:,}, got {limits.short(layers)}", rule="format")
+    if limits.check_number(segment_length_m, 0.3, limits.MAX_COORD_M) is None:
+        raise StructureError(f"length must be a finite number 0.3..{limits.MAX_COORD_M:,.0f} m, got "
+                             f"{limits.short(segment_length_m)}", rule="format")
+    if limits.check_number(gap_m, 0.0, limits.MAX_COORD_M) is None:
+        raise StructureError(f"gap must be a finite number 0..{limits.MAX_COORD_M:,.0f} m, got {limits.short(gap_m)}",
+                             rule="format")
+    if segments * (segment_length_m + gap_m) > limits.MAX_COORD_M:
+        raise StructureError(f"{segments} segments of {segment_length_m:g} m reach beyond {limits.MAX_COORD_M:,.0f} m "
+                             f"of the origin", rule="limit")
     rng = random.Random(seed)
     weights = _parse_mix(mix)
-    if not all(math.isfinite(v) for v in (segment_length_m, gap_m)):
-        raise StructureError("generated walls need finite lengths", rule="format")
     slots = segments * layers * int(segment_length_m / 0.3 + 1e-9)
     if slots > MAX_GENERATED_SLOTS:
         raise StructureError(
@@ -185,6 +208,7 @@ def generate_wall(
     types = list(weights)
     w = [weights[t] for t in types]
     rows = []
+    count = 0
     for seg in segs:
         for layer in range(layers):
             left = row_units
@@ -199,6 +223,10 @@ def generate_wall(
                 row.append(t)
                 left -= units[t]
             rows.append((seg.id, layer, round(offset, 6), row))
+            count += len(row)
+            if count > limits.MAX_BRICKS:
+                raise StructureError(f"the wall has more than {limits.MAX_BRICKS:,} bricks (the limit of a structure)",
+                                     rule="limit")
     mid = Ned(
         (segs[0].origin.north_m + pos.north_m) / 2.0,
         (segs[0].origin.east_m + pos.east_m) / 2.0,
@@ -221,25 +249,36 @@ def _parse_gen(spec: str) -> Structure:
     for part in filter(None, body.split(",")):
         k, sep, v = part.partition("=")
         if not sep:
-            raise StructureError(f"bad generator option {part!r} (expected key=value)", rule="format", source=spec)
+            raise StructureError(f"bad generator option {limits.short(part)} (expected key=value)", rule="format",
+                                 source=spec)
+        if k.strip() in args:
+            raise StructureError(f"generator option {limits.short(k.strip())} given twice", rule="format", source=spec)
         args[k.strip()] = v.strip()
     known = {"segments", "layers", "length", "seed", "mix", "zigzag"}
     unknown = set(args) - known
     if unknown:
-        raise StructureError(f"unknown generator option(s) {sorted(unknown)}; known: {sorted(known)}", rule="format", source=spec)
+        raise StructureError(f"unknown generator option(s) {limits.short(sorted(unknown))}; known: {sorted(known)}",
+                             rule="format", source=spec)
+    zigzag = args.get("zigzag", "false").lower()
+    if zigzag not in ("1", "true", "yes", "0", "false", "no"):
+        raise StructureError(f"zigzag must be true or false (1/0, yes/no), got {limits.short(zigzag)}", rule="format",
+                             source=spec)
+    values: dict[str, int | float] = {}
+    for key, kind, default in (("segments", int, 3), ("layers", int, 4), ("length", float, 4.0), ("seed", int, 0)):
+        try:
+            values[key] = kind(args.get(key, default))
+        except ValueError:
+            raise StructureError(f"{key} must be {'a whole number' if kind is int else 'a number'}, got "
+                                 f"{limits.short(args[key])}", rule="format", source=spec) from None
     try:
         return generate_wall(
-            segments=int(args.get("segments", 3)),
-            layers=int(args.get("layers", 4)),
-            segment_length_m=float(args.get("length", 4.0)),
-            mix=args.get("mix"),
-            seed=int(args.get("seed", 0)),
-            zigzag=args.get("zigzag", "false").lower() in ("1", "true", "yes"),
+            segments=int(values["segments"]), layers=int(values["layers"]), segment_length_m=float(values["length"]),
+            mix=args.get("mix"), seed=int(values["seed"]), zigzag=zigzag in ("1", "true", "yes"),
         )
-    except StructureError:
-        raise
-    except ValueError as exc:
-        raise StructureError(f"bad generator value: {exc}", rule="format", source=spec) from None
+    except StructureError as exc:
+        if exc.source is not None:
+            raise
+        raise StructureError(exc.detail, rule=exc.rule, brick=exc.brick, source=spec) from None
 
 
 def load_structure(spec: str | Path) -> Structure:
@@ -250,14 +289,21 @@ def load_structure(spec: str | Path) -> Structure:
     s = str(spec)
     if s in BUILTINS:
         return BUILTINS[s]()
+    if len(s) > limits.MAX_SPEC_CHARS:
+        raise StructureError(f"structure spec or path of {len(s):,} characters; at most {limits.MAX_SPEC_CHARS:,}",
+                             rule="limit", source=limits.short(s, 40))
     if s.startswith("gen:"):
         return _parse_gen(s)
     path = Path(s)
-    if path.suffix.lower() in (".yaml", ".yml", ".toml", ".json") or path.exists():
+    try:
+        is_file = path.suffix.lower() in (".yaml", ".yml", ".toml", ".json") or path.exists()
+    except (OSError, ValueError):  # a NUL byte, a name too long for the file system...
+        is_file = True  # read_structure_file says what is wrong with it
+    if is_file:
         from planner.structure_file import read_structure_file
 
         return read_structure_file(path)
     raise StructureError(
-        f"unknown structure {s!r}: use one of {sorted(BUILTINS)}, 'gen:segments=..,layers=..', or a .yaml/.toml file",
-        rule="unknown-structure",
+        f"unknown structure {limits.short(s)}: use one of {sorted(BUILTINS)}, 'gen:segments=..,layers=..', or a "
+        f".yaml/.json/.toml file", rule="unknown-structure",
     )

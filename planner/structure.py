@@ -12,6 +12,7 @@ where the segment starts; the segment runs along ``heading_rad`` (0 = north, pi/
 
 from __future__ import annotations
 
+import bisect
 import enum
 import math
 from collections.abc import Iterable, Mapping
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 
 from planner.contacts import EPS_M, BrickShape, Contacts, Footprint, find_contacts
 from planner.errors import StructureError
+from planner import limits
 from planner.geometry import Ned, Pose
 
 __all__ = ["BrickType", "Brick", "Segment", "Structure", "BRICK_HEIGHT_M", "BRICK_WIDTH_M", "EPS_M", "height_step_layers"]
@@ -193,17 +195,33 @@ class Structure:
             raise StructureError("segment ids must be unique", rule="duplicate-segment", source=source)
         if not segs:
             raise StructureError("a structure needs at least one segment", rule="format", source=source)
+        if len(segs) > limits.MAX_SEGMENTS:
+            raise StructureError(f"{len(segs):,} segments; at most {limits.MAX_SEGMENTS:,}", rule="limit", source=source)
+        far = limits.MAX_COORD_M
         for s in segs:
             vals = (s.length_m, s.heading_rad, *s.origin.as_tuple())
             if not all(math.isfinite(v) for v in vals):
                 raise StructureError(f"segment {s.id} has a non-finite origin, heading or length", rule="format", source=source)
             if s.length_m <= 0:
                 raise StructureError(f"segment {s.id} has non-positive length", rule="format", source=source)
+            if max(abs(v) for v in (s.length_m, *s.origin.as_tuple())) > far:
+                raise StructureError(f"segment {s.id}: origin and length must be within {far:,.0f} m", rule="limit",
+                                     source=source)
         if not all(math.isfinite(v) for v in stock.as_tuple()):
             raise StructureError("the stock point must be finite", rule="format", source=source)
+        if max(abs(v) for v in stock.as_tuple()) > far:
+            raise StructureError(f"the stock point must be within {far:,.0f} m of the origin", rule="limit", source=source)
+        for sid, p in (safe_points or {}).items():
+            if not all(math.isfinite(v) and abs(v) <= far for v in p.as_tuple()):
+                raise StructureError(f"segment {sid}: safe point must be finite, within {far:,.0f} m", rule="limit",
+                                     source=source)
         by_seg = {s.id: s for s in segs}
-        if not (math.isfinite(gripper_length_m) and gripper_length_m > 0):
-            raise StructureError("gripper_length_m must be a positive number", rule="format", source=source)
+        if not (math.isfinite(gripper_length_m) and 0 < gripper_length_m <= limits.MAX_GRIPPER_M):
+            raise StructureError(f"gripper_length_m must be a positive number, at most {limits.MAX_GRIPPER_M:g} m",
+                                 rule="format", source=source)
+        bricks = list(bricks)
+        if len(bricks) > limits.MAX_BRICKS:
+            raise StructureError(f"{len(bricks):,} bricks; at most {limits.MAX_BRICKS:,}", rule="limit", source=source)
         built: list[Brick] = []
         seen: set[int] = set()
         for bid, btype, seg_id, layer, start in bricks:
@@ -213,8 +231,8 @@ class Structure:
             seg = by_seg.get(seg_id)
             if seg is None:
                 raise StructureError(f"unknown segment {seg_id}", rule="unknown-segment", brick=bid, source=source)
-            if layer < 0:
-                raise StructureError("layer must be >= 0", rule="format", brick=bid, source=source)
+            if not 0 <= layer <= limits.MAX_LAYER:
+                raise StructureError(f"layer must be 0..{limits.MAX_LAYER}", rule="format", brick=bid, source=source)
             if not math.isfinite(start):
                 raise StructureError("start_m must be a finite number", rule="format", brick=bid, source=source)
             end = start + btype.length_m
@@ -233,19 +251,26 @@ class Structure:
             contacts = Contacts()  # overlaps were checked; nothing else crosses a segment boundary
         _check_rows(built, contacts, source)
         sp = dict(safe_points or {})
+        top: dict[int, int] = {}
+        for b in built:
+            top[b.segment] = max(top.get(b.segment, -1), b.layer)
         for s in segs:
             if s.id not in sp:
-                sp[s.id] = _default_safe_point(s, built, stock, safe_point_offset_m)
+                sp[s.id] = _default_safe_point(s, top.get(s.id), stock, safe_point_offset_m)
         extra = tuple((int(i), int(j)) for i, j in extra_dependencies)
+        if len(extra) > limits.MAX_DEPENDENCIES:
+            raise StructureError(f"{len(extra):,} dependencies; at most {limits.MAX_DEPENDENCIES:,}", rule="limit",
+                                 source=source)
         for i, j in extra:
             for x in (i, j):
                 if x not in seen:
                     raise StructureError(f"dependency ({i}, {j}) names an unknown brick", rule="unknown-brick", brick=x, source=source)
         if geo_origin is not None:
             lat, lon, alt = (float(v) for v in geo_origin)
-            if not (all(math.isfinite(v) for v in (lat, lon, alt)) and -90 <= lat <= 90 and -180 <= lon <= 180):
-                raise StructureError("origin must be [latitude_deg, longitude_deg, altitude_m] with |lat| <= 90, "
-                                     "|lon| <= 180", rule="format", source=source)
+            problem = limits.check_geo(lat, lon, alt)
+            if problem is not None:
+                raise StructureError(f"origin must be [latitude_deg, longitude_deg, altitude_m]: {problem}",
+                                     rule="format", source=source)
             geo_origin = (lat, lon, alt)
         return cls(name, segs, tuple(built), stock, sp, gripper_length_m, extra, bool(rows_across_segments), geo_origin,
                    contacts)
@@ -298,6 +323,19 @@ def _shape(b: Brick, seg: Segment) -> BrickShape:
     return BrickShape(b.id, b.segment, -seg.origin.down_m + b.bottom_m, BRICK_HEIGHT_M, seg.footprint(b.start_m, b.length_m))
 
 
+MAX_BRICK_LENGTH_M = max(t.length_m for t in BrickType)
+
+
+def near_in_row(row: list[Brick], starts: list[float], lo_m: float, hi_m: float) -> list[Brick]:
+    """The bricks of ``row`` (sorted by start; ``starts`` their start_m) that may reach into
+    ``lo_m .. hi_m``, in row order: found by bisection, so a long row costs O(log n) per query
+    instead of a scan (every brick is at most ``MAX_BRICK_LENGTH_M`` long). Callers test the
+    exact overlap."""
+    i = bisect.bisect_left(starts, lo_m - MAX_BRICK_LENGTH_M - 2 * EPS_M)
+    j = bisect.bisect_right(starts, hi_m + 2 * EPS_M)
+    return row[i:j]
+
+
 def _check_rows(bricks: list[Brick], contacts: Contacts, source: str | None) -> None:
     """Overlap and support checks (constraint 1 as a static property of the design): every
     brick above layer 0 stands, over its whole length, on bricks of the layer below of its
@@ -313,12 +351,15 @@ def _check_rows(bricks: list[Brick], contacts: Contacts, source: str | None) -> 
                     f"overlaps brick {a.id} in segment {b.segment}, layer {b.layer}",
                     rule="overlap", brick=b.id, source=source,
                 )
+    starts = {key: [b.start_m for b in row] for key, row in rows.items()}
     for (seg, layer), row in rows.items():
         if layer == 0:
             continue
         below = rows.get((seg, layer - 1), [])
+        below_starts = starts.get((seg, layer - 1), [])
         for b in row:
-            spans = [(s.start_m, s.end_m) for s in below if s.end_m > b.start_m + EPS_M and s.start_m < b.end_m - EPS_M]
+            spans = [(s.start_m, s.end_m) for s in near_in_row(below, below_starts, b.start_m, b.end_m)
+                     if s.end_m > b.start_m + EPS_M and s.start_m < b.end_m - EPS_M]
             spans += [(b.start_m + lo, b.start_m + hi) for _, (lo, hi) in contacts.rests_on.get(b.id, ()) if hi > lo]
             covered = b.start_m
             for lo, hi in sorted(spans):
@@ -336,12 +377,11 @@ def _check_rows(bricks: list[Brick], contacts: Contacts, source: str | None) -> 
                 )
 
 
-def _default_safe_point(seg: Segment, bricks: list[Brick], stock: Ned, offset_m: float) -> Ned:
+def _default_safe_point(seg: Segment, top_layer: int | None, stock: Ned, offset_m: float) -> Ned:
     mid = seg.midpoint
     normal = (-math.sin(seg.heading_rad), math.cos(seg.heading_rad))
     to_stock = (stock.north_m - mid.north_m, stock.east_m - mid.east_m)
     if normal[0] * to_stock[0] + normal[1] * to_stock[1] < 0:
         normal = (-normal[0], -normal[1])
-    top_layers = [b.layer for b in bricks if b.segment == seg.id]
-    height = (max(top_layers) + 1) * BRICK_HEIGHT_M if top_layers else 0.0
+    height = (top_layer + 1) * BRICK_HEIGHT_M if top_layer is not None else 0.0
     return Ned(mid.north_m + offset_m * normal[0], mid.east_m + offset_m * normal[1], mid.down_m - height - 1.0)

@@ -95,7 +95,10 @@ def ned_to_global(origin: GeoOrigin | tuple[float, float, float], ned: Any) -> G
         lon = lon0 + math.atan2(y * sin_c, c * math.cos(lat0) * cos_c - x * math.sin(lat0) * sin_c)
     else:
         lat, lon = lat0, lon0
-    return GlobalPosition(math.degrees(lat), math.degrees(lon), alt0 - down)
+    lon_deg = math.degrees(lon)
+    if not -180.0 <= lon_deg <= 180.0:  # across the antimeridian: MAVLink wants -180..180 (int32 degE7)
+        lon_deg = (lon_deg + 180.0) % 360.0 - 180.0
+    return GlobalPosition(math.degrees(lat), lon_deg, alt0 - down)
 
 
 def global_to_ned(
