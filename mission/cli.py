@@ -68,7 +68,8 @@ def _check_file_options(a: argparse.Namespace) -> None:
 
 
 _PRESET_OPTIONS = {"heuristic": "heuristic", "risky": "risky", "fault_margin_s": "fault_margin",
-                   "link_timeout_s": "link_timeout", "threshold_s": "threshold", "policy": "policy", "takeover": "takeover"}
+                   "link_timeout_s": "link_timeout", "threshold_s": "threshold", "policy": "policy", "takeover": "takeover",
+                   "progress_reports": "progress_reports"}
 """MissionConfig field -> command-line option (dest) that a preset sets."""
 
 
@@ -108,6 +109,10 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-attempts", type=int, default=20, metavar="N",
                    help="grasps (and releases) of one brick a UAV tries before it takes its gripper for broken, "
                         "retires and has its task re-allocated; 0 = no cap (default: 20)")
+    p.add_argument("--no-progress-reports", dest="progress_reports", action="store_false", default=True,
+                   help="centralized: robots speak only to ask for work and to report a placement (the paper's "
+                        "setting); by default each grasp or release attempt tells the planner the robot is alive, so "
+                        "a slow robot (a lossy link) is not taken for failed")
     p.add_argument("--stall-timeout", type=float, default=240.0, metavar="S",
                    help="end a mission in which no UAV has made progress for S mission seconds (every UAV crashed, "
                         "retired or unreachable); 0 = never (default: 240)")
@@ -138,6 +143,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
         max_attempts=a.max_attempts, confirm_place=a.confirm_place, stall_timeout_s=a.stall_timeout,
+        progress_reports=a.progress_reports,
         link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
@@ -159,6 +165,12 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="fly a mission and report its metrics")
     _add_mission_options(run)
     run.add_argument("--events", metavar="FILE", help="write the event log as JSON Lines to FILE")
+    run.add_argument("--journal", metavar="FILE", default=None,
+                     help="keep a durable mission journal (SQLite) in FILE, written as the mission goes, so that "
+                          "'skymason run --resume FILE' can continue the mission if this process dies")
+    run.add_argument("--resume", metavar="JOURNAL", default=None,
+                     help="continue the mission of this journal (its options come from the journal; only --json "
+                          "and --plot may be added)")
     run.add_argument("--json", action="store_true", help="print one JSON summary object")
     run.add_argument("--plot", metavar="FILE.png", default=None,
                      help="draw the mission: a Gantt chart of the UAVs' states over the wall, bricks coloured by "
@@ -208,6 +220,16 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     part.add_argument("--json", action="store_true", help="print the partition and its inter-dependencies as JSON")
     part.add_argument("--out", default=None, metavar="PNG", help="picture file (default: <structure>-partition.png)")
     part.set_defaults(func=cmd_partition)
+
+    faults = sub.add_parser("faults", help="a seeded campaign of missions under faults, kills and resumes, checked "
+                                           "for broken invariants, stalls and crashes")
+    faults.add_argument("--runs", type=int, default=1000, metavar="N", help="simulated scenarios (default: 1000)")
+    faults.add_argument("--mock", type=int, default=0, metavar="M",
+                        help="scenarios flown over MAVLink on the mock autopilot, with packet loss (default: 0)")
+    faults.add_argument("--seed", type=int, default=0, help="campaign seed (default: 0)")
+    faults.add_argument("--jobs", type=int, default=0, metavar="J", help="worker processes (default: every core)")
+    faults.add_argument("--json", action="store_true", help="print the tally as one JSON object")
+    faults.set_defaults(func=cmd_faults)
 
     exp = sub.add_parser("experiment", help="Monte Carlo experiments of the paper's section VI")
     exp.add_argument("name", choices=["table1", "fig11", "partitions", "optimal"],
@@ -276,22 +298,33 @@ def cmd_run(a: argparse.Namespace) -> int:
         raise ConfigError("--origin needs --backend mavlink or mavsdk")
     if a.signing_key is not None:
         key = _signing_key(a.signing_key, a.backend)
-    stream = open(a.events, "w", encoding="utf-8") if a.events else None
+    journal = getattr(a, "resume_journal", None)
+    resumed = None
+    if journal is not None:
+        resumed = journal.resumed()
+        journal.begin_run()
+    elif a.journal:
+        from mission.journal import Journal
+
+        journal = Journal.create(a.journal, _redacted(getattr(a, "argv", ["run"])))
+    stream = open(a.events, "a" if resumed is not None else "w", encoding="utf-8") if a.events else None
     log = EventLog(stream)
     try:
         if a.backend == "sim":
             if a.connect:
                 raise ConfigError("--connect needs --backend mavlink or mavsdk")
-            result = simulate(cfg, log=log)
+            result = simulate(cfg, log=log, journal=journal, resumed=resumed)
         else:
             from mission.mavlink_backend import fly
 
             result = _run_stoppable(lambda stop: fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
                                                      log=log, signing_key=key, profile=_profile(a),
-                                                     origin=origin, stop=stop))
+                                                     origin=origin, stop=stop, journal=journal, resumed=resumed))
     finally:
         if stream:
             stream.close()
+        if journal is not None:
+            journal.close()
     code = _report(result, a.json)
     if a.plot:
         from mission.plots import plot_mission
@@ -496,6 +529,17 @@ def _thresholds(text: str | None) -> tuple[float, ...]:
     return out
 
 
+def cmd_faults(a: argparse.Namespace) -> int:
+    from mission.faults import format_campaign, run_campaign
+
+    if not 1 <= a.runs <= 1_000_000 or not 0 <= a.mock <= 10_000 or a.jobs < 0:
+        raise ConfigError("--runs must be 1..1000000, --mock 0..10000, --jobs >= 0")
+    t = run_campaign(a.runs, seed=a.seed, jobs=a.jobs or None, mock=a.mock, progress=not a.json and sys.stderr.isatty())
+    print(json.dumps(t, indent=2) if a.json else format_campaign(t))
+    bad = t["violations"] or t["stalls"] or t["crashes_of_our_code"]
+    return 1 if bad else 0
+
+
 def cmd_experiment(a: argparse.Namespace) -> int:
     if not 1 <= a.runs <= MAX_RUNS:
         raise ConfigError(f"--runs must be 1..{MAX_RUNS:,}, got {a.runs}")
@@ -560,17 +604,78 @@ def _cmd_optimal(a: argparse.Namespace) -> int:
     return 0
 
 
+_REDACTED = "<redacted>"
+_SECRET_OPTIONS = ("--signing-key",)
+
+
+def _redacted(argv: Sequence[str]) -> list[str]:
+    """``argv`` with the values of secret options (the signing key) blanked: what a journal keeps."""
+    out: list[str] = []
+    hide = False
+    for x in argv:
+        if hide:
+            out.append(_REDACTED)
+            hide = False
+        elif x in _SECRET_OPTIONS:
+            out.append(x)
+            hide = True
+        elif any(x.startswith(o + "=") for o in _SECRET_OPTIONS):
+            out.append(x.split("=", 1)[0] + "=" + _REDACTED)
+        else:
+            out.append(x)
+    return out
+
+
+def _resumed_argv(argv: list[str]) -> tuple[list[str], object]:
+    """``run --resume JOURNAL [--json] [--plot FILE] [--signing-key KEY]``: the journal's own
+    command line (plus those), and the open journal. The journal never holds the signing key:
+    a signed mission needs it given again."""
+    from mission.journal import Journal
+
+    r = argparse.ArgumentParser(prog="skymason run", add_help=False)
+    r.add_argument("--resume", required=True)
+    r.add_argument("--json", action="store_true")
+    r.add_argument("--plot", default=None)
+    r.add_argument("--signing-key", default=None)
+    ra, rest = r.parse_known_args(argv[1:])
+    if rest:
+        raise ConfigError(f"--resume takes the mission's options from its journal; drop {' '.join(rest)}")
+    journal = Journal.open(ra.resume)
+    orig = [x for x in journal.argv() if x != "--json"]
+    for opt in ("--plot", "--signing-key"):
+        if opt in orig:
+            i = orig.index(opt)
+            del orig[i:i + 2]
+    orig = [x for x in orig if not x.startswith("--signing-key=")]
+    if "--signing-key" in journal.argv() or any(x.startswith("--signing-key=") for x in journal.argv()):
+        if ra.signing_key is None:
+            raise ConfigError(f"{ra.resume}: this mission was flown signed; give --signing-key again "
+                              "(the journal does not keep it)")
+    extra = (["--json"] if ra.json else []) + (["--plot", ra.plot] if ra.plot else [])
+    extra += ["--signing-key", ra.signing_key] if ra.signing_key is not None else []
+    return orig + extra, journal
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["mock-autopilot"]:  # hand the whole command line to the mock's own parser
         from mock_autopilot.cli import main as mock_main
 
         return mock_main(argv[1:], prog="skymason mock-autopilot")
+    resume_journal = None
+    if argv[:1] == ["run"] and any(x == "--resume" or x.startswith("--resume=") for x in argv):
+        try:
+            argv, resume_journal = _resumed_argv(argv)
+        except SkymasonError as exc:
+            print(f"skymason: error: {exc}", file=sys.stderr)
+            return 2
     pre = _OneLineParser(prog="skymason", add_help=False)
     pre.add_argument("--preset", choices=sorted(PRESETS), default=None)
     known, _ = pre.parse_known_args(argv)
     parser = build_parser(known.preset)
     args = parser.parse_args(argv)
+    args.argv = list(argv)
+    args.resume_journal = resume_journal
     try:
         _check_file_options(args)
         return int(args.func(args) or 0)

@@ -73,14 +73,15 @@ def _seconds(number: str, text: str, option: str) -> float:
 
 PRESETS: dict[str, dict[str, object]] = {
     "paper": {
-        "heuristic": "h3", "risky": True, "fault_margin_s": 0.0, "link_timeout_s": None,
+        "heuristic": "h3", "risky": True, "fault_margin_s": 0.0, "link_timeout_s": None, "progress_reports": False,
         "threshold_s": 5.0, "policy": "uniform", "takeover": "threshold",
     },
 }
 """Named settings. ``paper``: Umili et al.'s setting, where it differs from skymason's
 defaults: h3 with risky allocations; a task not done when its completion belief says is
 presumed failed at once (no fault margin), and failures are noticed only through those
-beliefs (no link-level detection); the communication-less strategy with the uniform policy,
+beliefs (no link-level detection, no progress reports: robots speak only to ask and to report
+a placement); the communication-less strategy with the uniform policy,
 the threshold takeover and a 5 s threshold."""
 
 
@@ -120,6 +121,7 @@ class MissionConfig:
     max_mission_s: float | None = None
     max_attempts: int = 20
     stall_timeout_s: float = 240.0
+    progress_reports: bool = True
     confirm_place: bool = False
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0

@@ -4,6 +4,10 @@ Robots ``await link.send(message)`` and get the planner's reply; the link stamps
 message with the mission time, runs the (sans-IO) planner, logs re-allocations, and arms a
 timer at the planner's next fault-detection deadline so a silent robot is noticed even when
 nobody else speaks. ``latency_s`` models a one-way radio delay each way.
+
+:meth:`PlannerLink.on_event` (an event-log listener) sends the planner a
+:class:`~planner.messages.Progress` report for every step a robot finishes on its brick (a
+grasp or release attempt, the arrival at the wall), after ``latency_s``: the robot is alive.
 """
 
 from __future__ import annotations
@@ -11,7 +15,9 @@ from __future__ import annotations
 import asyncio
 
 from planner.centralized import CentralizedPlanner
-from planner.messages import Reply, RobotMessage
+from planner.messages import Progress, Reply, RobotMessage
+
+PROGRESS_EVENTS = frozenset({"pick_ok", "pick_fail", "place_fail", "at_wall"})
 from mission.events import EventLog
 from vehicles.clock import Clock
 
@@ -40,6 +46,21 @@ class PlannerLink:
         if self.latency_s:
             await self.clock.sleep(self.latency_s)
         return reply
+
+    def on_event(self, rec: dict) -> None:
+        """Report a robot's finished step to the planner (see the module docstring)."""
+        if rec["event"] not in PROGRESS_EVENTS or rec["uav"] is None or rec["brick"] is None:
+            return
+        msg = Progress(uav=rec["uav"], brick=rec["brick"])
+        if self.latency_s:
+            self.clock.call_at(self.clock.now() + self.latency_s, self._deliver, msg)
+        else:
+            self._deliver(msg)
+
+    def _deliver(self, msg: RobotMessage) -> None:
+        self.messages += 1
+        self.planner.handle(msg, self.clock.now())
+        self._after()
 
     def _after(self) -> None:
         log = self.planner.stats.reallocation_log

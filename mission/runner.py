@@ -206,11 +206,13 @@ async def run_mission(
     if cfg.strategy == "centralized":
         planner = CentralizedPlanner(
             prep.graph, prep.model, heuristic=cfg.heuristic, risky=cfg.risky, wait_s=cfg.wait_s,
-            fault_margin_s=cfg.fault_margin_s, seed=cfg.seed,
+            fault_margin_s=cfg.fault_margin_s, seed=cfg.seed, progress_aware=cfg.progress_reports,
         )
         if already:
             planner.resume(closed=already)
         link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s)
+        if cfg.progress_reports:
+            log.listeners.append(link.on_event)
         coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,
                                        mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s,
                                        max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place)
@@ -226,6 +228,8 @@ async def run_mission(
     complete_wait = asyncio.ensure_future(wall_complete.wait())
     stop_wait = asyncio.ensure_future(stop.wait()) if stop is not None else None
     stalled = asyncio.Event()
+    # one grasp or release attempt makes no event until it ends: never take a long one for a stall
+    stall_s = max(cfg.stall_timeout_s, 2.0 * max(cfg.pick_s, cfg.place_s)) if cfg.stall_timeout_s else 0.0
 
     async def stall_watch() -> None:
         """End a mission that can no longer progress: no robot has done anything (a grasp, a
@@ -233,12 +237,12 @@ async def run_mission(
         without its link saying so (``--link-timeout 0``), or all wait on each other."""
         while True:
             quiet = clock.now() - last_progress[0]
-            if quiet >= cfg.stall_timeout_s - 1e-6:  # (a clock in whole nanoseconds lands a hair short)
+            if quiet >= stall_s - 1e-6:  # (a clock in whole nanoseconds lands a hair short)
                 stalled.set()
                 return
-            await clock.sleep(max(cfg.stall_timeout_s - quiet, 1e-3))
+            await clock.sleep(max(stall_s - quiet, 1e-3))
 
-    stall_task = asyncio.ensure_future(stall_watch()) if cfg.stall_timeout_s else None
+    stall_task = asyncio.ensure_future(stall_watch()) if stall_s else None
     stall_wait = asyncio.ensure_future(stalled.wait())
     try:
         async with clock.fail_after(limit):
@@ -248,7 +252,7 @@ async def run_mission(
                 end_reason = "stopped (SIGINT/SIGTERM)"
                 log.emit(clock.now(), None, "stopped", reason=end_reason)
             elif stalled.is_set() and not wall_complete.is_set():
-                end_reason = (f"stalled: no UAV made progress for {cfg.stall_timeout_s:g} s (every UAV crashed, "
+                end_reason = (f"stalled: no UAV made progress for {stall_s:g} s (every UAV crashed, "
                               "retired or unreachable)")
                 log.emit(clock.now(), None, "stalled", reason=end_reason)
             elif not robots.done():
@@ -282,6 +286,8 @@ async def run_mission(
                 st.silent_since(min(h.last_heard_s, end_s), end_s)
 
     log.listeners.remove(watch)
+    if cfg.strategy == "centralized" and cfg.progress_reports:
+        log.listeners.remove(link.on_event)
     done_at = [r["t"] for r in log.records if r["event"] == "done"]
     if resumed is not None and not done_at:
         done_at = [r["t"] for r in resumed.records if r["event"] == "done"]

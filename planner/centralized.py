@@ -25,7 +25,12 @@ task is re-opened (a *re-allocation*). A task whose belief is unbounded (a depen
 open: nobody is bringing it) is watched by its robot's voice instead: a robot neither heard
 since it was due at the wall (``ready_s``) nor for ``silence_s`` seconds (at least
 ``fault_margin_s``) is presumed failed too. A robot holding a brick at the wall asks every ``wait_s`` and stays above
-suspicion; one that crashed on the way can no longer block the bricks that need its brick. A robot marked failed that speaks again is taken
+suspicion; one that crashed on the way can no longer block the bricks that need its brick.
+With ``progress_aware`` (skymason's default; off in the paper's setting), a robot that
+reports :class:`~planner.messages.Progress` (a grasp or release attempt, its arrival at the
+wall) is not presumed failed by an overrun until it has also been silent for ``silence_s``:
+on a lossy link every action takes longer than believed, and a live robot's brick fetched a
+second time is a dropped brick. A robot marked failed that speaks again is taken
 back, and so is a UAV reported lost whose link comes back; if the brick it carries was placed
 meanwhile it is told :class:`Closed` and drops it.
 """
@@ -43,7 +48,7 @@ from planner.errors import PlannerError
 from planner.geometry import Ned
 from planner.heuristics import Heuristic, make_heuristic
 from planner.messages import (
-    Abandon, Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Reply, RobotMessage, Task,
+    Abandon, Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Progress, Reply, RobotMessage, Task,
     TaskRequest, Wait,
 )
 
@@ -102,6 +107,7 @@ class CentralizedPlanner:
         fault_margin_s: float = 30.0,
         abandon_after_s: float = 10.0,
         silence_s: float = 30.0,
+        progress_aware: bool = True,
         seed: int = 0,
     ) -> None:
         self.graph = graph
@@ -115,6 +121,7 @@ class CentralizedPlanner:
         self.fault_margin_s = fault_margin_s
         self.abandon_after_s = abandon_after_s
         self.silence_s = max(silence_s, fault_margin_s)
+        self.progress_aware = progress_aware
         self._orphaned_since: dict[tuple[int, int], float] = {}  # (uav, held brick) -> first seen orphaned
         self._last_heard: dict[int, float] = {}  # uav -> mission time of its last message
         self.stats = PlannerStats()
@@ -229,6 +236,8 @@ class CentralizedPlanner:
                     del self.task_of[msg.uav]
                 return Ack()
             self._placed(msg.uav, msg.brick)
+            return Ack()
+        if isinstance(msg, Progress):
             return Ack()
         if isinstance(msg, Dropped):
             self.stats.dropped += 1
@@ -366,9 +375,11 @@ class CentralizedPlanner:
         plus the margin; for an unbounded belief, the margin after the later of its
         readiness and its last message."""
         t = self._done(b, memo)
+        a = self.assigned[b]
         if math.isinf(t):
-            a = self.assigned[b]
             return max(a.ready_s, self._last_heard.get(a.uav, a.assigned_s)) + self.silence_s
+        if self.progress_aware:
+            return max(t + self.fault_margin_s, self._last_heard.get(a.uav, a.assigned_s) + self.silence_s)
         return t + self.fault_margin_s
 
     def next_deadline(self) -> float | None:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from planner.geometry import Ned
 
 __all__ = [
-    "TaskRequest", "PlaceCheck", "Placed", "Dropped", "Lost",
+    "TaskRequest", "PlaceCheck", "Placed", "Dropped", "Lost", "Progress",
     "Task", "Wait", "GoHome", "Go", "Hold", "Closed", "Abandon", "Ack",
     "RobotMessage", "Reply",
 ]
@@ -60,7 +60,17 @@ class Lost:
     reason: str = "lost"
 
 
-RobotMessage = TaskRequest | PlaceCheck | Placed | Dropped | Lost
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Progress:
+    """Robot ``uav`` is still at work on ``brick``: it finished one step (a grasp attempt, a
+    release attempt, the flight to the wall). A robot that reports progress is alive, even
+    when its task overran the planner's belief (a lossy link doubles every action's time)."""
+
+    uav: int
+    brick: int
+
+
+RobotMessage = TaskRequest | PlaceCheck | Placed | Dropped | Lost | Progress
 
 
 # -- planner -> robot -------------------------------------------------------------------------

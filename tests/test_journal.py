@@ -127,3 +127,22 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
         assert r["complete"] and sorted(order) == sorted(b.id for b in s.bricks)
         assert order[:len(killed)] == killed
         assert fleet.site.placed_brick_ids() == {b.id for b in s.bricks} and fleet.site.dropped_bricks == 0
+
+
+def test_the_journal_never_keeps_the_signing_key(tmp_path, capsys):
+    """A signed mission's journal holds its command line with the key blanked; resuming asks
+    for the key again."""
+    from mission.cli import _redacted, _resumed_argv
+
+    key = "correct horse battery staple"
+    assert _redacted(["run", "--signing-key", key, "--uavs", "2"]) == ["run", "--signing-key", "<redacted>", "--uavs", "2"]
+    assert _redacted(["run", f"--signing-key={key}"]) == ["run", "--signing-key=<redacted>"]
+    j = Journal.create(tmp_path / "m.db", _redacted(["run", "--backend", "mavlink", "--signing-key", key]))
+    j.record({"t": 0.0, "uav": None, "event": "mission_start", "brick": None})
+    j.close()
+    assert not [f for f in tmp_path.iterdir() if key.encode() in f.read_bytes()]  # (the WAL too)
+    with pytest.raises(Exception, match="flown signed; give --signing-key again"):
+        _resumed_argv(["run", "--resume", str(tmp_path / "m.db")])
+    argv, jj = _resumed_argv(["run", "--resume", str(tmp_path / "m.db"), "--signing-key", key])
+    jj.close()
+    assert argv.count("--signing-key") == 1 and argv[argv.index("--signing-key") + 1] == key

@@ -93,3 +93,36 @@ def test_the_stall_time_out_is_an_option_and_0_turns_it_off():
     r = simulate(MissionConfig(uavs=2, link_timeout_s=None, crashes=(CrashSpec(1, 5.0), CrashSpec(2, 5.0)),
                                stall_timeout_s=0.0, max_mission_s=400.0))
     assert r.end_reason == "time limit 400 s reached"
+
+
+@pytest.mark.parametrize("aware", [True, False])
+def test_a_robot_reporting_progress_is_not_taken_for_failed_when_it_overruns(aware):
+    """On a lossy link every step takes longer than believed. A robot that keeps reporting
+    progress (each grasp attempt) is not presumed failed by an overrun until it is also silent
+    for silence_s; in the paper's setting (progress_aware=False) the belief alone decides."""
+    from planner.messages import Progress
+
+    s, p = _two_layer_planner(fault_margin_s=0.0, silence_s=20.0, progress_aware=aware)
+    t = p.handle(TaskRequest(uav=1, position=s.stock), 0.0)
+    due = p.done_belief(t.brick)
+    for k in range(1, 30):  # a grasp attempt every 4 s, well past the belief
+        p.handle(Progress(uav=1, brick=t.brick), due + 4.0 * k - 3.0)
+        p.check(due + 4.0 * k)
+    assert (p.stats.reallocations > 0) is (not aware)
+    if aware:  # then silent: presumed failed silence_s after its last report
+        last = due + 4.0 * 29 - 3.0
+        assert p.check(last + 19.0) == [] and p.check(last + 20.0)[0].uav == 1
+
+
+def test_progress_reports_cut_false_reallocations_in_simulation():
+    """Slow grasps (p = 0.5) overrun the belief often; with progress reports the planner
+    re-allocates less and fewer bricks are dropped, over the same 20 seeds."""
+    from mission.config import MissionConfig as C
+
+    def total(progress):
+        rs = [simulate(C(uavs=3, seed=s, fail_prob=0.5, fault_margin_s=0.0, progress_reports=progress)) for s in range(20)]
+        assert all(r.complete for r in rs)
+        return sum(r.reallocations for r in rs), sum(r.dropped_bricks for r in rs)
+
+    (ra, da), (rb, db) = total(True), total(False)
+    assert ra < rb and da <= db
