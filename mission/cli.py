@@ -113,6 +113,11 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="centralized: robots speak only to ask for work and to report a placement (the paper's "
                         "setting); by default each grasp or release attempt tells the planner the robot is alive, so "
                         "a slow robot (a lossy link) is not taken for failed")
+    p.add_argument("--separation-m", type=float, default=1.5, metavar="M",
+                   help="radius of each UAV's protected cylinder, metres: two UAVs closer than twice that "
+                        "horizontally and --separation-height-m vertically lose separation (default: 1.5)")
+    p.add_argument("--separation-height-m", type=float, default=2.0, metavar="M",
+                   help="height of the protected cylinder, metres (default: 2.0)")
     p.add_argument("--stall-timeout", type=float, default=240.0, metavar="S",
                    help="end a mission in which no UAV has made progress for S mission seconds (every UAV crashed, "
                         "retired or unreachable); 0 = never (default: 240)")
@@ -143,7 +148,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         outages=tuple(parse_outage(o) for o in a.outage), cruise_speed_m_s=a.speed, pick_s=a.pick_s,
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
         max_attempts=a.max_attempts, confirm_place=a.confirm_place, stall_timeout_s=a.stall_timeout,
-        progress_reports=a.progress_reports,
+        progress_reports=a.progress_reports, separation_m=a.separation_m, separation_height_m=a.separation_height_m,
         link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
@@ -453,6 +458,9 @@ def format_summary(result: MissionResult) -> str:
         f"  bricks placed          {s['placed']}/{s['bricks']}",
         f"  dropped bricks         {s['dropped_bricks']}",
         f"  re-allocations         {s['reallocations']}",
+        *([f"  separation losses      {s['separation_losses']}   (closest: "
+           f"{'-' if s.get('min_separation_m') is None else format(s['min_separation_m'], '.2f') + ' m'})"]
+          if s.get("separation_losses") is not None else []),
         "",
         "  UAV  active s  waiting s  ratio  picks(fail)  places(fail)  dropped  state",
     ]

@@ -122,6 +122,8 @@ class MissionConfig:
     max_attempts: int = 20
     stall_timeout_s: float = 240.0
     progress_reports: bool = True
+    separation_m: float = 1.5  # radius of each UAV's protected cylinder, metres
+    separation_height_m: float = 2.0  # its height, metres
     confirm_place: bool = False
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0
@@ -148,6 +150,8 @@ class MissionConfig:
             "--fault-margin": (self.fault_margin_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
             "--threshold": (self.threshold_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
             "--stall-timeout": (self.stall_timeout_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
+            "--separation-m": (self.separation_m, 0.0, 100.0, True, "0 < radius <= 100 m"),
+            "--separation-height-m": (self.separation_height_m, 0.0, 100.0, True, "0 < height <= 100 m"),
             "link latency": (self.link_latency_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
             "rejoin window": (self.rejoin_window_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
         }

@@ -122,6 +122,8 @@ class MissionResult:
     end_reason: str = "complete"
     extra: dict[str, Any] = field(default_factory=dict)
     expected_lower_bound_s: float | None = None
+    separation_losses: int | None = None  # two UAVs' protected volumes overlapped (None: not watched)
+    min_separation_m: float | None = None  # closest horizontal distance of two UAVs at one height
 
     @property
     def active_ratio(self) -> float:
@@ -152,6 +154,8 @@ class MissionResult:
             "lower_bound_s": round(self.lower_bound_s, 3),
             "expected_lower_bound_s": None if self.expected_lower_bound_s is None else round(self.expected_lower_bound_s, 3),
             "efficiency": None if self.efficiency is None else round(self.efficiency, 4),
+            "separation_losses": self.separation_losses,
+            "min_separation_m": None if self.min_separation_m is None else round(self.min_separation_m, 3),
             "per_uav": [
                 {k: (round(v, 3) if isinstance(v, float) else v) for k, v in u.counters().items()}
                 | {"active_ratio": None if u.active_ratio is None else round(u.active_ratio, 4)}

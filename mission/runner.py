@@ -9,6 +9,7 @@ on the wall clock against MAVLink vehicles (pass ``vehicles`` and a ``clock``).
 from __future__ import annotations
 
 import asyncio
+import math
 import random
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -21,6 +22,7 @@ from planner.durations import DurationModel
 from planner.geometry import Ned
 from planner.library import load_structure
 from planner.partition import Partition, make_partition
+from planner.separation import Separation, SeparationLoss, SeparationMonitor
 from planner.structure import Structure
 from mission.centralized_robot import run_centralized_robot
 from mission.config import MissionConfig
@@ -151,8 +153,17 @@ async def run_mission(
     if journal is not None:
         log.listeners.append(journal.record)
     site = None
+    monitor = None
     if vehicles is None:
         site, vehicles = simulated_fleet(cfg, prep, clock)
+        monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
+
+        def on_loss(loss: SeparationLoss) -> None:
+            log.emit(clock.now(), loss.a, "separation_loss", other=loss.b, at_s=round(loss.start_s, 3),
+                     distance_m=round(loss.distance_m, 3),
+                     where=[round(loss.where.north_m, 2), round(loss.where.east_m, 2), round(loss.where.down_m, 2)])
+
+        monitor.on_loss = on_loss
         if resumed is not None:  # the simulated wall is as the journal left it
             from vehicles.simulated import Placement
 
@@ -313,6 +324,10 @@ async def run_mission(
         seed=cfg.seed,
         end_reason=end_reason,
     )
+    if monitor is not None:
+        monitor.close(clock.now())
+        result.separation_losses = len(monitor.losses)
+        result.min_separation_m = None if math.isinf(monitor.min_distance_m) else monitor.min_distance_m
     log.emit(clock.now(), None, "mission_end", complete=complete, reason=end_reason)
     if journal is not None:
         log.listeners.remove(journal.record)

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mock_autopilot.errors import ConfigError
+from planner.separation import DEFAULT_SEPARATION, Separation, SeparationMonitor
 from vehicles.geo import DEFAULT_HOME, GeoOrigin
 from mock_autopilot.gripper import GripperTolerances
 from mock_autopilot.site import Site
@@ -118,6 +119,8 @@ class MockFleet:
         client_link: str = "udpin",
         signing_key: bytes | str | None = None,
         allow_fault_injection: bool = False,
+        separation: Separation | None = DEFAULT_SEPARATION,
+        collision_radius_m: float | None = None,
         **vehicle_options: Any,
     ):
         if not (isinstance(n, int) and 1 <= n <= 250):
@@ -143,6 +146,13 @@ class MockFleet:
             raise ConfigError("a shared-port fleet sends to one client port: it needs client_link='udpin'")
         self.client_link = client_link
         self.first_sysid = first_sysid
+        # the mock watches its vehicles' protected volumes, as an outside observer: what the
+        # mission believes does not enter into it
+        self.airspace = SeparationMonitor(separation, on_closer=self._on_separation_loss) if separation else None
+        if collision_radius_m is not None and not (math.isfinite(collision_radius_m) and collision_radius_m > 0):
+            raise ConfigError(f"collision radius must be a positive number of metres, got {collision_radius_m!r}")
+        self.collision_radius_m = collision_radius_m
+        self.collisions: list[tuple[int, int, float]] = []  # (uav a, uav b, sim time): both crashed
         self.n = n
         self.site = site if site is not None else Site([], (0.0, 0.0, 0.0))
         self.speedup = float(speedup)
@@ -196,6 +206,7 @@ class MockFleet:
                 gcs = ((self.host, 0), (self.host, self.gcs_port)) if self.gcs_port is not None else None
                 remote = (self.host, self.client_ports[k - 1]) if self.client_ports else None
                 ep = VehicleEndpoint(v, self.clock, bind=(self.host, bind_port), remote=remote, on_datagram=bus, gcs=gcs)
+                v.airspace = self.airspace
                 self.vehicles.append(v)
                 self.endpoints.append(ep)
                 await ep.start()
@@ -298,6 +309,30 @@ class MockFleet:
         if self.clock is None:
             raise ConfigError("the fleet is not started")
         return self.clock.now()
+
+    @property
+    def separation_losses(self) -> list:
+        """Every separation loss seen so far (:class:`planner.separation.SeparationLoss`,
+        system ids), the open ones included."""
+        if self.airspace is None:
+            return []
+        return sorted([*self.airspace.losses, *self.airspace._open.values()], key=lambda x: x.start_s)
+
+    @property
+    def min_separation_m(self) -> float:
+        """The closest two vehicles came horizontally at one height (``inf``: never)."""
+        return math.inf if self.airspace is None else self.airspace.min_distance_m
+
+    def _on_separation_loss(self, loss: Any) -> None:
+        r = self.collision_radius_m
+        if r is None or loss.distance_m >= r or self.clock is None or any(c[:2] == (loss.a, loss.b) for c in self.collisions):
+            return
+        self.collisions.append((loss.a, loss.b, loss.start_s))
+        loop = asyncio.get_event_loop()
+        for sysid in (loss.a, loss.b):  # they touched: both fall
+            k = sysid - self.first_sysid + 1
+            if 1 <= k <= self.n:
+                loop.call_soon(self.crash, k)
 
     def crash(self, k: int) -> None:
         """Crash UAV ``k`` now: it falls, loses its brick and stays silent for good."""

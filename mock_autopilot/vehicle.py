@@ -43,7 +43,6 @@ SET_POSITION_TARGET messages are ignored).
 
 from __future__ import annotations
 
-import logging
 import math
 import random
 import struct
@@ -55,6 +54,8 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mock_autopilot.errors import ConfigError
+from planner.geometry import Ned
+from planner.separation import SeparationMonitor
 from vehicles.geo import DEFAULT_HOME, GeoOrigin, LocalNed, global_to_ned, ned_to_global
 from mock_autopilot.gripper import Gripper, GripperOutcome, GripperTolerances
 from mock_autopilot.mission_protocol import GLOBAL_FRAMES, LOCAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionServer
@@ -294,6 +295,8 @@ class MockVehicle:
         self._crash_at = math.inf if c.crash_at_s is None else float(c.crash_at_s)
         self._t0 = now_s
         self._t = now_s
+        self.airspace: SeparationMonitor | None = None  # the fleet's separation monitor, if it watches
+        self._air_t: float | None = None  # when the airspace last heard of this vehicle in the air
         self._out: list[bytes] = []
         self._pending: str | None = None  # fault to apply after the current output is flushed
         self.mission = MissionServer(self._mav, timeout_s=c.protocol_timeout_wall_s * c.speedup)
@@ -413,6 +416,8 @@ class MockVehicle:
         Never raises on the vehicle's own state: a telemetry builder that fails is counted
         (:attr:`errors`) and the other streams go on."""
         self._advance(now_s)
+        if self.airspace is not None:
+            self._report_airspace(now_s)
         for msg in self.mission.poll(now_s):
             self._emit(msg)
         for s in self._streams:
@@ -566,6 +571,23 @@ class MockVehicle:
         self._step(max(0.0, remaining))
         self._t = now_s
         self._logic(now_s)
+
+    def _report_airspace(self, now_s: float) -> None:
+        """Tell the fleet's separation monitor where the vehicle went since the last tick
+        (the vehicle body, not the gripper); on the ground or crashed it is out of the air."""
+        air = self.airspace
+        k = self.kin
+        if self.crashed or k.on_ground:
+            if self._air_t is not None:
+                air.remove(self.system_id, now_s)
+                self._air_t = None
+            return
+        p = Ned(k.north, k.east, k.down)
+        if self._air_t is None:
+            air.place(self.system_id, now_s, p)
+        else:
+            air.move(self.system_id, self._air_t, p, now_s)
+        self._air_t = now_s
 
     def _step(self, dt: float) -> None:
         if dt <= 0:

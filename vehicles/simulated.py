@@ -16,7 +16,10 @@ test hack: the mission runtime drives it exactly as it drives a MAVLink vehicle.
 
 :class:`SimulatedSite` is the physical wall they share: a slot holds one brick; a release over
 a filled slot lets the brick fall (the mock autopilot's gripper contract). It records every placement, so tests can check that no brick is placed
-twice or before its dependencies.
+twice or before its dependencies. Its ``airspace`` (a :class:`~planner.separation.SeparationMonitor`)
+sees every vehicle's motion: each flight is a straight line at cruise speed from where the
+vehicle is, a grasp or release is a hover where it is, a crash takes it out of the air, and
+``land`` flies it back to where it started and lands it.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from dataclasses import dataclass
 from planner.assembly_graph import AssemblyGraph
 from planner.durations import slot_approach
 from planner.geometry import Ned
+from planner.separation import SeparationMonitor
 from planner.structure import Brick, Structure
 from vehicles.base import Health, Vehicle, VehicleLost
 from vehicles.clock import Clock
@@ -63,6 +67,7 @@ class SimulatedSite:
         self.structure = structure
         self.graph = graph or AssemblyGraph(structure)
         self.placed: dict[int, Placement] = {}
+        self.airspace: SeparationMonitor | None = None
         self.rejected: list[tuple[int, int, float]] = []  # (brick, uav, t): slot already filled
 
     def try_place(self, brick: int, uav: int, t_s: float) -> bool:
@@ -116,6 +121,8 @@ class SimulatedVehicle(Vehicle):
         self.link_timeout_s = link_timeout_s
         self._faulty = crash_at_s is not None or bool(self.outages)
         self._position = start
+        self._spawn = start
+        self._airborne = False
         self._holding = False
         self._last_heard = 0.0
 
@@ -189,7 +196,17 @@ class SimulatedVehicle(Vehicle):
         return self._position
 
     async def fly_to(self, target: Ned) -> None:
-        await self._spend(self._position.distance_to(target) / self.cruise_speed_m_s)
+        duration = self._position.distance_to(target) / self.cruise_speed_m_s
+        air = self.site.airspace
+        if air is not None:
+            now = self.clock.now()
+            if not self._airborne:  # the first flight takes off from the spawn point
+                self._airborne = True
+                air.place(self.uav_id, now, self._position)
+                if self.crash_at_s is not None:
+                    air.remove_at(self.uav_id, self.crash_at_s)
+            air.move(self.uav_id, now, target, self._finish_time(now, duration) if self._faulty else now + duration)
+        await self._spend(duration)
         self._position = target
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
@@ -212,6 +229,17 @@ class SimulatedVehicle(Vehicle):
 
     async def drop(self) -> None:
         self._holding = False
+
+    async def land(self) -> None:
+        """Fly back to the spawn point and land there (out of the airspace)."""
+        if self.site.airspace is None or not self._airborne:
+            return
+        try:
+            await self.fly_to(self._spawn)
+        except VehicleLost:
+            return
+        self.site.airspace.remove(self.uav_id, self.clock.now())
+        self._airborne = False
 
     async def observe_site(self) -> frozenset[int]:
         await self.check_alive()

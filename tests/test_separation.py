@@ -1,0 +1,106 @@
+"""The separation model: protected volumes, losses, minimum separation (issue 10, 'see it')."""
+
+import asyncio
+import math
+
+import pytest
+
+from mission.config import MissionConfig
+from mission.events import EventLog
+from mission.runner import simulate
+from planner.geometry import Ned
+from planner.separation import Separation, SeparationMonitor
+
+
+def _monitor():
+    return SeparationMonitor(Separation(radius_m=1.5, height_m=2.0))
+
+
+def test_crossing_paths_are_a_loss_with_the_exact_closest_approach():
+    m = _monitor()
+    m.place(1, 0.0, Ned(-10, 0, -3))
+    m.place(2, 0.0, Ned(0, -10, -3.5))
+    m.move(1, 0.0, Ned(10, 0, -3), 10.0)  # north at 2 m/s
+    m.move(2, 0.0, Ned(0, 10, -3.5), 10.0)  # east at 2 m/s, 0.5 m lower: they cross at t = 5
+    [loss] = m.close(20.0)
+    assert (loss.a, loss.b) == (1, 2) and loss.distance_m == pytest.approx(0.0, abs=1e-9)
+    # overlap while |(2t-10, -(2t-10))| < 3, i.e. |t - 5| < 3 / (2 sqrt 2)
+    half = 3.0 / (2 * math.sqrt(2))
+    assert loss.start_s == pytest.approx(5 - half) and loss.end_s == pytest.approx(5 + half)
+    assert loss.where.north_m == pytest.approx(0.0) and m.min_distance_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_same_pad_at_the_same_time_and_not_at_another_time():
+    m = _monitor()
+    pad = Ned(0, 0, -2)
+    m.place(1, 0.0, pad)
+    m.place(2, 0.0, Ned(20, 0, -2))
+    m.move(2, 0.0, pad, 10.0)  # arrives while UAV 1 still hovers there
+    m.remove(1, 12.0)  # UAV 1 lands
+    losses = m.close(30.0)
+    assert len(losses) == 1 and losses[0].end_s == pytest.approx(12.0)
+    m2 = _monitor()
+    m2.place(1, 0.0, pad)
+    m2.remove(1, 5.0)
+    m2.place(2, 6.0, Ned(20, 0, -2))
+    m2.move(2, 6.0, pad, 16.0)
+    assert m2.close(30.0) == []
+
+
+def test_adjacent_slots_and_layers_apart():
+    m = _monitor()
+    m.place(1, 0.0, Ned(0, 0, -1))
+    m.place(2, 0.0, Ned(0, 2.5, -1))  # neighbouring slots 2.5 m apart: closer than 3 m
+    m.place(3, 0.0, Ned(0, 5.5, -1))  # 3 m from UAV 2: just clear
+    m.place(4, 0.0, Ned(0, 0, -3.5))  # above UAV 1 by 2.5 m: clear vertically
+    losses = m.close(5.0)
+    assert [(x.a, x.b) for x in losses] == [(1, 2)]
+    assert m.min_distance_m == pytest.approx(2.5)
+
+
+def test_separation_must_be_sane():
+    with pytest.raises(ValueError):
+        Separation(radius_m=0.0)
+    with pytest.raises(ValueError):
+        Separation(height_m=math.inf)
+
+
+def test_the_undeconflicted_default_mission_loses_separation_and_says_where():
+    """The issue's finding, now visible: icuas2020, 3 UAVs, seed 0, one stock point."""
+    log = EventLog()
+    r = simulate(MissionConfig(), log=log)
+    losses = log.of("separation_loss")
+    assert r.separation_losses == len(losses) > 10 and r.min_separation_m < 0.5
+    e = losses[0]
+    assert {"uav", "other", "at_s", "distance_m", "where"} <= e.keys() and e["uav"] < e["other"]
+    assert r.summary()["separation_losses"] == r.separation_losses
+
+
+def test_one_uav_never_loses_separation():
+    r = simulate(MissionConfig(uavs=1))
+    assert r.separation_losses == 0 and r.min_separation_m is None
+
+
+@pytest.mark.asyncio
+async def test_the_mock_observes_losses_itself_and_can_crash_colliders():
+    """The mock's own monitor (not the mission's): two vehicles flown into one point."""
+    from mock_autopilot.fleet import MockFleet
+    from vehicles.clock import Clock
+    from vehicles.mavlink import MavlinkVehicle
+    from vehicles.mavlink_link import MavlinkLink
+
+    async with MockFleet(n=2, speedup=20.0, collision_radius_m=0.5) as fleet:
+        clock = Clock(20.0)
+        links = [await MavlinkLink(u, clock).open() for u in fleet.connection_strings]
+        try:
+            vs = [MavlinkVehicle(link, k, origin=fleet.site_origin) for k, link in enumerate(links, 1)]
+            await asyncio.gather(*(v.start() for v in vs))
+            assert fleet.separation_losses == []  # spawned 3 m apart, climbed straight up
+            target = Ned(10.0, 1.5, -3.0)
+            await asyncio.gather(*(v.fly_to(target) for v in vs), return_exceptions=True)
+            await asyncio.sleep(0.3)
+        finally:
+            for link in links:
+                await link.close()
+    assert len(fleet.separation_losses) >= 1 and fleet.min_separation_m < 0.5
+    assert fleet.collisions and all(v.crashed for v in fleet.vehicles)
