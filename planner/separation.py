@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 from planner.geometry import Ned
 
-__all__ = ["Separation", "SeparationLoss", "SeparationMonitor", "DEFAULT_SEPARATION"]
+__all__ = ["Separation", "SeparationLoss", "SeparationMonitor", "DEFAULT_SEPARATION", "Track", "overlaps"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,7 +71,9 @@ class SeparationLoss:
 
 
 @dataclass(slots=True)
-class _Track:
+class Track:
+    """Straight from ``p0`` at ``t0`` to ``p1`` at ``t1``, then at ``p1`` (until ``gone_s``)."""
+
     t0: float
     p0: Ned
     t1: float
@@ -101,7 +103,7 @@ class SeparationMonitor:
     on_closer: Callable[[SeparationLoss], None] | None = None  # a loss got closer (e.g. a collision check)
     losses: list[SeparationLoss] = field(default_factory=list)
     min_distance_m: float = math.inf
-    _tracks: dict[int, _Track] = field(default_factory=dict)
+    _tracks: dict[int, Track] = field(default_factory=dict)
     _checked_s: float = 0.0
     _open: dict[tuple[int, int], SeparationLoss] = field(default_factory=dict)
     _crash_s: dict[int, float] = field(default_factory=dict)
@@ -116,7 +118,7 @@ class SeparationMonitor:
         self.check_until(t0)
         tr = self._tracks.get(uav)
         start = tr.at(t0) if tr is not None and t0 < tr.gone_s else target
-        self._tracks[uav] = _Track(t0, start, max(t1, t0), target, self._crash_s.get(uav, math.inf))
+        self._tracks[uav] = Track(t0, start, max(t1, t0), target, self._crash_s.get(uav, math.inf))
 
     def remove(self, uav: int, t: float) -> None:
         """UAV ``uav`` leaves the air at ``t`` (a crash, a landing)."""
@@ -153,50 +155,8 @@ class SeparationMonitor:
         self._checked_s = t
 
     def _check_pair(self, ua: int, ub: int, lo: float, hi: float) -> None:
-        ta, tb = self._tracks[ua], self._tracks[ub]
-        hi = min(hi, ta.gone_s, tb.gone_s)
-        cuts = sorted({lo, hi} | {x for x in (ta.t1, tb.t1) if lo < x < hi})
-        hmin, vmax = self.separation.horizontal_m, self.separation.height_m
-        for s0, s1 in zip(cuts, cuts[1:]):
-            L = s1 - s0
-            pa0, pa1, pb0, pb1 = ta.at(s0), ta.at(s1), tb.at(s0), tb.at(s1)
-            rn, re, rd = pa0.north_m - pb0.north_m, pa0.east_m - pb0.east_m, pa0.down_m - pb0.down_m
-            vn = ((pa1.north_m - pb1.north_m) - rn) / L
-            ve = ((pa1.east_m - pb1.east_m) - re) / L
-            vd = ((pa1.down_m - pb1.down_m) - rd) / L
-            # where the two are within vmax vertically
-            if abs(vd) < 1e-12:
-                if abs(rd) >= vmax:
-                    continue
-                x_lo, x_hi = 0.0, L
-            else:
-                r1, r2 = sorted(((-vmax - rd) / vd, (vmax - rd) / vd))
-                x_lo, x_hi = max(0.0, r1), min(L, r2)
-                if x_hi <= x_lo:
-                    continue
-            aa = vn * vn + ve * ve
-            bb = 2.0 * (rn * vn + re * ve)
-            cc = rn * rn + re * re
-            x_star = x_lo if aa < 1e-12 else min(max(-bb / (2 * aa), x_lo), x_hi)
-            d_min = math.sqrt(max(0.0, aa * x_star * x_star + bb * x_star + cc))
-            if d_min < self.min_distance_m:
-                self.min_distance_m = d_min
-            if d_min >= hmin:
-                continue
-            # the stretch where the horizontal distance is below hmin: aa x^2 + bb x + cc - hmin^2 < 0
-            c2 = cc - hmin * hmin
-            if aa < 1e-12:
-                e_lo, e_hi = x_lo, x_hi
-            else:
-                disc = math.sqrt(max(0.0, bb * bb - 4 * aa * c2))
-                e_lo, e_hi = max(x_lo, (-bb - disc) / (2 * aa)), min(x_hi, (-bb + disc) / (2 * aa))
-            if e_hi < e_lo:
-                continue
-            f = x_star / L
-            where = Ned(*(((a0 + f * (a1 - a0)) + (b0 + f * (b1 - b0))) / 2 for a0, a1, b0, b1 in (
-                (pa0.north_m, pa1.north_m, pb0.north_m, pb1.north_m), (pa0.east_m, pa1.east_m, pb0.east_m, pb1.east_m),
-                (pa0.down_m, pa1.down_m, pb0.down_m, pb1.down_m))))
-            self._overlap(ua, ub, s0 + e_lo, s0 + e_hi, d_min, where)
+        for start, end, d, where in overlaps(self._tracks[ua], self._tracks[ub], lo, hi, self.separation, self):
+            self._overlap(ua, ub, start, end, d, where)
 
     def _overlap(self, ua: int, ub: int, start: float, end: float, d: float, where: Ned) -> None:
         key = (ua, ub)
@@ -224,3 +184,53 @@ class SeparationMonitor:
         self._open.clear()
         self.losses.sort(key=lambda x: (x.start_s, x.a, x.b))
         return self.losses
+
+
+def overlaps(ta: Track, tb: Track, lo: float, hi: float, sep: Separation, seen: SeparationMonitor | None = None):
+    """The stretches of ``[lo, hi]`` in which two tracks' protected volumes overlap, as
+    ``(start, end, closest horizontal distance, midpoint then)``; ``seen.min_distance_m``
+    is lowered to the closest approach within ``height_m``."""
+    hi = min(hi, ta.gone_s, tb.gone_s)
+    if hi <= lo:
+        return
+    cuts = sorted({lo, hi} | {x for x in (ta.t1, tb.t1) if lo < x < hi})
+    hmin, vmax = sep.horizontal_m, sep.height_m
+    for s0, s1 in zip(cuts, cuts[1:]):
+        L = s1 - s0
+        pa0, pa1, pb0, pb1 = ta.at(s0), ta.at(s1), tb.at(s0), tb.at(s1)
+        rn, re, rd = pa0.north_m - pb0.north_m, pa0.east_m - pb0.east_m, pa0.down_m - pb0.down_m
+        vn = ((pa1.north_m - pb1.north_m) - rn) / L
+        ve = ((pa1.east_m - pb1.east_m) - re) / L
+        vd = ((pa1.down_m - pb1.down_m) - rd) / L
+        if abs(vd) < 1e-12:  # where the two are within vmax vertically
+            if abs(rd) >= vmax:
+                continue
+            x_lo, x_hi = 0.0, L
+        else:
+            r1, r2 = sorted(((-vmax - rd) / vd, (vmax - rd) / vd))
+            x_lo, x_hi = max(0.0, r1), min(L, r2)
+            if x_hi <= x_lo:
+                continue
+        aa = vn * vn + ve * ve
+        bb = 2.0 * (rn * vn + re * ve)
+        cc = rn * rn + re * re
+        x_star = x_lo if aa < 1e-12 else min(max(-bb / (2 * aa), x_lo), x_hi)
+        d_min = math.sqrt(max(0.0, aa * x_star * x_star + bb * x_star + cc))
+        if seen is not None and d_min < seen.min_distance_m:
+            seen.min_distance_m = d_min
+        if d_min >= hmin:
+            continue
+        c2 = cc - hmin * hmin  # the stretch where aa x^2 + bb x + cc < hmin^2
+        if aa < 1e-12:
+            e_lo, e_hi = x_lo, x_hi
+        else:
+            disc = math.sqrt(max(0.0, bb * bb - 4 * aa * c2))
+            e_lo, e_hi = max(x_lo, (-bb - disc) / (2 * aa)), min(x_hi, (-bb + disc) / (2 * aa))
+        if e_hi < e_lo:
+            continue
+        f = x_star / L
+        where = Ned(*(((a0 + f * (a1 - a0)) + (b0 + f * (b1 - b0))) / 2 for a0, a1, b0, b1 in (
+            (pa0.north_m, pa1.north_m, pb0.north_m, pb1.north_m), (pa0.east_m, pa1.east_m, pb0.east_m, pb1.east_m),
+            (pa0.down_m, pa1.down_m, pb0.down_m, pb1.down_m))))
+        yield s0 + e_lo, s0 + e_hi, d_min, where
+
