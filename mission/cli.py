@@ -113,6 +113,9 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="centralized: robots speak only to ask for work and to report a placement (the paper's "
                         "setting); by default each grasp or release attempt tells the planner the robot is alive, so "
                         "a slow robot (a lossy link) is not taken for failed")
+    p.add_argument("--deconflict", action="store_true",
+                   help="keep the UAVs apart: a pick pad and a transit altitude layer per UAV, every flight leg "
+                        "granted only clear of every other UAV's granted legs and hover points (simulated vehicles)")
     p.add_argument("--separation-m", type=float, default=1.5, metavar="M",
                    help="radius of each UAV's protected cylinder, metres: two UAVs closer than twice that "
                         "horizontally and --separation-height-m vertically lose separation (default: 1.5)")
@@ -149,6 +152,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
         max_attempts=a.max_attempts, confirm_place=a.confirm_place, stall_timeout_s=a.stall_timeout,
         progress_reports=a.progress_reports, separation_m=a.separation_m, separation_height_m=a.separation_height_m,
+        deconflict=a.deconflict,
         link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )

@@ -122,6 +122,7 @@ class MissionConfig:
     max_attempts: int = 20
     stall_timeout_s: float = 240.0
     progress_reports: bool = True
+    deconflict: bool = False  # keep UAVs apart: pads, transit layers, granted flights (mission.deconflict)
     separation_m: float = 1.5  # radius of each UAV's protected cylinder, metres
     separation_height_m: float = 2.0  # its height, metres
     confirm_place: bool = False

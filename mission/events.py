@@ -13,7 +13,8 @@ releases of a brick failed: the UAV retires, its task is re-allocated), ``done``
 structure is complete), ``stopped`` (SIGINT/SIGTERM ended the mission), ``stalled`` (no UAV
 made progress for ``--stall-timeout``: the mission ends), ``resumed`` (a killed mission goes on
 from its journal, ``run --resume``), ``separation_loss`` (``uav`` and ``other``: their protected
-volumes overlap; ``at_s``, ``distance_m``, ``where``), ``mission_end``.
+volumes overlap; ``at_s``, ``distance_m``, ``where``), ``airspace_wait`` (``--deconflict``: the
+UAV hovers until its next leg, ``to``, is granted; every 10 s while it waits), ``mission_end``.
 
 A log with a stream writes and flushes each event as it happens: a process killed mid-mission
 leaves every event up to its last one on disk.
@@ -31,7 +32,7 @@ __all__ = ["EventLog", "EVENT_NAMES"]
 EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
     "place_fail", "dropped", "found_placed", "reallocated", "crashed", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
-    "gave_up", "stopped", "stalled", "resumed", "separation_loss",
+    "gave_up", "stopped", "stalled", "resumed", "separation_loss", "airspace_wait",
 })
 
 

@@ -88,11 +88,11 @@ class _Killed(Exception):
     """The simulated process death of a scenario."""
 
 
-def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[int | None, float]]):
+def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[int | None, float]], log: Any = None):
     from mission.runner import simulated_fleet
     from vehicles.simulated import Placement
 
-    site, vehicles = simulated_fleet(cfg, prep, clock)
+    site, vehicles = simulated_fleet(cfg, prep, clock, log)
     for b, (u, t) in placed.items():
         site.placed[b] = Placement(b, u or 0, t, False)
     return site, vehicles
@@ -104,7 +104,7 @@ async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, r
     from vehicles.clock import Clock
 
     clock = Clock()
-    site, vehicles = _fleet(cfg, prep, clock, resumed.placed if resumed is not None else {})
+    site, vehicles = _fleet(cfg, prep, clock, resumed.placed if resumed is not None else {}, log)
     task = asyncio.current_task()
     count = [0]
 

@@ -16,7 +16,6 @@ import contextlib
 import enum
 from collections.abc import Awaitable, Callable, Iterator
 
-from planner.durations import stock_hover
 from planner.structure import Brick, Structure
 from mission.events import EventLog
 from mission.metrics import UavStats, Work
@@ -66,17 +65,19 @@ def _span(stats: UavStats, clock: Clock, state: str, brick: int | None) -> Itera
 
 async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clock, log: EventLog,
                 stats: UavStats, hover_m: float = 2.0, max_attempts: int = 0) -> float:
-    """Fly to the stock and pick ``brick`` until a grasp succeeds; returns the seconds it took.
-    After ``max_attempts`` failed grasps in a row (0: no cap) raises :class:`GripperGaveUp`."""
+    """Fly to the stock (the vehicle's own ``pick_pad`` where it has one) and pick ``brick``
+    until a grasp succeeds; returns the seconds it took. After ``max_attempts`` failed grasps
+    in a row (0: no cap) raises :class:`GripperGaveUp`."""
     t0 = clock.now()
     uav = vehicle.uav_id
+    stock = getattr(vehicle, "pick_pad", None) or structure.stock
     try:
         with _span(stats, clock, "flying", brick.id):
-            await vehicle.fly_to(stock_hover(structure, hover_m))
+            await vehicle.fly_to(stock.above(hover_m))
         attempt = 1
         while True:
             with _span(stats, clock, "picking", brick.id):
-                ok = await vehicle.pick(brick, structure.stock)
+                ok = await vehicle.pick(brick, stock)
             stats.picks += 1
             if ok:
                 log.emit(clock.now(), uav, "pick_ok", brick.id, attempt=attempt)

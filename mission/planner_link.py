@@ -17,7 +17,7 @@ import asyncio
 from planner.centralized import CentralizedPlanner
 from planner.messages import Progress, Reply, RobotMessage
 
-PROGRESS_EVENTS = frozenset({"pick_ok", "pick_fail", "place_fail", "at_wall"})
+PROGRESS_EVENTS = frozenset({"pick_ok", "pick_fail", "place_fail", "at_wall", "airspace_wait"})
 from mission.events import EventLog
 from vehicles.clock import Clock
 
@@ -49,9 +49,9 @@ class PlannerLink:
 
     def on_event(self, rec: dict) -> None:
         """Report a robot's finished step to the planner (see the module docstring)."""
-        if rec["event"] not in PROGRESS_EVENTS or rec["uav"] is None or rec["brick"] is None:
+        if rec["event"] not in PROGRESS_EVENTS or rec["uav"] is None:
             return
-        msg = Progress(uav=rec["uav"], brick=rec["brick"])
+        msg = Progress(uav=rec["uav"], brick=rec["brick"] if rec["brick"] is not None else -1)
         if self.latency_s:
             self.clock.call_at(self.clock.now() + self.latency_s, self._deliver, msg)
         else:

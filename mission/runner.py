@@ -22,10 +22,12 @@ from planner.durations import DurationModel
 from planner.geometry import Ned
 from planner.library import load_structure
 from planner.partition import Partition, make_partition
+from planner.airspace import AirspacePlan, AirspaceReservations
 from planner.separation import Separation, SeparationLoss, SeparationMonitor
 from planner.structure import Structure
 from mission.centralized_robot import run_centralized_robot
 from mission.config import MissionConfig
+from mission.deconflict import DeconflictedVehicle
 from mission.events import EventLog
 from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult, UavStats
@@ -98,21 +100,28 @@ def spawn_point(structure: Structure, uav: int, n: int) -> Ned:
     return Ned(st.north_m - 3.0, st.east_m + 2.0 * (uav - (n + 1) / 2.0), st.down_m)
 
 
-def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock) -> tuple[SimulatedSite, list[Vehicle]]:
+def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
+                    log: EventLog | None = None) -> tuple[SimulatedSite, list[Vehicle]]:
     site = SimulatedSite(prep.structure, prep.graph)
     crash = {c.uav: c.at_s for c in cfg.crashes}
     outages: dict[int, list[Outage]] = {}
     for o in cfg.outages:
         outages.setdefault(o.uav, []).append(Outage(o.at_s, o.duration_s))
     vehicles: list[Vehicle] = []
+    sep = Separation(cfg.separation_m, cfg.separation_height_m)
+    plan = AirspacePlan(prep.structure, cfg.uavs, sep) if cfg.deconflict else None
+    reservations = AirspaceReservations(sep) if plan is not None else None
     for k in range(1, cfg.uavs + 1):
         vehicles.append(SimulatedVehicle(
-            k, site, clock, start=spawn_point(prep.structure, k, cfg.uavs),
+            k, site, clock, start=spawn_point(prep.structure, k, cfg.uavs) if plan is None else plan.spawn(k),
             rng=random.Random(f"{cfg.seed}/vehicle/{k}"),
             cruise_speed_m_s=cfg.cruise_speed_m_s, pick_s=cfg.pick_s, place_s=cfg.place_s,
             fail_prob=cfg.fail_prob, approach_m=prep.model.approach_m, crash_at_s=crash.get(k),
             outages=outages.get(k, ()), link_timeout_s=cfg.link_timeout_s,
         ))
+        if plan is not None:
+            vehicles[-1] = DeconflictedVehicle(vehicles[-1], plan, reservations, clock, speed_m_s=cfg.cruise_speed_m_s,
+                                               approach_m=prep.model.approach_m, log=log)
     return site, vehicles
 
 
@@ -155,7 +164,7 @@ async def run_mission(
     site = None
     monitor = None
     if vehicles is None:
-        site, vehicles = simulated_fleet(cfg, prep, clock)
+        site, vehicles = simulated_fleet(cfg, prep, clock, log)
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
 
         def on_loss(loss: SeparationLoss) -> None:
@@ -213,6 +222,30 @@ async def run_mission(
 
     def mission_done() -> bool:
         return len(placed_ids) == n_bricks
+
+    reservations = next((v.reservations for v in vehicles if isinstance(v, DeconflictedVehicle)), None)
+    pending: dict[int, asyncio.TimerHandle] = {}
+    last_word: dict[int, float] = {}
+
+    def release_if_silent(u: int, since: float) -> None:
+        pending.pop(u, None)
+        if last_word.get(u, -math.inf) <= since:
+            reservations.release(u)
+
+    def release_later(rec: dict) -> None:
+        """A UAV lost (its link silent, or presumed failed) keeps its airspace until the rejoin
+        window has run out without a word from it: it may still be where it was granted."""
+        u = rec["uav"]
+        if u is None:
+            return
+        if rec["event"] in ("crashed", "reallocated"):
+            if u not in pending:
+                pending[u] = clock.call_at(clock.now() + cfg.rejoin_window_s, release_if_silent, u, clock.now())
+        elif rec["event"] != "separation_loss":
+            last_word[u] = rec["t"]
+
+    if reservations is not None:
+        log.listeners.append(release_later)
 
     if cfg.strategy == "centralized":
         planner = CentralizedPlanner(
@@ -297,6 +330,10 @@ async def run_mission(
                 st.silent_since(min(h.last_heard_s, end_s), end_s)
 
     log.listeners.remove(watch)
+    if reservations is not None:
+        log.listeners.remove(release_later)
+        for h in pending.values():
+            h.cancel()
     if cfg.strategy == "centralized" and cfg.progress_reports:
         log.listeners.remove(link.on_event)
     done_at = [r["t"] for r in log.records if r["event"] == "done"]

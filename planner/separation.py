@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 from planner.geometry import Ned
 
-__all__ = ["Separation", "SeparationLoss", "SeparationMonitor", "DEFAULT_SEPARATION", "Track", "overlaps"]
+__all__ = ["Separation", "SeparationLoss", "SeparationMonitor", "DEFAULT_SEPARATION", "Track", "Path", "overlaps"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,6 +89,40 @@ class Track:
         a, b = self.p0, self.p1
         return Ned(a.north_m + f * (b.north_m - a.north_m), a.east_m + f * (b.east_m - a.east_m),
                    a.down_m + f * (b.down_m - a.down_m))
+
+    @property
+    def breaks(self) -> tuple[float, ...]:
+        return (self.t0, self.t1)
+
+
+@dataclass(slots=True)
+class Path:
+    """Through ``points[i]`` at ``times[i]`` in straight lines (times increasing), then at
+    the last point (until ``gone_s``): a route of several legs flown one after the other."""
+
+    times: tuple[float, ...]
+    points: tuple[Ned, ...]
+    gone_s: float = math.inf
+
+    def at(self, t: float) -> Ned:
+        ts, ps = self.times, self.points
+        if t <= ts[0]:
+            return ps[0]
+        for i in range(1, len(ts)):
+            if t < ts[i]:
+                f = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
+                a, b = ps[i - 1], ps[i]
+                return Ned(a.north_m + f * (b.north_m - a.north_m), a.east_m + f * (b.east_m - a.east_m),
+                           a.down_m + f * (b.down_m - a.down_m))
+        return ps[-1]
+
+    @property
+    def breaks(self) -> tuple[float, ...]:
+        return self.times
+
+    @property
+    def t1(self) -> float:
+        return self.times[-1]
 
 
 @dataclass
@@ -193,7 +227,7 @@ def overlaps(ta: Track, tb: Track, lo: float, hi: float, sep: Separation, seen: 
     hi = min(hi, ta.gone_s, tb.gone_s)
     if hi <= lo:
         return
-    cuts = sorted({lo, hi} | {x for x in (ta.t1, tb.t1) if lo < x < hi})
+    cuts = sorted({lo, hi} | {x for x in (*ta.breaks, *tb.breaks) if lo < x < hi})
     hmin, vmax = sep.horizontal_m, sep.height_m
     for s0, s1 in zip(cuts, cuts[1:]):
         L = s1 - s0

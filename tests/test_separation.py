@@ -104,3 +104,81 @@ async def test_the_mock_observes_losses_itself_and_can_crash_colliders():
                 await link.close()
     assert len(fleet.separation_losses) >= 1 and fleet.min_separation_m < 0.5
     assert fleet.collisions and all(v.crashed for v in fleet.vehicles)
+
+
+# -- prevention: --deconflict (simulated vehicles) ------------------------------------------------
+def _two(deconflict, structure=None):
+    from mission.runner import prepare, simulated_fleet
+    from vehicles.clock import Clock
+
+    cfg = MissionConfig(uavs=2, deconflict=deconflict, fail_prob=0.0, **({"structure": structure} if structure else {}))
+    prep = prepare(cfg)
+    clock = Clock()
+    site, vs = simulated_fleet(cfg, prep, clock)
+    site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
+    return prep, clock, site, vs
+
+
+@pytest.mark.parametrize("deconflict", [False, True])
+def test_hand_made_scenarios_lose_separation_only_without_deconfliction(deconflict):
+    """Two UAVs sent to adjacent slots, to the same stock point, and across each other's path:
+    the monitor reports losses without deconfliction and none with it."""
+    from mission.virtual_time import VirtualTimeLoop
+
+    prep, clock, site, (a, b) = _two(deconflict)
+    s = prep.structure
+    b1, b2 = s.bricks[0], s.bricks[1]  # neighbours in the first row
+
+    async def go():
+        # both to the stock (deconflicted: each to its own pick pad, as a fetch does)
+        await asyncio.gather(*(v.fly_to((getattr(v, "pick_pad", None) or s.stock).above(2.0)) for v in (a, b)))
+        await asyncio.gather(a.place(b1), b.place(b2))  # adjacent slots
+        far_a, far_b = Ned(-20, -10, -4), Ned(-20, 10, -4)
+        await asyncio.gather(a.fly_to(far_b), b.fly_to(far_a))  # crossing paths
+        site.airspace.close(clock.now())
+
+    loop = VirtualTimeLoop()
+    try:
+        loop.run_until_complete(go())
+    finally:
+        loop.close()
+    losses = site.airspace.losses
+    if deconflict:
+        assert losses == [] and site.airspace.min_distance_m >= 3.0
+    else:
+        assert losses and site.airspace.min_distance_m < 0.5
+
+
+def test_deconflicted_missions_keep_every_uav_apart_on_both_walls():
+    for structure in ("icuas2020", "mbzirc2020"):
+        for strategy in ("centralized", "decentralized"):
+            r = simulate(MissionConfig(structure=structure, uavs=5, strategy=strategy, deconflict=True))
+            assert r.complete and r.separation_losses == 0 and r.min_separation_m >= 3.0, (structure, strategy)
+
+
+from hypothesis import HealthCheck, Phase, given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
+          phases=[Phase.explicit, Phase.reuse, Phase.generate])
+@given(segments=st.integers(1, 2), layers=st.integers(1, 3), length=st.sampled_from([2.4, 3.0, 4.2]),
+       wall_seed=st.integers(0, 50), uavs=st.integers(2, 10), p=st.sampled_from([0.0, 0.25, 0.5]),
+       strategy=st.sampled_from(["centralized", "decentralized"]), seed=st.integers(0, 1000),
+       crash=st.one_of(st.none(), st.tuples(st.integers(1, 10), st.floats(0.0, 200.0))),
+       outage=st.one_of(st.none(), st.tuples(st.integers(1, 10), st.floats(0.0, 200.0), st.floats(1.0, 60.0))))
+def test_property_deconfliction_never_loses_separation_and_places_each_brick_once(
+        segments, layers, length, wall_seed, uavs, p, strategy, seed, crash, outage):
+    from mission.config import CrashSpec, OutageSpec
+
+    crashes = (CrashSpec(min(crash[0], uavs), round(crash[1], 1)),) if crash else ()
+    outages = (OutageSpec(min(outage[0], uavs), round(outage[1], 1), round(outage[2], 1)),) if outage else ()
+    if crashes and outages and crashes[0].uav == outages[0].uav:
+        outages = ()
+    log = EventLog()
+    r = simulate(MissionConfig(structure=f"gen:segments={segments},layers={layers},length={length},seed={wall_seed}",
+                               uavs=uavs, strategy=strategy, fail_prob=p, seed=seed, crashes=crashes, outages=outages,
+                               deconflict=True, max_mission_s=4000.0), log=log)
+    assert r.separation_losses == 0, log.of("separation_loss")[:2]
+    placed = [e["brick"] for e in log if e["event"] == "place_ok"]
+    assert len(placed) == len(set(placed))
+    assert r.extra["premature_placements"] == 0  # (a release on a filled slot lets the brick fall: no placement)

@@ -230,6 +230,11 @@ class SimulatedVehicle(Vehicle):
     async def drop(self) -> None:
         self._holding = False
 
+    @property
+    def home_point(self) -> Ned:
+        """Where the vehicle started (and lands at the end)."""
+        return self._spawn
+
     async def land(self) -> None:
         """Fly back to the spawn point and land there (out of the airspace)."""
         if self.site.airspace is None or not self._airborne:
