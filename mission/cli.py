@@ -11,6 +11,7 @@ UAVs are numbered 1..N everywhere, as their MAVLink system ids. User errors prin
 from __future__ import annotations
 
 import argparse
+import os
 import asyncio
 import json
 import signal
@@ -190,7 +191,8 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
                           "udpout:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD (MAVSDK: udpin://HOST:PORT)")
     run.add_argument("--signing-key", metavar="KEY",
                      help="MAVLink 2 signing (pymavlink backend): 64 hex digits, or a passphrase (its SHA-256, as "
-                          "MAVProxy's 'signing setup'); outgoing packets signed, unsigned or badly signed ones refused")
+                          "MAVProxy's 'signing setup'); outgoing packets signed, unsigned or badly signed ones refused; "
+                          "or set $SKYMASON_SIGNING_KEY, which the process list does not show")
     run.add_argument("--origin", metavar="LAT,LON,ALT", default=None,
                      help="MAVLink vehicles: the site origin (the structure's local NED origin) in degrees and metres "
                           "AMSL; every vehicle flies in this one frame (default: the structure file's origin, else UAV "
@@ -204,7 +206,7 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     demo.add_argument("--packet-loss", type=float, default=0.0, metavar="PCT", help="mock packet loss per link, percent")
     demo.add_argument("--signing-key", metavar="KEY", default=None,
                       help="MAVLink 2 signing on both ends, the mock and the mission (pymavlink backend): 64 hex digits "
-                           "or a passphrase")
+                           "or a passphrase (or $SKYMASON_SIGNING_KEY)")
     demo.add_argument("--mock-profile", choices=["default", "strict"], default="default",
                       help="strict: a PX4-like start-up (not armable for 3 s, modes denied while disarmed, take-off to "
                            "MIS_TAKEOFF_ALT) and a gripper whose ACK only says the actuator moved (use --grasp sensor)")
@@ -305,8 +307,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     origin = _origin(a.origin)
     if a.backend == "sim" and origin is not None:
         raise ConfigError("--origin needs --backend mavlink or mavsdk")
-    if a.signing_key is not None:
-        key = _signing_key(a.signing_key, a.backend)
+    if _key_text(a) is not None:
+        key = _signing_key(_key_text(a), a.backend)
     journal = getattr(a, "resume_journal", None)
     resumed = None
     if journal is not None:
@@ -342,6 +344,15 @@ def cmd_run(a: argparse.Namespace) -> int:
         out = plot_mission(result, prepare(cfg).structure, log.records, a.plot)
         print(f"mission picture -> {out}", file=sys.stderr if a.json else sys.stdout)
     return code
+
+
+SIGNING_KEY_ENV = "SKYMASON_SIGNING_KEY"
+"""An environment variable that gives the signing key instead of ``--signing-key`` (which
+other users of the machine can read in the process list)."""
+
+
+def _key_text(a: argparse.Namespace) -> str | None:
+    return a.signing_key if a.signing_key is not None else (os.environ.get(SIGNING_KEY_ENV) or None)
 
 
 def _signing_key(text: str, backend: str) -> bytes:
@@ -428,7 +439,7 @@ def cmd_demo(a: argparse.Namespace) -> int:
     cfg = _config(a)
     cfg.validate()
     _load_structure(cfg)
-    key = None if a.signing_key is None else _signing_key(a.signing_key, a.backend)
+    key = None if _key_text(a) is None else _signing_key(_key_text(a), a.backend)
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
         result, _ = _run_stoppable(lambda stop: demo(

@@ -18,6 +18,7 @@ without signing only with ``--allow-fault-injection``.
 from __future__ import annotations
 
 import argparse
+import os
 import asyncio
 import contextlib
 import signal
@@ -185,7 +186,8 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
         gripper=GripperTolerances(stock_radius_m=args.stock_radius), crashes=crashes, outages=outages,
         max_wall_rate_hz=args.max_wall_rate, profile=args.profile, gcs_port=args.gcs_port or None,
         first_sysid=args.first_sysid, client_link="udpout" if args.target_port == 0 else "udpin",
-        signing_key=args.signing_key, allow_fault_injection=args.allow_fault_injection,
+        signing_key=args.signing_key if args.signing_key is not None else (os.environ.get("SKYMASON_SIGNING_KEY") or None),
+        allow_fault_injection=args.allow_fault_injection,
     )
 
 

@@ -146,3 +146,17 @@ def test_the_journal_never_keeps_the_signing_key(tmp_path, capsys):
     argv, jj = _resumed_argv(["run", "--resume", str(tmp_path / "m.db"), "--signing-key", key])
     jj.close()
     assert argv.count("--signing-key") == 1 and argv[argv.index("--signing-key") + 1] == key
+
+
+def test_the_signing_key_can_come_from_the_environment(monkeypatch):
+    """--signing-key is visible in the process list; $SKYMASON_SIGNING_KEY is not, and a
+    journal's command line never holds it."""
+    import argparse
+
+    from mission.cli import SIGNING_KEY_ENV, _key_text
+
+    monkeypatch.setenv(SIGNING_KEY_ENV, "from the environment")
+    assert _key_text(argparse.Namespace(signing_key=None)) == "from the environment"
+    assert _key_text(argparse.Namespace(signing_key="given")) == "given"
+    monkeypatch.delenv(SIGNING_KEY_ENV)
+    assert _key_text(argparse.Namespace(signing_key=None)) is None
