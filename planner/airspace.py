@@ -66,8 +66,11 @@ def stock_pads(stock: Ned, n: int, separation: Separation = DEFAULT_SEPARATION, 
 class AirspaceReservations:
     """The reservations of a fleet (module docstring)."""
 
-    def __init__(self, separation: Separation = DEFAULT_SEPARATION) -> None:
+    def __init__(self, separation: Separation = DEFAULT_SEPARATION, margin_m: float = 0.05) -> None:
         self.separation = separation
+        # grants keep a margin over the protected volumes, so that rounding never turns a
+        # granted path that just touches another into a loss
+        self._check = Separation(separation.radius_m + margin_m / 2, separation.height_m + margin_m)
         self._tracks: dict[int, Track | Path] = {}
         self.granted = 0
         self.refused = 0
@@ -89,7 +92,7 @@ class AirspaceReservations:
         now = path.times[0]
         cand = path
         for other, tr in self._tracks.items():
-            if other != uav and first_overlap(cand, tr, now, self.separation) is not None:
+            if other != uav and first_overlap(cand, tr, now, self._check) is not None:
                 self.refused += 1
                 return False
         self._tracks[uav] = cand
@@ -106,7 +109,7 @@ class AirspaceReservations:
     def clear_of(self, uav: int, now: float, p: Ned) -> bool:
         """Could ``uav`` stay at ``p`` from ``now`` on without meeting anyone's reservation?"""
         cand = Path((now, now), (p, p))
-        return all(first_overlap(cand, tr, now, self.separation) is None for o, tr in self._tracks.items() if o != uav)
+        return all(first_overlap(cand, tr, now, self._check) is None for o, tr in self._tracks.items() if o != uav)
 
     @staticmethod
     def flight_time_s(a: Ned, b: Ned, speed_m_s: float) -> float:
