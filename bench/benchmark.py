@@ -60,7 +60,7 @@ def _rates_one_process(cfgs: list[MissionConfig], repeats: int = 3) -> list[floa
 
 def bench_missions(quick: bool) -> None:
     n = 100 if quick else 400
-    cfgs = [MissionConfig(seed=s) for s in range(n)]
+    cfgs = [MissionConfig(seed=s, watch_separation=False) for s in range(n)]
     rates = _rates_one_process(cfgs)
     jobs = os.cpu_count() or 1
     par = []
@@ -68,11 +68,14 @@ def bench_missions(quick: bool) -> None:
         t = time.perf_counter()
         run_many(cfgs * 2, jobs=jobs)
         par.append(2 * n / (time.perf_counter() - t))
+    watched = _rates_one_process([MissionConfig(seed=s, watch_separation=True) for s in range(n)])
     r = simulate(cfgs[0])
-    print(f"missions: icuas2020, 3 UAVs, p=0.25, {cfgs[0].heuristic}+risky, ~{r.makespan_s:.0f} s of mission time each")
+    print(f"missions: icuas2020, 3 UAVs, p=0.25, {cfgs[0].heuristic}+risky, ~{r.makespan_s:.0f} s of mission time each "
+          "(as experiments run them: separation not watched)")
     print(f"  1 process : median {statistics.median(rates):7.1f} missions/s  (runs: {', '.join(f'{x:.0f}' for x in rates)})")
     print(f"  {jobs} processes: median {statistics.median(par):7.1f} missions/s  (runs: {', '.join(f'{x:.0f}' for x in par)})")
     print(f"  virtual-time speed-up over real time: {statistics.median(rates) * r.makespan_s:,.0f}x (1 process)")
+    print(f"  watching separation (skymason run's default): median {statistics.median(watched):7.1f} missions/s, 1 process")
 
 
 def _timed_decisions(spec: str, uavs: int) -> tuple[list[float], float, int]:

@@ -123,6 +123,7 @@ class MissionConfig:
     stall_timeout_s: float = 240.0
     progress_reports: bool = True
     deconflict: bool = False  # keep UAVs apart: pads, transit layers, granted flights (mission.deconflict)
+    watch_separation: bool = True  # simulated runs: watch the protected volumes (costs ~40 % of a run's time)
     separation_m: float = 1.5  # radius of each UAV's protected cylinder, metres
     separation_height_m: float = 2.0  # its height, metres
     confirm_place: bool = False

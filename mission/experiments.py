@@ -204,7 +204,8 @@ def _run_rows(row_cfgs: Sequence[Sequence[MissionConfig]], jobs: int | None, poo
 def _base_config(structure: str, uavs: int, fail_prob: float, preset: str | None, **over: Any) -> MissionConfig:
     """The config every row starts from: the defaults, then ``preset``'s fields, then ``over``
     (the options given), each winning over the one before."""
-    kw: dict[str, Any] = dict(structure=structure, uavs=uavs, fail_prob=fail_prob)
+    # the tables of section VI do not report separation: their Monte Carlo runs do not watch it
+    kw: dict[str, Any] = dict(structure=structure, uavs=uavs, fail_prob=fail_prob, watch_separation=False)
     if preset is not None:
         kw.update(preset_fields(preset))
     kw.update({k: v for k, v in over.items() if v is not None})

@@ -165,6 +165,7 @@ async def run_mission(
     monitor = None
     if vehicles is None:
         site, vehicles = simulated_fleet(cfg, prep, clock, log)
+    if site is not None and (cfg.watch_separation or cfg.deconflict):
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
 
         def on_loss(loss: SeparationLoss) -> None:
@@ -173,11 +174,11 @@ async def run_mission(
                      where=[round(loss.where.north_m, 2), round(loss.where.east_m, 2), round(loss.where.down_m, 2)])
 
         monitor.on_loss = on_loss
-        if resumed is not None:  # the simulated wall is as the journal left it
-            from vehicles.simulated import Placement
+    if site is not None and resumed is not None:  # the simulated wall is as the journal left it
+        from vehicles.simulated import Placement
 
-            for b, (u, t) in resumed.placed.items():
-                site.placed[b] = Placement(b, u or 0, t, False)
+        for b, (u, t) in resumed.placed.items():
+            site.placed[b] = Placement(b, u or 0, t, False)
     ids = sorted(v.uav_id for v in vehicles)
     if ids != list(range(1, len(ids) + 1)):
         raise ValueError(f"vehicles must be numbered 1..N, got {ids}")
