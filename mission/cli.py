@@ -22,7 +22,7 @@ from typing import NoReturn, TypeVar
 from mock_autopilot.errors import MockAutopilotError
 from planner.errors import SkymasonError
 from planner.heuristics import heuristic_names
-from planner.limits import MAX_JOBS, MAX_RUNS, MAX_UAVS, check_geo, short
+from planner.limits import MAX_JOBS, MAX_RUNS, MAX_UAVS, check_geo, dashdash_value, short
 from mission.config import PRESETS, ConfigError, MissionConfig, parse_crash, parse_outage, preset
 from mission.metrics import MissionResult
 from vehicles.flight_profile import FlightProfile
@@ -685,6 +685,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mock_autopilot.cli import main as mock_main
 
         return mock_main(argv[1:], prog="skymason mock-autopilot")
+    bad = dashdash_value(argv)
+    if bad is not None:
+        _say(f"{bad.split('=', 1)[0]}: '--' is not a value (give the option a value, or leave it out)")
+        return 2
     resume_journal = None
     if argv[:1] == ["run"] and any(x == "--resume" or x.startswith("--resume=") for x in argv):
         try:

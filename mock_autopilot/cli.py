@@ -25,6 +25,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from planner.limits import dashdash_value
 from mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError
 from mock_autopilot.fleet import DEFAULT_CLIENT_PORT_BASE, DEFAULT_VEHICLE_PORT_BASE, MockFleet, SpawnLayout
 from vehicles.geo import DEFAULT_HOME, GeoOrigin
@@ -242,6 +243,10 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     parser = build_parser()
     if prog:
         parser.prog = prog
+    bad = dashdash_value(sys.argv[1:] if argv is None else argv)
+    if bad is not None:
+        print(f"{parser.prog}: error: {bad.split('=', 1)[0]}: '--' is not a value", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     try:
         if not 1 <= args.vehicles <= MAX_UAVS:

@@ -42,7 +42,22 @@ from __future__ import annotations
 
 import math
 
+
+def dashdash_value(argv) -> str | None:
+    """The first ``--option=--`` in ``argv``, if any: argparse turns that value into an empty
+    list instead of the string ``--``, which no option takes.
+
+    >>> dashdash_value(["run", "--crash=--"])
+    '--crash=--'
+    """
+    for a in argv:
+        if isinstance(a, str) and a.startswith("--") and a.endswith("=--") and len(a) > 4:
+            return a
+    return None
+
+
 __all__ = [
+    "dashdash_value",
     "MAX_FILE_BYTES", "MAX_NESTING", "MAX_VALUES", "MAX_ALIASES", "MAX_BRICKS", "MAX_SEGMENTS", "MAX_DEPENDENCIES",
     "MAX_LAYER", "MAX_ID", "MAX_COORD_M", "MAX_HEADING_DEG", "MAX_ALTITUDE_M", "MAX_GRIPPER_M", "MAX_NAME_CHARS",
     "MAX_SPEC_CHARS", "MAX_MIX_WEIGHT", "MAX_UAVS", "MAX_MISSION_S", "MAX_ACTION_S", "MIN_WAIT_S", "MIN_SPEED_M_S",

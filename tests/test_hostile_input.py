@@ -487,3 +487,11 @@ def test_fuzz_markers_are_reached(no_flight):
     for argv in (["run"], ["run", "--backend", "mavlink"], ["mock-autopilot", "--structure", "none"]):
         with pytest.raises(_Validated):
             main(argv)
+
+
+def test_a_dashdash_value_is_one_line_not_a_traceback(capsys):
+    """Found by the fuzzer: argparse turns `--crash=--` into a list, which crashed the parser."""
+    for argv in (["run", "--crash=--"], ["run", "--events=--"], ["mock-autopilot", "--home=--"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "'--' is not a value" in err
