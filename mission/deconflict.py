@@ -70,26 +70,6 @@ class DeconflictedVehicle(Vehicle):
     async def start(self) -> None:
         await self.inner.start()
 
-    async def _leg(self, target: Ned) -> bool:
-        """Fly one leg once granted; False if it waited ``park_after_s`` in vain."""
-        waited = 0.0
-        while True:
-            now = self.clock.now()
-            here = self.inner.position
-            if self.reservations.request(self.uav_id, now, here, target, now + here.distance_to(target) / self.speed_m_s):
-                await self.inner.fly_to(target)
-                return True
-            if waited >= self.park_after_s:
-                return False
-            if self.log is not None and waited % self.report_every_s < 1e-9:  # alive, waiting for airspace
-                b = self._carrying
-                self.log.emit(now, self.uav_id, "airspace_wait", b.id if b is not None else None,
-                              to=[round(target.north_m, 2), round(target.east_m, 2), round(target.down_m, 2)])
-            await self.inner.check_alive()
-            await self.clock.sleep(self.retry_s)
-            waited += self.retry_s
-            self.waited_s += self.retry_s
-
     async def _route(self, waypoints: list[Ned]) -> bool:
         """Fly the whole route once granted as one (every leg, or none); False after
         ``park_after_s`` of refusals."""
@@ -135,7 +115,7 @@ class DeconflictedVehicle(Vehicle):
             # route on from there
             here = self.inner.position
             park = Ned(here.north_m, here.east_m, self.plan.park_down_m(self.uav_id))
-            if here.distance_to(park) > 0.05 and await self._leg(park):
+            if here.distance_to(park) > 0.05 and await self._route([park]):
                 self.parked += 1
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
