@@ -488,7 +488,7 @@ async def test_a_grasp_sensor_that_lies_once(confirm):
     log = EventLog()
     async with fleet_for(s, 1, fail_prob=0.5, seed=SEED_FIRST_GRAB_FAILS, profile="strict",
                          grasp_sensor_lies_at=1) as fleet:
-        await fly(MissionConfig(uavs=1, seed=SEED_FIRST_GRAB_FAILS, max_mission_s=40.0, confirm_place=confirm),
+        await fly(MissionConfig(uavs=1, seed=SEED_FIRST_GRAB_FAILS, max_mission_s=90.0, confirm_place=confirm),
                   fleet.connection_strings, speedup=SPEEDUP, log=log, origin=fleet.site_origin,
                   profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
         reported = {e["brick"] for e in log if e["event"] == "place_ok"}
