@@ -54,10 +54,6 @@ class DeconflictedVehicle(Vehicle):
         self.parked = 0
         self._carrying: Brick | None = None
 
-    def home_point_of(self, target: Ned) -> bool:
-        home = getattr(self.inner, "home_point", None)
-        return home is not None and home.horizontal_distance_to(target) < 0.5
-
     @property
     def pick_pad(self) -> Ned:
         """The UAV's own pick pad at the stock (the fetch flies there)."""
@@ -102,14 +98,11 @@ class DeconflictedVehicle(Vehicle):
         """Fly the route to ``target``, each leg once granted. A segment's safe point is a
         point of transit shared by every UAV working on that segment: the UAV stops at its own
         layer above it instead of coming down to it."""
-        to_wall = True
         if any(target.distance_to(p) < 1e-6 for p in self.plan.structure.safe_points.values()):
             # a segment's safe point is shared by every UAV: wait at its own holding point
             target = self.plan.holds[self.uav_id - 1]
-        elif self.pick_pad.horizontal_distance_to(target) < 0.5 or self.home_point_of(target):
-            to_wall = False
         while True:
-            if await self._route(self.plan.route(self.uav_id, self.inner.position, target, to_wall)):
+            if await self._route(self.plan.route(self.uav_id, self.inner.position, target)):
                 return
             # refused too long: park straight up above every layer (if that is free), then
             # route on from there

@@ -1,10 +1,9 @@
 """Airspace reservations: a UAV moves only along a path granted free of every other UAV's.
 
 Sans-IO, like the planner: it takes times and positions and answers yes or no. Each UAV
-holds one reservation, a :class:`~planner.separation.Track`: the straight flight it was last
-granted, and the point where it then stays until its next grant. A request for a new flight
-from where the UAV is to ``target`` is granted only if that flight, and staying at
-``target`` afterwards, keeps the protected volumes
+holds one reservation, a :class:`~planner.separation.Path`: the route it was last granted,
+and the point where it then stays until its next grant. A request for a new route from where
+the UAV is is granted only if that route, and staying at its end afterwards, keeps the protected volumes
 (:class:`~planner.separation.Separation`) apart from every other UAV's reservation for all
 time to come. Every reservation being separated from every other at every instant is thus an
 invariant: UAVs that fly what they were granted never lose separation. A UAV refused waits
@@ -25,7 +24,6 @@ seconds.
 
 from __future__ import annotations
 
-import math
 
 from planner.geometry import Ned
 from dataclasses import dataclass, field
@@ -71,49 +69,26 @@ class AirspaceReservations:
         # grants keep a margin over the protected volumes, so that rounding never turns a
         # granted path that just touches another into a loss
         self._check = Separation(separation.radius_m + margin_m / 2, separation.height_m + margin_m)
-        self._tracks: dict[int, Track | Path] = {}
+        self._tracks: dict[int, Path] = {}
         self.granted = 0
         self.refused = 0
-
-    def where(self, uav: int, t: float) -> Ned | None:
-        """Where ``uav``'s reservation has it at ``t`` (None: it holds none)."""
-        tr = self._tracks.get(uav)
-        return None if tr is None else tr.at(t)
-
-    def request(self, uav: int, now: float, start: Ned, target: Ned, arrive_s: float) -> bool:
-        """May ``uav`` fly straight from ``start`` (where it is at ``now``) to ``target``,
-        arriving at ``arrive_s``, and then stay there? Granted (True) replaces its reservation."""
-        return self.request_path(uav, Path((now, max(arrive_s, now)), (start, target)))
 
     def request_path(self, uav: int, path: Path) -> bool:
         """May ``uav`` fly ``path`` (from where it is, now: ``path.times[0]``) and then stay at
         its end? All its legs are granted together, or none: a UAV never stops half-way,
         above a column others must use."""
         now = path.times[0]
-        cand = path
         for other, tr in self._tracks.items():
-            if other != uav and first_overlap(cand, tr, now, self._check) is not None:
+            if other != uav and first_overlap(path, tr, now, self._check) is not None:
                 self.refused += 1
                 return False
-        self._tracks[uav] = cand
+        self._tracks[uav] = path
         self.granted += 1
         return True
 
     def release(self, uav: int) -> None:
         """``uav`` is out of the air (landed, or certainly lost): its reservation ends."""
         self._tracks.pop(uav, None)
-
-    def holders(self) -> list[int]:
-        return sorted(self._tracks)
-
-    def clear_of(self, uav: int, now: float, p: Ned) -> bool:
-        """Could ``uav`` stay at ``p`` from ``now`` on without meeting anyone's reservation?"""
-        cand = Path((now, now), (p, p))
-        return all(first_overlap(cand, tr, now, self._check) is None for o, tr in self._tracks.items() if o != uav)
-
-    @staticmethod
-    def flight_time_s(a: Ned, b: Ned, speed_m_s: float) -> float:
-        return a.distance_to(b) / speed_m_s if speed_m_s > 0 else math.inf
 
 
 @dataclass
@@ -159,18 +134,13 @@ class AirspacePlan:
                     return [Ned(h.north_m, h.east_m, self.layer_down_m(i + 1)) for i, h in enumerate(row)]
         raise ValueError("no room for the UAVs' holding points around this site")
 
-    layers: str = "per-uav"  # "per-uav": a transit layer each; "direction": one to the wall, one back
-
-    def layer_down_m(self, uav: int, to_wall: bool = True) -> float:
-        """The transit altitude of UAV ``uav`` (1..n) on its way to the wall (or back)."""
-        if self.layers == "direction":
-            return self.top_down_m - (0 if to_wall else 1) * self.step_m
+    def layer_down_m(self, uav: int) -> float:
+        """The transit altitude of UAV ``uav`` (1..n)."""
         return self.top_down_m - (uav - 1) * self.step_m
 
     def park_down_m(self, uav: int) -> float:
         """Where UAV ``uav`` parks when it has waited too long: above every transit layer."""
-        highest = min(self.layer_down_m(k, w) for k in (1, self.n) for w in (True, False))
-        return highest - uav * self.step_m
+        return self.layer_down_m(self.n) - uav * self.step_m
 
     def spawn(self, uav: int) -> Ned:
         """Where UAV ``uav`` boots: behind its own pad (away from the wall), a separation and
@@ -179,11 +149,11 @@ class AirspacePlan:
         away = -1.0 if self.structure.base_middle.north_m >= self.structure.stock.north_m else 1.0
         return Ned(p.north_m + away * (self.separation.horizontal_m + 0.5), p.east_m, p.down_m)
 
-    def route(self, uav: int, start: Ned, target: Ned, to_wall: bool = True) -> list[Ned]:
+    def route(self, uav: int, start: Ned, target: Ned) -> list[Ned]:
         """Waypoints from ``start`` to ``target``: straight up (or down) to the UAV's layer,
         across at its layer, straight down to ``target``; a short hop is flown directly."""
         if start.horizontal_distance_to(target) < 0.5:
             return [target]
-        layer = self.layer_down_m(uav, to_wall)
+        layer = self.layer_down_m(uav)
         pts = [Ned(start.north_m, start.east_m, layer), Ned(target.north_m, target.east_m, layer), target]
         return [p for i, p in enumerate(pts) if not (i == 0 and abs(start.down_m - layer) < 0.05)]

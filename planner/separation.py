@@ -157,20 +157,17 @@ class SeparationMonitor:
     def remove(self, uav: int, t: float) -> None:
         """UAV ``uav`` leaves the air at ``t`` (a crash, a landing)."""
         self.check_until(t)
-        tr = self._tracks.get(uav)
-        if tr is not None:
-            tr.gone_s = min(tr.gone_s, t)
+        self._out_of_the_air(uav, t)
 
     def remove_at(self, uav: int, t: float) -> None:
         """UAV ``uav`` will leave the air at ``t`` (a crash known in advance: a simulation)."""
         self._crash_s[uav] = min(self._crash_s.get(uav, math.inf), t)
+        self._out_of_the_air(uav, t)
+
+    def _out_of_the_air(self, uav: int, t: float) -> None:
         tr = self._tracks.get(uav)
         if tr is not None:
             tr.gone_s = min(tr.gone_s, t)
-
-    def position(self, uav: int, t: float) -> Ned | None:
-        tr = self._tracks.get(uav)
-        return None if tr is None or t >= tr.gone_s else tr.at(t)
 
     def check_until(self, t: float) -> None:
         """Check every pair over the time not yet checked, up to ``t``: exactly, piece by
