@@ -49,7 +49,7 @@ from vehicles.grasp import GRASP_SENSOR_NAME
 from vehicles.mavlink_actions import MavlinkActions
 from vehicles.site_source import SiteSource
 from vehicles.mavlink_link import MavlinkLink, SystemState
-from vehicles.startup import duplicate_id_message, flavour_of
+from vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of
 
 __all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED", "flavour_of", "prearm_ok"]
 
@@ -209,6 +209,9 @@ class MavlinkVehicle(MavlinkActions):
             return None
         return float(self._state.messages["PARAM_VALUE"].param_value)
 
+    def _boot_clock(self) -> BootClockWatch:
+        return self._state.boot_clock
+
     def _refuse_duplicate(self) -> None:
         """Two vehicles with this system id: by their addresses, or (behind one address, a
         router or a radio) by their boot clocks (:class:`~vehicles.startup.BootClockWatch`)."""
@@ -216,18 +219,7 @@ class MavlinkVehicle(MavlinkActions):
         if dup is not None:
             (h1, p1), (h2, p2) = dup
             raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, f"{h1}:{p1} and {h2}:{p2}"))
-        if self._state.boot_clock.duplicate:
-            raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, "their position telemetry carries two boot clocks"))
-
-    async def _watch_for_duplicates(self) -> None:
-        """Look at a second of position telemetry (10 samples, at most 3 s) for two senders."""
-        try:
-            await self._until(lambda s: s.boot_clock.samples >= 10 or s.boot_clock.duplicate, 3.0, "position telemetry")
-        except VehicleLost:
-            raise
-        except VehicleError:
-            pass  # a slow stream: judge on what came
-        self._refuse_duplicate()
+        super()._refuse_duplicate()
 
     async def _accepted(self, command: int, params: tuple[float, ...], what: str) -> None:
         """One attempt of ``command``; CommandRejected unless ACCEPTED, naming the answer and

@@ -43,7 +43,7 @@ from vehicles.base import Vehicle, VehicleError, VehicleLost
 from vehicles.flight_profile import grasp_point
 from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
 from vehicles.site_source import SiteSource, TunnelSiteSource
-from vehicles.startup import retry_refused, wait_for_climb
+from vehicles.startup import BootClockWatch, duplicate_id_message, retry_refused, wait_for_climb
 
 __all__ = ["MavlinkActions", "GRIPPER_ACTION_GRAB", "GRIPPER_ACTION_RELEASE", "flight_budget_s"]
 
@@ -136,6 +136,28 @@ class MavlinkActions(Vehicle):
     @abc.abstractmethod
     async def _take_off(self) -> None:
         """One take-off command to ``flight_alt_m`` above the site origin; CommandRejected if refused."""
+
+    @abc.abstractmethod
+    def _boot_clock(self) -> BootClockWatch:
+        """The watch of this system id's position telemetry boot clocks (two senders?)."""
+
+    def _refuse_duplicate(self) -> None:
+        """Two autopilots answer as this system id: refused, with the one message of
+        :func:`~vehicles.startup.duplicate_id_message` (adapters that see addresses add that)."""
+        if self._boot_clock().duplicate:
+            raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, "their position telemetry carries two boot clocks"))
+
+    async def _watch_for_duplicates(self) -> None:
+        """Look at a second of position telemetry (10 samples, at most 3 s) for two senders
+        (:class:`~vehicles.startup.BootClockWatch`), then :meth:`_refuse_duplicate`."""
+        watch = self._boot_clock()
+        try:
+            await self.wait_until(lambda: watch.samples >= 10 or watch.duplicate, 3.0, "position telemetry")
+        except VehicleLost:
+            raise
+        except VehicleError:
+            pass  # a slow stream: judge on what came
+        self._refuse_duplicate()
 
     def _refusal_is_final(self, exc: VehicleError) -> bool:
         """A refusal no retry will change (UNSUPPORTED)."""

@@ -78,7 +78,7 @@ from vehicles.clock import Clock
 from vehicles.grasp import GRASP_SENSOR_NAME, gripper_outcome
 from vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
 from vehicles.site_source import SiteSource
-from vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of
+from vehicles.startup import BootClockWatch, flavour_of
 
 __all__ = [
     "SIGNING_UNSUPPORTED",
@@ -356,7 +356,7 @@ class MavsdkVehicle(MavlinkActions):
         self._connected = False
         self._hb_autopilot: int | None = None
         self._takeoff_alt_set = False
-        self._boot_clock = BootClockWatch()  # two autopilots as one system id (MAVSDK hides addresses)
+        self._boot_clocks = BootClockWatch()  # two autopilots as one system id (MAVSDK hides addresses)
         self._init_actions(site_bricks, site_source)
         self._named_ints: dict[str, tuple[int, int]] = {}  # NAMED_VALUE_INT name -> (value, arrival no.)
         self._ack_arrival: dict[int, int] = {}  # command -> arrival no. of its last COMMAND_ACK
@@ -414,7 +414,7 @@ class MavsdkVehicle(MavlinkActions):
         if msg.system_id != self.uav_id:
             return
         try:
-            self._boot_clock.feed(int(json.loads(msg.fields_json)["time_boot_ms"]), self.clock.now())
+            self._boot_clocks.feed(int(json.loads(msg.fields_json)["time_boot_ms"]), self.clock.now())
         except (ValueError, KeyError, TypeError):
             pass
 
@@ -661,15 +661,7 @@ class MavsdkVehicle(MavlinkActions):
                         raise VehicleError(self.uav_id, "timed out after 10 s waiting for the home position") from None
             self.origin = self.home
         await self._until(lambda: self._position is not None, 10.0, "a position")
-        try:  # a second of position telemetry tells two autopilots with one system id apart
-            await self._until(lambda: self._boot_clock.samples >= 10 or self._boot_clock.duplicate, 3.0,
-                              "position telemetry")
-        except VehicleLost:
-            raise
-        except VehicleError:
-            pass
-        if self._boot_clock.duplicate:
-            raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, "their position telemetry carries two boot clocks"))
+        await self._watch_for_duplicates()  # MAVSDK hides addresses: the boot clocks tell
         deadline = self.clock.now() + self.ready_timeout_s
         await self._arm_and_take_off(deadline)
         self._started = True
@@ -730,6 +722,9 @@ class MavsdkVehicle(MavlinkActions):
             raise
         except VehicleError:
             return None
+
+    def _boot_clock(self) -> BootClockWatch:
+        return self._boot_clocks
 
     def _grasp_report(self) -> tuple[int, int, int] | None:
         v = self._named_ints.get(GRASP_SENSOR_NAME)
