@@ -195,25 +195,15 @@ def _mock_scenario(seed: int, k: int) -> tuple[Scenario, float]:
 async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0) -> tuple[Any, Any, Journal]:
     """The scenario over MAVLink on an in-process mock fleet; a kill cancels the mission (its
     journal frozen at that event) and a second mission resumes it on the same, still flying, fleet."""
-    from mission.mavlink_backend import fly
+    from mission.mavlink_backend import fly, mock_faults, mock_fleet_for
     from mission.runner import prepare
-    from mock_autopilot.fleet import MockFleet, SpawnLayout
-    from mock_autopilot.site import site_from_structure
 
     cfg = sc.cfg
-    prep = prepare(cfg)
-    st = prep.structure.stock
-    site = site_from_structure(prep.structure)
     journal = Journal.in_memory(["run"])
-    async with MockFleet(n=cfg.uavs, site=site, speedup=speedup, fail_prob=cfg.fail_prob, seed=cfg.seed,
-                         spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
-                         packet_loss_pct=packet_loss_pct, horizontal_speed_m_s=cfg.cruise_speed_m_s,
-                         max_wall_rate_hz=200.0) as fleet:
-        def faults(clock: Any) -> None:
-            for c in cfg.crashes:
-                clock.call_at(c.at_s, fleet.crash, c.uav)
-
-        flat = replace(cfg, crashes=())
+    async with mock_fleet_for(cfg, prepare(cfg), speedup=speedup, packet_loss_pct=packet_loss_pct) as fleet:
+        site = fleet.site
+        faults = mock_faults(cfg, fleet)
+        flat = replace(cfg, crashes=(), outages=())
         log = EventLog()
         count = [0]
         task = asyncio.current_task()

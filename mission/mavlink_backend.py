@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from typing import Any
 
 import asyncio
 import logging
@@ -25,14 +26,14 @@ from mission.config import ConfigError, MissionConfig
 from mission.events import EventLog
 from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult
-from mission.runner import prepare, run_mission
+from mission.runner import Prepared, prepare, run_mission
 from vehicles.base import Vehicle
 from vehicles.clock import Clock
 from vehicles.flight_profile import FlightProfile
 from vehicles.geo import GeoOrigin
 from vehicles.site_source import SiteSource
 
-__all__ = ["fly", "demo", "BACKENDS", "MissionSetupError"]
+__all__ = ["fly", "demo", "mock_fleet_for", "mock_faults", "BACKENDS", "MissionSetupError"]
 
 
 class MissionSetupError(SkymasonError):
@@ -199,6 +200,34 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
             await close()
 
 
+def mock_fleet_for(cfg: MissionConfig, prep: Prepared, *, speedup: float, autopilot: str = "px4",
+                   packet_loss_pct: float = 0.0, max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
+                   signing_key: bytes | str | None = None) -> Any:
+    """The (unstarted) mock fleet of ``cfg``: its structure's site, UAV count, p and seed, the
+    vehicles spawned behind the stock on free loopback ports."""
+    from mock_autopilot.fleet import MockFleet, SpawnLayout
+    from mock_autopilot.site import site_from_structure
+
+    st = prep.structure.stock
+    return MockFleet(n=cfg.uavs, site=site_from_structure(prep.structure), autopilot=autopilot, speedup=speedup,
+                     fail_prob=cfg.fail_prob, seed=cfg.seed,
+                     spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
+                     packet_loss_pct=packet_loss_pct, horizontal_speed_m_s=cfg.cruise_speed_m_s,
+                     max_wall_rate_hz=max_wall_rate_hz, profile=mock_profile, signing_key=signing_key)
+
+
+def mock_faults(cfg: MissionConfig, fleet: Any) -> Callable[[Clock], None]:
+    """``on_start`` for :func:`fly`: ``cfg``'s crashes and outages done by the mock, at their
+    *mission* times (the mission clock starts once every UAV is airborne)."""
+    def inject(clock: Clock) -> None:
+        for c in cfg.crashes:
+            clock.call_at(c.at_s, fleet.crash, c.uav)
+        for o in cfg.outages:
+            clock.call_at(o.at_s, fleet.outage, o.uav, o.duration_s)
+
+    return inject
+
+
 async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float = 20.0, autopilot: str = "px4",
                log: EventLog | None = None, packet_loss_pct: float = 0.0,
                max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
@@ -212,30 +241,17 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
     (in mission time) at high speed-ups. ``mock_profile`` is the mock's (e.g. ``strict``),
     ``profile`` the vehicles' (e.g. the grasp source). ``signing_key`` (32 bytes, 64 hex
     digits or a passphrase) signs both ends: the mock fleet and the mission's links."""
-    from mock_autopilot.fleet import MockFleet, SpawnLayout
-    from mock_autopilot.site import site_from_structure
-
     cfg.validate()
     _check_signing(backend, signing_key)
     prep = prepare(cfg)
-    st = prep.structure.stock
-    site = site_from_structure(prep.structure)
-    async with MockFleet(n=cfg.uavs, site=site, autopilot=autopilot, speedup=speedup, fail_prob=cfg.fail_prob,
-                         seed=cfg.seed, spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
-                         packet_loss_pct=packet_loss_pct,
-                         horizontal_speed_m_s=cfg.cruise_speed_m_s, max_wall_rate_hz=max_wall_rate_hz,
-                         profile=mock_profile, signing_key=signing_key) as fleet:
+    async with mock_fleet_for(cfg, prep, speedup=speedup, autopilot=autopilot, packet_loss_pct=packet_loss_pct,
+                              max_wall_rate_hz=max_wall_rate_hz, mock_profile=mock_profile,
+                              signing_key=signing_key) as fleet:
+        site = fleet.site
         urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
-        def inject_faults(clock: Clock) -> None:
-            # the faults are the mock's, at the given *mission* times (the mission clock starts
-            # once every UAV is airborne); the mission itself flies without simulated ones
-            for c in cfg.crashes:
-                clock.call_at(c.at_s, fleet.crash, c.uav)
-            for o in cfg.outages:
-                clock.call_at(o.at_s, fleet.outage, o.uav, o.duration_s)
-
+        # the faults are the mock's; the mission itself flies without simulated ones
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
-                           on_start=inject_faults, profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop,
+                           on_start=mock_faults(cfg, fleet), profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop,
                            signing_key=signing_key)
         mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
         if fleet.signing:
