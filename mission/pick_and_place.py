@@ -70,7 +70,7 @@ async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clo
     in a row (0: no cap) raises :class:`GripperGaveUp`."""
     t0 = clock.now()
     uav = vehicle.uav_id
-    stock = getattr(vehicle, "pick_pad", None) or structure.stock
+    stock = vehicle.pick_pad or structure.stock
     try:
         with _span(stats, clock, "flying", brick.id):
             await vehicle.fly_to(stock.above(hover_m))

@@ -92,6 +92,10 @@ class Vehicle(abc.ABC):
     site_source: SiteSource | None = None
     """Where this vehicle's view of the construction comes from (:mod:`vehicles.site_source`)."""
 
+    pick_pad: Ned | None = None
+    """Where this vehicle picks bricks, if it has a pad of its own at the stock (local NED
+    metres; ``None``: the structure's stock point)."""
+
     async def observe_site(self) -> frozenset[int]:
         """The ids of the bricks the vehicle sees placed on the structure, from its
         :attr:`site_source`; :class:`~vehicles.site_source.SiteUnobservable` if it has none."""
