@@ -5,8 +5,8 @@
 For each wall (icuas2020, mbzirc2020) and fleet size (3, 5, 10 UAVs), seeds 0..runs-1, p = 0.25,
 centralized planner: the same missions without and with --deconflict. Reported per row: the
 separation losses (total, runs with any), the minimum separation reached (the smallest over
-the runs), completion, and the makespan ratio deconflicted / undeconflicted (median over the
-seeds both completed)."""
+the runs), completion, the median makespans, and the makespan ratio deconflicted /
+undeconflicted (median over the seeds both completed)."""
 
 from __future__ import annotations
 
@@ -29,20 +29,24 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--uavs", type=int, nargs="+", default=[3, 5, 10])
+    ap.add_argument("--walls", nargs="+", default=["icuas2020", "mbzirc2020"])
     a = ap.parse_args()
     t0 = time.perf_counter()
     print(f"{'wall':<11} {'UAVs':>4}  {'losses before':>14} {'after':>6}  {'min sep before':>14} {'after':>6}  "
-          f"{'complete after':>14}  {'makespan after/before (median)':>30}")
+          f"{'complete after':>14}  {'makespan before':>15} {'after (median s)':>16}  {'after/before (median)':>21}")
     with ProcessPoolExecutor(a.jobs) as pool:
-        for structure in ("icuas2020", "mbzirc2020"):
-            for uavs in (3, 5, 10):
+        for structure in a.walls:
+            for uavs in a.uavs:
                 before = list(pool.map(one, [(structure, uavs, s, False) for s in range(a.runs)], chunksize=5))
                 after = list(pool.map(one, [(structure, uavs, s, True) for s in range(a.runs)], chunksize=5))
                 ratios = [x[1] / y[1] for x, y in zip(after, before) if x[0] and y[0]]
+                med = lambda rs: statistics.median([r[1] for r in rs if r[0]] or [float("nan")])  # noqa: E731
                 mins = lambda rs: min((r[3] for r in rs if r[3] is not None), default=float("nan"))  # noqa: E731
                 print(f"{structure:<11} {uavs:>4}  {sum(r[2] for r in before):>6} ({sum(r[2] > 0 for r in before):>3} runs)"
                       f" {sum(r[2] for r in after):>6}  {mins(before):>14.2f} {mins(after):>6.2f}  "
-                      f"{sum(r[0] for r in after):>9}/{a.runs:<4}  {statistics.median(ratios) if ratios else float('nan'):>30.2f}",
+                      f"{sum(r[0] for r in after):>9}/{a.runs:<4}  {med(before):>15.1f} {med(after):>16.1f}  "
+                      f"{statistics.median(ratios) if ratios else float('nan'):>21.2f}",
                       flush=True)
     print(f"({time.perf_counter() - t0:.0f} s)")
 

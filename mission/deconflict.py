@@ -1,26 +1,33 @@
 """Deconfliction: a vehicle that flies only what the airspace grants it (issue 10).
 
 :class:`DeconflictedVehicle` wraps any :class:`~vehicles.base.Vehicle` and is one itself,
-so the robots' life cycles (both strategies) are unchanged. Every flight becomes the route
-of :meth:`planner.airspace.AirspacePlan.route` (up to the UAV's own transit layer, across,
-down), and each leg is flown only once :class:`~planner.airspace.AirspaceReservations` has
-granted it free of every other UAV's granted legs and hover points. Refused, the UAV hovers
-where it is (its reservation) and asks again every ``retry_s``; after ``park_after_s`` of
-refusals it climbs to its parking altitude above all the layers, and routes on from there.
-A grasp is made at the UAV's own pick pad; a release only after the flight to the slot's
-approach point was granted. Landing at the end flies home the same way and gives the
-airspace back.
+so the robots' life cycles (both strategies) are unchanged. Every flight is one of the
+routes :meth:`planner.airspace.AirspacePlan.routes` offers (the straight line, a square exit
+and entry at the wall, over a transit layer), flown only once
+:class:`~planner.airspace.AirspaceReservations` has granted it whole, clear of the volume
+every other UAV holds; as the UAV flies, what is behind it is given back. Refused, the UAV
+hovers where it is (its reservation) and asks again every ``retry_s``; a UAV bound for a slot
+may wait instead just outside the work zone; after ``park_after_s`` of refusals it climbs to
+its parking altitude above all the layers, and routes on from there. A grasp is made at the
+UAV's own pick pad, where it also waits with its brick and between tasks; a release only
+after the flight to the slot's approach point was granted. Landing at the end flies home the
+same way and gives the airspace back.
+
+Reservations are swept volumes, not schedules, so they hold on every backend: a simulated
+vehicle, a MAVLink autopilot with its own speed and timing (give the reservations a margin
+for its tracking error), a UAV stopped mid-leg by an outage.
 
 The reservations are shared by the fleet through the mission process: for the centralized
 strategy they are part of the planner's state; for the communication-less one they stand for
-what each UAV sees of the others' declared tracks (Remote ID-like broadcasts of position and
-next waypoint), with no message exchanged between robots.
+what each UAV sees of the others' declared routes (Remote ID-like broadcasts of position and
+next waypoints), with no message exchanged between robots.
 """
 
 from __future__ import annotations
 
+import asyncio
+
 from planner.airspace import AirspacePlan, AirspaceReservations
-from planner.separation import Path
 from planner.geometry import Ned
 from planner.structure import Brick
 from planner.durations import slot_approach
@@ -32,21 +39,22 @@ __all__ = ["DeconflictedVehicle"]
 
 
 class DeconflictedVehicle(Vehicle):
-    """``inner`` flying only granted legs (module docstring). ``speed_m_s`` is the speed the
-    grants assume for its flights (the simulated vehicle's cruise speed, exactly)."""
+    """``inner`` flying only granted routes (module docstring)."""
 
     def __init__(self, inner: Vehicle, plan: AirspacePlan, reservations: AirspaceReservations, clock: Clock, *,
-                 speed_m_s: float, approach_m: float = 1.0, retry_s: float = 0.5, park_after_s: float = 15.0,
-                 log: EventLog | None = None, report_every_s: float = 10.0) -> None:
+                 approach_m: float = 1.0, hover_m: float = 2.0, retry_s: float = 0.5,
+                 park_after_s: float = 15.0, progress_every_s: float = 0.5, log: EventLog | None = None,
+                 report_every_s: float = 10.0) -> None:
         self.inner = inner
         self.uav_id = inner.uav_id
         self.plan = plan
         self.reservations = reservations
         self.clock = clock
-        self.speed_m_s = speed_m_s
         self.approach_m = approach_m
+        self.hover_m = hover_m
         self.retry_s = retry_s
         self.park_after_s = park_after_s
+        self.progress_every_s = progress_every_s
         self.site_source = inner.site_source
         self.log = log
         self.report_every_s = report_every_s
@@ -66,49 +74,79 @@ class DeconflictedVehicle(Vehicle):
     async def start(self) -> None:
         await self.inner.start()
 
-    async def _route(self, waypoints: list[Ned]) -> bool:
-        """Fly the whole route once granted as one (every leg, or none); False after
-        ``park_after_s`` of refusals."""
+    async def _route(self, routes: list[list[Ned]], patience_s: float | None = None) -> int | None:
+        """Fly the first of ``routes`` that is granted whole (every leg, or none), asking for
+        each in turn every ``retry_s``; returns the index of the route flown, ``None`` after
+        ``patience_s`` (default ``park_after_s``) of refusals."""
+        patience_s = self.park_after_s if patience_s is None else patience_s
         waited = 0.0
         while True:
-            now = self.clock.now()
-            times, points, t, p = [now], [self.inner.position], now, self.inner.position
-            for wp in waypoints:
-                t += p.distance_to(wp) / self.speed_m_s
-                times.append(t)
-                points.append(wp)
-                p = wp
-            if self.reservations.request_path(self.uav_id, Path(tuple(times), tuple(points))):
-                for wp in waypoints:
-                    await self.inner.fly_to(wp)
-                return True
-            if waited >= self.park_after_s:
-                return False
+            here = self.inner.position
+            for i, waypoints in enumerate(routes):
+                if self.reservations.request(self.uav_id, [here, *waypoints]):
+                    await self._fly(waypoints)
+                    return i
+            if waited >= patience_s:
+                return None
             if self.log is not None and waited % self.report_every_s < 1e-9:  # alive, waiting for airspace
                 b = self._carrying
-                self.log.emit(now, self.uav_id, "airspace_wait", b.id if b is not None else None,
-                              to=[round(waypoints[-1].north_m, 2), round(waypoints[-1].east_m, 2),
-                                  round(waypoints[-1].down_m, 2)])
+                end = routes[0][-1]
+                self.log.emit(self.clock.now(), self.uav_id, "airspace_wait", b.id if b is not None else None,
+                              to=[round(end.north_m, 2), round(end.east_m, 2), round(end.down_m, 2)])
             await self.inner.check_alive()
             await self.clock.sleep(self.retry_s)
             waited += self.retry_s
             self.waited_s += self.retry_s
 
-    async def fly_to(self, target: Ned) -> None:
-        """Fly the route to ``target``, each leg once granted. A segment's safe point is a
-        point of transit shared by every UAV working on that segment: the UAV stops at its own
-        layer above it instead of coming down to it."""
+    async def _fly(self, waypoints: list[Ned]) -> None:
+        """Fly the granted legs one after the other, giving back what is behind: every
+        ``progress_every_s`` the reservation shrinks to where the vehicle is and what is left."""
+        for k, wp in enumerate(waypoints):
+            rest = waypoints[k + 1:]
+            leg = asyncio.ensure_future(self.inner.fly_to(wp))
+            try:
+                while True:
+                    done, _ = await asyncio.wait({leg}, timeout=self.progress_every_s / self.clock.speedup)
+                    if done:
+                        break
+                    self.reservations.progress(self.uav_id, [self.inner.position, wp, *rest])
+            finally:
+                if not leg.done():
+                    leg.cancel()
+            leg.result()
+            self.reservations.progress(self.uav_id, [wp, *rest])
+
+    @property
+    def pad_hover(self) -> Ned:
+        """Where the UAV waits with a brick, and for its next one: ``hover_m`` above its own
+        pick pad (nobody else's pad, nobody's work zone)."""
+        return self.pick_pad.above(self.hover_m)
+
+    async def fly_to(self, target: Ned, *, stage: bool = False) -> None:
+        """Fly to ``target`` by the shortest route granted: the straight line if it is free,
+        else over the lowest transit layer that is. With ``stage`` (a slot's approach point),
+        a UAV refused every route flies to :meth:`~planner.airspace.AirspacePlan.front`
+        instead, just outside the work zone, and waits there. A segment's safe point is a
+        point of transit shared by every UAV working on that segment: a UAV sent there with
+        its brick stays above its own pad (separated from everyone, out of everyone's way)
+        until the place sends it to the slot."""
         if any(target.distance_to(p) < 1e-6 for p in self.plan.structure.safe_points.values()):
-            # a segment's safe point is shared by every UAV: wait at its own holding point
-            target = self.plan.holds[self.uav_id - 1]
-        while True:
-            if await self._route(self.plan.route(self.uav_id, self.inner.position, target)):
-                return
+            target = self.pad_hover if self.inner.position.horizontal_distance_to(self.pick_pad) < 0.5 \
+                else self.plan.holds[self.uav_id - 1]
+        while self.inner.position.distance_to(target) > 1e-6:
+            routes = self.plan.routes(self.uav_id, self.inner.position, target)
+            if stage:  # somewhere to wait near the slot: in front of it, or on the way to it
+                for waypoint in (self.plan.front(target), self.plan.stage(target, self.inner.position)):
+                    if waypoint is not None and self.inner.position.distance_to(waypoint) > 0.05:
+                        routes.append([waypoint])
+            got = await self._route(routes)
+            if got is not None:
+                continue  # there, or at the stage: on from there
             # refused too long: park straight up above every layer (if that is free), then
             # route on from there
             here = self.inner.position
             park = Ned(here.north_m, here.east_m, self.plan.park_down_m(self.uav_id))
-            if here.distance_to(park) > 0.05 and await self._route([park]):
+            if here.distance_to(park) > 0.05 and await self._route([[park]]) is not None:
                 self.parked += 1
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
@@ -118,7 +156,7 @@ class DeconflictedVehicle(Vehicle):
         return ok
 
     async def place(self, brick: Brick) -> bool:
-        await self.fly_to(slot_approach(brick, self.approach_m))
+        await self.fly_to(slot_approach(brick, self.approach_m), stage=True)
         ok = await self.inner.place(brick)
         if ok or not (await self.inner.health()).holding_brick:
             self._carrying = None
@@ -126,9 +164,10 @@ class DeconflictedVehicle(Vehicle):
         return ok
 
     async def _clear_the_wall(self) -> None:
-        """Done at the slot (placed, or the brick fell): out of the work zone to its holding
-        point, so that a UAV waiting for work never sits where another must place."""
-        await self.fly_to(self.plan.holds[self.uav_id - 1])
+        """Done at the slot (placed, or the brick fell): out of the work zone, back above its
+        own pad, where its next fetch starts, so that a UAV waiting for work never sits where
+        another must place."""
+        await self.fly_to(self.pad_hover)
 
     async def observe_site(self) -> frozenset[int]:
         return await self.inner.observe_site()

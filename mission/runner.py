@@ -120,8 +120,8 @@ def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
             outages=outages.get(k, ()), link_timeout_s=cfg.link_timeout_s,
         ))
         if plan is not None:
-            vehicles[-1] = DeconflictedVehicle(vehicles[-1], plan, reservations, clock, speed_m_s=cfg.cruise_speed_m_s,
-                                               approach_m=prep.model.approach_m, log=log)
+            vehicles[-1] = DeconflictedVehicle(vehicles[-1], plan, reservations, clock,
+                                               approach_m=prep.model.approach_m, hover_m=prep.model.hover_m, log=log)
     return site, vehicles
 
 
@@ -252,6 +252,7 @@ async def run_mission(
         planner = CentralizedPlanner(
             prep.graph, prep.model, heuristic=cfg.heuristic, risky=cfg.risky, wait_s=cfg.wait_s,
             fault_margin_s=cfg.fault_margin_s, seed=cfg.seed, progress_aware=cfg.progress_reports,
+            spacing_m=Separation(cfg.separation_m, cfg.separation_height_m).horizontal_m if cfg.deconflict else None,
         )
         if already:
             planner.resume(closed=already)

@@ -1,53 +1,115 @@
-"""Airspace reservations: a UAV moves only along a path granted free of every other UAV's.
+"""Airspace reservations: a UAV moves only along a route granted clear of every other UAV's.
 
-Sans-IO, like the planner: it takes times and positions and answers yes or no. Each UAV
-holds one reservation, a :class:`~planner.separation.Path`: the route it was last granted,
-and the point where it then stays until its next grant. A request for a new route from where
-the UAV is is granted only if that route, and staying at its end afterwards, keeps the protected volumes
-(:class:`~planner.separation.Separation`) apart from every other UAV's reservation for all
-time to come. Every reservation being separated from every other at every instant is thus an
-invariant: UAVs that fly what they were granted never lose separation. A UAV refused waits
-where it is, which is itself reserved, and asks again.
+Sans-IO, like the planner: it takes positions and answers yes or no. Each UAV holds one
+reservation, a *route*: the polyline from where it is along the legs it was granted still to
+fly, ending at the point where it then stays until its next grant. A reservation is a swept
+volume, not a schedule: it holds whatever the UAV's speed, its stops, an outage in the middle
+of a leg or a real autopilot's timing. A request for a new route from where the UAV is is
+granted only if the protected volumes (:class:`~planner.separation.Separation`, with a
+margin) swept along it stay apart from those swept along every other UAV's reservation; as
+the UAV flies, its reservation shrinks to what is left (:meth:`AirspaceReservations.progress`),
+never grows. Every reservation being separated from every other is thus an invariant, and a
+UAV always inside its own reservation never loses separation. A UAV refused waits where it
+is, which is itself reserved, and asks again.
 
 Granting covers all three places where UAVs meet: the stock (each UAV has its own pick pad,
 :func:`stock_pads`, so waits there are rare), the transit between stock and wall, and the
 wall work zones (a slot's neighbourhood out to the separation distance is wherever a UAV
-working there is). :class:`AirspacePlan` keeps the grants few and the waits short: every UAV
-transits at an altitude layer of its own (layers ``height_m`` + 0.5 m apart, above everything
-on the site), so transits never meet; it changes altitude only above where it picks, places
-or starts from, and a UAV that has waited too long for a grant parks above all the layers,
-which breaks any circle of UAVs waiting for each other. A UAV presumed failed keeps its reservation until :meth:`release` (after
-its completion belief has run out, or its loss is certain), never before: a silent UAV may
-still be in the air where it was last granted. Positions are local NED metres, times mission
-seconds.
+working there is). :class:`AirspacePlan` offers the routes worth asking for, shortest first:
+the straight line; the same with a square exit from and entry to the wall; over each transit
+layer (``height_m`` + 0.5 m apart, above everything worked on), lowest first. A UAV that has
+waited too long for a grant parks above all the layers, which breaks any circle of UAVs
+waiting for each other. A UAV presumed failed keeps its reservation until :meth:`release`
+(after its completion belief has run out, or its loss is certain), never before: a silent UAV
+may still be in the air on what it was granted. Positions are local NED metres.
 """
 
 from __future__ import annotations
 
-
-from planner.geometry import Ned
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from planner.separation import DEFAULT_SEPARATION, Path, Separation, Track, overlaps
+from planner.geometry import Ned
+from planner.separation import DEFAULT_SEPARATION, Separation
 from planner.structure import Structure
 
-__all__ = ["AirspaceReservations", "AirspacePlan", "stock_pads", "first_overlap"]
+__all__ = ["AirspaceReservations", "AirspacePlan", "stock_pads", "segments_conflict", "routes_conflict"]
 
 
-def first_overlap(ta: Track | Path, tb: Track | Path, lo: float, sep: Separation) -> float | None:
-    """When two tracks first overlap from ``lo`` on, for ever after (each stays at its end
-    point once there); ``None`` if never.
+def _clip(poly: list[tuple[float, float]], a: float, b: float, c: float) -> list[tuple[float, float]]:
+    """The part of convex polygon ``poly`` in the half-plane a*s + b*t <= c."""
+    out: list[tuple[float, float]] = []
+    for i, p in enumerate(poly):
+        q = poly[(i + 1) % len(poly)]
+        fp, fq = a * p[0] + b * p[1] - c, a * q[0] + b * q[1] - c
+        if fp <= 0:
+            out.append(p)
+        if (fp < 0 < fq) or (fq < 0 < fp):
+            x = fp / (fp - fq)
+            out.append((p[0] + x * (q[0] - p[0]), p[1] + x * (q[1] - p[1])))
+    return out
 
-    >>> a = Track(0.0, Ned(0, 0, -3), 10.0, Ned(20, 0, -3))
-    >>> first_overlap(a, Track(0.0, Ned(10, 0, -3), 0.0, Ned(10, 0, -3)), 0.0, Separation()) is not None
+
+def segments_conflict(a0: Ned, a1: Ned, b0: Ned, b1: Ned, sep: Separation) -> bool:
+    """Do the protected volumes swept along segment ``a0``-``a1`` and segment ``b0``-``b1``
+    overlap: is there a point of each less than ``sep.horizontal_m`` apart horizontally and
+    at most ``sep.height_m`` vertically? Exact: the pairs of points within the height form a
+    convex polygon of the two segments' parameters, on which the squared horizontal distance,
+    a convex quadratic, is least at its stationary point or on an edge. A point is a segment
+    of length zero.
+
+    >>> segments_conflict(Ned(0, -5, -3), Ned(0, 5, -3), Ned(-5, 1, -3), Ned(5, 1, -3), Separation())
     True
-    >>> first_overlap(a, Track(0.0, Ned(10, 0, -6), 0.0, Ned(10, 0, -6)), 0.0, Separation()) is None
+    >>> segments_conflict(Ned(0, -5, -3), Ned(0, 5, -3), Ned(-5, 1, -6), Ned(5, 1, -6), Separation())
+    False
+    >>> segments_conflict(Ned(0, 0, 0), Ned(0, 0, -10), Ned(2, 0, -5), Ned(2, 0, -5), Separation())
     True
     """
-    end = max(ta.t1, tb.t1, lo) + 1.0  # past both ends: both stationary from then on
-    for start, _e, _d, _w in overlaps(ta, tb, lo, end, sep):
-        return start
-    return None
+    # horizontal difference D(s, t) = c + s*u - t*w; vertical difference g(s, t) = cz + s*uz - t*wz
+    c = (a0.north_m - b0.north_m, a0.east_m - b0.east_m)
+    u = (a1.north_m - a0.north_m, a1.east_m - a0.east_m)
+    w = (b1.north_m - b0.north_m, b1.east_m - b0.east_m)
+    cz, uz, wz = a0.down_m - b0.down_m, a1.down_m - a0.down_m, b1.down_m - b0.down_m
+    h = sep.height_m
+    poly = _clip(_clip([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)], uz, -wz, h - cz), -uz, wz, h + cz)
+    if not poly:
+        return False
+    limit = sep.horizontal_m ** 2
+
+    def f(s: float, t: float) -> float:
+        dn, de = c[0] + s * u[0] - t * w[0], c[1] + s * u[1] - t * w[1]
+        return dn * dn + de * de
+
+    best = min(f(*p) for p in poly)
+    if best < limit:
+        return True
+    uu, ww, uw = u[0] * u[0] + u[1] * u[1], w[0] * w[0] + w[1] * w[1], u[0] * w[0] + u[1] * w[1]
+    cu, cw = c[0] * u[0] + c[1] * u[1], c[0] * w[0] + c[1] * w[1]
+    for i, p in enumerate(poly):  # each edge p -> q: a quadratic in x in [0, 1]
+        q = poly[(i + 1) % len(poly)]
+        ds, dt = q[0] - p[0], q[1] - p[1]
+        dn, de = ds * u[0] - dt * w[0], ds * u[1] - dt * w[1]
+        qq = dn * dn + de * de
+        if qq > 1e-18:
+            rn, re = c[0] + p[0] * u[0] - p[1] * w[0], c[1] + p[0] * u[1] - p[1] * w[1]
+            x = min(1.0, max(0.0, -(rn * dn + re * de) / qq))
+            best = min(best, f(p[0] + x * ds, p[1] + x * dt))
+    det = uu * ww - uw * uw
+    if det > 1e-12:  # the stationary point of the quadratic, if inside the polygon
+        s_, t_ = (-cu * ww + cw * uw) / det, (cw * uu - cu * uw) / det
+        inside = all((q[0] - p[0]) * (t_ - p[1]) - (q[1] - p[1]) * (s_ - p[0]) >= -1e-12
+                     for p, q in zip(poly, poly[1:] + poly[:1]))
+        if inside:
+            best = min(best, f(s_, t_))
+    return best < limit
+
+
+def routes_conflict(ra: Sequence[Ned], rb: Sequence[Ned], sep: Separation) -> bool:
+    """Do the volumes swept along two routes (polylines, one point: a hover) overlap?"""
+    la = list(zip(ra, ra[1:])) or [(ra[0], ra[0])]
+    lb = list(zip(rb, rb[1:])) or [(rb[0], rb[0])]
+    return any(segments_conflict(a0, a1, b0, b1, sep) for a0, a1 in la for b0, b1 in lb)
 
 
 def stock_pads(stock: Ned, n: int, separation: Separation = DEFAULT_SEPARATION, margin_m: float = 0.5) -> list[Ned]:
@@ -62,33 +124,47 @@ def stock_pads(stock: Ned, n: int, separation: Separation = DEFAULT_SEPARATION, 
 
 
 class AirspaceReservations:
-    """The reservations of a fleet (module docstring)."""
+    """The reservations of a fleet (module docstring). ``margin_m`` widens the protected
+    volumes of every check: a simulated vehicle flies its route exactly (5 cm keep rounding
+    from turning a route that just touches another into a loss); a real one needs its
+    tracking error and arrival tolerance."""
 
     def __init__(self, separation: Separation = DEFAULT_SEPARATION, margin_m: float = 0.05) -> None:
         self.separation = separation
-        # grants keep a margin over the protected volumes, so that rounding never turns a
-        # granted path that just touches another into a loss
+        self.margin_m = margin_m
         self._check = Separation(separation.radius_m + margin_m / 2, separation.height_m + margin_m)
-        self._tracks: dict[int, Path] = {}
+        self._routes: dict[int, tuple[Ned, ...]] = {}
         self.granted = 0
         self.refused = 0
 
-    def request_path(self, uav: int, path: Path) -> bool:
-        """May ``uav`` fly ``path`` (from where it is, now: ``path.times[0]``) and then stay at
-        its end? All its legs are granted together, or none: a UAV never stops half-way,
-        above a column others must use."""
-        now = path.times[0]
-        for other, tr in self._tracks.items():
-            if other != uav and first_overlap(path, tr, now, self._check) is not None:
+    def request(self, uav: int, route: Sequence[Ned]) -> bool:
+        """May ``uav`` fly ``route`` (``route[0]`` is where it is) and then stay at its end?
+        All its legs are granted together, or none: a UAV never stops half-way, above a
+        column others must use."""
+        r = tuple(route)
+        if not r:
+            raise ValueError("a route has at least the point where the UAV is")
+        for other, held in self._routes.items():
+            if other != uav and routes_conflict(r, held, self._check):
                 self.refused += 1
                 return False
-        self._tracks[uav] = path
+        self._routes[uav] = r
         self.granted += 1
         return True
 
+    def progress(self, uav: int, rest: Sequence[Ned]) -> None:
+        """``uav`` has flown part of its route: its reservation becomes ``rest`` (where it is,
+        then what is left). It only shrinks: ``rest`` is part of what was granted."""
+        if uav in self._routes and rest:
+            self._routes[uav] = tuple(rest)
+
+    def held(self, uav: int) -> tuple[Ned, ...] | None:
+        """What ``uav`` holds now (``None``: nothing, it is not in the air)."""
+        return self._routes.get(uav)
+
     def release(self, uav: int) -> None:
         """``uav`` is out of the air (landed, or certainly lost): its reservation ends."""
-        self._tracks.pop(uav, None)
+        self._routes.pop(uav, None)
 
 
 @dataclass
@@ -100,7 +176,7 @@ class AirspacePlan:
     structure: Structure
     n: int
     separation: Separation = DEFAULT_SEPARATION
-    clearance_m: float = 1.0
+    clearance_m: float = 0.1
     pads: list[Ned] = field(init=False)
     top_down_m: float = field(init=False)
     step_m: float = field(init=False)
@@ -149,11 +225,55 @@ class AirspacePlan:
         away = -1.0 if self.structure.base_middle.north_m >= self.structure.stock.north_m else 1.0
         return Ned(p.north_m + away * (self.separation.horizontal_m + 0.5), p.east_m, p.down_m)
 
-    def route(self, uav: int, start: Ned, target: Ned) -> list[Ned]:
-        """Waypoints from ``start`` to ``target``: straight up (or down) to the UAV's layer,
-        across at its layer, straight down to ``target``; a short hop is flown directly."""
+    def route(self, uav: int, start: Ned, target: Ned, layer: int | None = None) -> list[Ned]:
+        """Waypoints from ``start`` to ``target``: straight up (or down) to a transit layer
+        (``layer``, 1..n; the UAV's own by default), across at it, straight down to
+        ``target``; a short hop is flown directly."""
         if start.horizontal_distance_to(target) < 0.5:
             return [target]
-        layer = self.layer_down_m(uav)
-        pts = [Ned(start.north_m, start.east_m, layer), Ned(target.north_m, target.east_m, layer), target]
-        return [p for i, p in enumerate(pts) if not (i == 0 and abs(start.down_m - layer) < 0.05)]
+        down = self.layer_down_m(uav if layer is None else layer)
+        pts = [Ned(start.north_m, start.east_m, down), Ned(target.north_m, target.east_m, down), target]
+        return [p for i, p in enumerate(pts) if not (i == 0 and abs(start.down_m - down) < 0.05)]
+
+    def routes(self, uav: int, start: Ned, target: Ned) -> list[list[Ned]]:
+        """The routes worth asking for, shortest first: the straight line (what an
+        undeconflicted UAV flies; granted whenever nobody is near it at the time); the same
+        with a square exit from the wall and entry to it (:meth:`front`), which passes clear
+        of UAVs at work beside the slot; then the layered :meth:`route` over each transit
+        layer, lowest first (the layers are shared: the grant, not the layer, keeps UAVs
+        apart)."""
+        out = [[target]]
+        dogleg = [p for p in (self._front_if_at_wall(start), self._front_if_at_wall(target)) if p is not None]
+        if dogleg:
+            out.append(dogleg + [target])
+        for k in range(1, self.n + 1):
+            r = self.route(uav, start, target, layer=k)
+            if r not in out:
+                out.append(r)
+        return out
+
+    def front(self, point: Ned) -> Ned:
+        """The point twice the separation radius and a margin out from the wall in front of
+        ``point`` (toward the stock, at the same altitude): where a UAV bound for a slot
+        waits while another works near it, and the way in and out square to the wall."""
+        s = self.structure
+        dn, de = s.stock.north_m - s.base_middle.north_m, s.stock.east_m - s.base_middle.east_m
+        norm = max((dn * dn + de * de) ** 0.5, 1e-9)
+        gap = self.separation.horizontal_m + 0.5
+        return Ned(point.north_m + dn / norm * gap, point.east_m + de / norm * gap, point.down_m)
+
+    def _front_if_at_wall(self, point: Ned) -> Ned | None:
+        near = any(point.horizontal_distance_to(b.pose.position) < 0.5 for b in self.structure.bricks)
+        return self.front(point) if near else None
+
+    def stage(self, approach: Ned, start: Ned) -> Ned | None:
+        """Another place to wait near the slot above ``approach``: on the straight way from
+        ``start``, twice the separation radius and a margin short of it, at the approach
+        altitude; ``None`` if ``start`` is about that close already."""
+        gap = self.separation.horizontal_m + 0.5
+        d = approach.horizontal_distance_to(start)
+        if d <= gap + 0.5:
+            return None
+        f = gap / d
+        return Ned(approach.north_m + (start.north_m - approach.north_m) * f,
+                   approach.east_m + (start.east_m - approach.east_m) * f, approach.down_m)

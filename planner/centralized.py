@@ -94,6 +94,9 @@ class CentralizedPlanner:
     ``seed`` drives h0. ``wait_s`` is the retry delay of Wait/Hold replies, ``fault_margin_s``
     the overrun (seconds past the completion belief) after which a robot is presumed failed,
     ``silence_s`` the silence after which a robot whose task has an unbounded belief is.
+    ``spacing_m`` (deconfliction, issue 10): among the candidates of a class, prefer a brick
+    whose slot is at least that far (horizontally, metres) from every slot being worked on,
+    so that UAVs rarely wait for each other's airspace; ``None`` (default) ignores geometry.
     """
 
     def __init__(
@@ -109,6 +112,7 @@ class CentralizedPlanner:
         silence_s: float = 30.0,
         progress_aware: bool = True,
         seed: int = 0,
+        spacing_m: float | None = None,
     ) -> None:
         self.graph = graph
         self.structure = graph.structure
@@ -122,6 +126,7 @@ class CentralizedPlanner:
         self.abandon_after_s = abandon_after_s
         self.silence_s = max(silence_s, fault_margin_s)
         self.progress_aware = progress_aware
+        self.spacing_m = spacing_m
         self._orphaned_since: dict[tuple[int, int], float] = {}  # (uav, held brick) -> first seen orphaned
         self._last_heard: dict[int, float] = {}  # uav -> mission time of its last message
         self.stats = PlannerStats()
@@ -255,11 +260,15 @@ class CentralizedPlanner:
             self._release(self.task_of[uav])
         if self.complete:
             return GoHome()
-        if self._safe:
-            b = self.heuristic.choose(self._safe)
+        spread = self._spread(self._safe) if self._safe else set()
+        if spread:
+            b = self.heuristic.choose(spread)
             risky = False
+        elif self._safe:  # every safe brick's airspace is taken (spacing_m): wait for it
+            self.stats.waits += 1
+            return Wait(retry_after_s=self.wait_s)
         elif self.risky_enabled and self._near:
-            r = self.risky_set(uav, msg.position, now)
+            r = self._spread(self.risky_set(uav, msg.position, now))
             if not r:
                 self.stats.waits += 1
                 return Wait(retry_after_s=self.wait_s)
@@ -275,6 +284,26 @@ class CentralizedPlanner:
         else:
             self.stats.safe_tasks += 1
         return Task(brick=b, risky=risky, expected_done_s=self.done_belief(b))
+
+    def _spread(self, candidates: set[int]) -> set[int]:
+        """With ``spacing_m``: the candidates whose slots are that far from every slot being
+        worked on; failing those, the ones near a single worked slot (the UAV will wait its
+        turn behind one other, fetching meanwhile); failing those, none (the UAV is told to
+        wait: a third UAV queueing for the same air only gets in the others' way). Without
+        ``spacing_m``, all of them."""
+        if self.spacing_m is None or not self.assigned:
+            return candidates
+        at = self.structure.brick
+        busy = [at(b).pose.position for b in self.assigned]
+        by_conflicts: dict[int, set[int]] = {}
+        for c in candidates:
+            p = at(c).pose.position
+            n = sum(p.horizontal_distance_to(q) < self.spacing_m for q in busy)
+            if n == 0:
+                by_conflicts.setdefault(0, set()).add(c)
+            elif n == 1:
+                by_conflicts.setdefault(1, set()).add(c)
+        return by_conflicts.get(0) or by_conflicts.get(1) or set()
 
     def _place_check(self, msg: PlaceCheck, now: float) -> Reply:
         b = msg.brick

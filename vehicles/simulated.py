@@ -121,6 +121,8 @@ class SimulatedVehicle(Vehicle):
         self.link_timeout_s = link_timeout_s
         self._faulty = crash_at_s is not None or bool(self.outages)
         self._position = start
+        self._leg: tuple[float, Ned, float] | None = None  # a flight under way: (t0, from, t1) to _target
+        self._target = start
         self._spawn = start
         self._airborne = False
         self._holding = False
@@ -193,21 +195,38 @@ class SimulatedVehicle(Vehicle):
 
     @property
     def position(self) -> Ned:
-        return self._position
+        """Where the vehicle is now (local NED metres): on the line of its flight, if it is
+        flying (the same motion the airspace monitor is told)."""
+        if self._leg is None:
+            return self._position
+        t0, a, t1 = self._leg
+        now, b = self.clock.now(), self._target
+        if now >= t1 or t1 <= t0:
+            return b
+        f = max(0.0, (now - t0) / (t1 - t0))
+        return Ned(a.north_m + f * (b.north_m - a.north_m), a.east_m + f * (b.east_m - a.east_m),
+                   a.down_m + f * (b.down_m - a.down_m))
 
     async def fly_to(self, target: Ned) -> None:
-        duration = self._position.distance_to(target) / self.cruise_speed_m_s
+        """A straight line at cruise speed from where the vehicle is (mid-way through an
+        earlier flight that a lost link interrupted, that one goes on until now); an outage
+        on the way stretches the flight, along the same line."""
+        now = self.clock.now()
+        here = self.position
+        self._position, self._leg = here, None
+        duration = here.distance_to(target) / self.cruise_speed_m_s
+        end = self._finish_time(now, duration) if self._faulty else now + duration
         air = self.site.airspace
         if air is not None:
-            now = self.clock.now()
             if not self._airborne:  # the first flight takes off from the spawn point
                 self._airborne = True
-                air.place(self.uav_id, now, self._position)
+                air.place(self.uav_id, now, here)
                 if self.crash_at_s is not None:
                     air.remove_at(self.uav_id, self.crash_at_s)
-            air.move(self.uav_id, now, target, self._finish_time(now, duration) if self._faulty else now + duration)
+            air.move(self.uav_id, now, target, end)
+        self._leg, self._target = (now, here, end), target
         await self._spend(duration)
-        self._position = target
+        self._position, self._leg = target, None
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         await self._spend(self.pick_s)
@@ -216,7 +235,7 @@ class SimulatedVehicle(Vehicle):
 
     async def place(self, brick: Brick) -> bool:
         approach = slot_approach(brick, self.approach_m)
-        if self._position != approach:
+        if self.position != approach:
             await self.fly_to(approach)
         await self._spend(self.place_s)
         if self.rng.random() < self.fail_prob:
@@ -254,5 +273,5 @@ class SimulatedVehicle(Vehicle):
         now = self.clock.now()
         alive = not self._silent(now)
         crashed = self.crash_at_s is not None and now >= self.crash_at_s
-        return Health(self.uav_id, alive, not crashed, self._position, now if alive else self._last_heard,
+        return Health(self.uav_id, alive, not crashed, self.position, now if alive else self._last_heard,
                       None, self._holding)
