@@ -37,7 +37,8 @@ constraint ``0``. A cycle is reported as a :class:`~planner.errors.StructureErro
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable
+from collections.abc import Callable, Collection, Iterable
+from typing import TypeVar
 
 import networkx as nx
 
@@ -46,6 +47,8 @@ from planner.errors import StructureError
 from planner.structure import EPS_M, Brick, Structure, height_step_layers, near_in_row
 
 __all__ = ["AssemblyGraph", "central_brick"]
+
+T = TypeVar("T")
 
 
 def central_brick(row: list[Brick]) -> Brick:
@@ -120,6 +123,18 @@ class AssemblyGraph:
         self.height_step_layers = k
         self.deps: dict[int, tuple[int, ...]] = {n: tuple(sorted(g.successors(n))) for n in g}
         self.dependents: dict[int, tuple[int, ...]] = {n: tuple(sorted(g.predecessors(n))) for n in g}
+        self._order: tuple[int, ...] | None = None
+        self._derived: dict[object, object] = {}
+
+    def derived(self, key: object, build: Callable[[], T]) -> T:
+        """``build()``, computed once per graph and ``key`` and kept with the graph: what does
+        not change during a mission (orders, bounds, heuristic scores, the agents' index) is
+        shared by every mission and agent on this graph. A graph is never modified once built."""
+        try:
+            return self._derived[key]  # type: ignore[return-value]
+        except KeyError:
+            v = self._derived[key] = build()
+            return v
 
     # -- eq. 2 ------------------------------------------------------------------------------
     def is_feasible(self, brick: int, placed: Collection[int]) -> bool:
@@ -141,8 +156,16 @@ class AssemblyGraph:
     # -- orders and paths -------------------------------------------------------------------
     def topological_order(self) -> list[int]:
         """A placement order respecting every dependency (dependencies first; Kahn's
-        algorithm, ties broken by brick id so the order is deterministic)."""
-        return list(nx.lexicographical_topological_sort(self.graph.reverse(copy=False)))
+        algorithm, ties broken by brick id so the order is deterministic). A new list each
+        call; :attr:`order` is the same order, computed once per graph."""
+        return list(self.order)
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        """:meth:`topological_order`, computed once and shared (read-only)."""
+        if self._order is None:
+            self._order = tuple(nx.lexicographical_topological_sort(self.graph.reverse(copy=False)))
+        return self._order
 
     def layers(self) -> list[list[int]]:
         """Bricks grouped in generations: each can be placed once the previous ones are."""
@@ -201,7 +224,22 @@ class AssemblyGraph:
         UAVs does better on average. A lucky run (few failed grasps) may beat it."""
         if n_uavs < 1:
             raise ValueError("n_uavs must be >= 1")
-        return max(self.critical_path(model)[1], self.total_work_s(model) / n_uavs)
+        chain, work = self.derived(("lower_bound", model), lambda: (self._critical_length_s(model), self.total_work_s(model)))
+        return max(chain, work / n_uavs)
+
+    def _critical_length_s(self, model: DurationModel) -> float:
+        """The duration of :meth:`critical_path` by one pass over :attr:`order` (no graph
+        copy): E(b) = max(task(b), max over b's dependencies d of E(d) + place)."""
+        s, place = self.structure, model.expected_place_s
+        deps = self.deps
+        done: dict[int, float] = {}
+        for b in self.order:  # dependencies first
+            t = model.task_s(s, s.brick(b))
+            for d in deps[b]:
+                if done[d] + place > t:
+                    t = done[d] + place
+            done[b] = t
+        return max(done.values(), default=0.0)
 
     def to_json(self) -> dict:
         """``{"bricks": [...], "edges": [[i, j], ...]}`` as printed by ``skymason graph --json``."""

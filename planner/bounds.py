@@ -68,7 +68,7 @@ def hindsight_lower_bound(graph: AssemblyGraph, work: Mapping[int, tuple[float, 
     earliest: dict[int, float] = {}
     released: dict[int, float] = {}  # a lower bound on when b was on the wall, for b's dependents
     via: dict[int, int | None] = {}
-    for b in graph.topological_order():  # dependencies first
+    for b in graph.order:  # dependencies first
         if b not in work:
             earliest[b], released[b], via[b] = 0.0, 0.0, None
             continue

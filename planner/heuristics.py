@@ -92,6 +92,9 @@ def make_heuristic(name: str, structure: Structure, rng: random.Random | None = 
         factory = _REGISTRY[name]
     except KeyError:
         raise UnknownHeuristicError(f"unknown heuristic {name!r}; choose one of {', '.join(heuristic_names())}") from None
+    if graph is not None and graph.structure is structure and _STATIC.get(name) is factory:
+        # a static score per brick (no generator): built once per graph, shared by every agent and mission
+        return graph.derived(("heuristic", name), lambda: factory(structure, random.Random(0), graph))
     return factory(structure, rng or random.Random(0), graph)
 
 
@@ -116,7 +119,7 @@ def _h4(s: Structure, rng: random.Random, graph: AssemblyGraph | None = None) ->
     g = graph or AssemblyGraph(s)
     level: dict[int, int] = {}  # bricks on the longest chain of dependents, b included
     below: dict[int, int] = {}
-    for b in reversed(g.topological_order()):  # every dependent before what it depends on
+    for b in reversed(g.order):  # every dependent before what it depends on
         level[b] = 1 + max((level[d] for d in g.dependents[b]), default=0)
     n = len(s.bricks) + 1
     for b in g.deps:
@@ -133,3 +136,7 @@ register_heuristic("h1", _h1)
 register_heuristic("h2", _h2)
 register_heuristic("h3", _h3)
 register_heuristic("h4", _h4)
+
+_STATIC: dict[str, HeuristicFactory] = {name: _REGISTRY[name] for name in ("h1", "h2", "h3", "h4")}
+"""The built-in heuristics that use no generator: a graph keeps the one it was given (a
+name registered again with another factory is built anew each time)."""

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence, Set as AbstractSet
 from dataclasses import dataclass
 
 from planner.assembly_graph import AssemblyGraph
@@ -37,7 +37,7 @@ from planner.structure import Brick, Structure
 from vehicles.base import Health, Vehicle, VehicleLost
 from vehicles.clock import Clock
 
-__all__ = ["SimulatedSite", "SimulatedVehicle", "Placement", "Outage"]
+__all__ = ["SimulatedSite", "SiteSnapshot", "SimulatedVehicle", "Placement", "Outage"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,8 +60,52 @@ class Outage:
         return self.start_s + self.duration_s
 
 
+class SiteSnapshot(AbstractSet[int]):
+    """The bricks on a :class:`SimulatedSite` at one instant: a read-only set of the first
+    ``len(self)`` placements, taken in O(1) (no copy of the wall). Bricks are only ever added
+    to a wall, so a snapshot never changes. :meth:`changes_since` gives what appeared since an
+    earlier snapshot of the same wall, in placement order: an observer (the communication-less
+    agent) updates its view from that delta."""
+
+    __slots__ = ("_site", "_n", "_epoch")
+
+    def __init__(self, site: SimulatedSite, n: int, epoch: int) -> None:
+        self._site, self._n, self._epoch = site, n, epoch
+
+    def __contains__(self, brick: object) -> bool:
+        i = self._site._seq.get(brick)  # type: ignore[call-overload]
+        return i is not None and i < self._n
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._site._log[:self._n])
+
+    __hash__ = AbstractSet._hash
+
+    @classmethod
+    def _from_iterable(cls, it: Iterable[int]) -> frozenset[int]:  # s | t, s - t...: plain frozensets
+        return frozenset(it)
+
+    def changes_since(self, earlier: object) -> list[int] | None:
+        """The bricks placed after ``earlier`` was taken and before this snapshot, or ``None``
+        if ``earlier`` is not an earlier snapshot of the same wall."""
+        if (type(earlier) is SiteSnapshot and earlier._site is self._site and earlier._epoch == self._epoch
+                and earlier._n <= self._n):
+            return self._site._log[earlier._n:self._n]
+        return None
+
+    def __repr__(self) -> str:
+        return f"SiteSnapshot({sorted(self)})"
+
+
 class SimulatedSite:
-    """The simulated wall: which slots hold a brick, and the history of placements."""
+    """The simulated wall: which slots hold a brick, and the history of placements.
+
+    ``placed`` maps a brick to its placement, in placement order; bricks are only added (by
+    :meth:`try_place`, or written into ``placed`` before a mission starts, e.g. a resumed one).
+    """
 
     def __init__(self, structure: Structure, graph: AssemblyGraph | None = None) -> None:
         self.structure = structure
@@ -69,6 +113,9 @@ class SimulatedSite:
         self.placed: dict[int, Placement] = {}
         self.airspace: SeparationMonitor | None = None
         self.rejected: list[tuple[int, int, float]] = []  # (brick, uav, t): slot already filled
+        self._log: list[int] = []  # the bricks of ``placed`` in placement order
+        self._seq: dict[int, int] = {}  # brick -> its index in _log
+        self._epoch = 0  # bumped when _log is rebuilt from ``placed``
 
     def try_place(self, brick: int, uav: int, t_s: float) -> bool:
         """Put ``brick`` in its slot; ``False`` if the slot is already filled."""
@@ -76,11 +123,22 @@ class SimulatedSite:
             self.rejected.append((brick, uav, t_s))
             return False
         premature = not self.graph.is_feasible(brick, self.placed)
+        self._sync_log()
         self.placed[brick] = Placement(brick, uav, t_s, premature)
+        self._seq[brick] = len(self._log)
+        self._log.append(brick)
         return True
 
-    def placed_ids(self) -> frozenset[int]:
-        return frozenset(self.placed)
+    def _sync_log(self) -> None:
+        if len(self._log) != len(self.placed):  # ``placed`` was written directly
+            self._log = list(self.placed)
+            self._seq = {b: i for i, b in enumerate(self._log)}
+            self._epoch += 1
+
+    def placed_ids(self) -> SiteSnapshot:
+        """The bricks on the wall now (a :class:`SiteSnapshot`: a set that costs nothing to take)."""
+        self._sync_log()
+        return SiteSnapshot(self, len(self._log), self._epoch)
 
     @property
     def complete(self) -> bool:
@@ -265,7 +323,7 @@ class SimulatedVehicle(Vehicle):
         self.site.airspace.remove(self.uav_id, self.clock.now())
         self._airborne = False
 
-    async def observe_site(self) -> frozenset[int]:
+    async def observe_site(self) -> SiteSnapshot:
         await self.check_alive()
         return self.site.placed_ids()
 
