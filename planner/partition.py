@@ -424,13 +424,17 @@ class _Ctx:
         succ = self.succ
         for p in range(self.n):
             seen: set[int] = set()
-            stack = [v for u in members[p] for v in succ[u]]
+            stack: list[int] = []
+            for u in members[p]:
+                for v in succ[u]:
+                    if v not in seen:
+                        seen.add(v)
+                        stack.append(v)
             while stack:
-                v = stack.pop()
-                if v in seen:
-                    continue
-                seen.add(v)
-                stack.extend(succ[v])
+                for v in succ[stack.pop()]:
+                    if v not in seen:
+                        seen.add(v)
+                        stack.append(v)
             out.append(seen)
         return out
 
@@ -719,8 +723,22 @@ class _LocalSearch:
         return True
 
     def _neighbour_parts(self, b: int) -> list[int]:
+        """The parts of b's dependencies, and those of its dependents other than b's own."""
         ctx, part = self.ctx, self.part
-        return sorted({part[v] for v in ctx.succ[b]} | {part[v] for v in ctx.pred[b]} - {part[b]})
+        out = {part[v] for v in ctx.succ[b]}
+        p = part[b]
+        for v in ctx.pred[b]:
+            if part[v] != p:
+                out.add(part[v])
+        return sorted(out)
+
+    def _on_boundary(self, b: int) -> bool:
+        """``bool(self._neighbour_parts(b))``, without building it."""
+        if self.ctx.succ[b]:
+            return True
+        part = self.part
+        p = part[b]
+        return any(part[v] != p for v in self.ctx.pred[b])
 
     def repair(self, rng: random.Random) -> None:
         """Move bricks out of parts over the cap (least eq. 10 damage first)."""
@@ -731,7 +749,7 @@ class _LocalSearch:
                 return
             p = max(over, key=lambda p: self.load[p])
             members = sorted(self.A[p])
-            boundary = [b for b in members if self._neighbour_parts(b)]
+            boundary = [b for b in members if self._on_boundary(b)]
             rng.shuffle(boundary)
             moved = False
             for b in boundary[:64]:
@@ -755,7 +773,7 @@ class _LocalSearch:
         """Force a connected handful of bricks (grown from a random boundary brick inside
         its part) into one neighbouring part, whatever it does to eq. 10."""
         ctx = self.ctx
-        boundary = [b for b in range(ctx.N) if self._neighbour_parts(b)]
+        boundary = [b for b in range(ctx.N) if self._on_boundary(b)]
         if not boundary:
             return
         b = rng.choice(boundary)
@@ -796,7 +814,7 @@ class _LocalSearch:
     def run(self, rng: random.Random, passes: int) -> None:
         ctx = self.ctx
         for _ in range(passes):
-            order = [b for b in range(ctx.N) if self._neighbour_parts(b)]
+            order = [b for b in range(ctx.N) if self._on_boundary(b)]
             rng.shuffle(order)
             improved = False
             for b in order:
