@@ -402,6 +402,7 @@ class _Ctx:
         self.rank = [0] * self.N
         for r, b in enumerate(order):
             self.rank[ix[b]] = r
+        self.by_rank = [ix[b] for b in order]
         self.cap = max((1.0 + eps) * self.mean, _lpt_bound(self.w, n))
 
     def to_assignment(self, part: list[int]) -> dict[int, int]:
@@ -414,7 +415,19 @@ class _Ctx:
         return out
 
     def eq10(self, part: list[int]) -> int:
-        return sum(len(d) - _count_in(d, part, p) for p, d in enumerate(self.conn_sets(part)))
+        """sum_p |conn(A_p) - A_p|, by one pass over the bricks, dependents first: the parts
+        that own a (transitive) dependent of each brick, as a bit set."""
+        pred = self.pred
+        above = [0] * self.N
+        total = 0
+        for v in self.by_rank:
+            m = 0
+            for u in pred[v]:
+                m |= above[u] | (1 << part[u])
+            above[v] = m
+            if m:
+                total += (m & ~(1 << part[v])).bit_count()
+        return total
 
     def conn_sets(self, part: list[int]) -> list[set[int]]:
         members: list[list[int]] = [[] for _ in range(self.n)]
@@ -821,7 +834,12 @@ class _LocalSearch:
                 if self.budget <= 0:
                     return
                 targets = self._neighbour_parts(b)
-                if targets and self.try_move(b, targets):
+                if not targets:
+                    continue
+                p = self.part[b]
+                if targets[0] == p and len(targets) == 1 and b in self.D[p]:
+                    continue  # (try_move would find no other part, at no cost of budget)
+                if self.try_move(b, targets):
                     improved = True
             if not improved:
                 return
