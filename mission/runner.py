@@ -76,14 +76,20 @@ class Prepared:
 
 
 _PREPARED: dict[tuple, Prepared] = {}
+_PREPARED_OBJECTS: list[Prepared] = []  # the last few structures given as objects (by identity)
 
 
 def prepare(cfg: MissionConfig) -> Prepared:
-    """Load the structure, build its graph and the duration model (cached per structure)."""
+    """Load the structure, build its graph and the duration model (cached per structure: by
+    name or spec, or by identity for a :class:`Structure` object; a structure never changes)."""
     model = DurationModel(cfg.cruise_speed_m_s, cfg.pick_s, cfg.place_s, cfg.fail_prob)
     if isinstance(cfg.structure, Structure):
         s = cfg.structure
-        return Prepared(s, AssemblyGraph(s), model)
+        p = next((q for q in _PREPARED_OBJECTS if q.structure is s), None)
+        if p is None:
+            p = Prepared(s, AssemblyGraph(s), model)
+            _PREPARED_OBJECTS[:] = [p, *_PREPARED_OBJECTS[:3]]
+        return Prepared(p.structure, p.graph, model, p._partitions, p._bounds)
     key = (cfg.structure,)
     p = _PREPARED.get(key)
     if p is None:
