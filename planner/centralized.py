@@ -144,7 +144,11 @@ class CentralizedPlanner:
         self._near: set[int] = set()
         self._place_s = model.expected_place_s
         self._version = 0  # bumped on every change of C(t) or A(t)
-        self._deadline_cache: tuple[int, float | None] = (-1, None)
+        # fault detection, incrementally: every assigned brick's overdue time, recomputed only
+        # for the bricks whose belief or robot's last word changed (``_stale``)
+        self._overdue: dict[int, float] = {}
+        self._stale: set[int] = set()
+        self._held: dict[int, set[int]] = {}  # uav -> its assigned bricks
 
     def resume(self, closed: Iterable[int], assigned: Mapping[int, tuple[int, float]] = {}, now: float = 0.0) -> None:
         """Start from a known state: ``closed`` bricks are on the wall, ``assigned`` maps a
@@ -335,6 +339,7 @@ class CentralizedPlanner:
         was_assigned = b in self.assigned
         if was_assigned:
             a = self.assigned.pop(b)
+            self._held[a.uav].discard(b)
             if self.task_of.get(a.uav) == b:
                 del self.task_of[a.uav]
         if self.task_of.get(uav) == b:
@@ -343,6 +348,7 @@ class CentralizedPlanner:
         self._near.discard(b)
         self.closed.add(b)
         self._version += 1
+        self._beliefs_changed(b)
         for d in self._dependents[b]:
             self._missing_c[d] -= 1
             if not was_assigned:
@@ -360,7 +366,9 @@ class CentralizedPlanner:
         self._near.discard(b)
         self.assigned[b] = a
         self.task_of[a.uav] = b
+        self._held.setdefault(a.uav, set()).add(b)
         self._version += 1
+        self._beliefs_changed(b)
         for d in self._dependents[b]:
             self._missing_ca[d] -= 1
             if d not in self.closed and d not in self.assigned and self._missing_ca[d] == 0 and self._missing_c[d] > 0:
@@ -371,7 +379,9 @@ class CentralizedPlanner:
         a = self.assigned.pop(b, None)
         if a is None:
             return
+        self._held[a.uav].discard(b)
         self._version += 1
+        self._beliefs_changed(b)
         if self.task_of.get(a.uav) == b:
             del self.task_of[a.uav]
         for d in self._dependents[b]:
@@ -386,8 +396,9 @@ class CentralizedPlanner:
         self.lost.discard(uav)  # a UAV whose link came back rejoins the mission
         self.failed.discard(uav)
         self._last_heard[uav] = now
-        if uav in self.task_of:
-            self._deadline_cache = (-1, None)  # a silence deadline moved
+        held = self._held.get(uav)
+        if held:
+            self._stale.update(held)  # a silence deadline moved
 
     def _mark_failed(self, uav: int, now: float, reason: str) -> None:
         self.failed.add(uav)
@@ -411,16 +422,32 @@ class CentralizedPlanner:
             return max(t + self.fault_margin_s, self._last_heard.get(a.uav, a.assigned_s) + self.silence_s)
         return t + self.fault_margin_s
 
+    def _beliefs_changed(self, b: int) -> None:
+        """``b`` was closed, assigned or released: its completion belief, and that of every
+        assigned brick that waits on it through assigned bricks, must be recomputed."""
+        assigned, dependents = self.assigned, self._dependents
+        seen = {b}
+        stack = [b]
+        while stack:
+            for p in dependents[stack.pop()]:
+                if p in assigned and p not in seen:
+                    seen.add(p)
+                    stack.append(p)
+        self._stale |= seen
+
     def next_deadline(self) -> float | None:
         """The earliest mission time at which :meth:`check` may presume a robot failed."""
-        version, cached = self._deadline_cache
-        if version == self._version:
-            return cached
-        memo: dict[int, float] = {}
-        t = min((self._overdue_at(b, memo) for b in self.assigned), default=math.inf)
-        dl = None if math.isinf(t) else t
-        self._deadline_cache = (self._version, dl)
-        return dl
+        if self._stale:
+            memo: dict[int, float] = {}
+            overdue, assigned = self._overdue, self.assigned
+            for b in self._stale:
+                if b in assigned:
+                    overdue[b] = self._overdue_at(b, memo)
+                else:
+                    overdue.pop(b, None)
+            self._stale.clear()
+        t = min(self._overdue.values(), default=math.inf)
+        return None if math.isinf(t) else t
 
     def check(self, now: float) -> list[Reallocation]:
         """Presume failed every robot whose task overran its belief by ``fault_margin_s``."""
