@@ -16,6 +16,10 @@ decentralized  missions per second of the communication-less strategy, and the F
            dropped bricks), with the paper's takeover rule and with skymason's.
 mavlink    a full mission on 10 mock vehicles (mbzirc2020) over UDP with the pymavlink
            backend in one process: real-time factor, CPU load, CPU s per vehicle-minute.
+scale      whole-mission wall time (loading the structure, its graph and partition included)
+           on generated walls of ~1,000 and ~10,000 bricks (``--scale-max 100k``: and ~100,000)
+           with 3, 10 and 100 UAVs, both strategies, each run in a fresh process (peak memory
+           measured per run); the fitted growth exponent of time with the bricks.
 
 Figures are medians over repeats measured in this one run, on this machine.
 """
@@ -40,6 +44,8 @@ from mission.virtual_time import VirtualTimeLoop  # noqa: E402
 
 WALL_1K = "gen:segments=10,layers=13,length=6,seed=1"
 WALL_10K = "gen:segments=64,layers=20,length=6,seed=1"
+WALL_100K = "gen:segments=630,layers=20,length=6,seed=1"  # 99,626 bricks (the limit is 100,000)
+SCALE_WALLS = {"1k": WALL_1K, "10k": WALL_10K, "100k": WALL_100K}
 
 
 def _rates_one_process(cfgs: list[MissionConfig], repeats: int = 3) -> list[float]:
@@ -160,15 +166,92 @@ def bench_mavlink(quick: bool) -> None:
               f"[{len(seeds)} seeds]")
 
 
+_SCALE_RUN = """
+import json, sys, time
+t = time.perf_counter()
+from mission.config import MissionConfig
+from mission.runner import simulate
+r = simulate(MissionConfig(structure=sys.argv[1], uavs=int(sys.argv[2]), strategy=sys.argv[3], seed=int(sys.argv[4]),
+                           watch_separation=False))
+print(json.dumps({"wall_s": time.perf_counter() - t, "bricks": r.bricks, "complete": r.complete,
+                  "makespan_s": r.makespan_s}))
+"""
+
+
+def _scale_run(spec: str, uavs: int, strategy: str, seed: int) -> dict:
+    """One whole mission in a fresh process (as ``skymason run`` would do it, interpreter start
+    and imports aside): its wall time and the process's peak memory."""
+    import json
+    import subprocess
+
+    p = subprocess.Popen([sys.executable, "-c", _SCALE_RUN, spec, str(uavs), strategy, str(seed)],
+                         stdout=subprocess.PIPE, cwd=Path(__file__).resolve().parents[1], text=True)
+    out = p.stdout.read() if p.stdout else ""
+    _, status, usage = os.wait4(p.pid, 0)
+    p.returncode = os.waitstatus_to_exitcode(status)
+    if p.returncode:
+        raise RuntimeError(f"scale run {spec} {uavs} {strategy} failed ({p.returncode})")
+    r = json.loads(out.strip().splitlines()[-1])
+    r["peak_mb"] = usage.ru_maxrss / 1024.0  # kilobytes on Linux
+    return r
+
+
+def _growth(points: list[tuple[int, float]]) -> float | None:
+    """The least-squares slope of log(time) on log(bricks)."""
+    import math
+
+    if len(points) < 2:
+        return None
+    xs = [math.log(b) for b, _ in points]
+    ys = [math.log(t) for _, t in points]
+    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
+
+
+SCALE_MAX = "10k"
+
+
+def bench_scale(quick: bool) -> None:
+    sizes = list(SCALE_WALLS)[: list(SCALE_WALLS).index(SCALE_MAX) + 1]
+    repeats = {"1k": 1 if quick else 3, "10k": 1 if quick else 3, "100k": 1}
+    fleets = (3, 10, 100)
+    print(f"scale: whole-mission wall time, generated walls, p=0.25, default strategies, separation not watched; "
+          f"each run in a fresh process; medians of {', '.join(f'{repeats[z]} ({z})' for z in sizes)} seeds")
+    results: dict[tuple[str, int, str], tuple[int, float, float]] = {}
+    for strategy in ("centralized", "decentralized"):
+        for size in sizes:
+            for uavs in fleets:
+                runs = [_scale_run(SCALE_WALLS[size], uavs, strategy, seed) for seed in range(1, repeats[size] + 1)]
+                assert all(r["complete"] for r in runs), (size, uavs, strategy)
+                wall = statistics.median(r["wall_s"] for r in runs)
+                peak = max(r["peak_mb"] for r in runs)
+                results[strategy, uavs, size] = (runs[0]["bricks"], wall, peak)
+                each = ", ".join(f"{r['wall_s']:.2f}" for r in runs)
+                span = statistics.median(r["makespan_s"] for r in runs)
+                print(f"  {strategy:>13} {runs[0]['bricks']:>7,} bricks {uavs:>4} UAVs: {wall:7.2f} s  "
+                      f"(runs: {each}; peak {peak:,.0f} MB; makespan {span:,.0f} s)", flush=True)
+    print("  growth exponent of wall time with bricks (least squares over "
+          f"{', '.join(sizes)}; goal <= 1.1), and 100 UAVs / 10 UAVs (goal <= 1):")
+    for strategy in ("centralized", "decentralized"):
+        for uavs in fleets:
+            g = _growth([(results[strategy, uavs, z][0], results[strategy, uavs, z][1]) for z in sizes])
+            ratios = " ".join(f"{z} {results[strategy, 100, z][1] / results[strategy, 10, z][1]:.2f}" for z in sizes)
+            print(f"    {strategy:>13} {uavs:>4} UAVs: exponent {'-' if g is None else f'{g:.2f}'}"
+                  + (f"   (100/10 UAVs: {ratios})" if uavs == 100 else ""))
+
+
 SECTIONS = {"missions": bench_missions, "decisions": bench_decisions, "decentralized": bench_decentralized,
-            "mavlink": bench_mavlink}
+            "mavlink": bench_mavlink, "scale": bench_scale}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sections", nargs="*", metavar="SECTION", help=f"sections to run: {', '.join(SECTIONS)} (default: all)")
     ap.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
+    ap.add_argument("--scale-max", choices=list(SCALE_WALLS), default=SCALE_MAX,
+                    help=f"largest wall of the scale section (default {SCALE_MAX}; 100k takes minutes)")
     a = ap.parse_args()
+    globals()["SCALE_MAX"] = a.scale_max
     print(f"skymason benchmark on {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
           f"{os.cpu_count()} cores")
     unknown = set(a.sections) - set(SECTIONS)
