@@ -43,7 +43,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from planner.assembly_graph import AssemblyGraph
-from planner.durations import DurationModel
+from planner.durations import DurationModel, slot_approach, stock_hover
 from planner.errors import PlannerError
 from planner.geometry import Ned
 from planner.heuristics import Heuristic, make_heuristic
@@ -143,6 +143,8 @@ class CentralizedPlanner:
         self._safe: set[int] = {b for b, n in self._missing_c.items() if n == 0}
         self._near: set[int] = set()
         self._place_s = model.expected_place_s
+        self._pick_s = model.expected_pick_s
+        self._legs = graph.derived(("place-legs", model), lambda: _place_legs(graph.structure, model))
         self._version = 0  # bumped on every change of C(t) or A(t)
         # fault detection, incrementally: every assigned brick's overdue time, recomputed only
         # for the bricks whose belief or robot's last word changed (``_stale``)
@@ -222,7 +224,11 @@ class CentralizedPlanner:
         return out
 
     def _until_place(self, brick: int, position: Ned) -> float:
-        return self.model.until_place_s(self.structure, self.structure.brick(brick), position)
+        """``model.until_place_s`` (the same sum, term by term), with the legs that do not
+        depend on where the robot is (stock -> safe point -> slot) computed once per graph."""
+        hover, legs = self._legs
+        f2, f3 = legs[brick]
+        return self.model.flight_s(position, hover) + self._pick_s + f2 + f3
 
     # -- the protocol -----------------------------------------------------------------------
     def handle(self, msg: RobotMessage, now: float) -> Reply:
@@ -466,3 +472,14 @@ class CentralizedPlanner:
                 if self.stats.reallocations > before:
                     out.append(self.stats.reallocation_log[-1])
         return out
+
+
+def _place_legs(structure, model: DurationModel) -> tuple[Ned, dict[int, tuple[float, float]]]:
+    """The stock hover point, and per brick the flights stock hover -> safe point -> slot approach
+    (seconds), as :meth:`DurationModel.until_place_s` adds them."""
+    hover = stock_hover(structure, model.hover_m)
+    legs = {}
+    for b in structure.bricks:
+        safe = structure.safe_point(b)
+        legs[b.id] = (model.flight_s(hover, safe), model.flight_s(safe, slot_approach(b, model.approach_m)))
+    return hover, legs
