@@ -126,6 +126,7 @@ class MissionConfig:
     watch_separation: bool = True  # simulated runs: watch the protected volumes (costs ~40 % of a run's time)
     separation_m: float = 1.5  # radius of each UAV's protected cylinder, metres
     separation_height_m: float = 2.0  # its height, metres
+    airspace_margin_m: float | None = None  # deconfliction's margin over the volumes (None: 0.05 m simulated, 1.0 m MAVLink)
     confirm_place: bool = False
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0
@@ -154,6 +155,8 @@ class MissionConfig:
             "--stall-timeout": (self.stall_timeout_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
             "--separation-m": (self.separation_m, 0.0, 100.0, True, "0 < radius <= 100 m"),
             "--separation-height-m": (self.separation_height_m, 0.0, 100.0, True, "0 < height <= 100 m"),
+            **({"--airspace-margin-m": (self.airspace_margin_m, 0.0, 20.0, False, "0 <= margin <= 20 m")}
+               if self.airspace_margin_m is not None else {}),
             "link latency": (self.link_latency_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
             "rejoin window": (self.rejoin_window_s, 0.0, MAX_MISSION_S, False, f"0..{day}"),
         }

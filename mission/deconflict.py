@@ -32,7 +32,7 @@ from planner.geometry import Ned
 from planner.structure import Brick
 from planner.durations import slot_approach
 from mission.events import EventLog
-from vehicles.base import Health, Vehicle
+from vehicles.base import Health, Vehicle, VehicleError
 from vehicles.clock import Clock
 
 __all__ = ["DeconflictedVehicle"]
@@ -44,7 +44,7 @@ class DeconflictedVehicle(Vehicle):
     def __init__(self, inner: Vehicle, plan: AirspacePlan, reservations: AirspaceReservations, clock: Clock, *,
                  approach_m: float = 1.0, hover_m: float = 2.0, retry_s: float = 0.5,
                  park_after_s: float = 15.0, progress_every_s: float = 0.5, log: EventLog | None = None,
-                 report_every_s: float = 10.0) -> None:
+                 report_every_s: float = 10.0, there_m: float = 0.5) -> None:
         self.inner = inner
         self.uav_id = inner.uav_id
         self.plan = plan
@@ -55,12 +55,14 @@ class DeconflictedVehicle(Vehicle):
         self.retry_s = retry_s
         self.park_after_s = park_after_s
         self.progress_every_s = progress_every_s
+        self.there_m = there_m  # closer than this to a target is there (a MAVLink arrival is within its tolerance)
         self.site_source = inner.site_source
         self.log = log
         self.report_every_s = report_every_s
         self.waited_s = 0.0
         self.parked = 0
         self._carrying: Brick | None = None
+        self._home: tuple[Ned, Ned] | None = None  # (the hover above home, home on the ground)
 
     @property
     def pick_pad(self) -> Ned:
@@ -72,19 +74,50 @@ class DeconflictedVehicle(Vehicle):
         return self.inner.position
 
     async def start(self) -> None:
+        """Start the vehicle and hold the airspace where it is (on the ground, or the top of
+        its take-off column with the column below it): a UAV not granted where it stands,
+        after ``park_after_s`` (another's volume is there), cannot fly deconflicted."""
         await self.inner.start()
+        if self._home is None:
+            home = getattr(self.inner, "home_point", None)
+            here = self.inner.position
+            self._home = (home.above(self.hover_m), home) if home is not None else (here, Ned(here.north_m, here.east_m, 0.0))
+        if self.reservations.held(self.uav_id) is not None:
+            return  # a rejoin: it still holds what it held
+        here = self.inner.position
+        column = [here] + ([self._home[1]] if here.horizontal_distance_to(self._home[1]) < 0.05 else [])
+        waited = 0.0
+        while not self.reservations.request(self.uav_id, column):
+            if waited >= self.park_after_s:
+                raise VehicleError(self.uav_id, f"UAV {self.uav_id} at {here} is inside the airspace another UAV "
+                                                "holds: it cannot fly deconflicted from there (spawn points at least "
+                                                f"{self.reservations.separation.horizontal_m:g} m apart, plus the margin)")
+            await self.clock.sleep(self.retry_s)
+            waited += self.retry_s
 
-    async def _route(self, routes: list[list[Ned]], patience_s: float | None = None) -> int | None:
+    async def _route(self, routes: list[list[Ned]], patience_s: float | None = None,
+                     column: Ned | None = None, kinds: list[str] | None = None) -> int | None:
         """Fly the first of ``routes`` that is granted whole (every leg, or none), asking for
         each in turn every ``retry_s``; returns the index of the route flown, ``None`` after
-        ``patience_s`` (default ``park_after_s``) of refusals."""
+        ``patience_s`` (default ``park_after_s``) of refusals. ``column`` (the work point
+        below a route's end: a pad, a slot, home on the ground) is asked for with each route,
+        not flown: what the vehicle does there (a grasp, a release, a landing) stays in it."""
         patience_s = self.park_after_s if patience_s is None else patience_s
+        n_full = sum(1 for r in routes if r and r[-1] == routes[0][-1])  # routes to the target, not to a stage
         waited = 0.0
         while True:
             here = self.inner.position
             for i, waypoints in enumerate(routes):
-                if self.reservations.request(self.uav_id, [here, *waypoints]):
-                    await self._fly(waypoints)
+                below = [column] if column is not None and i < n_full else []
+                if self.reservations.request(self.uav_id, [here, *waypoints, *below]):
+                    if self.log is not None:  # also a sign of life for the planner: a detour takes longer than believed
+                        end = waypoints[-1]
+                        length = sum(a.distance_to(b) for a, b in zip([here, *waypoints], waypoints))
+                        self.log.emit(self.clock.now(), self.uav_id, "airspace_grant",
+                                      self._carrying.id if self._carrying is not None else None,
+                                      to=[round(end.north_m, 2), round(end.east_m, 2), round(end.down_m, 2)],
+                                      route=kinds[i] if kinds else None, legs=len(waypoints), length_m=round(length, 2))
+                    await self._fly(waypoints, below)
                     return i
             if waited >= patience_s:
                 return None
@@ -98,11 +131,12 @@ class DeconflictedVehicle(Vehicle):
             waited += self.retry_s
             self.waited_s += self.retry_s
 
-    async def _fly(self, waypoints: list[Ned]) -> None:
+    async def _fly(self, waypoints: list[Ned], below: list[Ned]) -> None:
         """Fly the granted legs one after the other, giving back what is behind: every
-        ``progress_every_s`` the reservation shrinks to where the vehicle is and what is left."""
+        ``progress_every_s`` the reservation shrinks to where the vehicle is and what is left
+        (``below``: the work column at the end, kept)."""
         for k, wp in enumerate(waypoints):
-            rest = waypoints[k + 1:]
+            rest = waypoints[k + 1:] + below
             leg = asyncio.ensure_future(self.inner.fly_to(wp))
             try:
                 while True:
@@ -122,7 +156,7 @@ class DeconflictedVehicle(Vehicle):
         pick pad (nobody else's pad, nobody's work zone)."""
         return self.pick_pad.above(self.hover_m)
 
-    async def fly_to(self, target: Ned, *, stage: bool = False) -> None:
+    async def fly_to(self, target: Ned, *, stage: bool = False, column: Ned | None = None) -> None:
         """Fly to ``target`` by the shortest route granted: the straight line if it is free,
         else over the lowest transit layer that is. With ``stage`` (a slot's approach point),
         a UAV refused every route flies to :meth:`~planner.airspace.AirspacePlan.front`
@@ -133,20 +167,28 @@ class DeconflictedVehicle(Vehicle):
         if any(target.distance_to(p) < 1e-6 for p in self.plan.structure.safe_points.values()):
             target = self.pad_hover if self.inner.position.horizontal_distance_to(self.pick_pad) < 0.5 \
                 else self.plan.holds[self.uav_id - 1]
-        while self.inner.position.distance_to(target) > 1e-6:
-            routes = self.plan.routes(self.uav_id, self.inner.position, target)
+        if column is None and target.horizontal_distance_to(self.pick_pad) < 0.05:
+            column = self.pick_pad  # the grasp goes down to the pad
+        if self.inner.position.distance_to(target) < self.there_m:
+            return
+        while True:
+            options = self.plan.routes(self.uav_id, self.inner.position, target)
+            kinds, routes = [k for k, _ in options], [r for _, r in options]
             if stage:  # somewhere to wait near the slot: in front of it, or on the way to it
                 for waypoint in (self.plan.front(target), self.plan.stage(target, self.inner.position)):
-                    if waypoint is not None and self.inner.position.distance_to(waypoint) > 0.05:
-                        routes.append([waypoint])
-            got = await self._route(routes)
+                    if waypoint is not None and self.inner.position.distance_to(waypoint) >= self.there_m:
+                        routes.append(self.plan.square(self.inner.position, [waypoint]))
+                        kinds.append("stage")
+            got = await self._route(routes, column=column, kinds=kinds)
+            if got is not None and routes[got][-1] == target:
+                return
             if got is not None:
-                continue  # there, or at the stage: on from there
+                continue  # at the stage: on from there
             # refused too long: park straight up above every layer (if that is free), then
             # route on from there
             here = self.inner.position
             park = Ned(here.north_m, here.east_m, self.plan.park_down_m(self.uav_id))
-            if here.distance_to(park) > 0.05 and await self._route([[park]]) is not None:
+            if here.distance_to(park) > 0.05 and await self._route([[park]], kinds=["park"]) is not None:
                 self.parked += 1
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
@@ -156,7 +198,7 @@ class DeconflictedVehicle(Vehicle):
         return ok
 
     async def place(self, brick: Brick) -> bool:
-        await self.fly_to(slot_approach(brick, self.approach_m), stage=True)
+        await self.fly_to(slot_approach(brick, self.approach_m), stage=True, column=brick.pose.position)
         ok = await self.inner.place(brick)
         if ok or not (await self.inner.health()).holding_brick:
             self._carrying = None
@@ -184,12 +226,13 @@ class DeconflictedVehicle(Vehicle):
         await self._clear_the_wall()
 
     async def land(self) -> None:
-        """Home the deconflicted way, land, and give the airspace back."""
-        spawn = getattr(self.inner, "home_point", None)
-        if spawn is not None:
-            await self.fly_to(spawn)
-        await self.inner.land()
-        self.reservations.release(self.uav_id)
+        """Home the deconflicted way, to the hover above home with the column below it
+        granted, and land straight down there. The column stays reserved: a vehicle on the
+        ground at the end of its mission is still under whoever would fly over it."""
+        if self._home is not None:
+            top, ground = self._home
+            await self.fly_to(top, column=ground)
+        await self.inner.land_here()
 
     async def close(self) -> None:
         await self.inner.close()

@@ -14,7 +14,9 @@ structure is complete), ``stopped`` (SIGINT/SIGTERM ended the mission), ``stalle
 made progress for ``--stall-timeout``: the mission ends), ``resumed`` (a killed mission goes on
 from its journal, ``run --resume``), ``separation_loss`` (``uav`` and ``other``: their protected
 volumes overlap; ``at_s``, ``distance_m``, ``where``), ``airspace_wait`` (``--deconflict``: the
-UAV hovers until its next leg, ``to``, is granted; every 10 s while it waits), ``mission_end``.
+UAV hovers until its next route, ``to``, is granted; every 10 s while it waits),
+``airspace_grant`` (``--deconflict``: a route granted: ``to``, ``route`` (``straight``,
+``square``, ``layer N``, ``stage``, ``park``), ``legs``, ``length_m``), ``mission_end``.
 
 A log with a stream writes and flushes each event as it happens: a process killed mid-mission
 leaves every event up to its last one on disk.
@@ -33,6 +35,7 @@ EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
     "place_fail", "dropped", "found_placed", "reallocated", "crashed", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
     "gave_up", "stopped", "stalled", "resumed", "separation_loss", "airspace_wait",
+    "airspace_grant",
 })
 
 

@@ -22,11 +22,13 @@ import asyncio
 import logging
 
 from planner.errors import SkymasonError
+from planner.airspace import AirspacePlan
+from planner.separation import Separation
 from mission.config import ConfigError, MissionConfig
 from mission.events import EventLog
 from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult
-from mission.runner import Prepared, prepare, run_mission
+from mission.runner import Prepared, prepare, run_mission, vehicle_margin_m
 from vehicles.base import Vehicle
 from vehicles.clock import Clock
 from vehicles.flight_profile import FlightProfile
@@ -204,14 +206,23 @@ def mock_fleet_for(cfg: MissionConfig, prep: Prepared, *, speedup: float, autopi
                    packet_loss_pct: float = 0.0, max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
                    signing_key: bytes | str | None = None) -> Any:
     """The (unstarted) mock fleet of ``cfg``: its structure's site, UAV count, p and seed, the
-    vehicles spawned behind the stock on free loopback ports."""
+    vehicles spawned behind the stock on free loopback ports; deconflicted (``cfg.deconflict``),
+    the site has the airspace plan's pick pads and each vehicle spawns behind its own pad."""
     from mock_autopilot.fleet import MockFleet, SpawnLayout
     from mock_autopilot.site import site_from_structure
 
     st = prep.structure.stock
-    return MockFleet(n=cfg.uavs, site=site_from_structure(prep.structure), autopilot=autopilot, speedup=speedup,
+    spawn = SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs)
+    pads = None
+    if cfg.deconflict:
+        plan = AirspacePlan(prep.structure, cfg.uavs, Separation(cfg.separation_m, cfg.separation_height_m),
+                            margin_m=vehicle_margin_m(cfg))
+        pads = plan.pads
+        spawn = SpawnLayout.at([plan.spawn(k).as_tuple() for k in range(1, cfg.uavs + 1)])
+    return MockFleet(n=cfg.uavs, site=site_from_structure(prep.structure, pads), autopilot=autopilot, speedup=speedup,
                      fail_prob=cfg.fail_prob, seed=cfg.seed,
-                     spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs),
+                     separation=Separation(cfg.separation_m, cfg.separation_height_m),
+                     spawn=spawn,
                      packet_loss_pct=packet_loss_pct, horizontal_speed_m_s=cfg.cruise_speed_m_s,
                      max_wall_rate_hz=max_wall_rate_hz, profile=mock_profile, signing_key=signing_key)
 
@@ -253,7 +264,9 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
                            on_start=mock_faults(cfg, fleet), profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop,
                            signing_key=signing_key)
-        mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks}
+        mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks,
+                "separation_losses": len(fleet.separation_losses),
+                "min_separation_m": None if fleet.min_separation_m == float("inf") else round(fleet.min_separation_m, 3)}
         if fleet.signing:
             mock["signing_rejected"] = sum(c for k, c in fleet.signing_stats().items() if k != "ok")
         result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})

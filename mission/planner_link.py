@@ -17,7 +17,7 @@ import asyncio
 from planner.centralized import CentralizedPlanner
 from planner.messages import Progress, Reply, RobotMessage
 
-PROGRESS_EVENTS = frozenset({"pick_ok", "pick_fail", "place_fail", "at_wall", "airspace_wait"})
+PROGRESS_EVENTS = frozenset({"pick_ok", "pick_fail", "place_fail", "at_wall", "airspace_wait", "airspace_grant"})
 from mission.events import EventLog
 from vehicles.clock import Clock
 

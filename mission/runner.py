@@ -115,8 +115,9 @@ def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
         outages.setdefault(o.uav, []).append(Outage(o.at_s, o.duration_s))
     vehicles: list[Vehicle] = []
     sep = Separation(cfg.separation_m, cfg.separation_height_m)
-    plan = AirspacePlan(prep.structure, cfg.uavs, sep) if cfg.deconflict else None
-    reservations = AirspaceReservations(sep) if plan is not None else None
+    margin = simulated_margin_m(cfg)
+    plan = AirspacePlan(prep.structure, cfg.uavs, sep, margin_m=margin) if cfg.deconflict else None
+    reservations = AirspaceReservations(sep, margin) if plan is not None else None
     for k in range(1, cfg.uavs + 1):
         vehicles.append(SimulatedVehicle(
             k, site, clock, start=spawn_point(prep.structure, k, cfg.uavs) if plan is None else plan.spawn(k),
@@ -129,6 +130,29 @@ def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
             vehicles[-1] = DeconflictedVehicle(vehicles[-1], plan, reservations, clock,
                                                approach_m=prep.model.approach_m, hover_m=prep.model.hover_m, log=log)
     return site, vehicles
+
+
+def simulated_margin_m(cfg: MissionConfig) -> float:
+    """The airspace margin of simulated vehicles: they fly their routes exactly (5 cm)."""
+    return 0.05 if cfg.airspace_margin_m is None else cfg.airspace_margin_m
+
+
+def vehicle_margin_m(cfg: MissionConfig) -> float:
+    """The airspace margin of real (MAVLink) vehicles: arrival tolerance and tracking (1 m)."""
+    return 1.0 if cfg.airspace_margin_m is None else cfg.airspace_margin_m
+
+
+def deconflicted(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock,
+                 log: EventLog) -> list[Vehicle]:
+    """``vehicles`` (MAVLink adapters, your own) flying only granted routes: one airspace plan
+    and one set of reservations, with ``cfg.airspace_margin_m`` (default 1 m) over the
+    protected volumes for the vehicles' tracking error and arrival tolerance."""
+    sep = Separation(cfg.separation_m, cfg.separation_height_m)
+    margin = vehicle_margin_m(cfg)
+    plan = AirspacePlan(prep.structure, len(vehicles), sep, margin_m=margin)
+    reservations = AirspaceReservations(sep, margin)
+    return [DeconflictedVehicle(v, plan, reservations, clock, approach_m=prep.model.approach_m,
+                                hover_m=prep.model.hover_m, log=log) for v in vehicles]
 
 
 async def run_mission(
@@ -171,6 +195,8 @@ async def run_mission(
     monitor = None
     if vehicles is None:
         site, vehicles = simulated_fleet(cfg, prep, clock, log)
+    elif cfg.deconflict and not any(isinstance(v, DeconflictedVehicle) for v in vehicles):
+        vehicles = deconflicted(cfg, prep, vehicles, clock, log)
     if site is not None and (cfg.watch_separation or cfg.deconflict):
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
 

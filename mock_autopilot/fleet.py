@@ -62,14 +62,28 @@ DEFAULT_VEHICLE_PORT_BASE = 18570
 
 @dataclass(frozen=True, slots=True)
 class SpawnLayout:
-    """Spawn points: UAV k on the ground at ``(north_m, east_m + spacing_m * (k - 1), 0)`` (local NED metres)."""
+    """Spawn points: UAV k on the ground at ``(north_m, east_m + spacing_m * (k - 1), 0)``
+    (local NED metres), or at ``points[k - 1]`` when ``points`` are given (:meth:`at`)."""
 
     north_m: float = 0.0
     east_m: float = 0.0
     spacing_m: float = 3.0
+    points: tuple[tuple[float, float, float], ...] = ()
 
     def position(self, k: int) -> tuple[float, float, float]:
+        if self.points:
+            if not 1 <= k <= len(self.points):
+                raise ConfigError(f"no spawn point for UAV {k}: the layout has {len(self.points)}")
+            return self.points[k - 1]
         return (self.north_m, self.east_m + self.spacing_m * (k - 1), 0.0)
+
+    @classmethod
+    def at(cls, points: Iterable[tuple[float, float, float]]) -> SpawnLayout:
+        """UAV k at ``points[k - 1]`` (e.g. a deconflicted mission's spawns, one behind each pad)."""
+        pts = tuple((float(n), float(e), float(d)) for n, e, d in points)
+        if not all(math.isfinite(v) for p in pts for v in p):
+            raise ConfigError(f"spawn points must be finite, got {pts!r}")
+        return cls(points=pts)
 
     @classmethod
     def behind_stock(cls, stock: tuple[float, float, float], n: int, *, back_m: float = 3.0, spacing_m: float = 2.0) -> SpawnLayout:

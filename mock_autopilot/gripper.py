@@ -25,9 +25,10 @@ param2 neither 0 nor 1                     ``INVALID_ACTION``    UNSUPPORTED (3)
 
 Zones (defaults of :class:`GripperTolerances`):
 
-- *stock zone*: horizontal distance to the stock point <= ``stock_radius_m`` (1.0 m) and the
-  gripper between ``-below_slack_m`` (0.05 m) and ``stock_max_height_m`` (0.5 m) above the stock
-  point (above the ground at the stock, for a stock point on the ground).
+- *stock zone*: horizontal distance to the stock point, or to one of the site's pick pads,
+  <= ``stock_radius_m`` (1.0 m) and the gripper between ``-below_slack_m`` (0.05 m) and
+  ``stock_max_height_m`` (0.5 m) above that point (above the ground there, for a point on the
+  ground).
 - *slot match*: a slot matches when its brick centre is within ``slot_radius_m`` (0.3 m)
   horizontally and the gripper is between ``-below_slack_m`` and ``slot_max_height_m`` (0.6 m)
   above that centre; of several matches the nearest in 3-D wins. The mock does not check
@@ -120,12 +121,15 @@ class Gripper:
         self.holding = False
 
     def in_stock_zone(self, north_m: float, east_m: float, down_m: float) -> bool:
-        """True if the gripper point (local NED metres) can reach a brick at the stock."""
-        sn, se, sd = self.site.stock
-        if math.hypot(north_m - sn, east_m - se) > self.tol.stock_radius_m:
-            return False
-        height = sd - down_m
-        return -self.tol.below_slack_m <= height <= self.tol.stock_max_height_m
+        """True if the gripper point (local NED metres) can reach a brick at the stock (its
+        point, or one of the site's pick pads)."""
+        for sn, se, sd in (self.site.stock, *self.site.pads):
+            if math.hypot(north_m - sn, east_m - se) > self.tol.stock_radius_m:
+                continue
+            height = sd - down_m
+            if -self.tol.below_slack_m <= height <= self.tol.stock_max_height_m:
+                return True
+        return False
 
     def _succeeds(self) -> bool:
         return self.rng.random() >= self.fail_prob

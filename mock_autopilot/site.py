@@ -26,6 +26,7 @@ from mock_autopilot.errors import SiteError
 __all__ = ["SiteSlot", "Site", "Placement", "site_from_structure", "MAX_SLOTS"]
 
 MAX_SLOTS = 65535
+MAX_PADS = 1000  # pick pads of one site
 """Most slots a site may have (the TUNNEL header counts slots in a u16)."""
 
 
@@ -52,10 +53,13 @@ class Placement:
 class Site:
     """Slots of the structure, the stock point and the placed/dropped state.
 
-    ``stock`` is the ``(north_m, east_m, down_m)`` point where bricks are picked (local NED).
+    ``stock`` is the ``(north_m, east_m, down_m)`` point where bricks are picked (local NED);
+    ``pads`` are more pick points of the stock area (a deconflicted mission gives each UAV
+    its own): a brick can be grabbed at the stock point and at every pad.
     """
 
-    def __init__(self, slots: Iterable[SiteSlot], stock: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+    def __init__(self, slots: Iterable[SiteSlot], stock: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 pads: Iterable[tuple[float, float, float]] = ()):
         self.slots: tuple[SiteSlot, ...] = tuple(slots)
         if len(self.slots) > MAX_SLOTS:
             raise SiteError(f"a site holds at most {MAX_SLOTS} slots, got {len(self.slots)}")
@@ -69,6 +73,17 @@ class Site:
         except (TypeError, ValueError):
             raise SiteError(f"stock must be a (north_m, east_m, down_m) triple, got {stock!r}") from None
         self.stock: tuple[float, float, float] = (n, e, d)
+        self.pads: tuple[tuple[float, float, float], ...] = ()
+        for p in pads:
+            try:
+                pn, pe, pd = (float(v) for v in p)
+            except (TypeError, ValueError):
+                raise SiteError(f"a pick pad must be a (north_m, east_m, down_m) triple, got {p!r}") from None
+            if not all(math.isfinite(v) for v in (pn, pe, pd)):
+                raise SiteError(f"a pick pad must be finite, got {p!r}")
+            self.pads += ((pn, pe, pd),)
+            if len(self.pads) > MAX_PADS:
+                raise SiteError(f"a site has at most {MAX_PADS} pick pads")
         self._placed = bytearray(len(self.slots))
         self.placements: list[Placement] = []
         self.dropped_bricks = 0
@@ -152,17 +167,20 @@ class Site:
         return f"Site({len(self.slots)} slots, {len(self.placements)} placed, {self.dropped_bricks} dropped, stock={self.stock})"
 
 
-def site_from_structure(structure: Any) -> Site:
+def site_from_structure(structure: Any, pads: Iterable[Any] | None = None) -> Site:
     """Build a :class:`Site` from a ``planner`` structure, by duck typing.
 
     Uses only ``structure.bricks`` (each with ``.id`` and ``.pose.north_m/.east_m/.down_m``)
-    and ``structure.stock`` (``.north_m/.east_m/.down_m``). Slot index ``i`` is
-    ``structure.bricks[i]``.
+    and ``structure.stock`` (``.north_m/.east_m/.down_m``); the pick pads are ``pads`` (points
+    with ``.north_m/.east_m/.down_m``), else the structure's ``pads`` if it has any. Slot
+    index ``i`` is ``structure.bricks[i]``.
     """
     try:
         slots = [SiteSlot(int(b.id), float(b.pose.north_m), float(b.pose.east_m), float(b.pose.down_m)) for b in structure.bricks]
         st = structure.stock
         stock = (float(st.north_m), float(st.east_m), float(st.down_m))
+        pad_points = [(float(p.north_m), float(p.east_m), float(p.down_m))
+                      for p in (pads if pads is not None else getattr(structure, "pads", ()))]
     except AttributeError as exc:
         raise SiteError(f"not a structure (needs .bricks[i].id/.pose and .stock): {exc}") from None
-    return Site(slots, stock)
+    return Site(slots, stock, pad_points)

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 from planner.geometry import Ned
 from planner.separation import DEFAULT_SEPARATION, Separation
+from planner.errors import StructureError
 from planner.structure import Structure
 
 __all__ = ["AirspaceReservations", "AirspacePlan", "stock_pads", "segments_conflict", "routes_conflict"]
@@ -171,32 +172,57 @@ class AirspaceReservations:
 class AirspacePlan:
     """The site's airspace for ``n`` UAVs: a pick pad and a transit layer per UAV, a parking
     altitude above all layers, and the routes between (module docstring). Altitudes are
-    ``down_m`` values (negative up), local NED metres."""
+    ``down_m`` values (negative up), local NED metres. ``margin_m`` is the reservations' (the
+    plan's points are that much further apart, so that they can all be held at once)."""
 
     structure: Structure
     n: int
     separation: Separation = DEFAULT_SEPARATION
     clearance_m: float = 0.1
+    margin_m: float = 0.05
+    max_layers: int = 3
     pads: list[Ned] = field(init=False)
     top_down_m: float = field(init=False)
     step_m: float = field(init=False)
 
     def __post_init__(self) -> None:
         s = self.structure
-        self.pads = stock_pads(s.stock, self.n, self.separation)
+        self.gap_m = self.separation.horizontal_m + self.margin_m + 0.5
+        self.pads = self._pads()
         # the layers clear every point where a UAV works (pad hovers, approach points) by a
         # protected height and a margin: a UAV at its layer never meets one at work
         highest = min([s.stock.down_m - 2.0] + [b.pose.position.down_m - 1.0 for b in s.bricks])
-        self.step_m = self.separation.height_m + 0.5
+        self.step_m = self.separation.height_m + self.margin_m + 0.5
+        self.layers = max(1, min(self.n, self.max_layers))
         self.top_down_m = highest - self.step_m - self.clearance_m
         self.holds = self._holding_points()
+
+    def _pads(self) -> list[Ned]:
+        """The structure's own pick pads (the first ``n``), else a row through the stock
+        point (:func:`stock_pads`). Pads closer than the separation cannot both be worked."""
+        s = self.structure
+        if not s.pads:
+            return stock_pads(s.stock, self.n, self.separation, self.margin_m + 0.5)
+        if len(s.pads) < self.n:
+            raise StructureError(f"{self.n} UAVs need {self.n} pick pads; the structure has {len(s.pads)} "
+                                 "(add pads, or leave them out for a row laid out through the stock point)",
+                                 rule="pads", source=s.name)
+        pads = list(s.pads[:self.n])
+        for i, a in enumerate(pads):
+            for j in range(i + 1, len(pads)):
+                d = a.horizontal_distance_to(pads[j])
+                if d < self.separation.horizontal_m + self.margin_m:
+                    raise StructureError(f"pick pads {i + 1} and {j + 1} are {d:.2f} m apart, closer than the "
+                                         f"separation and its margin ({self.separation.horizontal_m + self.margin_m:g} "
+                                         "m): two UAVs cannot work both", rule="pads", source=s.name)
+        return pads
 
     def _holding_points(self) -> list[Ned]:
         """Where each UAV waits near the wall (at its layer): a row of points parallel to the
         pads, clear of every column a UAV climbs or descends in (pads, spawn points, approach
         points) by the separation plus a margin, so a UAV waiting there (for a dependency,
         for airspace) is in nobody's way."""
-        gap = self.separation.horizontal_m + 0.5
+        gap = self.gap_m
         columns = list(self.pads) + [self.spawn(k) for k in range(1, self.n + 1)] + [
             b.pose.position for b in self.structure.bricks]
         stock = self.structure.stock
@@ -207,49 +233,73 @@ class AirspacePlan:
                 north = stock.north_m + side * gap * k
                 row = [Ned(north, p.east_m, p.down_m) for p in self.pads]
                 if all(min(h.horizontal_distance_to(c) for c in columns) >= gap for h in row):
-                    return [Ned(h.north_m, h.east_m, self.layer_down_m(i + 1)) for i, h in enumerate(row)]
+                    return [Ned(h.north_m, h.east_m, self.layer_down_m(self._own_layer(i + 1))) for i, h in enumerate(row)]
         raise ValueError("no room for the UAVs' holding points around this site")
 
-    def layer_down_m(self, uav: int) -> float:
-        """The transit altitude of UAV ``uav`` (1..n)."""
-        return self.top_down_m - (uav - 1) * self.step_m
+    def layer_down_m(self, layer: int) -> float:
+        """The altitude of transit layer ``layer`` (1..:attr:`layers`, from the lowest)."""
+        return self.top_down_m - (layer - 1) * self.step_m
+
+    def _own_layer(self, uav: int) -> int:
+        return (uav - 1) % self.layers + 1
 
     def park_down_m(self, uav: int) -> float:
-        """Where UAV ``uav`` parks when it has waited too long: above every transit layer."""
-        return self.layer_down_m(self.n) - uav * self.step_m
+        """Where UAV ``uav`` parks when it has waited too long: one of two levels above every
+        transit layer (by the parity of its number)."""
+        return self.layer_down_m(self.layers) - (1 + (uav - 1) % 2) * self.step_m
 
     def spawn(self, uav: int) -> Ned:
         """Where UAV ``uav`` boots: behind its own pad (away from the wall), a separation and
         a margin from it."""
         p = self.pads[uav - 1]
         away = -1.0 if self.structure.base_middle.north_m >= self.structure.stock.north_m else 1.0
-        return Ned(p.north_m + away * (self.separation.horizontal_m + 0.5), p.east_m, p.down_m)
+        return Ned(p.north_m + away * self.gap_m, p.east_m, p.down_m)
 
     def route(self, uav: int, start: Ned, target: Ned, layer: int | None = None) -> list[Ned]:
         """Waypoints from ``start`` to ``target``: straight up (or down) to a transit layer
-        (``layer``, 1..n; the UAV's own by default), across at it, straight down to
-        ``target``; a short hop is flown directly."""
+        (``layer``, 1..:attr:`layers`; by default one by the UAV's number), across at it,
+        straight down to ``target``; a short hop is flown directly."""
         if start.horizontal_distance_to(target) < 0.5:
-            return [target]
-        down = self.layer_down_m(uav if layer is None else layer)
+            return self.square(start, [target])
+        down = self.layer_down_m(self._own_layer(uav) if layer is None else layer)
         pts = [Ned(start.north_m, start.east_m, down), Ned(target.north_m, target.east_m, down), target]
         return [p for i, p in enumerate(pts) if not (i == 0 and abs(start.down_m - down) < 0.05)]
 
-    def routes(self, uav: int, start: Ned, target: Ned) -> list[list[Ned]]:
-        """The routes worth asking for, shortest first: the straight line (what an
-        undeconflicted UAV flies; granted whenever nobody is near it at the time); the same
-        with a square exit from the wall and entry to it (:meth:`front`), which passes clear
-        of UAVs at work beside the slot; then the layered :meth:`route` over each transit
-        layer, lowest first (the layers are shared: the grant, not the layer, keeps UAVs
-        apart)."""
-        out = [[target]]
+    def routes(self, uav: int, start: Ned, target: Ned) -> list[tuple[str, list[Ned]]]:
+        """The routes worth asking for, shortest first, each with its kind: the straight line
+        (``straight``: what an undeconflicted UAV flies, made :meth:`square`; granted whenever
+        nobody is near it); the same with a square exit from the wall and entry to it
+        (``square``, :meth:`front`), which passes clear of UAVs at work beside the slot; then
+        the layered :meth:`route` over each transit layer, lowest first (``layer K``; the
+        layers are shared: the grant, not the layer, keeps UAVs apart)."""
+        out: list[tuple[str, list[Ned]]] = [("straight", self.square(start, [target]))]
         dogleg = [p for p in (self._front_if_at_wall(start), self._front_if_at_wall(target)) if p is not None]
         if dogleg:
-            out.append(dogleg + [target])
-        for k in range(1, self.n + 1):
+            out.append(("square", self.square(start, dogleg + [target])))
+        for k in range(1, self.layers + 1):
             r = self.route(uav, start, target, layer=k)
-            if r not in out:
-                out.append(r)
+            if all(r != o for _, o in out):
+                out.append((f"layer {k}", r))
+        return out
+
+    @staticmethod
+    def square(start: Ned, points: Sequence[Ned]) -> list[Ned]:
+        """``points`` flown from ``start`` in legs that are level or vertical: a leg that also
+        changes altitude climbs first (to a higher point) or descends last (to a lower one).
+        Autopilots fly a level or a vertical leg straight; a sloped one they fly with their
+        own horizontal and vertical speeds, off the line the reservation holds.
+
+        >>> AirspacePlan.square(Ned(0.0, 0.0, -2.0), [Ned(10.0, 0.0, -3.0)])
+        [Ned(north_m=0.0, east_m=0.0, down_m=-3.0), Ned(north_m=10.0, east_m=0.0, down_m=-3.0)]
+        """
+        out: list[Ned] = []
+        here = start
+        for p in points:
+            if abs(p.down_m - here.down_m) > 0.05 and here.horizontal_distance_to(p) > 0.05:
+                out.append(Ned(here.north_m, here.east_m, p.down_m) if p.down_m < here.down_m
+                           else Ned(p.north_m, p.east_m, here.down_m))
+            out.append(p)
+            here = p
         return out
 
     def front(self, point: Ned) -> Ned:
@@ -259,7 +309,7 @@ class AirspacePlan:
         s = self.structure
         dn, de = s.stock.north_m - s.base_middle.north_m, s.stock.east_m - s.base_middle.east_m
         norm = max((dn * dn + de * de) ** 0.5, 1e-9)
-        gap = self.separation.horizontal_m + 0.5
+        gap = self.gap_m
         return Ned(point.north_m + dn / norm * gap, point.east_m + de / norm * gap, point.down_m)
 
     def _front_if_at_wall(self, point: Ned) -> Ned | None:
@@ -270,7 +320,7 @@ class AirspacePlan:
         """Another place to wait near the slot above ``approach``: on the straight way from
         ``start``, twice the separation radius and a margin short of it, at the approach
         altitude; ``None`` if ``start`` is about that close already."""
-        gap = self.separation.horizontal_m + 0.5
+        gap = self.gap_m
         d = approach.horizontal_distance_to(start)
         if d <= gap + 0.5:
             return None

@@ -58,7 +58,7 @@ def dashdash_value(argv) -> str | None:
 
 __all__ = [
     "dashdash_value",
-    "MAX_FILE_BYTES", "MAX_NESTING", "MAX_VALUES", "MAX_ALIASES", "MAX_BRICKS", "MAX_SEGMENTS", "MAX_DEPENDENCIES",
+    "MAX_FILE_BYTES", "MAX_NESTING", "MAX_VALUES", "MAX_ALIASES", "MAX_BRICKS", "MAX_SEGMENTS", "MAX_DEPENDENCIES", "MAX_PADS",
     "MAX_LAYER", "MAX_ID", "MAX_COORD_M", "MAX_HEADING_DEG", "MAX_ALTITUDE_M", "MAX_GRIPPER_M", "MAX_NAME_CHARS",
     "MAX_SPEC_CHARS", "MAX_MIX_WEIGHT", "MAX_UAVS", "MAX_MISSION_S", "MAX_ACTION_S", "MIN_WAIT_S", "MIN_SPEED_M_S",
     "MAX_SPEED_M_S", "MAX_JOBS", "MAX_RUNS", "check_number", "check_whole", "check_geo", "short",
@@ -71,6 +71,8 @@ MAX_ALIASES = 100
 MAX_BRICKS = 100_000
 MAX_SEGMENTS = 10_000
 MAX_DEPENDENCIES = 200_000
+MAX_PADS = 1_000
+"""Pick pads in a structure's stock area (one per UAV of a deconflicted mission)."""
 MAX_LAYER = 999
 MAX_ID = 2**31 - 1
 MAX_COORD_M = 100_000.0

@@ -144,6 +144,8 @@ class Structure:
     ``geo_origin`` is the site origin on the Earth, ``(latitude_deg, longitude_deg,
     altitude_m AMSL)`` of the local NED origin, where the structure is surveyed; MAVLink
     vehicles convert every position around it (``None``: the first vehicle's home).
+    ``pads`` are the stock area's pick pads (local NED metres), one per UAV of a deconflicted
+    mission (:mod:`planner.airspace`); empty: a row of them is laid out through ``stock``.
     Build instances with :meth:`Structure.build`, which derives poses and validates.
     """
 
@@ -156,6 +158,7 @@ class Structure:
     extra_dependencies: tuple[tuple[int, int], ...] = ()
     rows_across_segments: bool = True
     geo_origin: tuple[float, float, float] | None = None
+    pads: tuple[Ned, ...] = ()
     contacts: Contacts = field(default_factory=Contacts, repr=False, compare=False)
     _by_id: dict[int, Brick] = field(default_factory=dict, repr=False, compare=False)
     _segments_by_id: dict[int, Segment] = field(default_factory=dict, repr=False, compare=False)
@@ -179,6 +182,7 @@ class Structure:
         extra_dependencies: Iterable[tuple[int, int]] = (),
         rows_across_segments: bool = True,
         geo_origin: tuple[float, float, float] | None = None,
+        pads: Iterable[Ned] = (),
         source: str | None = None,
     ) -> Structure:
         """Build and validate a structure.
@@ -272,8 +276,14 @@ class Structure:
                 raise StructureError(f"origin must be [latitude_deg, longitude_deg, altitude_m]: {problem}",
                                      rule="format", source=source)
             geo_origin = (lat, lon, alt)
+        pad_points = tuple(pads)
+        if len(pad_points) > limits.MAX_PADS:
+            raise StructureError(f"{len(pad_points):,} pick pads; at most {limits.MAX_PADS:,}", rule="limit", source=source)
+        for k, p in enumerate(pad_points, 1):
+            if max(abs(v) for v in p.as_tuple()) > far:
+                raise StructureError(f"pick pad {k} must be within {far:,.0f} m of the origin", rule="limit", source=source)
         return cls(name, segs, tuple(built), stock, sp, gripper_length_m, extra, bool(rows_across_segments), geo_origin,
-                   contacts)
+                   pad_points, contacts)
 
     # -- queries ------------------------------------------------------------------------
     def brick(self, brick_id: int) -> Brick:

@@ -7,6 +7,10 @@ The format (YAML shown; JSON and TOML are the same keys)::
     rows_across_segments: true   # optional: rows run on where two segments' bricks touch
                                  # (corners, joints); false: each segment a wall of its own
     stock: [-8.0, 1.8, 0.0]      # pick point, local NED metres
+    pads:                        # optional: the stock area's pick pads, one per UAV of a
+      - [-8.0, -1.7, 0.0]        # deconflicted mission (--deconflict), local NED metres,
+      - [-8.0, 1.8, 0.0]         # at least 2 x --separation-m apart (default: a row through
+      - [-8.0, 5.3, 0.0]         # the stock point, 2 x separation + 0.5 m apart)
     origin: [47.3977, 8.5456, 488.0]  # optional: latitude, longitude (deg), altitude (m AMSL)
                                  # of the local NED origin; MAVLink vehicles share this frame
     segments:
@@ -243,8 +247,8 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
     src = source
     if not isinstance(data, dict):
         raise _err(f"top level must be a mapping, got {_short(data)}", src)
-    known = {"name", "gripper_length_m", "rows_across_segments", "origin", "stock", "segments", "rows", "bricks",
-             "dependencies"}
+    known = {"name", "gripper_length_m", "rows_across_segments", "origin", "stock", "pads", "segments", "rows",
+             "bricks", "dependencies"}
     unknown = [k for k in data if k not in known]
     if unknown:
         raise _err(f"unknown key(s) {_short(sorted(map(str, unknown)))}; known: {sorted(known)}", src)
@@ -252,6 +256,12 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
     if "stock" not in data:
         raise _err("missing 'stock'", src)
     stock = _ned(data["stock"], "stock", src)
+    pads_in = data.get("pads", [])
+    if not isinstance(pads_in, list):
+        raise _err(f"pads must be a list of [north_m, east_m, down_m], got {_short(pads_in)}", src)
+    if len(pads_in) > limits.MAX_PADS:
+        raise _err(f"{len(pads_in):,} pick pads; at most {limits.MAX_PADS:,}", src, rule="limit")
+    pads = [_ned(p, f"pad {k}", src) for k, p in enumerate(pads_in, 1)]
     gripper = _num(data.get("gripper_length_m", 0.30), "gripper_length_m", src, 0.0, limits.MAX_GRIPPER_M,
                    f"0 < gripper_length_m <= {limits.MAX_GRIPPER_M:g} m", lo_open=True)
     across = data.get("rows_across_segments", True)
@@ -338,7 +348,7 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
     bricks.extend(explicit)
     struct = Structure.build(
         name, segments, bricks, stock=stock, safe_points=safe, gripper_length_m=gripper, source=src,
-        rows_across_segments=across, geo_origin=geo, extra_dependencies=deps,
+        rows_across_segments=across, geo_origin=geo, extra_dependencies=deps, pads=pads,
     )
     # The assembly graph must be acyclic; checked here so a bad file fails when read.
     from planner.assembly_graph import AssemblyGraph
@@ -355,6 +365,7 @@ def structure_to_dict(structure: Structure) -> dict[str, Any]:
         "rows_across_segments": structure.rows_across_segments,
         **({"origin": list(structure.geo_origin)} if structure.geo_origin is not None else {}),
         "stock": list(structure.stock.as_tuple()),
+        **({"pads": [list(p.as_tuple()) for p in structure.pads]} if structure.pads else {}),
         "segments": [
             {
                 "id": s.id, "origin": list(s.origin.as_tuple()), "heading_deg": math.degrees(s.heading_rad),

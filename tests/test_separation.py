@@ -156,7 +156,7 @@ def test_deconflicted_missions_keep_every_uav_apart_on_both_walls():
             assert r.complete and r.separation_losses == 0 and r.min_separation_m >= 3.0, (structure, strategy)
 
 
-from hypothesis import HealthCheck, Phase, given, settings, strategies as st  # noqa: E402
+from hypothesis import HealthCheck, Phase, example, given, settings, strategies as st  # noqa: E402
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
@@ -166,6 +166,10 @@ from hypothesis import HealthCheck, Phase, given, settings, strategies as st  # 
        strategy=st.sampled_from(["centralized", "decentralized"]), seed=st.integers(0, 1000),
        crash=st.one_of(st.none(), st.tuples(st.integers(1, 10), st.floats(0.0, 200.0))),
        outage=st.one_of(st.none(), st.tuples(st.integers(1, 10), st.floats(0.0, 200.0), st.floats(1.0, 60.0))))
+# a grant made as a schedule lost separation here: UAV 10's outage stretched its flight past
+# the time its airspace was promised to UAV 9 (reservations are swept volumes since)
+@example(segments=1, layers=1, length=4.2, wall_seed=32, uavs=10, p=0.0, strategy="centralized", seed=30, crash=None,
+         outage=(10, 66.3905622242131, 15.689095936040552))
 def test_property_deconfliction_never_loses_separation_and_places_each_brick_once(
         segments, layers, length, wall_seed, uavs, p, strategy, seed, crash, outage):
     from mission.config import CrashSpec, OutageSpec

@@ -126,6 +126,12 @@ class Vehicle(abc.ABC):
     async def land(self) -> None:
         """Go home and land at the end of the mission (default: stay)."""
 
+    async def land_here(self) -> None:
+        """Land straight down from where the vehicle is (a deconflicted mission brings it
+        above its home first, through airspace it was granted: an autopilot's own return
+        would climb and cross others). Default: :meth:`land`."""
+        await self.land()
+
     async def close(self) -> None:
         """Release the link; the vehicle object is not used afterwards."""
 

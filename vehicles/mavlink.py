@@ -19,7 +19,7 @@ sequences that PX4 and ArduPilot (and skymason's mock autopilot) understand:
   the brick's pose (``release_height_m`` above it, default 0), DO_GRIPPER release, climb back;
 - ``observe_site``: ask the vehicle for the construction state (TUNNEL site protocol of
   :mod:`vehicles.site_protocol`) and decode it;
-- ``land``: RETURN_TO_LAUNCH.
+- ``land``: RETURN_TO_LAUNCH; ``land_here`` (a deconflicted mission's end, above home): NAV_LAND.
 
 What a grab or a release did comes from the profile's grasp source
 (:data:`~vehicles.flight_profile.GRASP_SOURCES`). With ``ack`` (the default, skymason's mock)
@@ -295,5 +295,12 @@ class MavlinkVehicle(MavlinkActions):
     async def land(self) -> None:
         try:
             await self._command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        except VehicleError:
+            pass
+
+    async def land_here(self) -> None:
+        """NAV_LAND where the vehicle is (no return climb)."""
+        try:
+            await self._command(M.MAV_CMD_NAV_LAND)
         except VehicleError:
             pass

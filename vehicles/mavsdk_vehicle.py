@@ -17,7 +17,7 @@
   the brick's pose (``release_height_m`` above it, default 0), gripper release, climb back;
 - ``observe_site``: ask for the construction state with the TUNNEL site protocol of
   :mod:`vehicles.site_protocol`, sent and received with the ``MavlinkDirect`` plugin;
-- ``land``: ``Action.return_to_launch``.
+- ``land``: ``Action.return_to_launch``; ``land_here`` (a deconflicted mission's end, above home): ``Action.land``.
 
 The gripper: MAVSDK's ``Gripper`` plugin folds MAV_RESULT_FAILED and MAV_RESULT_DENIED into
 one ``GripperResult.FAILED``, so it cannot tell "the brick is still held" (FAILED on a
@@ -778,6 +778,13 @@ class MavsdkVehicle(MavlinkActions):
     async def land(self) -> None:
         try:
             await self._call("return to launch", self._action.return_to_launch)
+        except VehicleError:
+            pass
+
+    async def land_here(self) -> None:
+        """Action.land: NAV_LAND where the vehicle is (no return climb)."""
+        try:
+            await self._call("land", self._action.land)
         except VehicleError:
             pass
 

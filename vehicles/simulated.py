@@ -323,6 +323,18 @@ class SimulatedVehicle(Vehicle):
         self.site.airspace.remove(self.uav_id, self.clock.now())
         self._airborne = False
 
+    async def land_here(self) -> None:
+        """Straight down to the ground (the spawn point's height) and out of the airspace."""
+        if self.site.airspace is None or not self._airborne:
+            return
+        here = self.position
+        try:
+            await self.fly_to(Ned(here.north_m, here.east_m, self._spawn.down_m))
+        except VehicleLost:
+            return
+        self.site.airspace.remove(self.uav_id, self.clock.now())
+        self._airborne = False
+
     async def observe_site(self) -> SiteSnapshot:
         await self.check_alive()
         return self.site.placed_ids()

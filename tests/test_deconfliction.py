@@ -1,0 +1,169 @@
+"""Deconfliction (issue 10, 'prevent it'): swept-volume reservations, the site's pick pads,
+and missions over MAVLink whose separation the mock autopilot itself watches."""
+
+import asyncio
+import math
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from mission.config import MissionConfig
+from planner.airspace import AirspacePlan, AirspaceReservations, routes_conflict, segments_conflict
+from planner.errors import StructureError
+from planner.geometry import Ned
+from planner.library import load_structure
+from planner.separation import Separation
+
+SEP = Separation(1.5, 2.0)
+
+
+def _brute_min(a0, a1, b0, b1, sep, n=60):
+    """The least horizontal distance between points of the two segments within the height,
+    on an n x n grid of their parameters (and each segment's points against the other's ends)."""
+    def at(p, q, f):
+        return Ned(p.north_m + f * (q.north_m - p.north_m), p.east_m + f * (q.east_m - p.east_m),
+                   p.down_m + f * (q.down_m - p.down_m))
+    best = math.inf
+    for i in range(n + 1):
+        pa = at(a0, a1, i / n)
+        for j in range(n + 1):
+            pb = at(b0, b1, j / n)
+            if abs(pa.down_m - pb.down_m) <= sep.height_m:
+                best = min(best, pa.horizontal_distance_to(pb))
+    return best
+
+
+coord = st.floats(-6.0, 6.0)
+point = st.builds(Ned, coord, coord, st.floats(-6.0, 0.0))
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(a0=point, a1=point, b0=point, b1=point, shape=st.sampled_from(["any", "vertical", "level", "hover"]))
+def test_segments_conflict_is_the_exact_swept_volume_test(a0, a1, b0, b1, shape):
+    """Against a brute-force grid (which can only miss a conflict, never invent one): they agree
+    except within the grid's resolution of the boundary."""
+    if shape == "vertical":
+        a1 = Ned(a0.north_m, a0.east_m, a1.down_m)
+    elif shape == "level":
+        b1 = Ned(b1.north_m, b1.east_m, b0.down_m)
+    elif shape == "hover":
+        b1 = b0
+    got = segments_conflict(a0, a1, b0, b1, SEP)
+    best = _brute_min(a0, a1, b0, b1, SEP)
+    if best < SEP.horizontal_m - 0.05:
+        assert got
+    elif got and best >= SEP.horizontal_m:  # a conflict the coarse grid missed must show on a fine one
+        assert _brute_min(a0, a1, b0, b1, SEP, n=400) < SEP.horizontal_m + 0.05
+
+
+def test_reservations_are_swept_volumes_that_shrink_as_the_uav_flies():
+    r = AirspaceReservations(SEP, margin_m=0.0)
+    assert r.request(1, [Ned(0, 0, -3), Ned(20, 0, -3)])  # UAV 1 holds the whole line, whatever its speed
+    assert not r.request(2, [Ned(15, -10, -3), Ned(15, 10, -3)])  # crossing it, at any time: refused
+    assert r.request(2, [Ned(15, -10, -6), Ned(15, 10, -6)])  # 3 m higher: clear
+    r.progress(1, [Ned(18, 0, -3), Ned(20, 0, -3)])  # UAV 1 flew most of it: gives back what is behind
+    assert r.request(3, [Ned(10, -10, -3), Ned(10, 10, -3)])  # behind UAV 1 now: granted
+    assert not r.request(3, [Ned(19, -10, -3), Ned(19, 10, -3)])  # still ahead of it: refused (UAV 3 keeps its grant)
+    assert r.held(3) == (Ned(10, -10, -3), Ned(10, 10, -3))
+    r.release(1)
+    assert r.held(1) is None and r.request(4, [Ned(20, 0, -3)])
+    assert routes_conflict([Ned(0, 0, -1)], [Ned(2.9, 0, -1)], SEP) and not routes_conflict([Ned(0, 0, -1)], [Ned(3.1, 0, -1)], SEP)
+
+
+def test_the_plan_keeps_its_points_apart_by_the_margin_and_routes_square_legs():
+    s = load_structure("mbzirc2020")
+    for margin in (0.05, 1.0):
+        plan = AirspacePlan(s, 10, SEP, margin_m=margin)
+        pts = plan.pads + [plan.spawn(k) for k in range(1, 11)]
+        assert min(a.horizontal_distance_to(b) for i, a in enumerate(pts) for b in pts[i + 1:]) >= SEP.horizontal_m + margin
+        assert plan.layers == 3 and plan.park_down_m(10) > -30.0  # a few layers, not one per UAV
+        start, target = plan.pads[0].above(2.0), s.bricks[-1].pose.position.above(1.0)
+        for kind, route in plan.routes(1, start, target):
+            assert route[-1] == target
+            for p, q in zip([start, *route], route):  # every leg level or vertical: autopilots fly those straight
+                assert abs(p.down_m - q.down_m) < 0.06 or p.horizontal_distance_to(q) < 0.06, kind
+
+
+def test_structure_files_give_pick_pads_and_bad_pads_are_refused(tmp_path):
+    from planner.structure_file import structure_from_dict, structure_to_dict
+
+    d = structure_to_dict(load_structure("icuas2020"))
+    d["pads"] = [[-8.0, -3.0, 0.0], [-8.0, 1.0, 0.0], [-8.0, 5.0, 0.0]]
+    s = structure_from_dict(d)
+    assert AirspacePlan(s, 3, SEP).pads == [Ned(-8.0, -3.0, 0.0), Ned(-8.0, 1.0, 0.0), Ned(-8.0, 5.0, 0.0)]
+    assert structure_from_dict(structure_to_dict(s)).pads == s.pads  # round trip
+    with pytest.raises(StructureError, match="4 UAVs need 4 pick pads"):
+        AirspacePlan(s, 4, SEP)
+    d["pads"] = [[-8.0, -3.0, 0.0], [-8.0, -1.0, 0.0]]
+    with pytest.raises(StructureError, match="2.00 m apart"):
+        AirspacePlan(structure_from_dict(d), 2, SEP)
+    d["pads"] = [[-8.0, "x", 0.0]]
+    with pytest.raises(StructureError, match="pad 1"):
+        structure_from_dict(d)
+    d["pads"] = [[0.0, 0.0, 0.0]] * 1001
+    with pytest.raises(StructureError, match="at most 1,000"):
+        structure_from_dict(d)
+
+
+def test_the_mock_grabs_at_every_pick_pad():
+    import random
+
+    from mock_autopilot.gripper import Gripper
+    from mock_autopilot.site import Site, SiteSlot
+
+    site = Site([SiteSlot(1, 0.0, 0.0, 0.0)], stock=(-8.0, 1.0, 0.0), pads=[(-8.0, -3.0, 0.0), (-8.0, 5.0, 0.0)])
+    for n, e in ((-8.0, 1.0), (-8.0, -3.0), (-8.0, 5.0)):
+        g = Gripper(site, 1, fail_prob=0.0, rng=random.Random(0))
+        assert g.grab(n, e, -0.1).outcome.name == "GRABBED"
+    assert Gripper(site, 1, fail_prob=0.0, rng=random.Random(0)).grab(-8.0, 3.0, -0.1).outcome.name == "NOTHING_TO_GRAB"
+
+
+# -- over MAVLink: the mock autopilot watches the vehicles' own physics -----------------------
+@pytest.mark.parametrize("structure,uavs,strategy", [
+    ("icuas2020", 10, "centralized"),  # ten UAVs on a wall 2.4 m across
+    ("mbzirc2020", 3, "decentralized"),
+])
+@pytest.mark.asyncio
+async def test_deconflicted_missions_over_mavlink_never_lose_separation_as_the_mock_sees_it(structure, uavs, strategy):
+    from mission.mavlink_backend import demo
+
+    r, mock = await demo(MissionConfig(structure=structure, uavs=uavs, strategy=strategy, seed=0, fail_prob=0.25,
+                                       deconflict=True), speedup=20.0)
+    assert r.complete, r.summary()
+    assert mock["separation_losses"] == 0 and mock["min_separation_m"] >= 3.0, mock
+    assert mock["site_placed"] == len(load_structure(structure).bricks)
+
+
+@pytest.mark.asyncio
+async def test_the_same_mission_over_mavlink_without_deconfliction_loses_separation():
+    from mission.mavlink_backend import demo
+
+    r, mock = await demo(MissionConfig(structure="icuas2020", uavs=3, seed=0, fail_prob=0.25), speedup=20.0)
+    assert r.complete and mock["separation_losses"] > 0 and mock["min_separation_m"] < 1.0
+
+
+def test_vehicles_that_start_inside_each_others_volume_are_refused():
+    """A UAV started where another's airspace is cannot fly deconflicted: a clear error, not a
+    silent loss (e.g. MAVLink vehicles switched on 1 m apart)."""
+    from mission.deconflict import DeconflictedVehicle
+    from mission.events import EventLog
+    from mission.virtual_time import VirtualTimeLoop
+    from vehicles.base import VehicleError
+    from vehicles.clock import Clock
+    from vehicles.simulated import SimulatedSite, SimulatedVehicle
+
+    s = load_structure("icuas2020")
+    plan = AirspacePlan(s, 2, SEP)
+    res = AirspaceReservations(SEP)
+    clock = Clock()
+    site = SimulatedSite(s)
+    import random
+    vs = [DeconflictedVehicle(SimulatedVehicle(k, site, clock, start=Ned(-12.0, float(k), 0.0), rng=random.Random(k)),
+                              plan, res, clock, log=EventLog(), park_after_s=2.0) for k in (1, 2)]
+    loop = VirtualTimeLoop()
+    try:
+        loop.run_until_complete(vs[0].start())
+        with pytest.raises(VehicleError, match="inside the airspace another UAV holds"):
+            loop.run_until_complete(vs[1].start())
+    finally:
+        loop.close()
