@@ -53,7 +53,7 @@ that delta without a look at the rest of the wall; any other is compared with th
 from __future__ import annotations
 
 import random
-from collections.abc import Collection, Mapping, Sequence, Set as AbstractSet
+from collections.abc import Collection, Iterable, Mapping, Set as AbstractSet
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -156,6 +156,96 @@ class _GraphIndex:
         return list(initial) if initial is not None else [0] * self.n
 
 
+_NEVER = 1 << 62
+"""A log index or prefix length for what has not happened (yet)."""
+
+
+class _WallLog:
+    """An append-only record of the bricks seen appear on a wall, in order, and what follows
+    for every prefix of it: when each brick appeared (``seq``: its index), from which prefix
+    length on all its dependencies had (``ready_at``), the bricks in the order they got there
+    (``ready``, with ``ready_upto[k]`` of them by prefix ``k``), and the open bricks with every
+    dependency on the wall (``frontier``, after the whole log). Positions are those of the
+    graph index. Every agent that observes one wall (a prefix of its record each) shares one
+    log; an agent whose observations are no such prefix keeps a log of its own."""
+
+    __slots__ = ("ix", "shared", "seq", "ready_at", "miss", "log", "ready", "ready_upto", "frontier", "first_hole",
+                 "last", "broken")
+
+    def __init__(self, ix: _GraphIndex, *, shared: bool) -> None:
+        n = ix.n
+        self.ix = ix
+        self.shared = shared
+        self.seq = [_NEVER] * n
+        ready_at = self.ready_at = [_NEVER] * n
+        for i in ix.roots:
+            ready_at[i] = 0
+        self.miss = ix.counters(ix.ndeps)  # dependencies not in the log
+        self.log: list[int] = []
+        self.ready: list[int] = []
+        self.ready_upto = [0]
+        self.frontier = {ix.order[i] for i in ix.roots}
+        self.first_hole = _NEVER  # index of the first brick that appeared before one of its dependencies
+        self.last: Collection[int] | None = None  # the last observation appended (shared logs)
+        self.broken = False  # the record showed a brick twice or one the graph does not know
+
+    def extend(self, positions: Iterable[int]) -> bool:
+        """Append bricks (positions) that appeared; ``False`` if one already had."""
+        seq, ready_at, miss, log, ready = self.seq, self.ready_at, self.miss, self.log, self.ready
+        order, dependents = self.ix.order, self.ix.dependents
+        frontier = self.frontier
+        for x in positions:
+            if seq[x] != _NEVER:
+                return False
+            j = len(log)
+            seq[x] = j
+            log.append(x)
+            if miss[x]:
+                if self.first_hole == _NEVER:
+                    self.first_hole = j
+            else:
+                frontier.discard(order[x])
+            for p in dependents[x]:
+                m = miss[p] - 1
+                miss[p] = m
+                if m == 0:
+                    ready_at[p] = j + 1
+                    ready.append(p)
+                    if seq[p] == _NEVER:
+                        frontier.add(order[p])
+            self.ready_upto.append(len(ready))
+        return True
+
+    def advance(self, observed: Collection[int]) -> bool:
+        """Extend the log to cover ``observed``, a prefix of the record (``False`` if this log
+        cannot follow the record: the observer must diff)."""
+        if self.broken:
+            return False
+        n = len(self.log)
+        if len(observed) <= n:
+            return True
+        delta = getattr(observed, "changes_since", None)
+        new = delta(self.last) if delta is not None and self.last is not None else None
+        if new is None:
+            new = list(observed)[n:]  # a prefix view lists its bricks in the order they appeared
+        pos = self.ix.pos
+        positions = [pos.get(b, -1) for b in new]
+        if -1 in positions or not self.extend(positions):
+            self.broken = True
+            return False
+        self.last = observed
+        return True
+
+    def frontier_at(self, k: int) -> AbstractSet[int]:
+        """The open bricks whose dependencies are all among the first ``k`` (read-only)."""
+        if k == len(self.log):
+            return self.frontier
+        ready_at, pos, order = self.ready_at, self.ix.pos, self.ix.order
+        out = {b for b in self.frontier if ready_at[pos[b]] <= k}
+        out.update(order[x] for x in self.log[k:] if ready_at[x] <= k)
+        return out
+
+
 class CommunicationlessAgent:
     """Algorithm 3 for UAV ``uav`` given the offline ``assignment`` (brick -> UAV 1..n)."""
 
@@ -204,19 +294,18 @@ class CommunicationlessAgent:
         self.steal_min_open = steal_min_open
         self._last_progress: dict[int, float] = {u: 0.0 for u in ow.uavs}
         self._rank = sorted(ow.uavs | {uav}).index(uav)
-        self._state = False  # the incremental view below is built at the first observation
+        self._log: _WallLog | None = None  # the record the view follows (set at the first observation)
+        self._k = 0  # the view is the first _k bricks of that record
         self._last: Collection[int] | None = None  # the observation the view is in sync with
-        self._pending: list[int] = []  # bricks seen appear outside decide(), not yet counted as progress
+        self._pending: list[int] = []  # positions of bricks seen appear, their owners' progress not yet stamped
+        self._unknown: frozenset[int] = frozenset()  # observed ids the graph does not know
 
     # -- the incremental view of C(t) and Ĉ_i(t) ---------------------------------------------
-    def _build(self) -> None:
-        """The view for an empty wall: Ĉ_i(∅) is every brick that does not (transitively)
-        depend on one of r_i's own."""
+    def _reset(self, log: _WallLog) -> None:
+        """Start the view on ``log`` from an empty wall: Ĉ_i(∅) is every brick that does not
+        (transitively) depend on one of r_i's own."""
         ix = self._ix
         n = ix.n
-        self._obs = bytearray(n)  # in C(t)
-        self._n_obs = 0
-        self._miss_obs = ix.counters(ix.ndeps)  # dependencies not in C(t)
         est = self._est = bytearray(b"\x01") * n  # in Ĉ_i(t)
         miss_est = self._miss_est = ix.counters()  # dependencies not in Ĉ_i(t)
         dependents = ix.dependents
@@ -231,11 +320,7 @@ class CommunicationlessAgent:
                     est[p] = 0
                     blocked.append(p)
             k += 1
-        order = ix.order
-        self._premature = 0  # bricks in C(t) with a dependency missing from it
-        self._unknown: frozenset[int] = frozenset()  # observed ids the graph does not know
-        self._frontier = {order[i] for i in ix.roots}  # open, every dependency in C(t)
-        ndeps = ix.ndeps
+        order, ndeps = ix.order, ix.ndeps
         self._safe = {order[i] for i in self._mine_pos if ndeps[i] == 0}
         self._risky = {order[i] for i in self._mine_pos if ndeps[i] and not miss_est[i]}
         self._open = {u: len(ps) for u, ps in self._owners.positions.items()}  # per owner: not in C(t)
@@ -243,97 +328,99 @@ class CommunicationlessAgent:
             for b, u in self.owner.items():
                 if b not in ix.pos:
                     self._open[u] = self._open.get(u, 0) + 1
-        self._state = True
+        self._log = log
+        self._k = 0
 
-    def _sync(self, observed: Collection[int], now: float | None) -> None:
-        """Bring the view in line with ``observed``; ``now`` (from :meth:`decide`) stamps the
-        progress of the owners whose bricks appeared."""
-        if not self._state:
-            self._build()
+    def _sync(self, observed: Collection[int]) -> None:
+        """Bring the view in line with ``observed`` (the bricks that appeared are kept in
+        ``_pending`` until :meth:`decide` stamps their owners' progress)."""
         last = self._last
         if observed is last and not isinstance(observed, (set, list, dict)):  # the same immutable view
-            added: Sequence[int] = ()
-        else:
-            delta = getattr(observed, "changes_since", None)
-            ch = delta(last) if delta is not None and last is not None else None
-            if ch is not None:
-                added = ch
-                self._add(ch)
-            else:
-                added = self._diff(observed)
+            return
+        cache = getattr(observed, "observer_cache", None)
+        if cache is not None:  # a prefix of a record other observers share: one log for all
+            log = cache.get(self._ix)
+            if log is None:
+                log = cache[self._ix] = _WallLog(self._ix, shared=True)
+            if log.advance(observed):
+                k = len(observed)
+                if log is self._log and k >= self._k:
+                    self._advance(k)
+                else:
+                    self._switch(log, k)
+                self._unknown = frozenset()
+                self._last = observed
+                return
+        self._diff(observed)
         self._last = observed
-        if self.takeover == "threshold":
-            return
-        if now is None:
-            self._pending.extend(added)
-            return
-        progress, owner = self._last_progress, self.owner
-        if self._pending:
-            added = [*self._pending, *added]
-            self._pending = []
-        for b in added:
-            if self._obs[self._ix.pos[b]]:  # (still) on the wall
-                progress[owner[b]] = now
 
-    def _diff(self, observed: Collection[int]) -> list[int]:
-        """Sync with an observation that offers no delta: set differences with the view."""
-        ix = self._ix
-        pos, obs = ix.pos, self._obs
-        added: list[int] = []
+    def _diff(self, observed: Collection[int]) -> None:
+        """Sync with an observation that is no shared prefix: set differences with the view,
+        kept in a log of the agent's own."""
+        if not isinstance(observed, AbstractSet):
+            observed = set(observed)
+        pos = self._ix.pos
+        present: list[int] = []
         unknown: list[int] = []
-        known = 0
         for b in observed:
             i = pos.get(b)
             if i is None:
                 unknown.append(b)
-                continue
-            known += 1
-            if not obs[i]:
-                added.append(b)
-        self._unknown = frozenset(unknown) if unknown else frozenset()
-        if self._n_obs + len(added) != known:  # some bricks disappeared from the observation
-            order = ix.order
-            gone = [i for i in range(ix.n) if obs[i] and order[i] not in observed]
-            self._remove(gone)
-            if self._pending:
-                left = {order[i] for i in gone}
-                self._pending = [b for b in self._pending if b not in left]
-        self._add(added)
-        return added
-
-    def _add(self, bricks: Sequence[int]) -> None:
-        """Bricks that appeared on the wall."""
-        ix = self._ix
-        pos, order, dependents = ix.pos, ix.order, ix.dependents
-        obs, est, miss_obs, miss_est = self._obs, self._est, self._miss_obs, self._miss_est
-        of, me = self._owners.of_pos, self.uav
-        frontier, safe, risky, open_ = self._frontier, self._safe, self._risky, self._open
-        for b in bricks:
-            x = pos.get(b)
-            if x is None or obs[x]:
-                continue
-            obs[x] = 1
-            self._n_obs += 1
-            open_[of[x]] -= 1
-            if miss_obs[x]:
-                self._premature += 1
             else:
-                frontier.discard(b)
-            if of[x] == me:
+                present.append(i)
+        self._unknown = frozenset(unknown)
+        log = self._log
+        if log is not None and not log.shared:
+            seq = log.seq
+            new = [i for i in present if seq[i] == _NEVER]
+            if len(log.log) + len(new) == len(present):  # nothing disappeared
+                if new:
+                    new.sort()  # dependencies first: a brick seen with its dependencies is no hole
+                    log.extend(new)
+                    self._advance(len(log.log))
+                return
+        fresh = _WallLog(self._ix, shared=False)
+        present.sort()
+        fresh.extend(present)
+        self._switch(fresh, len(fresh.log))
+
+    def _switch(self, log: _WallLog, k: int) -> None:
+        """Start the view again, on ``log`` at prefix ``k`` (the first observation, one that
+        lost bricks, one from another source): what it shows that the old view did not is
+        progress."""
+        old, old_k = self._log, self._k
+        if self.takeover != "threshold":
+            entries = log.log[:k]
+            if old is None:
+                added = entries
+            else:
+                oseq = old.seq
+                added = [x for x in entries if oseq[x] >= old_k]
+            seq = log.seq
+            self._pending = [x for x in self._pending if seq[x] < k] + added
+        self._reset(log)
+        self._advance(k, record=False)
+
+    def _advance(self, k: int, record: bool = True) -> None:
+        """The view goes from prefix ``self._k`` of its log to prefix ``k``."""
+        k0 = self._k
+        if k <= k0:
+            return
+        log = self._log
+        entries, seq, ready_at = log.log, log.seq, log.ready_at
+        ix = self._ix
+        order, dependents = ix.order, ix.dependents
+        est, miss_est = self._est, self._miss_est
+        of, me = self._owners.of_pos, self.uav
+        safe, risky, open_ = self._safe, self._risky, self._open
+        for j in range(k0, k):
+            x = entries[j]
+            o = of[x]
+            open_[o] -= 1
+            if o == me:
+                b = order[x]
                 safe.discard(b)
                 risky.discard(b)
-            for p in dependents[x]:
-                m = miss_obs[p] - 1
-                miss_obs[p] = m
-                if m == 0:
-                    if obs[p]:
-                        self._premature -= 1
-                    else:
-                        bp = order[p]
-                        frontier.add(bp)
-                        if of[p] == me:
-                            safe.add(bp)
-                            risky.discard(bp)
             if not est[x]:  # Ĉ_i grows: x and what no longer waits on an open brick of r_i
                 est[x] = 1
                 stack = [x]
@@ -343,61 +430,27 @@ class CommunicationlessAgent:
                         miss_est[p] = m
                         if m == 0 and not est[p]:
                             if of[p] == me:
-                                if miss_obs[p]:
+                                if ready_at[p] > k:
                                     risky.add(order[p])
                             else:
                                 est[p] = 1
                                 stack.append(p)
+        ready = log.ready
+        for p in ready[log.ready_upto[k0]:log.ready_upto[k]]:  # every dependency now on the wall
+            if of[p] == me and seq[p] >= k:
+                b = order[p]
+                safe.add(b)
+                risky.discard(b)
+        if record and self.takeover != "threshold":
+            self._pending.extend(entries[k0:k])
+        self._k = k
 
-    def _remove(self, gone: Sequence[int]) -> None:
-        """Positions of bricks that disappeared from the observation (a lossy or reset view)."""
-        ix = self._ix
-        order, dependents = ix.order, ix.dependents
-        obs, est, miss_obs, miss_est = self._obs, self._est, self._miss_obs, self._miss_est
-        of, me = self._owners.of_pos, self.uav
-        frontier, safe, risky = self._frontier, self._safe, self._risky
-        for x in gone:
-            b = order[x]
-            obs[x] = 0
-            self._n_obs -= 1
-            self._open[of[x]] += 1
-            if miss_obs[x]:
-                self._premature -= 1
-            else:
-                frontier.add(b)
-            for p in dependents[x]:
-                m = miss_obs[p] + 1
-                miss_obs[p] = m
-                if m == 1:
-                    if obs[p]:
-                        self._premature += 1
-                    else:
-                        bp = order[p]
-                        frontier.discard(bp)
-                        if of[p] == me:
-                            safe.discard(bp)
-                            if not miss_est[p]:
-                                risky.add(bp)
-            own = of[x] == me
-            if own or miss_est[x]:  # x leaves Ĉ_i, and what waited on it there
-                est[x] = 0
-                stack = [x]
-                while stack:
-                    for p in dependents[stack.pop()]:
-                        m = miss_est[p] + 1
-                        miss_est[p] = m
-                        if m == 1:
-                            if of[p] == me:
-                                if not obs[p]:
-                                    risky.discard(order[p])
-                            elif est[p] and not obs[p]:
-                                est[p] = 0
-                                stack.append(p)
-            if own:
-                if not miss_obs[x]:
-                    safe.add(b)
-                elif not miss_est[x]:
-                    risky.add(b)
+    def _stamp_progress(self, now: float) -> None:
+        progress, of, seq, k = self._last_progress, self._owners.of_pos, self._log.seq, self._k
+        for x in self._pending:
+            if seq[x] < k:  # (still) on the wall
+                progress[of[x]] = now
+        self._pending = []
 
     # -- what the wall tells about the others (takeover="progress") ---------------------------
     def presumed_failed(self, uav: int, now: float) -> bool:
@@ -415,15 +468,15 @@ class CommunicationlessAgent:
     # -- Algorithm 3, parts 1-2 -------------------------------------------------------------
     def _feasible(self, b: int) -> bool:
         """Every dependency of ``b`` in C(t) (the view's)."""
-        return not self._miss_obs[self._ix.pos[b]]
+        return self._log.ready_at[self._ix.pos[b]] <= self._k
 
     def _in_obs(self, b: int) -> bool:
         i = self._ix.pos.get(b)
-        return (self._obs[i] == 1) if i is not None else b in self._unknown
+        return self._log.seq[i] < self._k if i is not None else b in self._unknown
 
     def estimate(self, observed: Collection[int]) -> set[int]:
         """Ĉ_i(t) as Algorithm 3 computes it."""
-        self._sync(observed, None)
+        self._sync(observed)
         est, order = self._est, self._ix.order
         return {order[i] for i in range(self._ix.n) if est[i]} | self._unknown
 
@@ -437,10 +490,11 @@ class CommunicationlessAgent:
     # -- decision ---------------------------------------------------------------------------
     def decide(self, observed: Collection[int], now: float) -> Execute | Observe | Finished:
         """The next decision given the observed placed bricks at mission time ``now`` (s)."""
-        obs = observed if isinstance(observed, AbstractSet) else set(observed)
-        if len(obs) >= len(self._all) and self._all <= obs:
+        self._sync(observed)
+        if self._k == self._ix.n:  # every brick of the graph is on the wall
             return Finished()
-        self._sync(obs, now)
+        if self._pending:
+            self._stamp_progress(now)
         if self._target is not None:
             d = self._observing(now)
             if d is not None:
@@ -495,7 +549,8 @@ class CommunicationlessAgent:
         return self._execute(b, "extension")
 
     def _extend(self, now: float) -> Execute | Observe:
-        cands = [b for b in self._frontier if self._may_take(b, now, extension=True)]
+        frontier = self._log.frontier_at(self._k)
+        cands = frontier if self.takeover == "threshold" else [b for b in frontier if self._may_take(b, now, extension=True)]
         if not cands:
             return Observe(target=None, since_s=now)
         # the brick its owner would place last: worst heuristic score
@@ -513,17 +568,16 @@ class CommunicationlessAgent:
         the one closest to it by shortest path (ties by heuristic, then id). With
         ``takeover="progress"`` only bricks of presumed-failed owners qualify (``None`` if
         there is none yet)."""
-        self._sync(obs, None)
+        self._sync(obs)
         return self._reallocation(blocked, now)
 
     def _reallocation(self, blocked: int, now: float) -> int | None:
-        ix = self._ix
-        if self._premature:  # a wall seen with holes: the open dependencies may lie behind placed ones
+        if self._log.first_hole < self._k:  # a wall seen with holes: open dependencies may lie behind placed ones
             dist = nx.single_source_shortest_path_length(self.graph.graph, blocked)
         else:
             dist = self._open_distances(blocked, first_feasible=self.takeover == "threshold")
-        miss_obs, pos = self._miss_obs, ix.pos
-        cands = [b for b in dist if b != blocked and not self._in_obs(b) and not miss_obs[pos[b]]
+        ready_at, pos, k = self._log.ready_at, self._ix.pos, self._k
+        cands = [b for b in dist if b != blocked and not self._in_obs(b) and ready_at[pos[b]] <= k
                  and self._may_take(b, now, extension=False)]
         if not cands:
             return None
@@ -540,7 +594,7 @@ class CommunicationlessAgent:
         with the first ring that holds a feasible brick (the nearest candidates)."""
         ix = self._ix
         pos, order, deps = ix.pos, ix.order, ix.deps
-        obs, miss_obs = self._obs, self._miss_obs
+        seq, ready_at, k = self._log.seq, self._log.ready_at, self._k
         start = pos[blocked]
         dist = {blocked: 0}
         seen = {start}
@@ -551,11 +605,11 @@ class CommunicationlessAgent:
             found = False
             for x in ring:
                 for y in deps[x]:
-                    if y not in seen and not obs[y]:
+                    if y not in seen and seq[y] >= k:
                         seen.add(y)
                         nxt.append(y)
                         dist[order[y]] = d
-                        if not miss_obs[y]:
+                        if ready_at[y] <= k:
                             found = True
             if found and first_feasible:
                 break

@@ -120,6 +120,39 @@ def test_site_snapshots_are_deltas_and_decide_as_sets():
     assert hash(snap) == hash(frozenset(g.deps)) and isinstance(snap | {0}, frozenset)
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), uavs=st.integers(1, 5), takeover=st.sampled_from(TAKEOVERS),
+       policy=st.sampled_from(POLICIES))
+def test_agents_sharing_one_site_record_decide_as_the_full_walk(seed, uavs, takeover, policy):
+    """Several agents follow one wall's record, each at its own pace (a snapshot taken a while
+    ago, the current one, now and then a plain set or a view with a hole), as full-walk agents
+    given the same bricks as sets."""
+    prep, g, assignment = _setup(seed, uavs, True)
+    rng = random.Random(seed)
+    site = SimulatedSite(prep.structure, g)
+    kw = dict(policy=policy, takeover=takeover, heuristic="h3", threshold_s=3.0, seed=seed, liveness_s=8.0)
+    agents = [CommunicationlessAgent(u, g, assignment, **kw) for u in range(1, uavs + 1)]
+    refs = [ReferenceAgent(u, g, assignment, **kw) for u in range(1, uavs + 1)]
+    snaps = [site.placed_ids()]
+    order = g.topological_order()
+    now = 0.0
+    for _ in range(80):
+        now += rng.choice([0.0, 1.0, 4.0])
+        if rng.random() < 0.5:
+            feasible = [b for b in order if b not in site.placed and all(d in site.placed for d in g.deps[b])]
+            if feasible:
+                site.try_place(rng.choice(feasible), 1, now)
+                snaps.append(site.placed_ids())
+        i = rng.randrange(uavs)
+        r = rng.random()
+        obs = snaps[-1] if r < 0.6 else (rng.choice(snaps) if r < 0.9 else frozenset(rng.choice(snaps)))
+        if r > 0.97 and takeover == "threshold":  # a view with a hole (see the lossy-view test for progress)
+            obs = frozenset(obs) | {rng.choice(order)}
+        assert agents[i].decide(obs, now) == refs[i].decide(frozenset(obs), now)
+        assert agents[i].decisions == refs[i].decisions
+        assert agents[i].classify(obs) == refs[i].classify(frozenset(obs))
+
+
 CONFIGS = [
     dict(structure="icuas2020"),
     dict(structure="icuas2020", takeover="progress", policy="unblocking", heuristic="h0", uavs=4),

@@ -65,12 +65,18 @@ class SiteSnapshot(AbstractSet[int]):
     ``len(self)`` placements, taken in O(1) (no copy of the wall). Bricks are only ever added
     to a wall, so a snapshot never changes. :meth:`changes_since` gives what appeared since an
     earlier snapshot of the same wall, in placement order: an observer (the communication-less
-    agent) updates its view from that delta."""
+    agent) updates its view from that delta. It iterates in placement order, and
+    :attr:`observer_cache` is a dict shared by every snapshot of the wall (while its record is
+    the same), where observers keep what they derive from the record, once for all of them."""
 
-    __slots__ = ("_site", "_n", "_epoch")
+    __slots__ = ("_site", "_n", "_epoch", "_cache")
 
-    def __init__(self, site: SimulatedSite, n: int, epoch: int) -> None:
-        self._site, self._n, self._epoch = site, n, epoch
+    def __init__(self, site: SimulatedSite, n: int, epoch: int, cache: dict) -> None:
+        self._site, self._n, self._epoch, self._cache = site, n, epoch, cache
+
+    @property
+    def observer_cache(self) -> dict:
+        return self._cache
 
     def __contains__(self, brick: object) -> bool:
         i = self._site._seq.get(brick)  # type: ignore[call-overload]
@@ -116,6 +122,7 @@ class SimulatedSite:
         self._log: list[int] = []  # the bricks of ``placed`` in placement order
         self._seq: dict[int, int] = {}  # brick -> its index in _log
         self._epoch = 0  # bumped when _log is rebuilt from ``placed``
+        self._observer_cache: dict = {}  # what observers derive from _log (SiteSnapshot.observer_cache)
 
     def try_place(self, brick: int, uav: int, t_s: float) -> bool:
         """Put ``brick`` in its slot; ``False`` if the slot is already filled."""
@@ -134,11 +141,12 @@ class SimulatedSite:
             self._log = list(self.placed)
             self._seq = {b: i for i, b in enumerate(self._log)}
             self._epoch += 1
+            self._observer_cache = {}
 
     def placed_ids(self) -> SiteSnapshot:
         """The bricks on the wall now (a :class:`SiteSnapshot`: a set that costs nothing to take)."""
         self._sync_log()
-        return SiteSnapshot(self, len(self._log), self._epoch)
+        return SiteSnapshot(self, len(self._log), self._epoch, self._observer_cache)
 
     @property
     def complete(self) -> bool:
