@@ -43,11 +43,14 @@ What every agent of a graph shares (the topological order, the bricks by positio
 dependencies) is built once per :class:`~planner.assembly_graph.AssemblyGraph`, and what every
 agent of a partition shares (its owners) once per partition.
 
-An observation is any set of brick ids. One that also offers ``changes_since(earlier)``
-(the bricks that appeared since ``earlier``, an earlier observation from the same source, or
-``None`` when it cannot tell; e.g. :class:`vehicles.simulated.SiteSnapshot`) is applied as
-that delta without a look at the rest of the wall; any other is compared with the previous one
-(set differences, bricks that disappeared included).
+An observation is any set of brick ids. One that is a *prefix view* of an append-only record
+of the wall (:class:`vehicles.simulated.SiteSnapshot`) offers ``observer_cache``, a dict shared
+by every view of that record, and ``changes_since(earlier)``, the bricks that appeared since
+an earlier view (in order; ``None`` if it cannot tell): the agents observing that wall then
+share one log of it, extended by the delta, each following it at its own prefix, and a
+decision never looks at the rest of the wall. Any other observation (a MAVLink vehicle's
+frozenset) is compared with the previous one (set differences, bricks that disappeared
+included) into a log of the agent's own.
 """
 
 from __future__ import annotations
