@@ -115,8 +115,12 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                         "setting); by default each grasp or release attempt tells the planner the robot is alive, so "
                         "a slow robot (a lossy link) is not taken for failed")
     p.add_argument("--deconflict", action="store_true",
-                   help="keep the UAVs apart: a pick pad and a transit altitude layer per UAV, every flight leg "
-                        "granted only clear of every other UAV's granted legs and hover points (simulated vehicles)")
+                   help="keep the UAVs apart: a pick pad per UAV, and every flight a route (straight, square to the "
+                        "wall, or over a transit layer) granted only clear of the airspace every other UAV holds; "
+                        "simulated and MAVLink vehicles alike")
+    p.add_argument("--airspace-margin-m", type=float, default=None, metavar="M",
+                   help="deconfliction's margin over the protected volumes, metres: a vehicle's tracking error and "
+                        "arrival tolerance (default: 0.05 simulated, 1.0 MAVLink)")
     p.add_argument("--separation-m", type=float, default=1.5, metavar="M",
                    help="radius of each UAV's protected cylinder, metres: two UAVs closer than twice that "
                         "horizontally and --separation-height-m vertically lose separation (default: 1.5)")
@@ -153,7 +157,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
         max_attempts=a.max_attempts, confirm_place=a.confirm_place, stall_timeout_s=a.stall_timeout,
         progress_reports=a.progress_reports, separation_m=a.separation_m, separation_height_m=a.separation_height_m,
-        deconflict=a.deconflict,
+        deconflict=a.deconflict, airspace_margin_m=a.airspace_margin_m,
         link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )

@@ -62,7 +62,8 @@ class DeconflictedVehicle(Vehicle):
         self.waited_s = 0.0
         self.parked = 0
         self._carrying: Brick | None = None
-        self._home: tuple[Ned, Ned] | None = None  # (the hover above home, home on the ground)
+        self._home: tuple[Ned, Ned] | None = None
+        self._clearing: asyncio.Future[None] | None = None  # the flight out of the work zone after a place  # (the hover above home, home on the ground)
 
     @property
     def pick_pad(self) -> Ned:
@@ -157,6 +158,11 @@ class DeconflictedVehicle(Vehicle):
         return self.pick_pad.above(self.hover_m)
 
     async def fly_to(self, target: Ned, *, stage: bool = False, column: Ned | None = None) -> None:
+        """Fly to ``target`` the deconflicted way (:meth:`_fly_to`), once out of the work zone."""
+        await self._settle()
+        await self._fly_to(target, stage=stage, column=column)
+
+    async def _fly_to(self, target: Ned, *, stage: bool = False, column: Ned | None = None) -> None:
         """Fly to ``target`` by the shortest route granted: the straight line if it is free,
         else over the lowest transit layer that is. With ``stage`` (a slot's approach point),
         a UAV refused every route flies to :meth:`~planner.airspace.AirspacePlan.front`
@@ -193,23 +199,33 @@ class DeconflictedVehicle(Vehicle):
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         """A grasp at the UAV's own pad (it is there: the fetch flew it to the pad's hover point)."""
+        await self._settle()
         ok = await self.inner.pick(brick, self.pick_pad)
         self._carrying = brick if ok else None
         return ok
 
     async def place(self, brick: Brick) -> bool:
+        await self._settle()
         await self.fly_to(slot_approach(brick, self.approach_m), stage=True, column=brick.pose.position)
         ok = await self.inner.place(brick)
         if ok or not (await self.inner.health()).holding_brick:
             self._carrying = None
-            await self._clear_the_wall()
+            self._clear_the_wall()
         return ok
 
-    async def _clear_the_wall(self) -> None:
+    def _clear_the_wall(self) -> None:
         """Done at the slot (placed, or the brick fell): out of the work zone, back above its
         own pad, where its next fetch starts, so that a UAV waiting for work never sits where
-        another must place."""
-        await self.fly_to(self.pad_hover)
+        another must place. The flight starts now and the place returns at once (the planner
+        hears of the placement when it happens); the next action waits for it (:meth:`_settle`)."""
+        self._clearing = asyncio.ensure_future(self._fly_to(self.pad_hover))
+
+    async def _settle(self) -> None:
+        """Wait for the flight out of the work zone, if one is under way (its errors are this
+        action's: a vehicle lost on the way is lost now)."""
+        job, self._clearing = self._clearing, None
+        if job is not None:
+            await job
 
     async def observe_site(self) -> frozenset[int]:
         return await self.inner.observe_site()
@@ -221,18 +237,24 @@ class DeconflictedVehicle(Vehicle):
         await self.inner.check_alive()
 
     async def drop(self) -> None:
+        await self._settle()
         await self.inner.drop()
         self._carrying = None
-        await self._clear_the_wall()
+        self._clear_the_wall()
 
     async def land(self) -> None:
         """Home the deconflicted way, to the hover above home with the column below it
         granted, and land straight down there. The column stays reserved: a vehicle on the
         ground at the end of its mission is still under whoever would fly over it."""
+        await self._settle()
         if self._home is not None:
             top, ground = self._home
             await self.fly_to(top, column=ground)
         await self.inner.land_here()
 
     async def close(self) -> None:
+        job, self._clearing = self._clearing, None
+        if job is not None:
+            job.cancel()
+            await asyncio.gather(job, return_exceptions=True)  # its error, if any, has nobody left to tell
         await self.inner.close()

@@ -97,6 +97,8 @@ class CentralizedPlanner:
     ``spacing_m`` (deconfliction, issue 10): among the candidates of a class, prefer a brick
     whose slot is at least that far (horizontally, metres) from every slot being worked on,
     so that UAVs rarely wait for each other's airspace; ``None`` (default) ignores geometry.
+    ``queue_depth`` is how many slots being worked on within ``spacing_m`` a brick may have
+    and still be given out (its UAV fetches meanwhile, then waits its turn).
     """
 
     def __init__(
@@ -113,6 +115,7 @@ class CentralizedPlanner:
         progress_aware: bool = True,
         seed: int = 0,
         spacing_m: float | None = None,
+        queue_depth: int = 2,
     ) -> None:
         self.graph = graph
         self.structure = graph.structure
@@ -127,6 +130,7 @@ class CentralizedPlanner:
         self.silence_s = max(silence_s, fault_margin_s)
         self.progress_aware = progress_aware
         self.spacing_m = spacing_m
+        self.queue_depth = queue_depth
         self._orphaned_since: dict[tuple[int, int], float] = {}  # (uav, held brick) -> first seen orphaned
         self._last_heard: dict[int, float] = {}  # uav -> mission time of its last message
         self.stats = PlannerStats()
@@ -296,11 +300,10 @@ class CentralizedPlanner:
         return Task(brick=b, risky=risky, expected_done_s=self.done_belief(b))
 
     def _spread(self, candidates: set[int]) -> set[int]:
-        """With ``spacing_m``: the candidates whose slots are that far from every slot being
-        worked on; failing those, the ones near a single worked slot (the UAV will wait its
-        turn behind one other, fetching meanwhile); failing those, none (the UAV is told to
-        wait: a third UAV queueing for the same air only gets in the others' way). Without
-        ``spacing_m``, all of them."""
+        """With ``spacing_m``: the candidates near the fewest slots being worked on (none,
+        ideally; at most ``queue_depth``, their UAVs waiting their turn, fetching meanwhile);
+        none if every candidate is near more (the UAV is told to wait: another UAV queueing
+        for the same air only gets in the others' way). Without ``spacing_m``, all of them."""
         if self.spacing_m is None or not self.assigned:
             return candidates
         at = self.structure.brick
@@ -309,11 +312,9 @@ class CentralizedPlanner:
         for c in candidates:
             p = at(c).pose.position
             n = sum(p.horizontal_distance_to(q) < self.spacing_m for q in busy)
-            if n == 0:
-                by_conflicts.setdefault(0, set()).add(c)
-            elif n == 1:
-                by_conflicts.setdefault(1, set()).add(c)
-        return by_conflicts.get(0) or by_conflicts.get(1) or set()
+            if n <= self.queue_depth:
+                by_conflicts.setdefault(n, set()).add(c)
+        return next((by_conflicts[k] for k in sorted(by_conflicts)), set())
 
     def _place_check(self, msg: PlaceCheck, now: float) -> Reply:
         b = msg.brick

@@ -167,3 +167,28 @@ def test_vehicles_that_start_inside_each_others_volume_are_refused():
             loop.run_until_complete(vs[1].start())
     finally:
         loop.close()
+
+
+def test_the_planner_prefers_slots_clear_of_those_being_worked_on():
+    """With spacing_m, the second UAV is given a brick far from the first one's, and a UAV
+    that could only queue behind queue_depth others is told to wait."""
+    from planner.assembly_graph import AssemblyGraph
+    from planner.centralized import CentralizedPlanner
+    from planner.durations import DurationModel
+    from planner.messages import Task, TaskRequest, Wait
+
+    s = load_structure("mbzirc2020")
+    g = AssemblyGraph(s)
+    p = CentralizedPlanner(g, DurationModel(), heuristic="h0", spacing_m=3.0, queue_depth=0, seed=1)
+    here = s.stock.above(2.0)
+    first = p.handle(TaskRequest(uav=1, position=here), 0.0)
+    second = p.handle(TaskRequest(uav=2, position=here), 0.0)
+    assert isinstance(first, Task) and isinstance(second, Task)
+    a, b = s.brick(first.brick).pose.position, s.brick(second.brick).pose.position
+    assert a.horizontal_distance_to(b) >= 3.0
+    # 100 m: every slot is near every other; one UAV may queue behind the first, not two
+    q = CentralizedPlanner(g, DurationModel(), spacing_m=100.0, queue_depth=1)
+    replies = [q.handle(TaskRequest(uav=k, position=here), 0.0) for k in (1, 2, 3)]
+    assert [type(r) for r in replies] == [Task, Task, Wait]
+    free = CentralizedPlanner(g, DurationModel())  # without spacing_m: geometry is ignored
+    assert all(isinstance(free.handle(TaskRequest(uav=k, position=here), 0.0), Task) for k in (1, 2, 3))
