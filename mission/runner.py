@@ -23,11 +23,13 @@ from planner.geometry import Ned
 from planner.library import load_structure
 from planner.partition import Partition, make_partition
 from planner.airspace import AirspacePlan, AirspaceReservations
+from planner.lanes import LanePlan
 from planner.separation import Separation, SeparationLoss, SeparationMonitor
 from planner.structure import Structure
 from mission.centralized_robot import run_centralized_robot
 from mission.config import MissionConfig
 from mission.deconflict import DeconflictedVehicle
+from mission.lanes import LaneVehicle
 from mission.events import EventLog
 from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult, UavStats
@@ -116,20 +118,44 @@ def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
     vehicles: list[Vehicle] = []
     sep = Separation(cfg.separation_m, cfg.separation_height_m)
     margin = simulated_margin_m(cfg)
-    plan = AirspacePlan(prep.structure, cfg.uavs, sep, margin_m=margin) if cfg.deconflict else None
+    lanes = lane_plan(cfg, prep, cfg.uavs, margin, 1.0) if cfg.deconflict and cfg.strategy == "decentralized" else None
+    plan = AirspacePlan(prep.structure, cfg.uavs, sep, margin_m=margin) if cfg.deconflict and lanes is None else None
     reservations = AirspaceReservations(sep, margin) if plan is not None else None
     for k in range(1, cfg.uavs + 1):
         vehicles.append(SimulatedVehicle(
-            k, site, clock, start=spawn_point(prep.structure, k, cfg.uavs) if plan is None else plan.spawn(k),
+            k, site, clock, start=(plan.spawn(k) if plan is not None else lanes.spawn(k) if lanes is not None
+                                   else spawn_point(prep.structure, k, cfg.uavs)),
             rng=random.Random(f"{cfg.seed}/vehicle/{k}"),
             cruise_speed_m_s=cfg.cruise_speed_m_s, pick_s=cfg.pick_s, place_s=cfg.place_s,
             fail_prob=cfg.fail_prob, approach_m=prep.model.approach_m, crash_at_s=crash.get(k),
             outages=outages.get(k, ()), link_timeout_s=cfg.link_timeout_s,
         ))
+        if lanes is not None:
+            vehicles[-1] = LaneVehicle(vehicles[-1], lanes, clock, _site_camera(site, clock), log=log)
         if plan is not None:
             vehicles[-1] = DeconflictedVehicle(vehicles[-1], plan, reservations, clock,
                                                approach_m=prep.model.approach_m, hover_m=prep.model.hover_m, log=log)
     return site, vehicles
+
+
+MAVLINK_SLOT_S = 2.0
+"""The communication-less turns' slot over MAVLink: longer than the lag of the vehicles'
+telemetry (which stands for the site camera), in mission seconds."""
+
+
+def lane_plan(cfg: MissionConfig, prep: Prepared, n: int, margin_m: float, slot_s: float) -> LanePlan:
+    """The communication-less strategy's deconfliction (:mod:`planner.lanes`); ``slot_s`` must
+    outlast the lag of the UAVs' view of each other."""
+    return LanePlan(prep.structure, n, Separation(cfg.separation_m, cfg.separation_height_m),
+                    approach_m=prep.model.approach_m, hover_m=prep.model.hover_m, margin_m=margin_m, slot_s=slot_s)
+
+
+def _site_camera(site: SimulatedSite, clock: Clock) -> Callable[[], dict[int, Ned]]:
+    """Where the simulated UAVs in the air are now, as a camera over the site sees them."""
+    def observe() -> dict[int, Ned]:
+        return site.airspace.positions(clock.now()) if site.airspace is not None else {}
+
+    return observe
 
 
 def simulated_margin_m(cfg: MissionConfig) -> float:
@@ -147,8 +173,15 @@ def deconflicted(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle]
     """``vehicles`` (MAVLink adapters, your own) flying only granted routes: one airspace plan
     and one set of reservations, with ``cfg.airspace_margin_m`` (default 1 m) over the
     protected volumes for the vehicles' tracking error and arrival tolerance."""
-    sep = Separation(cfg.separation_m, cfg.separation_height_m)
     margin = vehicle_margin_m(cfg)
+    if cfg.strategy == "decentralized":  # lanes and windows; the vehicles' telemetry stands for a site camera
+        lanes = lane_plan(cfg, prep, len(vehicles), margin, MAVLINK_SLOT_S)
+
+        def observe() -> dict[int, Ned]:
+            return {v.uav_id: v.position for v in vehicles}
+
+        return [LaneVehicle(v, lanes, clock, observe, log=log) for v in vehicles]
+    sep = Separation(cfg.separation_m, cfg.separation_height_m)
     plan = AirspacePlan(prep.structure, len(vehicles), sep, margin_m=margin)
     reservations = AirspaceReservations(sep, margin)
     return [DeconflictedVehicle(v, plan, reservations, clock, approach_m=prep.model.approach_m,
@@ -195,7 +228,7 @@ async def run_mission(
     monitor = None
     if vehicles is None:
         site, vehicles = simulated_fleet(cfg, prep, clock, log)
-    elif cfg.deconflict and not any(isinstance(v, DeconflictedVehicle) for v in vehicles):
+    elif cfg.deconflict and not any(isinstance(v, (DeconflictedVehicle, LaneVehicle)) for v in vehicles):
         vehicles = deconflicted(cfg, prep, vehicles, clock, log)
     if site is not None and (cfg.watch_separation or cfg.deconflict):
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))

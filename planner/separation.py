@@ -154,6 +154,11 @@ class SeparationMonitor:
         start = tr.at(t0) if tr is not None and t0 < tr.gone_s else target
         self._tracks[uav] = Track(t0, start, max(t1, t0), target, self._crash_s.get(uav, math.inf))
 
+    def positions(self, t: float) -> dict[int, Ned]:
+        """Where every UAV in the air is at ``t`` (as far as its last move says): what a
+        site camera sees."""
+        return {u: tr.at(t) for u, tr in self._tracks.items() if t < tr.gone_s}
+
     def remove(self, uav: int, t: float) -> None:
         """UAV ``uav`` leaves the air at ``t`` (a crash, a landing)."""
         self.check_until(t)

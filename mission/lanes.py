@@ -1,0 +1,163 @@
+"""A vehicle that keeps to its lane and enters the wall zone only on its turn (issue 10).
+
+:class:`LaneVehicle` wraps any :class:`~vehicles.base.Vehicle` and is one itself: the
+communication-less robots' life cycle is unchanged. It follows :class:`planner.lanes.LanePlan`
+and nothing else: no message to or from anyone. Its only input besides its own vehicle is
+``observe()``, the positions of the UAVs in the air as the site sees them (a camera over the
+site: the same observation channel as the wall's), used for one question: is anybody in the
+wall zone?
+
+- Every flight outside the zone is in the UAV's own lane: up to the holding altitude, along
+  the lane, down (its pad, its holding point, its spawn point are all in it).
+- A segment's safe point (where a robot waits with its brick) is the UAV's holding point.
+- A place waits at the holding point for a turn of the UAV's on which nobody is seen in the
+  zone; then it goes down, in to the slot, and releases until the brick is placed (or falls),
+  then out and up again. Waits are ``airspace_wait`` events (alive).
+- A UAV found in the zone when it was not placing (an outage or a lost link stopped it there)
+  leaves it before anything else: out at its altitude to under its holding point, and up.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from mission.events import EventLog
+from planner.durations import slot_approach
+from planner.geometry import Ned
+from planner.lanes import LanePlan
+from planner.structure import Brick
+from vehicles.base import Health, Vehicle
+from vehicles.clock import Clock
+
+__all__ = ["LaneVehicle"]
+
+
+class LaneVehicle(Vehicle):
+    """``inner`` in its lane, in the wall zone only on its turn (module docstring)."""
+
+    def __init__(self, inner: Vehicle, plan: LanePlan, clock: Clock, observe: Callable[[], dict[int, Ned]], *,
+                 log: EventLog | None = None, retry_s: float = 0.5, report_every_s: float = 10.0) -> None:
+        self.inner = inner
+        self.uav_id = inner.uav_id
+        self.plan = plan
+        self.clock = clock
+        self.observe = observe
+        self.log = log
+        self.retry_s = retry_s
+        self.report_every_s = report_every_s
+        self.site_source = inner.site_source
+        self.visits = 0
+        self.zone_busy = 0  # turns passed because somebody was seen in the zone
+        self._home: Ned | None = None
+        self._at_slot: int | None = None  # the brick whose approach point the UAV is at, in the zone
+
+    @property
+    def pick_pad(self) -> Ned:
+        return self.plan.pads[self.uav_id - 1]
+
+    @property
+    def position(self) -> Ned:
+        return self.inner.position
+
+    @property
+    def hold(self) -> Ned:
+        return self.plan.holds[self.uav_id - 1]
+
+    async def start(self) -> None:
+        await self.inner.start()
+        if self._home is None:
+            home = getattr(self.inner, "home_point", None)
+            self._home = home if home is not None else self.inner.position
+
+    # -- moving ----------------------------------------------------------------------------------
+    async def _leave_zone(self) -> None:
+        """Out of the wall zone if the UAV is in it (always allowed): at its altitude to under
+        its holding point, then up to it."""
+        here = self.inner.position
+        if not self.plan.in_zone(here):
+            return
+        self._at_slot = None
+        h = self.hold
+        under = Ned(h.north_m, h.east_m, here.down_m)
+        if here.horizontal_distance_to(under) > 0.05:
+            await self.inner.fly_to(under)
+        await self.inner.fly_to(h)
+
+    async def _lane(self, target: Ned) -> None:
+        for wp in self.plan.lane_route(self.uav_id, self.inner.position, target):
+            await self.inner.fly_to(wp)
+
+    async def fly_to(self, target: Ned) -> None:
+        """In the lane to ``target`` (a segment's safe point: the UAV's holding point)."""
+        await self._leave_zone()
+        if any(target.distance_to(p) < 1e-6 for p in self.plan.structure.safe_points.values()):
+            target = self.hold
+        if self.inner.position.distance_to(target) > 1e-6:
+            await self._lane(target)
+
+    async def pick(self, brick: Brick, stock: Ned) -> bool:
+        await self._leave_zone()
+        return await self.inner.pick(brick, self.pick_pad)
+
+    async def place(self, brick: Brick) -> bool:
+        """One release of ``brick``, in the zone on the UAV's turn (module docstring). A failed
+        release leaves the UAV at the slot for the next one (the robot tries again); a placed
+        or fallen brick sends it out and up."""
+        if self._at_slot != brick.id:
+            await self._leave_zone()
+            if self.inner.position.distance_to(self.hold) > 1e-6:
+                await self._lane(self.hold)
+            await self._enter(brick)
+        ok = await self.inner.place(brick)
+        if ok or not (await self.inner.health()).holding_brick:
+            self._at_slot = None
+            for wp in self.plan.visit(self.uav_id, brick)[1]:
+                await self.inner.fly_to(wp)
+        return ok
+
+    async def _enter(self, brick: Brick) -> None:
+        """Wait at the holding point for a turn on which nobody is seen in the zone, then go
+        in to the slot's approach point."""
+        next_report = self.clock.now()
+        while True:
+            now = self.clock.now()
+            turn = self.plan.turn(self.uav_id, now)
+            if turn == now:
+                if not any(self.plan.in_zone(p) for u, p in self.observe().items() if u != self.uav_id):
+                    break
+                self.zone_busy += 1
+                turn = self.plan.turn(self.uav_id, now + self.plan.slot_s)
+            if self.log is not None and now >= next_report:  # alive, waiting for its turn
+                self.log.emit(now, self.uav_id, "airspace_wait", brick.id,
+                              to=[round(v, 2) for v in slot_approach(brick, self.plan.approach_m).as_tuple()])
+                next_report = now + self.report_every_s
+            await self.inner.check_alive()
+            await self.clock.sleep_until(turn)
+        self.visits += 1
+        self._at_slot = brick.id
+        for wp in self.plan.visit(self.uav_id, brick)[0]:
+            await self.inner.fly_to(wp)
+
+    # -- the rest ----------------------------------------------------------------------------------
+    async def observe_site(self) -> frozenset[int]:
+        return await self.inner.observe_site()
+
+    async def health(self) -> Health:
+        return await self.inner.health()
+
+    async def check_alive(self) -> None:
+        await self.inner.check_alive()
+
+    async def drop(self) -> None:
+        await self.inner.drop()
+        await self._leave_zone()
+
+    async def land(self) -> None:
+        """Home along the lane, and straight down."""
+        await self._leave_zone()
+        if self._home is not None:
+            await self._lane(self._home.above(self.plan.hover_m))
+        await self.inner.land_here()
+
+    async def close(self) -> None:
+        await self.inner.close()
