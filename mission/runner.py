@@ -18,7 +18,7 @@ from typing import IO
 from planner.assembly_graph import AssemblyGraph
 from planner.bounds import hindsight_lower_bound
 from planner.centralized import CentralizedPlanner
-from planner.durations import DurationModel
+from planner.durations import DurationModel, slot_approach, stock_hover
 from planner.geometry import Ned
 from planner.library import load_structure
 from planner.partition import Partition, make_partition
@@ -100,6 +100,18 @@ def prepare(cfg: MissionConfig) -> Prepared:
         if len(_PREPARED) > 16:
             _PREPARED.pop(next(iter(_PREPARED)))
     return Prepared(p.structure, p.graph, model, p._partitions, p._bounds)
+
+
+def longest_leg_m(prep: Prepared) -> float:
+    """The longest straight flight of a pick-and-place on this structure, metres: stock to a
+    brick's safe point or slot, and back (computed once per graph)."""
+    def build() -> float:
+        s, m = prep.structure, prep.model
+        hover = stock_hover(s, m.hover_m)
+        return max((max(hover.distance_to(s.safe_point(b)), hover.distance_to(slot_approach(b, m.approach_m)))
+                    for b in s.bricks), default=0.0)
+
+    return prep.graph.derived(("longest-leg-m", prep.model.hover_m, prep.model.approach_m), build)
 
 
 def spawn_point(structure: Structure, uav: int, n: int) -> Ned:
@@ -339,8 +351,11 @@ async def run_mission(
     complete_wait = asyncio.ensure_future(wall_complete.wait())
     stop_wait = asyncio.ensure_future(stop.wait()) if stop is not None else None
     stalled = asyncio.Event()
-    # one grasp or release attempt makes no event until it ends: never take a long one for a stall
-    stall_s = max(cfg.stall_timeout_s, 2.0 * max(cfg.pick_s, cfg.place_s)) if cfg.stall_timeout_s else 0.0
+    # one grasp or release attempt, or one flight and the attempt after it, makes no event until
+    # it ends: never take a long one for a stall (on a wall kilometres long a leg takes minutes)
+    attempt_s = max(cfg.pick_s, cfg.place_s)
+    stall_s = max(cfg.stall_timeout_s, 2.0 * attempt_s, 2.0 * longest_leg_m(prep) / cfg.cruise_speed_m_s + attempt_s
+                  ) if cfg.stall_timeout_s else 0.0
 
     async def stall_watch() -> None:
         """End a mission that can no longer progress: no robot has done anything (a grasp, a
