@@ -46,7 +46,7 @@ from planner.assembly_graph import AssemblyGraph
 from planner.durations import DurationModel, slot_approach, stock_hover
 from planner.errors import PlannerError
 from planner.geometry import Ned
-from planner.heuristics import Heuristic, make_heuristic
+from planner.heuristics import Heuristic, choice_set, make_heuristic
 from planner.messages import (
     Abandon, Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Progress, Reply, RobotMessage, Task,
     TaskRequest, Wait,
@@ -144,7 +144,7 @@ class CentralizedPlanner:
         self._dependents = graph.dependents
         self._missing_c = {b: len(d) for b, d in deps.items()}  # deps not closed
         self._missing_ca = dict(self._missing_c)  # deps neither closed nor assigned
-        self._safe: set[int] = {b for b, n in self._missing_c.items() if n == 0}
+        self._safe: set[int] = choice_set(self.heuristic, (b for b, n in self._missing_c.items() if n == 0))
         self._near: set[int] = set()
         self._place_s = model.expected_place_s
         self._pick_s = model.expected_pick_s

@@ -64,7 +64,7 @@ import networkx as nx
 
 from planner.assembly_graph import AssemblyGraph
 from planner.errors import UnknownHeuristicError
-from planner.heuristics import Heuristic, make_heuristic
+from planner.heuristics import Heuristic, choice_set, make_heuristic
 
 __all__ = ["CommunicationlessAgent", "Execute", "Observe", "Finished", "Classification", "POLICIES", "TAKEOVERS"]
 
@@ -324,8 +324,8 @@ class CommunicationlessAgent:
                     blocked.append(p)
             k += 1
         order, ndeps = ix.order, ix.ndeps
-        self._safe = {order[i] for i in self._mine_pos if ndeps[i] == 0}
-        self._risky = {order[i] for i in self._mine_pos if ndeps[i] and not miss_est[i]}
+        self._safe = choice_set(self.heuristic, (order[i] for i in self._mine_pos if ndeps[i] == 0))
+        self._risky = choice_set(self.heuristic, (order[i] for i in self._mine_pos if ndeps[i] and not miss_est[i]))
         self._open = {u: len(ps) for u, ps in self._owners.positions.items()}  # per owner: not in C(t)
         if len(self.owner) != n:  # owned ids the graph does not know count as open
             for b, u in self.owner.items():

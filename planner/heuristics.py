@@ -18,8 +18,9 @@ Add your own with :func:`register_heuristic`.
 
 from __future__ import annotations
 
+import heapq
 import random
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Set as AbstractSet
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -29,7 +30,8 @@ from planner.structure import Structure
 if TYPE_CHECKING:
     from planner.assembly_graph import AssemblyGraph
 
-__all__ = ["Heuristic", "ScoreHeuristic", "RandomHeuristic", "make_heuristic", "register_heuristic", "heuristic_names"]
+__all__ = ["Heuristic", "ScoreHeuristic", "ScoredSet", "choice_set", "RandomHeuristic", "make_heuristic", "register_heuristic",
+           "heuristic_names"]
 
 
 class Heuristic(Protocol):
@@ -49,7 +51,58 @@ class ScoreHeuristic:
 
     def choose(self, candidates: Iterable[int]) -> int:
         score = self.score
+        if type(candidates) is ScoredSet and candidates.score is score:
+            return candidates.best()
         return min(candidates, key=lambda b: (score[b], b))
+
+
+class ScoredSet(set):
+    """A set of brick ids that keeps its best element under a static score at hand: a planner
+    that holds its candidates (the safe tasks, say) in one gets :meth:`ScoreHeuristic.choose`
+    in O(log n) per change instead of a scan of them all (the same brick: lowest ``(score,
+    id)``). Additions go through :meth:`add`, :meth:`update` or ``|=``; removals need nothing
+    (the heap forgets what left the set lazily)."""
+
+    __slots__ = ("score", "_heap")
+
+    def __init__(self, score: dict[int, float], items: Iterable[int] = ()) -> None:
+        super().__init__(items)
+        self.score = score
+        self._heap = [(score[b], b) for b in self]
+        heapq.heapify(self._heap)
+
+    def add(self, b: int) -> None:
+        if b not in self:
+            set.add(self, b)
+            heapq.heappush(self._heap, (self.score[b], b))
+
+    def update(self, *others: Iterable[int]) -> None:
+        for o in others:
+            for b in o:
+                self.add(b)
+
+    def __ior__(self, other: AbstractSet[int]) -> ScoredSet:  # type: ignore[override,misc]
+        self.update(other)
+        return self
+
+    def best(self) -> int:
+        """The element of lowest ``(score, id)`` (the set must not be empty)."""
+        heap = self._heap
+        while heap[0][1] not in self:
+            heapq.heappop(heap)
+        if len(heap) > 4 * len(self) + 64:  # mostly forgotten entries: start again
+            self._heap = heap = [(self.score[b], b) for b in self]
+            heapq.heapify(heap)
+        return heap[0][1]
+
+
+def choice_set(heuristic: Heuristic, items: Iterable[int] = ()) -> set[int]:
+    """A set for candidates that ``heuristic`` will choose from: a :class:`ScoredSet` for a
+    score heuristic, a plain set otherwise."""
+    score = getattr(heuristic, "score", None)
+    if isinstance(heuristic, ScoreHeuristic) and isinstance(score, dict):
+        return ScoredSet(score, items)
+    return set(items)
 
 
 @dataclass
