@@ -3,8 +3,9 @@
     .venv/bin/python bench/deconfliction.py [--runs 100] [--jobs 2] [--uavs 3 5 10]
     .venv/bin/python bench/deconfliction.py --runs 0 --mavlink-seeds 3     # the MAVLink table only
 
-Simulated: for each wall (icuas2020, mbzirc2020) and fleet size (3, 5, 10 UAVs), seeds
-0..runs-1, p = 0.25, centralized planner: the same missions without and with --deconflict.
+Simulated: for each strategy (centralized: airspace reservations; communication-less: lanes and
+turns), wall (icuas2020, mbzirc2020) and fleet size (3, 5, 10 UAVs), seeds 0..runs-1, p = 0.25:
+the same missions without and with --deconflict.
 Per row: the separation losses (total, runs with any), the minimum separation reached (the
 smallest over the runs), completion, the median makespans and active ratios, and the median
 makespan ratio deconflicted / undeconflicted (over the seeds both completed).
@@ -28,22 +29,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 Row = tuple[bool, float | None, int, float | None, float]
 
 
-def one(args: tuple[str, int, int, bool]) -> Row:
+def one(args: tuple[str, str, int, int, bool]) -> Row:
     from mission.config import MissionConfig
     from mission.runner import simulate
 
-    structure, uavs, seed, deconflict = args
-    r = simulate(MissionConfig(structure=structure, uavs=uavs, seed=seed, deconflict=deconflict, max_mission_s=6000.0))
+    strategy, structure, uavs, seed, deconflict = args
+    r = simulate(MissionConfig(structure=structure, uavs=uavs, seed=seed, strategy=strategy, deconflict=deconflict,
+                               max_mission_s=8000.0))
     return r.complete, r.makespan_s, r.separation_losses or 0, r.min_separation_m, r.active_ratio
 
 
-def one_mavlink(args: tuple[str, int, int, bool]) -> Row:
+def one_mavlink(args: tuple[str, str, int, int, bool]) -> Row:
     from mission.config import MissionConfig
     from mission.mavlink_backend import demo
 
-    structure, uavs, seed, deconflict = args
-    r, mock = asyncio.run(demo(MissionConfig(structure=structure, uavs=uavs, seed=seed, deconflict=deconflict),
-                               speedup=20.0))
+    strategy, structure, uavs, seed, deconflict = args
+    r, mock = asyncio.run(demo(MissionConfig(structure=structure, uavs=uavs, seed=seed, strategy=strategy,
+                                             deconflict=deconflict), speedup=20.0))
     return r.complete, r.makespan_s, mock["separation_losses"], mock["min_separation_m"], r.active_ratio
 
 
@@ -72,26 +74,31 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--uavs", type=int, nargs="+", default=[3, 5, 10])
     ap.add_argument("--walls", nargs="+", default=["icuas2020", "mbzirc2020"])
+    ap.add_argument("--strategies", nargs="+", default=["centralized", "decentralized"])
     ap.add_argument("--mavlink-seeds", type=int, default=0, help="MAVLink (mock autopilot) seeds per row (default 0: skip)")
     a = ap.parse_args()
     t0 = time.perf_counter()
-    if a.runs:
-        print("simulated vehicles (virtual time), centralized, p = 0.25; medians over the seeds")
-        print(HEADER)
-        with ProcessPoolExecutor(a.jobs) as pool:
+    for strategy in a.strategies:
+        if a.runs:
+            print(f"\n{strategy}: simulated vehicles (virtual time), p = 0.25; medians over the seeds")
+            print(HEADER)
+            with ProcessPoolExecutor(a.jobs) as pool:
+                for structure in a.walls:
+                    for uavs in a.uavs:
+                        args = [(strategy, structure, uavs, s) for s in range(a.runs)]
+                        before = list(pool.map(one, [(*x, False) for x in args], chunksize=5))
+                        after = list(pool.map(one, [(*x, True) for x in args], chunksize=5))
+                        print(row(structure, uavs, a.runs, before, after), flush=True)
+        if a.mavlink_seeds:
+            print(f"\n{strategy}: MAVLink, the mock autopilot over UDP at 20x (losses and separation seen by the mock); "
+                  "one mission at a time")
+            print(HEADER)
             for structure in a.walls:
-                for uavs in a.uavs:
-                    before = list(pool.map(one, [(structure, uavs, s, False) for s in range(a.runs)], chunksize=5))
-                    after = list(pool.map(one, [(structure, uavs, s, True) for s in range(a.runs)], chunksize=5))
-                    print(row(structure, uavs, a.runs, before, after), flush=True)
-    if a.mavlink_seeds:
-        print("\nMAVLink: the mock autopilot over UDP at 20x (losses and separation seen by the mock); one mission at a time")
-        print(HEADER)
-        for structure in a.walls:
-            for uavs in (3, 10):
-                before = [one_mavlink((structure, uavs, s, False)) for s in range(a.mavlink_seeds)]
-                after = [one_mavlink((structure, uavs, s, True)) for s in range(a.mavlink_seeds)]
-                print(row(structure, uavs, a.mavlink_seeds, before, after), flush=True)
+                for uavs in (3, 10):
+                    args = [(strategy, structure, uavs, s) for s in range(a.mavlink_seeds)]
+                    before = [one_mavlink((*x, False)) for x in args]
+                    after = [one_mavlink((*x, True)) for x in args]
+                    print(row(structure, uavs, a.mavlink_seeds, before, after), flush=True)
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 

@@ -11,8 +11,9 @@ wall zone?
   the lane, down (its pad, its holding point, its spawn point are all in it).
 - A segment's safe point (where a robot waits with its brick) is the UAV's holding point.
 - A place waits at the holding point for a turn of the UAV's on which nobody is seen in the
-  zone; then it goes down, in to the slot, and releases until the brick is placed (or falls),
-  then out and up again. Waits are ``airspace_wait`` events (alive).
+  zone; then it goes down to its flag point and, if it was there in time and alone, in to the
+  slot, and releases until the brick is placed (or falls), then out and up again. Waits are
+  ``airspace_wait`` events (alive).
 - A UAV found in the zone when it was not placing (an outage or a lost link stopped it there)
   leaves it before anything else: out at its altitude to under its holding point, and up.
 """
@@ -48,6 +49,7 @@ class LaneVehicle(Vehicle):
         self.site_source = inner.site_source
         self.visits = 0
         self.zone_busy = 0  # turns passed because somebody was seen in the zone
+        self.late_flags = 0  # turns given up at the flag point (too late there, or not alone)
         self._home: Ned | None = None
         self._at_slot: int | None = None  # the brick whose approach point the UAV is at, in the zone
 
@@ -116,17 +118,24 @@ class LaneVehicle(Vehicle):
         return ok
 
     async def _enter(self, brick: Brick) -> None:
-        """Wait at the holding point for a turn on which nobody is seen in the zone, then go
-        in to the slot's approach point."""
+        """Wait at the holding point for a turn on which nobody is seen in the zone, go down to
+        the flag point, and on (in to the slot's approach point) only if it got there in time
+        and still nobody else is in the zone; else back up, and another turn."""
         next_report = self.clock.now()
         while True:
             now = self.clock.now()
             turn = self.plan.turn(self.uav_id, now)
             if turn == now:
-                if not any(self.plan.in_zone(p) for u, p in self.observe().items() if u != self.uav_id):
-                    break
-                self.zone_busy += 1
-                turn = self.plan.turn(self.uav_id, now + self.plan.slot_s)
+                if not self._zone_taken():
+                    await self.inner.fly_to(self.plan.flag(self.uav_id))
+                    if self.plan.decided_in_time(self.uav_id, turn, self.clock.now()) and not self._zone_taken():
+                        break
+                    self.late_flags += 1
+                    await self.inner.fly_to(self.hold)  # not seen in time, or not alone: give the turn up
+                else:
+                    self.zone_busy += 1
+                turn = self.plan.turn(self.uav_id, self.clock.now() + self.plan.slot_s)
+                now = self.clock.now()
             if self.log is not None and now >= next_report:  # alive, waiting for its turn
                 self.log.emit(now, self.uav_id, "airspace_wait", brick.id,
                               to=[round(v, 2) for v in slot_approach(brick, self.plan.approach_m).as_tuple()])
@@ -137,6 +146,9 @@ class LaneVehicle(Vehicle):
         self._at_slot = brick.id
         for wp in self.plan.visit(self.uav_id, brick)[0]:
             await self.inner.fly_to(wp)
+
+    def _zone_taken(self) -> bool:
+        return any(self.plan.in_zone(p) for u, p in self.observe().items() if u != self.uav_id)
 
     # -- the rest ----------------------------------------------------------------------------------
     async def observe_site(self) -> frozenset[int]:

@@ -150,9 +150,9 @@ def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
     return site, vehicles
 
 
-MAVLINK_SLOT_S = 2.0
-"""The communication-less turns' slot over MAVLink: longer than the lag of the vehicles'
-telemetry (which stands for the site camera), in mission seconds."""
+MAVLINK_SLOT_S = 4.0
+"""The communication-less turns' slot over MAVLink, mission seconds: a quarter of it outlasts
+the lag of the vehicles' telemetry (which stands for the site camera)."""
 
 
 def lane_plan(cfg: MissionConfig, prep: Prepared, n: int, margin_m: float, slot_s: float) -> LanePlan:

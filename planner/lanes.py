@@ -15,13 +15,16 @@ the site (the same observation channel as the wall's).
   UAV working in the zone passes under the holding points clear of whoever waits there.
 - **Turns.** Only one UAV works in the zone at a time. Each UAV may start a visit only at
   instants of its own: time is cut into slots of ``slot_s``, given in turn (UAV 1, 2, ..., n,
-  1, ...; mission time, which every UAV keeps alike: GPS time), and a UAV starts early in one
-  of its slots (its first quarter), and only if it sees nobody in the zone. Starting is going
-  down at its holding point, which puts it in the zone at once; the next UAV to decide does so
-  at least three quarters of a slot later, and sees it, as long as that outlasts what the
-  observation lags behind. A visit (down, in to the slot at the slot's approach altitude, releases until one
-  succeeds, out, up) takes as long as it takes: a UAV kept in the zone by an outage is seen,
-  and waited out.
+  1, ...; mission time, which every UAV keeps alike: GPS time). Early in one of its slots (its
+  first quarter), if it sees nobody in the zone, a UAV goes down half a metre at its holding
+  point, to its *flag point*: in the zone, so seen by all, and still a protected height above
+  every approach point, so in nobody's way. Only if it got there within three quarters of its
+  slot, and still sees nobody else in the zone, does it go on (else it goes back up and waits
+  for another turn): the next UAV to decide does so a slot after it, and sees it, as long as a
+  quarter of a slot outlasts what the observation lags behind. A UAV stopped on its way to
+  the flag point (an outage) is thus never in anybody's way, and one stopped past it is seen
+  and waited out. A visit (in to the slot at the slot's approach altitude, releases until one
+  succeeds, out, up) takes as long as it takes.
 
 Positions are local NED metres, times mission seconds.
 """
@@ -37,14 +40,18 @@ from planner.geometry import Ned
 from planner.separation import DEFAULT_SEPARATION, Separation
 from planner.structure import Brick, Structure
 
-__all__ = ["LanePlan"]
+__all__ = ["LanePlan", "FLAG_M"]
+
+FLAG_M = 0.5
+"""How far below its holding point a UAV's flag point is (metres): in the zone (which starts
+0.3 m below the holding altitude), a protected height above every approach point."""
 
 
 @dataclass
 class LanePlan:
     """The lanes, holding points and turns of ``n`` UAVs on ``structure`` (module docstring).
-    Three quarters of ``slot_s`` must outlast the observation's lag (and the first 0.3 m of a
-    descent); ``margin_m`` widens every distance the plan keeps."""
+    A quarter of ``slot_s`` must outlast the observation's lag; ``margin_m`` widens every
+    distance the plan keeps."""
 
     structure: Structure
     n: int
@@ -85,7 +92,7 @@ class LanePlan:
                                  f"nearest slot {nearest - self._hold_along + gap:.2f} m from the pads along the lanes, "
                                  f"{gap:g} m needed)", rule="lanes", source=s.name)
         highest = min(slot_approach(b, self.approach_m).down_m for b in s.bricks)
-        self.hold_down_m = min(highest - self.separation.height_m - self.margin_m - 0.5,
+        self.hold_down_m = min(highest - self.separation.height_m - self.margin_m - FLAG_M,
                                min(p.down_m for p in self.pads) - self.hover_m - 0.5)
         self.holds = [Ned(h.north_m, h.east_m, self.hold_down_m)
                       for h in (self._at(p, self._hold_along - self._along(p), 0.0) for p in self.pads)]
@@ -109,6 +116,16 @@ class LanePlan:
 
     def pad_hover(self, uav: int) -> Ned:
         return self.pads[uav - 1].above(self.hover_m)
+
+    def flag(self, uav: int) -> Ned:
+        """UAV ``uav``'s flag point: ``FLAG_M`` below its holding point (module docstring)."""
+        h = self.holds[uav - 1]
+        return Ned(h.north_m, h.east_m, h.down_m + FLAG_M)
+
+    def decided_in_time(self, uav: int, turn: float, t: float) -> bool:
+        """Did UAV ``uav``, deciding at ``turn``, reach its flag point at ``t`` early enough (three
+        quarters into the slot) for the next UAV to decide to see it?"""
+        return t <= math.floor(turn / self.slot_s + 1e-9) * self.slot_s + 0.75 * self.slot_s
 
     def in_zone(self, p: Ned) -> bool:
         """Is ``p`` in the wall zone (past the holding row, under the holding altitude)?"""

@@ -192,3 +192,48 @@ def test_the_planner_prefers_slots_clear_of_those_being_worked_on():
     assert [type(r) for r in replies] == [Task, Task, Wait]
     free = CentralizedPlanner(g, DurationModel())  # without spacing_m: geometry is ignored
     assert all(isinstance(free.handle(TaskRequest(uav=k, position=here), 0.0), Task) for k in (1, 2, 3))
+
+
+# -- the communication-less strategy: lanes and turns, no messages ---------------------------
+def test_lanes_are_apart_and_the_holding_altitude_clears_every_approach():
+    from planner.durations import slot_approach
+    from planner.lanes import LanePlan
+
+    for name in ("icuas2020", "mbzirc2020"):
+        s = load_structure(name)
+        for n, margin in ((3, 0.05), (10, 1.0)):
+            plan = LanePlan(s, n, SEP, margin_m=margin)
+            across = sorted(plan._across(p) for p in plan.pads)
+            assert min(b - a for a, b in zip(across, across[1:])) >= SEP.horizontal_m + margin - 1e-9
+            assert all(plan._across(h) == pytest.approx(plan._across(p)) for h, p in zip(plan.holds, plan.pads))
+            assert all(slot_approach(b).down_m - plan.hold_down_m >= SEP.height_m + margin for b in s.bricks)
+            assert all(plan.in_zone(slot_approach(b)) for b in s.bricks)  # every slot is in the zone...
+            assert not any(plan.in_zone(p) for k in range(1, n + 1) for p in (plan.holds[k - 1], plan.pad_hover(k),
+                                                                                 plan.spawn(k)))  # ...no lane point is
+    with pytest.raises(StructureError, match="too close to the stock"):
+        LanePlan(load_structure("mbzirc2020"), 3, Separation(4.0, 2.0), margin_m=1.0)
+
+
+def test_turns_are_slots_in_turn_and_a_late_clock_keeps_its_turn():
+    from planner.lanes import LanePlan
+
+    plan = LanePlan(load_structure("icuas2020"), 3, SEP, slot_s=1.0)
+    assert [plan.turn(1, t) for t in (0.0, 0.1, 0.5, 2.9)] == [0.0, 0.1, 3.0, 3.0]
+    assert plan.turn(3, 0.0) == 2.0 and plan.turn(3, 2.2) == 2.2 and plan.turn(3, 2.3) == 5.0
+    starts = sorted((plan.turn(k, t), k) for k in (1, 2, 3) for t in (0.0, 3.0, 6.0))
+    assert all(b[0] - a[0] >= 0.75 for a, b in zip(starts, starts[1:]))  # decisions never close together
+
+
+def test_a_uav_stuck_in_the_wall_zone_is_seen_and_waited_out():
+    """Without any message: UAV 1 is stopped in the zone by a 40 s outage; UAV 2, on its turns,
+    sees it there and waits; no loss, every brick placed once."""
+    from mission.config import OutageSpec
+    from mission.events import EventLog
+    from mission.runner import simulate
+
+    log = EventLog()
+    r = simulate(MissionConfig(structure="mbzirc2020", uavs=2, strategy="decentralized", deconflict=True, seed=3,
+                               fail_prob=0.0, outages=(OutageSpec(1, 12.0, 40.0),)), log=log)
+    assert r.complete and r.separation_losses == 0
+    placed = [e["brick"] for e in log if e["event"] == "place_ok"]
+    assert len(placed) == len(set(placed)) == 46

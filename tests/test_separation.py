@@ -170,6 +170,12 @@ from hypothesis import HealthCheck, Phase, example, given, settings, strategies 
 # the time its airspace was promised to UAV 9 (reservations are swept volumes since)
 @example(segments=1, layers=1, length=4.2, wall_seed=32, uavs=10, p=0.0, strategy="centralized", seed=30, crash=None,
          outage=(10, 66.3905622242131, 15.689095936040552))
+# communication-less: a UAV stopped by an outage on its way down into the wall zone, after the
+# others had looked (the flag point and its deadline since)
+@example(segments=2, layers=4, length=3.0, wall_seed=61, uavs=6, p=0.5, strategy="decentralized", seed=500, crash=None,
+         outage=(5, 212.0, 50.8))
+@example(segments=2, layers=1, length=6.0, wall_seed=53, uavs=8, p=0.25, strategy="decentralized", seed=918,
+         crash=None, outage=(4, 190.5, 31.6))
 def test_property_deconfliction_never_loses_separation_and_places_each_brick_once(
         segments, layers, length, wall_seed, uavs, p, strategy, seed, crash, outage):
     from mission.config import CrashSpec, OutageSpec
