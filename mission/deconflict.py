@@ -219,6 +219,9 @@ class DeconflictedVehicle(Vehicle):
         another must place. The flight starts now and the place returns at once (the planner
         hears of the placement when it happens); the next action waits for it (:meth:`_settle`)."""
         self._clearing = asyncio.ensure_future(self._fly_to(self.pad_hover))
+        # a vehicle lost on the way raises at the next action; if there is none (the robot
+        # learnt of the loss otherwise), the error is not left unretrieved
+        self._clearing.add_done_callback(lambda f: f.cancelled() or f.exception())
 
     async def _settle(self) -> None:
         """Wait for the flight out of the work zone, if one is under way (its errors are this
