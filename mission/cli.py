@@ -262,7 +262,15 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     exp.add_argument("--preset", choices=sorted(PRESETS), default=None,
                      help="apply a preset's settings to every row (a row's own heuristic/risky/threshold still win)")
     exp.add_argument("--jobs", type=int, default=0, help="worker processes, one pool for the whole experiment; "
-                                                         "1 = in this process (default: all cores)")
+                                                         "1 = in this process (default: all cores); with "
+                                                         "--executor dask: the local cluster's workers")
+    exp.add_argument("--executor", choices=["local", "dask"], default="local",
+                     help="table1/fig11/partitions: local = a process pool on this machine (default); dask = Dask "
+                          "distributed, a local cluster of --jobs workers on 127.0.0.1 or the scheduler of "
+                          "--scheduler (pip install 'skymason[dask]'); same seeds, same results")
+    exp.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="with --executor dask: a running Dask scheduler, tcp://HOST:PORT, whose workers have "
+                          "skymason installed (default: a local cluster)")
     exp.add_argument("--takeover", choices=["threshold", "progress"], default=None,
                      help="fig11/partitions (default: the preset's, else threshold)")
     exp.add_argument("--thresholds", default=None, metavar="S,S,...",
@@ -574,8 +582,14 @@ def cmd_experiment(a: argparse.Namespace) -> int:
         raise ConfigError(f"--jobs must be 0..{MAX_JOBS} (0: all cores), got {a.jobs}")
     if a.uavs is not None and not 1 <= a.uavs <= MAX_UAVS:
         raise ConfigError(f"--uavs: 1..{MAX_UAVS} UAVs (they are MAVLink system ids), got {a.uavs}")
+    if a.scheduler is not None and a.executor != "dask":
+        raise ConfigError("--scheduler needs --executor dask")
     if a.name == "optimal":
+        if a.executor != "local":
+            raise ConfigError("--executor applies to table1, fig11 and partitions (optimal runs in this process)")
         return _cmd_optimal(a)
+    if a.scheduler is not None and a.jobs:
+        raise ConfigError("--jobs sizes the local cluster; with --scheduler the scheduler's workers run the missions")
     a.structure = a.structure or "icuas2020"
     a.uavs = a.uavs or 3
     if not 0.0 <= a.fail_prob < 1.0:
@@ -586,7 +600,8 @@ def cmd_experiment(a: argparse.Namespace) -> int:
     from mission import experiments as ex
 
     kw = dict(uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, preset=a.preset, progress=not a.json)
-    with ex.ExperimentPool(a.jobs or None) as pool:
+    executor = ex.open_executor(a.executor, a.jobs or None, a.scheduler)  # refuses here (dask missing, bad address)
+    with executor as pool:  # one executor for every row of the experiment
         if a.name == "table1":
             exp = ex.run_table1(a.structure, pool=pool, **kw)
             text = ex.format_table(exp.rows)

@@ -2,7 +2,11 @@
 
 Each run is one full mission (the real mission code on virtual time). A row is ``runs``
 seeds (0..runs-1), so it is reproducible. Every experiment sends all of its rows' missions
-through ONE worker pool (:class:`ExperimentPool`), then splits the summaries back by row.
+through ONE executor, then splits the summaries back by row: the local process pool
+(:class:`ExperimentPool`, the default) or a Dask distributed cluster (:class:`DaskExecutor`,
+``pip install 'skymason[dask]'``) for sweeps that outgrow one machine; :func:`open_executor`
+makes either. A mission is determined by its :class:`MissionConfig` alone, so the same
+seeds give the same results whichever executor ran them, in input order.
 
 Rows report the median and quartiles, and for Table I also the mean with its 95 %
 confidence interval (Student t: ``mean +- t(0.975, n-1) s / sqrt(n)``, :func:`mean_ci95`).
@@ -14,17 +18,21 @@ from __future__ import annotations
 import csv
 import json
 import math
+import logging
 import os
+import re
 import statistics
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from mission.config import MissionConfig, preset as preset_fields
+from mission.config import ConfigError, MissionConfig, preset as preset_fields
 
-__all__ = ["run_many", "ExperimentPool", "Experiment", "table1", "run_table1", "fig11", "run_fig11", "partitions",
+__all__ = ["run_many", "ExperimentPool", "LocalExecutor", "DaskExecutor", "MissionExecutor", "open_executor",
+           "ExecutorUnavailableError", "EXECUTORS", "DASK_MISSING", "check_scheduler_address", "Experiment", "table1",
+           "run_table1", "fig11", "run_fig11", "partitions",
            "run_partitions", "format_table", "format_rows", "write_table1", "write_fig11", "write_rows",
            "mean_ci95", "t975", "PAPER_TABLE1", "TABLE1_ROWS", "CI_METHOD"]
 
@@ -115,15 +123,27 @@ def _default_jobs() -> int:
         return os.cpu_count() or 1
 
 
+class MissionExecutor(Protocol):
+    """What :func:`run_many` needs of an executor: ``jobs`` (how many missions run at once,
+    to size the chunks) and an ordered ``map``. Opened once per experiment (``with``) and
+    reused by every row."""
+
+    jobs: int
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]: ...
+
+
 class ExperimentPool:
-    """The worker processes of one experiment, reused by every :func:`run_many` call made
-    with it. ``jobs`` = 1 runs the missions in this process (no pool); ``None``/0 = every
+    """The local executor (the default): the worker processes of one experiment, reused by
+    every :func:`run_many` call made with it. ``jobs`` = 1 runs the missions in this process (no pool); ``None``/0 = every
     core this process may use. A context manager::
 
         with ExperimentPool(jobs) as pool:
             a = run_many(cfgs_a, pool=pool)
             b = run_many(cfgs_b, pool=pool)
     """
+
+    kind = "local"
 
     def __init__(self, jobs: int | None = None) -> None:
         self.jobs = jobs or _default_jobs()
@@ -155,12 +175,141 @@ class ExperimentPool:
         return self._executor.map(fn, items)
 
 
-def run_many(cfgs: Sequence[MissionConfig], *, jobs: int | None = None, pool: ExperimentPool | None = None,
+LocalExecutor = ExperimentPool
+"""The local process pool under its executor name (``--executor local``)."""
+
+EXECUTORS = ("local", "dask")
+"""The executors of :func:`open_executor` (``skymason experiment --executor``)."""
+
+DASK_MISSING = "--executor dask needs Dask distributed, which is not installed: pip install 'skymason[dask]'"
+
+
+class ExecutorUnavailableError(ConfigError, ImportError):
+    """The executor asked for needs a package that is not installed (Dask distributed)."""
+
+
+def _import_distributed() -> Any:
+    try:
+        import distributed
+    except ImportError as exc:
+        raise ExecutorUnavailableError(DASK_MISSING) from exc
+    return distributed
+
+
+_SCHEDULER = re.compile(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9.-]*):([0-9]{1,5})")
+
+
+def check_scheduler_address(address: str) -> str:
+    """``address`` if it is a Dask scheduler's ``tcp://HOST:PORT``, else :class:`ConfigError`."""
+    m = _SCHEDULER.fullmatch(address)
+    if m is None or not 1 <= int(m.group(2)) <= 65535:
+        shown = address if len(address) <= 80 else address[:77] + "..."
+        raise ConfigError(f"--scheduler {shown!r}: expected a Dask scheduler address tcp://HOST:PORT, "
+                          f"e.g. tcp://10.0.0.5:8786")
+    return address
+
+
+class DaskExecutor:
+    """Dask distributed as the executor of one experiment (``--executor dask``).
+
+    Why Dask rather than Ray: ``distributed`` is pure-Python wheels on PyPI (a quick optional
+    extra, nothing native to build), it gives a real multi-machine scheduler and a
+    :class:`distributed.LocalCluster` for tests on one machine, and ``Client.map`` over
+    independent, seeded missions is exactly our workload (no actors or shared state needed).
+
+    With ``scheduler`` (``tcp://HOST:PORT``) it connects to a running Dask scheduler, whose
+    workers must have skymason installed (same version); ``jobs`` is then the workers'
+    thread count, read when connecting. Without it, a :class:`distributed.LocalCluster` of
+    ``jobs`` worker processes (1 thread each; ``None``/0 = every core) bound to 127.0.0.1
+    only, no dashboard, closed on exit. Results come back in input order, each computed by
+    the same code from the same config as locally, so they are identical.
+    """
+
+    kind = "dask"
+
+    def __init__(self, jobs: int | None = None, scheduler: str | None = None, *,
+                 connect_timeout_s: float = 10.0) -> None:
+        self._distributed = _import_distributed()
+        self.scheduler = None if scheduler is None else check_scheduler_address(scheduler)
+        self.jobs = jobs or _default_jobs()
+        if self.jobs < 1:
+            raise ValueError("jobs must be >= 1")
+        self.connect_timeout_s = connect_timeout_s
+        self._cluster: Any = None
+        self._client: Any = None
+
+    def __enter__(self) -> DaskExecutor:
+        if self._client is not None:
+            return self
+        d = self._distributed
+        try:
+            if self.scheduler is None:
+                self._cluster = d.LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
+                                               host="127.0.0.1", scheduler_port=0, dashboard_address=None,
+                                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                                               silence_logs=logging.ERROR)
+                self._client = d.Client(self._cluster, set_as_default=False)
+            else:
+                try:
+                    self._client = d.Client(self.scheduler, timeout=f"{self.connect_timeout_s}s",
+                                            set_as_default=False)
+                except (OSError, TimeoutError) as exc:
+                    raise ConfigError(f"--scheduler {self.scheduler}: cannot connect to a Dask scheduler "
+                                      f"({type(exc).__name__}: {exc})") from None
+                self.jobs = max(1, sum(self._client.nthreads().values()))
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        """``fn`` over ``items`` on the cluster's workers, results in input order."""
+        if self._client is None:
+            raise RuntimeError("DaskExecutor used outside its `with` block")
+        futures = self._client.map(fn, list(items), pure=False)
+        return self._in_order(futures)
+
+    def _in_order(self, futures: list[Any]) -> Iterator[Any]:
+        try:
+            for f in futures:
+                yield f.result()
+        finally:  # what is left (an error, or the caller stopped reading) is not computed for nothing
+            if self._client is not None:
+                self._client.cancel(futures)
+
+
+def open_executor(kind: str = "local", jobs: int | None = None,
+                  scheduler: str | None = None) -> ExperimentPool | DaskExecutor:
+    """The executor ``kind`` (one of :data:`EXECUTORS`), to be used as a context manager once
+    per experiment. ``scheduler`` is for ``dask`` only (see :class:`DaskExecutor`)."""
+    if kind not in EXECUTORS:
+        raise ConfigError(f"--executor {kind!r}: expected one of {', '.join(EXECUTORS)}")
+    if kind == "local":
+        if scheduler is not None:
+            raise ConfigError("--scheduler needs --executor dask")
+        return ExperimentPool(jobs)
+    return DaskExecutor(jobs, scheduler)
+
+
+def run_many(cfgs: Sequence[MissionConfig], *, jobs: int | None = None, pool: MissionExecutor | None = None,
              progress: bool = False, desc: str = "missions") -> list[dict[str, Any]]:
     """Run every config (one mission each) and return their summaries in order.
 
-    With ``pool``, its workers run them (and ``jobs`` is ignored); otherwise a pool of
-    ``jobs`` workers (default: all cores) is made for this call only."""
+    With ``pool`` (an open executor: :class:`ExperimentPool` or :class:`DaskExecutor`), its
+    workers run them (and ``jobs`` is ignored); otherwise a local pool of ``jobs`` workers
+    (default: all cores) is made for this call only. The summaries do not depend on the
+    executor: each is a function of its config."""
     if pool is None:
         with ExperimentPool(jobs) as own:
             return run_many(cfgs, pool=own, progress=progress, desc=desc)
@@ -185,7 +334,7 @@ def run_many(cfgs: Sequence[MissionConfig], *, jobs: int | None = None, pool: Ex
     return out
 
 
-def _run_rows(row_cfgs: Sequence[Sequence[MissionConfig]], jobs: int | None, pool: ExperimentPool | None,
+def _run_rows(row_cfgs: Sequence[Sequence[MissionConfig]], jobs: int | None, pool: MissionExecutor | None,
               progress: bool, desc: str) -> list[list[dict[str, Any]]]:
     """Every row's missions in one :func:`run_many` call (one pool); the summaries split by row."""
     flat = [c for cfgs in row_cfgs for c in cfgs]
@@ -260,7 +409,7 @@ def _paper_setting(structure: str, uavs: int) -> bool:
 
 
 def run_table1(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
-               preset: str | None = None, jobs: int | None = None, pool: ExperimentPool | None = None,
+               preset: str | None = None, jobs: int | None = None, pool: MissionExecutor | None = None,
                progress: bool = False) -> Experiment:
     """The rows of Table I (:data:`TABLE1_ROWS`), all missions through one worker pool.
 
@@ -306,7 +455,7 @@ def run_table1(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, 
 
 
 def table1(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
-           preset: str | None = None, jobs: int | None = None, pool: ExperimentPool | None = None,
+           preset: str | None = None, jobs: int | None = None, pool: MissionExecutor | None = None,
            progress: bool = False) -> list[dict[str, Any]]:
     """The rows of Table I (see :func:`run_table1`)."""
     return run_table1(structure, uavs=uavs, runs=runs, fail_prob=fail_prob, preset=preset, jobs=jobs, pool=pool,
@@ -462,7 +611,7 @@ def _summ(res: list[dict[str, Any]]) -> tuple[dict[str, Any], dict[str, list[Any
 def run_fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
               thresholds: Sequence[float] = tuple(range(1, 11)), partition: str = "metis", policy: str | None = None,
               takeover: str | None = None, preset: str | None = None, jobs: int | None = None,
-              pool: ExperimentPool | None = None, progress: bool = False) -> Experiment:
+              pool: MissionExecutor | None = None, progress: bool = False) -> Experiment:
     """Fig. 11: the communication-less strategy for re-allocation thresholds 1..10 s, all
     missions through one worker pool. ``policy``/``takeover`` default to ``preset``'s, else
     uniform/threshold (the paper's)."""
@@ -485,7 +634,7 @@ def run_fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, f
 def fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
           thresholds: Sequence[float] = tuple(range(1, 11)), partition: str = "metis", policy: str | None = None,
           takeover: str | None = None, preset: str | None = None, jobs: int | None = None,
-          pool: ExperimentPool | None = None, progress: bool = False) -> list[dict[str, Any]]:
+          pool: MissionExecutor | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """The rows of Fig. 11 (see :func:`run_fig11`)."""
     return run_fig11(structure, uavs=uavs, runs=runs, fail_prob=fail_prob, thresholds=thresholds, partition=partition,
                      policy=policy, takeover=takeover, preset=preset, jobs=jobs, pool=pool, progress=progress).rows
@@ -494,7 +643,7 @@ def fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_
 def run_partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
                    methods: Sequence[str] = ("metis", "columns", "layered", "sparse"), threshold_s: float = 5.0,
                    takeover: str | None = None, preset: str | None = None, jobs: int | None = None,
-                   pool: ExperimentPool | None = None, progress: bool = False) -> Experiment:
+                   pool: MissionExecutor | None = None, progress: bool = False) -> Experiment:
     """Offline partitions compared (Fig. 7 cases): eq. 10 and the makespan they lead to."""
     from planner.assembly_graph import AssemblyGraph
     from planner.durations import DurationModel
@@ -523,7 +672,7 @@ def run_partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 1
 def partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
                methods: Sequence[str] = ("metis", "columns", "layered", "sparse"), threshold_s: float = 5.0,
                takeover: str | None = None, preset: str | None = None, jobs: int | None = None,
-               pool: ExperimentPool | None = None, progress: bool = False) -> list[dict[str, Any]]:
+               pool: MissionExecutor | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """The rows of the partition comparison (see :func:`run_partitions`)."""
     return run_partitions(structure, uavs=uavs, runs=runs, fail_prob=fail_prob, methods=methods,
                           threshold_s=threshold_s, takeover=takeover, preset=preset, jobs=jobs, pool=pool,
