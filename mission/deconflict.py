@@ -84,7 +84,16 @@ class DeconflictedVehicle(Vehicle):
             here = self.inner.position
             self._home = (home.above(self.hover_m), home) if home is not None else (here, Ned(here.north_m, here.east_m, 0.0))
         if self.reservations.held(self.uav_id) is not None:
-            return  # a rejoin: it still holds what it held
+            # a rejoin: it holds what it held, but its route was cut short: it may still be
+            # finishing the leg it was on (an autopilot flies its last goto), nothing after it
+            here = self.inner.position
+            self.reservations.progress(self.uav_id, [here] + ([self._leg_to] if self._leg_to is not None else []))
+            self._leg_to = None
+            # and back above its own pad: a UAV left where it was cut short (above a slot, in a
+            # corridor) and then given nothing to do would be in everybody's way for good
+            if here.distance_to(self.pad_hover) >= self.there_m:
+                await self._fly_to(self.pad_hover)
+            return
         here = self.inner.position
         column = [here] + ([self._home[1]] if here.horizontal_distance_to(self._home[1]) < 0.05 else [])
         waited = 0.0
@@ -138,6 +147,7 @@ class DeconflictedVehicle(Vehicle):
         (``below``: the work column at the end, kept)."""
         for k, wp in enumerate(waypoints):
             rest = waypoints[k + 1:] + below
+            self._leg_to = wp
             leg = asyncio.ensure_future(self.inner.fly_to(wp))
             try:
                 while True:
@@ -149,6 +159,7 @@ class DeconflictedVehicle(Vehicle):
                 if not leg.done():
                     leg.cancel()
             leg.result()
+            self._leg_to = None
             self.reservations.progress(self.uav_id, [wp, *rest])
 
     @property
@@ -255,9 +266,12 @@ class DeconflictedVehicle(Vehicle):
             await self.fly_to(top, column=ground)
         await self.inner.land_here()
 
-    async def close(self) -> None:
+    async def cancel_pending(self) -> None:
         job, self._clearing = self._clearing, None
         if job is not None:
             job.cancel()
             await asyncio.gather(job, return_exceptions=True)  # its error, if any, has nobody left to tell
+
+    async def close(self) -> None:
+        await self.cancel_pending()  # its error, if any, has nobody left to tell
         await self.inner.close()

@@ -20,6 +20,7 @@ wall zone?
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable
 
 from mission.events import EventLog
@@ -52,6 +53,7 @@ class LaneVehicle(Vehicle):
         self.late_flags = 0  # turns given up at the flag point (too late there, or not alone)
         self._home: Ned | None = None
         self._at_slot: int | None = None  # the brick whose approach point the UAV is at, in the zone
+        self._leaving: asyncio.Future[None] | None = None  # the flight out of the zone after a place
 
     @property
     def pick_pad(self) -> Ned:
@@ -75,6 +77,7 @@ class LaneVehicle(Vehicle):
     async def _leave_zone(self) -> None:
         """Out of the wall zone if the UAV is in it (always allowed): at its altitude to under
         its holding point, then up to it."""
+        await self._settle()
         here = self.inner.position
         if not self.plan.in_zone(here):
             return
@@ -113,9 +116,21 @@ class LaneVehicle(Vehicle):
         ok = await self.inner.place(brick)
         if ok or not (await self.inner.health()).holding_brick:
             self._at_slot = None
-            for wp in self.plan.visit(self.uav_id, brick)[1]:
-                await self.inner.fly_to(wp)
+            # out and up as the place returns: its outcome is known, and a link lost on the way
+            # out must not hide it (the next action waits for the flight, and meets the loss)
+            self._leaving = asyncio.ensure_future(self._fly(self.plan.visit(self.uav_id, brick)[1]))
+            self._leaving.add_done_callback(lambda f: f.cancelled() or f.exception())
         return ok
+
+    async def _fly(self, waypoints: list[Ned]) -> None:
+        for wp in waypoints:
+            await self.inner.fly_to(wp)
+
+    async def _settle(self) -> None:
+        """Wait for the flight out of the zone, if one is under way (its error is this action's)."""
+        job, self._leaving = self._leaving, None
+        if job is not None:
+            await job
 
     async def _enter(self, brick: Brick) -> None:
         """Wait at the holding point for a turn on which nobody is seen in the zone, go down to
@@ -161,6 +176,7 @@ class LaneVehicle(Vehicle):
         await self.inner.check_alive()
 
     async def drop(self) -> None:
+        await self._settle()
         await self.inner.drop()
         await self._leave_zone()
 
@@ -171,5 +187,12 @@ class LaneVehicle(Vehicle):
             await self._lane(self._home.above(self.plan.hover_m))
         await self.inner.land_here()
 
+    async def cancel_pending(self) -> None:
+        job, self._leaving = self._leaving, None
+        if job is not None:
+            job.cancel()
+            await asyncio.gather(job, return_exceptions=True)  # its error, if any, has nobody left to tell
+
     async def close(self) -> None:
+        await self.cancel_pending()
         await self.inner.close()

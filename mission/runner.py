@@ -397,6 +397,7 @@ async def run_mission(
         for t in tasks:
             t.cancel()
         await asyncio.gather(*tasks, *extra, return_exceptions=True)
+        await asyncio.gather(*(v.cancel_pending() for v in vehicles), return_exceptions=True)
         if robots.done() and not robots.cancelled():
             robots.exception()  # retrieved: the robots' own errors were raised above
         link.close()

@@ -126,6 +126,11 @@ class Vehicle(abc.ABC):
     async def land(self) -> None:
         """Go home and land at the end of the mission (default: stay)."""
 
+    async def cancel_pending(self) -> None:
+        """Cancel what the vehicle still does on its own after an action returned (e.g. a
+        deconflicted vehicle's flight out of the work zone) when the mission ends. Default:
+        nothing."""
+
     async def land_here(self) -> None:
         """Land straight down from where the vehicle is (a deconflicted mission brings it
         above its home first, through airspace it was granted: an autopilot's own return
