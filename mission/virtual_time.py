@@ -83,6 +83,18 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def time(self) -> float:
         return self._now_ns / 1e9
 
+    @property
+    def _clock_resolution(self) -> float:  # type: ignore[override]
+        """asyncio runs the timers due before ``time() + _clock_resolution``: at least one
+        float step of ``time()``, or past 2**24 s (194 days of mission time) ``time() + 1 ns``
+        is ``time()`` and the loop spins on a due timer without ever running it (the same
+        value as 1 ns before that)."""
+        return max(self._resolution_s, math.ulp(self._now_ns / 1e9))
+
+    @_clock_resolution.setter
+    def _clock_resolution(self, value: float) -> None:
+        self._resolution_s = value
+
     def _advance(self, seconds: float) -> None:
         self._now_ns += max(1, math.ceil(seconds * 1e9))
 
