@@ -62,8 +62,9 @@ class DeconflictedVehicle(Vehicle):
         self.waited_s = 0.0
         self.parked = 0
         self._carrying: Brick | None = None
-        self._home: tuple[Ned, Ned] | None = None
-        self._clearing: asyncio.Future[None] | None = None  # the flight out of the work zone after a place  # (the hover above home, home on the ground)
+        self._home: tuple[Ned, Ned] | None = None  # (the hover above home, home on the ground)
+        self._clearing: asyncio.Future[None] | None = None  # the flight out of the work zone after a place
+        self._leg_to: Ned | None = None  # the end of the leg being flown
 
     @property
     def pick_pad(self) -> Ned:

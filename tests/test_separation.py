@@ -176,6 +176,9 @@ from hypothesis import HealthCheck, Phase, example, given, settings, strategies 
          outage=(5, 212.0, 50.8))
 @example(segments=2, layers=1, length=6.0, wall_seed=53, uavs=8, p=0.25, strategy="decentralized", seed=918,
          crash=None, outage=(4, 190.5, 31.6))
+# centralized: a UAV rejoining after an outage gives up the rest of its cut-short route
+@example(segments=1, layers=4, length=3.0, wall_seed=74, uavs=7, p=0.25, strategy="centralized", seed=2276, crash=None,
+         outage=(5, 29.6, 14.9))
 def test_property_deconfliction_never_loses_separation_and_places_each_brick_once(
         segments, layers, length, wall_seed, uavs, p, strategy, seed, crash, outage):
     from mission.config import CrashSpec, OutageSpec
@@ -189,6 +192,8 @@ def test_property_deconfliction_never_loses_separation_and_places_each_brick_onc
                                uavs=uavs, strategy=strategy, fail_prob=p, seed=seed, crashes=crashes, outages=outages,
                                deconflict=True, max_mission_s=4000.0), log=log)
     assert r.separation_losses == 0, log.of("separation_loss")[:2]
+    if not crashes:  # nobody lost for good: deconfliction must not keep the wall from being finished
+        assert r.complete, r.summary()["end_reason"]
     placed = [e["brick"] for e in log if e["event"] == "place_ok"]
     assert len(placed) == len(set(placed))
     assert r.extra["premature_placements"] == 0  # (a release on a filled slot lets the brick fall: no placement)
