@@ -29,7 +29,7 @@ from planner.structure import Structure
 from mission.centralized_robot import run_centralized_robot
 from mission.config import MissionConfig
 from mission.deconflict import DeconflictedVehicle
-from mission.lanes import LaneVehicle
+from mission.lane_vehicle import LaneVehicle
 from mission.events import EventLog
 from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult, UavStats
