@@ -32,21 +32,21 @@ from planner.geometry import Ned
 from planner.structure import Brick
 from planner.durations import slot_approach
 from mission.events import EventLog
-from vehicles.base import Health, Vehicle, VehicleError
+from vehicles.base import Vehicle, VehicleError
+from vehicles.wrapper import VehicleWrapper
 from vehicles.clock import Clock
 
 __all__ = ["DeconflictedVehicle"]
 
 
-class DeconflictedVehicle(Vehicle):
+class DeconflictedVehicle(VehicleWrapper):
     """``inner`` flying only granted routes (module docstring)."""
 
     def __init__(self, inner: Vehicle, plan: AirspacePlan, reservations: AirspaceReservations, clock: Clock, *,
                  approach_m: float = 1.0, hover_m: float = 2.0, retry_s: float = 0.5,
                  park_after_s: float = 15.0, progress_every_s: float = 0.5, log: EventLog | None = None,
                  report_every_s: float = 10.0, there_m: float = 0.5) -> None:
-        self.inner = inner
-        self.uav_id = inner.uav_id
+        super().__init__(inner)
         self.plan = plan
         self.reservations = reservations
         self.clock = clock
@@ -56,24 +56,18 @@ class DeconflictedVehicle(Vehicle):
         self.park_after_s = park_after_s
         self.progress_every_s = progress_every_s
         self.there_m = there_m  # closer than this to a target is there (a MAVLink arrival is within its tolerance)
-        self.site_source = inner.site_source
         self.log = log
         self.report_every_s = report_every_s
         self.waited_s = 0.0
         self.parked = 0
         self._carrying: Brick | None = None
         self._home: tuple[Ned, Ned] | None = None  # (the hover above home, home on the ground)
-        self._clearing: asyncio.Future[None] | None = None  # the flight out of the work zone after a place
         self._leg_to: Ned | None = None  # the end of the leg being flown
 
     @property
     def pick_pad(self) -> Ned:
         """The UAV's own pick pad at the stock (the fetch flies there)."""
         return self.plan.pads[self.uav_id - 1]
-
-    @property
-    def position(self) -> Ned:
-        return self.inner.position
 
     async def start(self) -> None:
         """Start the vehicle and hold the airspace where it is (on the ground, or the top of
@@ -228,28 +222,9 @@ class DeconflictedVehicle(Vehicle):
     def _clear_the_wall(self) -> None:
         """Done at the slot (placed, or the brick fell): out of the work zone, back above its
         own pad, where its next fetch starts, so that a UAV waiting for work never sits where
-        another must place. The flight starts now and the place returns at once (the planner
-        hears of the placement when it happens); the next action waits for it (:meth:`_settle`)."""
-        self._clearing = asyncio.ensure_future(self._fly_to(self.pad_hover))
-        # a vehicle lost on the way raises at the next action; if there is none (the robot
-        # learnt of the loss otherwise), the error is not left unretrieved
-        self._clearing.add_done_callback(lambda f: f.cancelled() or f.exception())
-
-    async def _settle(self) -> None:
-        """Wait for the flight out of the work zone, if one is under way (its errors are this
-        action's: a vehicle lost on the way is lost now)."""
-        job, self._clearing = self._clearing, None
-        if job is not None:
-            await job
-
-    async def observe_site(self) -> frozenset[int]:
-        return await self.inner.observe_site()
-
-    async def health(self) -> Health:
-        return await self.inner.health()
-
-    async def check_alive(self) -> None:
-        await self.inner.check_alive()
+        another must place. The flight starts now, in the background, and the place returns at
+        once: the planner hears of the placement when it happens."""
+        self._in_background(self._fly_to(self.pad_hover))
 
     async def drop(self) -> None:
         await self._settle()
@@ -266,13 +241,3 @@ class DeconflictedVehicle(Vehicle):
             top, ground = self._home
             await self.fly_to(top, column=ground)
         await self.inner.land_here()
-
-    async def cancel_pending(self) -> None:
-        job, self._clearing = self._clearing, None
-        if job is not None:
-            job.cancel()
-            await asyncio.gather(job, return_exceptions=True)  # its error, if any, has nobody left to tell
-
-    async def close(self) -> None:
-        await self.cancel_pending()  # its error, if any, has nobody left to tell
-        await self.inner.close()

@@ -20,7 +20,6 @@ wall zone?
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import Callable
 
 from mission.events import EventLog
@@ -28,40 +27,34 @@ from planner.durations import slot_approach
 from planner.geometry import Ned
 from planner.lanes import LanePlan
 from planner.structure import Brick
-from vehicles.base import Health, Vehicle
+from vehicles.base import Vehicle
+from vehicles.wrapper import VehicleWrapper
 from vehicles.clock import Clock
 
 __all__ = ["LaneVehicle"]
 
 
-class LaneVehicle(Vehicle):
+class LaneVehicle(VehicleWrapper):
     """``inner`` in its lane, in the wall zone only on its turn (module docstring)."""
 
     def __init__(self, inner: Vehicle, plan: LanePlan, clock: Clock, observe: Callable[[], dict[int, Ned]], *,
                  log: EventLog | None = None, retry_s: float = 0.5, report_every_s: float = 10.0) -> None:
-        self.inner = inner
-        self.uav_id = inner.uav_id
+        super().__init__(inner)
         self.plan = plan
         self.clock = clock
         self.observe = observe
         self.log = log
         self.retry_s = retry_s
         self.report_every_s = report_every_s
-        self.site_source = inner.site_source
         self.visits = 0
         self.zone_busy = 0  # turns passed because somebody was seen in the zone
         self.late_flags = 0  # turns given up at the flag point (too late there, or not alone)
         self._home: Ned | None = None
         self._at_slot: int | None = None  # the brick whose approach point the UAV is at, in the zone
-        self._leaving: asyncio.Future[None] | None = None  # the flight out of the zone after a place
 
     @property
     def pick_pad(self) -> Ned:
         return self.plan.pads[self.uav_id - 1]
-
-    @property
-    def position(self) -> Ned:
-        return self.inner.position
 
     @property
     def hold(self) -> Ned:
@@ -118,19 +111,12 @@ class LaneVehicle(Vehicle):
             self._at_slot = None
             # out and up as the place returns: its outcome is known, and a link lost on the way
             # out must not hide it (the next action waits for the flight, and meets the loss)
-            self._leaving = asyncio.ensure_future(self._fly(self.plan.visit(self.uav_id, brick)[1]))
-            self._leaving.add_done_callback(lambda f: f.cancelled() or f.exception())
+            self._in_background(self._fly(self.plan.visit(self.uav_id, brick)[1]))
         return ok
 
     async def _fly(self, waypoints: list[Ned]) -> None:
         for wp in waypoints:
             await self.inner.fly_to(wp)
-
-    async def _settle(self) -> None:
-        """Wait for the flight out of the zone, if one is under way (its error is this action's)."""
-        job, self._leaving = self._leaving, None
-        if job is not None:
-            await job
 
     async def _enter(self, brick: Brick) -> None:
         """Wait at the holding point for a turn on which nobody is seen in the zone, go down to
@@ -166,15 +152,6 @@ class LaneVehicle(Vehicle):
         return any(self.plan.in_zone(p) for u, p in self.observe().items() if u != self.uav_id)
 
     # -- the rest ----------------------------------------------------------------------------------
-    async def observe_site(self) -> frozenset[int]:
-        return await self.inner.observe_site()
-
-    async def health(self) -> Health:
-        return await self.inner.health()
-
-    async def check_alive(self) -> None:
-        await self.inner.check_alive()
-
     async def drop(self) -> None:
         await self._settle()
         await self.inner.drop()
@@ -186,13 +163,3 @@ class LaneVehicle(Vehicle):
         if self._home is not None:
             await self._lane(self._home.above(self.plan.hover_m))
         await self.inner.land_here()
-
-    async def cancel_pending(self) -> None:
-        job, self._leaving = self._leaving, None
-        if job is not None:
-            job.cancel()
-            await asyncio.gather(job, return_exceptions=True)  # its error, if any, has nobody left to tell
-
-    async def close(self) -> None:
-        await self.cancel_pending()
-        await self.inner.close()
