@@ -26,7 +26,6 @@ may still be in the air on what it was granted. Positions are local NED metres.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 

@@ -1,7 +1,6 @@
 """Deconfliction (issue 10, 'prevent it'): swept-volume reservations, the site's pick pads,
 and missions over MAVLink whose separation the mock autopilot itself watches."""
 
-import asyncio
 import math
 
 import pytest
