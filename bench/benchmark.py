@@ -14,8 +14,11 @@ decisions  the centralized planner's decision latency (one TaskRequest -> reply,
 decentralized  missions per second of the communication-less strategy, and the Fig. 11
            threshold trade-off (thresholds 1..10 s: makespan, active ratio, re-allocations,
            dropped bricks), with the paper's takeover rule and with skymason's.
-mavlink    a full mission on 10 mock vehicles (mbzirc2020) over UDP with the pymavlink
-           backend in one process: real-time factor, CPU load, CPU s per vehicle-minute.
+mavlink    mock fleet and mission over UDP with the pymavlink backend in one process: a full
+           mission on 10 mock vehicles (mbzirc2020) at 10/20/40x, and a fleet sweep at 10x
+           (``--fleets 10,20,...``; default 10..50, and 60 if 50 keeps up) on a generated wall,
+           missions capped at 240 s: achieved real-time factor, CPU, the mock's and the
+           mission's lateness, whether each kept up, the largest fleet that kept up.
 scale      whole-mission wall time (loading the structure, its graph and partition included)
            on generated walls of ~1,000 and ~10,000 bricks (``--scale-max 100k``: and ~100,000)
            with 3, 10 and 100 UAVs, both strategies, each run in a fresh process (peak memory
@@ -136,34 +139,206 @@ def bench_decentralized(quick: bool) -> None:
         print("    " + format_rows(rows, "threshold_s").replace("\n", "\n    "))
 
 
-def bench_mavlink(quick: bool) -> None:
+KEEP_UP_FACTOR = 0.9  # achieved / requested real-time factor
+KEEP_UP_LATE_P99_S = 0.5  # mission seconds (five periods of the 10 Hz position stream): age, tick and timer p99
+KEEP_UP_AGE_GROWTH_S = 0.1  # mission seconds: last-quarter median age over the first quarter's
+PROBE_STEP_S = 0.1  # mission seconds: the mission-timer probe's period
+SWEEP_WALL = "gen:segments=20,layers=3,length=6,seed=1"  # 478 bricks, 163 on the ground layer
+SWEEP_MISSION_S = 240.0
+SWEEP_FLEETS = "10,20,30,40,50"
+FLEETS: list[int] | None = None  # --fleets
+
+
+def _q(xs: list[float], q: float) -> float:
+    if not xs:
+        return float("nan")
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * len(xs)))]
+
+
+def _mavlink_run(cfg: MissionConfig, speedup: float, wall_limit_s: float) -> dict:
+    """One mission with ``demo`` (mock fleet and mission on one asyncio loop), instrumented on
+    that loop's clock, between mission start (every UAV airborne) and end, in mission seconds:
+
+    - achieved factor: for each vehicle, how far the mock's sim time stamped on the positions
+      the mission parsed (GLOBAL_POSITION_INT time_boot_ms) advanced per wall second, from the
+      first to the last position parsed in that span; the median over the vehicles. It is K
+      while the process keeps up and falls below as soon as a backlog builds up;
+    - telemetry age: loop time x K - time_boot_ms at parsing, minus that vehicle's smallest
+      such offset: how stale each position is when the mission reads it; and its growth (the
+      median of the last quarter of the span minus that of the first);
+    - mock tick late: how late each mock vehicle's timer fired after its deadline (the mock's clock);
+    - mission timer late: how late a task sleeping PROBE_STEP_S again and again wakes up
+      (the mission's clock: its timeouts, polls and sleeps share that loop)."""
     import asyncio
 
     from mission.mavlink_backend import demo
+    from mock_autopilot.udp import VehicleEndpoint
+    from vehicles.startup import BootClockWatch
+
+    k = float(speedup)
+    ticks: list[tuple[float, float]] = []  # (loop time, lateness in wall s)
+    ages: dict[int, list[tuple[float, float]]] = {}  # id(watch) -> (loop time, loop time x k - sim time)
+    probe: list[tuple[float, float]] = []  # (loop time, actual wall s of one PROBE_STEP_S / k sleep)
+    marks: dict[str, float] = {}
+    on_timer, feed = VehicleEndpoint._on_timer, BootClockWatch.feed
+
+    def timed_on_timer(self):  # type: ignore[no-untyped-def]
+        t = asyncio.get_running_loop().time()
+        ticks.append((t, t - self._timer_when))
+        on_timer(self)
+
+    def timed_feed(self, time_boot_ms, now_s):  # type: ignore[no-untyped-def]
+        t = asyncio.get_running_loop().time()
+        ages.setdefault(id(self), []).append((t, t * k - time_boot_ms / 1000.0))
+        feed(self, time_boot_ms, now_s)
+
+    async def probing() -> None:
+        loop = asyncio.get_running_loop()
+        step = PROBE_STEP_S / k
+        while True:
+            t = loop.time()
+            await asyncio.sleep(step)
+            probe.append((t, loop.time() - t))
+
+    def listen(rec: dict) -> None:
+        if rec["event"] == "mission_start":
+            marks["start"], marks["cpu_start"] = asyncio.get_running_loop().time(), time.process_time()
+
+    async def main():  # type: ignore[no-untyped-def]
+        log = EventLog()
+        log.listeners.append(listen)
+        p = asyncio.create_task(probing())
+        try:
+            async with asyncio.timeout(wall_limit_s):
+                return await demo(cfg, speedup=k, log=log)
+        finally:
+            marks["end"], marks["cpu_end"] = asyncio.get_running_loop().time(), time.process_time()
+            p.cancel()
+
+    VehicleEndpoint._on_timer, BootClockWatch.feed = timed_on_timer, timed_feed  # type: ignore[method-assign]
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    out: dict = {"uavs": cfg.uavs, "speedup": k, "error": None, "result": None}
+    try:
+        for attempt in range(3):
+            try:
+                out["result"], _ = asyncio.run(main())
+                break
+            except Exception as exc:
+                # the mock's ports are free when drawn and bound later: another process on this
+                # machine may take one meanwhile; that run is drawn again, not counted
+                if "already in use" in str(exc) and attempt < 2:
+                    ticks.clear(), ages.clear(), probe.clear(), marks.clear()
+                    cpu0, t0 = time.process_time(), time.perf_counter()
+                    continue
+                raise
+    except Exception as exc:  # a set-up that times out (in mission time) is a fleet that did not keep up
+        out["error"] = f"{type(exc).__name__}: {exc}"[:120]
+    finally:
+        VehicleEndpoint._on_timer, BootClockWatch.feed = on_timer, feed  # type: ignore[method-assign]
+    out["wall_s"], out["cpu_s"] = time.perf_counter() - t0, time.process_time() - cpu0
+    if "start" not in marks:
+        return out
+    a, b = marks["start"], marks["end"]
+    out["mission_wall_s"] = b - a
+    out["mission_s"] = (b - a) * k  # the mission clock is k x loop time by construction
+    out["mission_cpu"] = (marks["cpu_end"] - marks["cpu_start"]) / max(b - a, 1e-9)
+    steps = [d for t, d in probe if a <= t <= b]
+    out["probe_late_p99_s"] = (_q(steps, 0.99) - PROBE_STEP_S / k) * k
+    rates = []
+    for samples in ages.values():  # offset = t x k - sim: sim advanced (t2 - t1) x k - (o2 - o1)
+        inside = [(t, o) for t, o in samples if a <= t <= b]
+        if len(inside) >= 2 and inside[-1][0] > inside[0][0]:
+            (t1, o1), (t2, o2) = inside[0], inside[-1]
+            rates.append(((t2 - t1) * k - (o2 - o1)) / (t2 - t1))
+    out["factor"] = statistics.median(rates) if rates else float("nan")
+    late = [d * k for t, d in ticks if a <= t <= b]
+    out["tick_late_p50_s"], out["tick_late_p99_s"] = _q(late, 0.5), _q(late, 0.99)
+    age: list[tuple[float, float]] = []
+    for samples in ages.values():
+        inside = [(t, o) for t, o in samples if a <= t <= b]
+        if inside:
+            low = min(o for _, o in inside)
+            age.extend((t, o - low) for t, o in inside)
+    q = (b - a) / 4
+    first, last = [x for t, x in age if t < a + q], [x for t, x in age if t > b - q]
+    out["age_p50_s"], out["age_p99_s"] = _q([x for _, x in age], 0.5), _q([x for _, x in age], 0.99)
+    out["age_max_s"] = max((x for _, x in age), default=float("nan"))
+    out["age_growth_s"] = _q(last, 0.5) - _q(first, 0.5)
+    out["kept_up"] = (out["error"] is None and out["factor"] >= KEEP_UP_FACTOR * k
+                      and out["age_p99_s"] <= KEEP_UP_LATE_P99_S and out["age_growth_s"] <= KEEP_UP_AGE_GROWTH_S
+                      and out["tick_late_p99_s"] <= KEEP_UP_LATE_P99_S and out["probe_late_p99_s"] <= KEEP_UP_LATE_P99_S)
+    return out
+
+
+def _keep_up_line(r: dict) -> str:
+    if "factor" not in r:
+        return f"did not start the mission ({r['error']})"
+    return (f"achieved {r['factor']:5.1f}x; CPU {100 * r['mission_cpu']:3.0f}% of one core; telemetry age p50/p99/max "
+            f"{r['age_p50_s']:.3f}/{r['age_p99_s']:.3f}/{r['age_max_s']:.3f} s, growth {r['age_growth_s']:+.3f} s; "
+            f"mock tick late p50/p99 {r['tick_late_p50_s']:.3f}/{r['tick_late_p99_s']:.3f} s; mission timer late p99 "
+            f"{r['probe_late_p99_s']:.3f} s")
+
+
+def bench_mavlink(quick: bool) -> None:
+    from planner.library import load_structure
 
     n = 10
-    print(f"mavlink: full mission, mbzirc2020, {n} mock vehicles over UDP loopback, pymavlink backend; "
-          "mock fleet and mission in one process")
-    print("  (a mission clock at speedup K is K x real time by construction; what shows whether the process keeps up is\n"
-          "   its CPU load and whether the mission time stays that of the slowest run)")
+    print(f"mavlink: mock fleet and mission in one process (one asyncio loop), UDP on 127.0.0.1, pymavlink backend, "
+          f"p={MissionConfig().fail_prob}")
+    print("  The mission and mock clocks are K x loop time by construction; what shows whether the process keeps up is\n"
+          "  how far behind the loop runs, from mission start (all airborne) to its end, in mission seconds:\n"
+          "  - achieved factor: mock sim time (time_boot_ms) of the positions the mission parsed, advanced per wall second\n"
+          "    (median over the vehicles): K while it keeps up, less once a backlog builds up\n"
+          "  - telemetry age: how stale each position is when the mission parses it (loop time x K - time_boot_ms, minus\n"
+          "    that vehicle's smallest offset); growth: median age of the last quarter of the span minus the first's\n"
+          "  - mock tick late: how late each mock vehicle's timer fired after its deadline (the mock's clock)\n"
+          f"  - mission timer late: how late a task sleeping {PROBE_STEP_S:g} s again and again wakes (the mission's clock)\n"
+          f"  KEPT UP := no set-up failure, achieved >= {KEEP_UP_FACTOR:g} x K, growth <= {KEEP_UP_AGE_GROWTH_S:g} s, and "
+          f"p99 of age, tick late and timer late <= {KEEP_UP_LATE_P99_S:g} s")
+    print("  load average (1/5/15 min) at the start: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    print(f"  full mission, mbzirc2020, {n} mock vehicles (whole-run factor = makespan / wall with connect and take-off):")
     base = None
     seeds = (1,) if quick else (1, 2, 3)
     for speedup in ((20.0,) if quick else (10.0, 20.0, 40.0)):
-        spans, walls, cpus = [], [], []
-        for seed in seeds:
-            cpu0, t0 = time.process_time(), time.perf_counter()
-            r, mock = asyncio.run(demo(MissionConfig(structure="mbzirc2020", uavs=n, seed=seed), speedup=speedup))
-            walls.append(time.perf_counter() - t0)
-            cpus.append(time.process_time() - cpu0)
-            assert r.complete, r.end_reason
-            spans.append(r.makespan_s)
-        span, wall, cpu = statistics.median(spans), statistics.median(walls), statistics.median(cpus)
+        runs = [_mavlink_run(MissionConfig(structure="mbzirc2020", uavs=n, seed=seed), speedup, 120.0) for seed in seeds]
+        for r in runs:
+            assert r["error"] is None and r["result"].complete, (r["error"], r["result"] and r["result"].end_reason)
+        span = statistics.median(r["result"].makespan_s for r in runs)
+        wall = statistics.median(r["wall_s"] for r in runs)
+        cpu = statistics.median(r["cpu_s"] for r in runs)
         base = base or span
-        sim_s = wall * speedup  # connect and take-off included
-        print(f"  speedup {speedup:>3.0f}x: median mission {span:6.1f} s ({span / base:4.2f} of the first row) "
-              f"in {wall:4.1f} s wall (take-off included) = {span / wall:5.1f}x real time; CPU load "
-              f"{100 * cpu / wall:3.0f}% of one core, {cpu / (n * sim_s / 60.0):.4f} CPU s per simulated vehicle-minute "
-              f"[{len(seeds)} seeds]")
+        mid = sorted(runs, key=lambda r: r["factor"])[len(runs) // 2]
+        kept = sum(r["kept_up"] for r in runs)
+        print(f"    K={speedup:>2.0f}x: median mission {span:6.1f} s ({span / base:4.2f} of the first row) in {wall:4.1f} s "
+              f"wall = {span / wall:5.1f}x whole run; {cpu / (n * wall * speedup / 60.0):.4f} CPU s per simulated "
+              f"vehicle-minute; KEPT UP {kept}/{len(runs)} seeds", flush=True)
+        print(f"           median seed: {_keep_up_line(mid)}", flush=True)
+    fleets = FLEETS or [int(x) for x in SWEEP_FLEETS.split(",")]
+    if quick and FLEETS is None:
+        fleets = [10, 30]
+    mission_s = 60.0 if quick else SWEEP_MISSION_S
+    k = 10.0
+    print(f"  fleet sweep at K={k:g}x: {SWEEP_WALL} ({len(load_structure(SWEEP_WALL).bricks)} bricks), mission capped at {mission_s:g} mission s, seed 1, one run per fleet:")
+    largest, i = None, 0
+    while i < len(fleets):
+        uavs = fleets[i]
+        r = _mavlink_run(MissionConfig(structure=SWEEP_WALL, uavs=uavs, seed=1, max_mission_s=mission_s), k,
+                         mission_s / k + 90.0)
+        res = r["result"]
+        placed = "" if res is None else f"; {res.placed} bricks placed ({res.end_reason})"
+        print(f"    {uavs:>3} UAVs: {'KEPT UP ' if r.get('kept_up') else 'BEHIND  '} {_keep_up_line(r)}; "
+              f"wall {r['wall_s']:.0f} s ({r.get('mission_wall_s', 0):.0f} s of mission)"
+              + placed + (f"; {r['error']}" if r["error"] and "factor" in r else ""), flush=True)
+        if r.get("kept_up"):
+            largest = uavs if largest is None else max(largest, uavs)
+        if FLEETS is None and i == len(fleets) - 1 and uavs == 50 and r.get("kept_up"):
+            fleets.append(60)
+        i += 1
+    print("  load average (1/5/15 min) at the end: " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+          + " (anything above ~1 is other processes sharing the cores)")
+    print(f"  largest fleet that kept up at {k:g}x: {largest if largest is not None else 'none'} UAVs "
+          f"(of {', '.join(map(str, fleets))}; goal 50)")
 
 
 _SCALE_RUN = """
@@ -250,8 +425,15 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
     ap.add_argument("--scale-max", choices=list(SCALE_WALLS), default=SCALE_MAX,
                     help=f"largest wall of the scale section (default {SCALE_MAX}; 100k takes minutes)")
+    ap.add_argument("--fleets", metavar="N,N,...", default=None,
+                    help=f"fleets of the mavlink section's 10x sweep (default {SWEEP_FLEETS}, and 60 if 50 keeps up)")
     a = ap.parse_args()
     globals()["SCALE_MAX"] = a.scale_max
+    if a.fleets is not None:
+        try:
+            globals()["FLEETS"] = [int(x) for x in a.fleets.split(",") if x.strip()]
+        except ValueError:
+            ap.error(f"--fleets: whole numbers separated by commas, got {a.fleets!r}")
     print(f"skymason benchmark on {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
           f"{os.cpu_count()} cores")
     unknown = set(a.sections) - set(SECTIONS)
