@@ -52,7 +52,7 @@ async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure,
         if isinstance(reply, Wait):
             t = clock.now()
             log.emit(t, uav, "wait")
-            await clock.sleep(reply.retry_after_s)
+            await link.next_opening(reply.retry_after_s)  # no polling: woken when work may be there
             stats.waiting_s += clock.now() - t
             stats.span("waiting", t, clock.now())
             continue

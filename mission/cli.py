@@ -114,6 +114,9 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="centralized: robots speak only to ask for work and to report a placement (the paper's "
                         "setting); by default each grasp or release attempt tells the planner the robot is alive, so "
                         "a slow robot (a lossy link) is not taken for failed")
+    p.add_argument("--wake-on-change", action="store_true",
+                   help="centralized: a UAV with nothing to do waits for the planner's next change that can give it "
+                        "work (a placement, a release), instead of asking again every --wait seconds")
     p.add_argument("--deconflict", action="store_true",
                    help="keep the UAVs apart: a pick pad per UAV, and every flight a route (straight, square to the "
                         "wall, or over a transit layer) granted only clear of the airspace every other UAV holds; "
@@ -157,7 +160,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         place_s=a.place_s, fault_margin_s=a.fault_margin, wait_s=a.wait, threshold_s=a.threshold,
         max_attempts=a.max_attempts, confirm_place=a.confirm_place, stall_timeout_s=a.stall_timeout,
         progress_reports=a.progress_reports, separation_m=a.separation_m, separation_height_m=a.separation_height_m,
-        deconflict=a.deconflict, airspace_margin_m=a.airspace_margin_m,
+        deconflict=a.deconflict, airspace_margin_m=a.airspace_margin_m, wake_on_change=a.wake_on_change,
         link_timeout_s=a.link_timeout or None,
         partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )

@@ -122,6 +122,7 @@ class MissionConfig:
     max_attempts: int = 20
     stall_timeout_s: float = 240.0
     progress_reports: bool = True
+    wake_on_change: bool = False  # centralized: idle robots woken by the planner's changes, not polling (issue 11)
     deconflict: bool = False  # keep UAVs apart: pads, transit layers, granted flights (mission.deconflict)
     watch_separation: bool = True  # simulated runs: watch the protected volumes (costs ~40 % of a run's time)
     separation_m: float = 1.5  # radius of each UAV's protected cylinder, metres

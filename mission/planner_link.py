@@ -25,7 +25,8 @@ __all__ = ["PlannerLink"]
 
 
 class PlannerLink:
-    def __init__(self, planner: CentralizedPlanner, clock: Clock, log: EventLog, *, latency_s: float = 0.0) -> None:
+    def __init__(self, planner: CentralizedPlanner, clock: Clock, log: EventLog, *, latency_s: float = 0.0,
+                 wake_on_change: bool = False) -> None:
         self.planner = planner
         self.clock = clock
         self.log = log
@@ -34,6 +35,9 @@ class PlannerLink:
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at: float | None = None
         self.messages = 0
+        self.wake_on_change = wake_on_change
+        self._openings = planner.openings
+        self._opening = asyncio.Event()
 
     async def send(self, msg: RobotMessage) -> Reply:
         if self.latency_s:
@@ -62,7 +66,24 @@ class PlannerLink:
         self.planner.handle(msg, self.clock.now())
         self._after()
 
+    async def next_opening(self, timeout_s: float) -> None:
+        """Wait until the planner has a change that can give an idle robot work (a placement,
+        a release: :attr:`CentralizedPlanner.openings`), or ``timeout_s`` mission seconds;
+        without ``wake_on_change``, just ``timeout_s`` (the robots poll, as in the paper)."""
+        if not self.wake_on_change:
+            await self.clock.sleep(timeout_s)
+            return
+        waiter = asyncio.ensure_future(self._opening.wait())
+        try:
+            await asyncio.wait({waiter}, timeout=max(timeout_s, 0.0) / self.clock.speedup)
+        finally:
+            waiter.cancel()
+
     def _after(self) -> None:
+        if self.planner.openings != self._openings:
+            self._openings = self.planner.openings
+            self._opening.set()
+            self._opening = asyncio.Event()
         log = self.planner.stats.reallocation_log
         while self._logged < len(log):
             r = log[self._logged]

@@ -330,10 +330,11 @@ async def run_mission(
             prep.graph, prep.model, heuristic=cfg.heuristic, risky=cfg.risky, wait_s=cfg.wait_s,
             fault_margin_s=cfg.fault_margin_s, seed=cfg.seed, progress_aware=cfg.progress_reports,
             spacing_m=Separation(cfg.separation_m, cfg.separation_height_m).horizontal_m if cfg.deconflict else None,
+            idle_s=10.0 * cfg.wait_s if cfg.wake_on_change else None,
         )
         if already:
             planner.resume(closed=already)
-        link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s)
+        link = PlannerLink(planner, clock, log, latency_s=cfg.link_latency_s, wake_on_change=cfg.wake_on_change)
         if cfg.progress_reports:
             log.listeners.append(link.on_event)
         coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,

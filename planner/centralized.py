@@ -97,6 +97,10 @@ class CentralizedPlanner:
     ``spacing_m`` (deconfliction, issue 10): among the candidates of a class, prefer a brick
     whose slot is at least that far (horizontally, metres) from every slot being worked on,
     so that UAVs rarely wait for each other's airspace; ``None`` (default) ignores geometry.
+    With ``idle_s`` (a runtime that wakes idle robots at the next change that can give them
+    work, :attr:`openings`, instead of having them poll), a robot told to :class:`Wait` is
+    given the time until a risky task could open for it, at most ``idle_s``; without it
+    (default), ``wait_s``: the robots ask again every ``wait_s``.
     ``queue_depth`` is how many slots being worked on within ``spacing_m`` a brick may have
     and still be given out (its UAV fetches meanwhile, then waits its turn).
     """
@@ -116,6 +120,7 @@ class CentralizedPlanner:
         seed: int = 0,
         spacing_m: float | None = None,
         queue_depth: int = 2,
+        idle_s: float | None = None,
     ) -> None:
         self.graph = graph
         self.structure = graph.structure
@@ -131,6 +136,8 @@ class CentralizedPlanner:
         self.progress_aware = progress_aware
         self.spacing_m = spacing_m
         self.queue_depth = queue_depth
+        self.idle_s = idle_s
+        self._idle_s = wait_s if idle_s is None else idle_s
         self._orphaned_since: dict[tuple[int, int], float] = {}  # (uav, held brick) -> first seen orphaned
         self._last_heard: dict[int, float] = {}  # uav -> mission time of its last message
         self.stats = PlannerStats()
@@ -150,6 +157,7 @@ class CentralizedPlanner:
         self._pick_s = model.expected_pick_s
         self._legs = graph.derived(("place-legs", model), lambda: _place_legs(graph.structure, model))
         self._version = 0  # bumped on every change of C(t) or A(t)
+        self.openings = 0  # bumped on every change that can give a waiting robot work: a placement, a release
         # fault detection, incrementally: every assigned brick's overdue time, recomputed only
         # for the bricks whose belief or robot's last word changed (``_stale``)
         self._overdue: dict[int, float] = {}
@@ -227,6 +235,17 @@ class CentralizedPlanner:
                 out.add(b)
         return out
 
+    def _until_risky(self, position: Ned, now: float) -> float:
+        """How long until a near brick enters R(t, r) for a robot at ``position`` with nothing
+        else changing (its dependencies' completion beliefs drawing close enough), capped at
+        ``idle_s``; a change that can give work (a placement, a release) may come sooner."""
+        memo: dict[int, float] = {}
+        soonest = self._idle_s
+        for b in self._near:
+            need = max((self._done(d, memo) for d in self._deps[b] if d not in self.closed), default=now)
+            soonest = min(soonest, need - (now + self._until_place(b, position)))
+        return max(soonest, 1e-3)
+
     def _until_place(self, brick: int, position: Ned) -> float:
         """``model.until_place_s`` (the same sum, term by term), with the legs that do not
         depend on where the robot is (stock -> safe point -> slot) computed once per graph."""
@@ -280,17 +299,17 @@ class CentralizedPlanner:
             risky = False
         elif self._safe:  # every safe brick's airspace is taken (spacing_m): wait for it
             self.stats.waits += 1
-            return Wait(retry_after_s=self.wait_s)
+            return Wait(retry_after_s=self._idle_s)
         elif self.risky_enabled and self._near:
             r = self._spread(self.risky_set(uav, msg.position, now))
             if not r:
                 self.stats.waits += 1
-                return Wait(retry_after_s=self.wait_s)
+                return Wait(retry_after_s=self._until_risky(msg.position, now) if self.idle_s else self.wait_s)
             b = self.heuristic.choose(r)
             risky = True
         else:
             self.stats.waits += 1
-            return Wait(retry_after_s=self.wait_s)
+            return Wait(retry_after_s=self._idle_s)
         ready = now + self._until_place(b, msg.position)
         self._assign(b, Assignment(b, uav, risky, now, ready))
         if risky:
@@ -355,6 +374,7 @@ class CentralizedPlanner:
         self._near.discard(b)
         self.closed.add(b)
         self._version += 1
+        self.openings += 1
         self._beliefs_changed(b)
         for d in self._dependents[b]:
             self._missing_c[d] -= 1
@@ -388,6 +408,7 @@ class CentralizedPlanner:
             return
         self._held[a.uav].discard(b)
         self._version += 1
+        self.openings += 1
         self._beliefs_changed(b)
         if self.task_of.get(a.uav) == b:
             del self.task_of[a.uav]

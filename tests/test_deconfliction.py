@@ -118,6 +118,7 @@ def test_the_mock_grabs_at_every_pick_pad():
 
 
 # -- over MAVLink: the mock autopilot watches the vehicles' own physics -----------------------
+@pytest.mark.timeout(600)  # whole missions over UDP at 20x: 20-50 s idle, more on a loaded machine
 @pytest.mark.parametrize("structure,uavs,strategy", [
     ("icuas2020", 10, "centralized"),  # ten UAVs on a wall 2.4 m across
     ("mbzirc2020", 3, "decentralized"),
@@ -133,6 +134,7 @@ async def test_deconflicted_missions_over_mavlink_never_lose_separation_as_the_m
     assert mock["site_placed"] == len(load_structure(structure).bricks)
 
 
+@pytest.mark.timeout(600)
 @pytest.mark.asyncio
 async def test_the_same_mission_over_mavlink_without_deconfliction_loses_separation():
     from mission.mavlink_backend import demo

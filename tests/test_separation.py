@@ -159,6 +159,7 @@ def test_deconflicted_missions_keep_every_uav_apart_on_both_walls():
 from hypothesis import HealthCheck, Phase, example, given, settings, strategies as st  # noqa: E402
 
 
+@pytest.mark.timeout(900)  # ~100 s on an idle 2-core machine: 29 whole missions of up to 10 UAVs
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
           phases=[Phase.explicit, Phase.reuse, Phase.generate])
 @given(segments=st.integers(1, 2), layers=st.integers(1, 3), length=st.sampled_from([2.4, 3.0, 4.2]),
