@@ -141,6 +141,7 @@ class SeparationMonitor:
     _checked_s: float = 0.0
     _open: dict[tuple[int, int], SeparationLoss] = field(default_factory=dict)
     _crash_s: dict[int, float] = field(default_factory=dict)
+    _pair_s: dict[tuple[int, int], float] = field(default_factory=dict)  # a pair checked further than _checked_s
 
     def place(self, uav: int, t: float, p: Ned) -> None:
         """UAV ``uav`` is at ``p`` from ``t`` (it appears there: a spawn or a jump)."""
@@ -148,9 +149,17 @@ class SeparationMonitor:
 
     def move(self, uav: int, t0: float, target: Ned, t1: float) -> None:
         """From ``t0`` UAV ``uav`` flies straight from where it is to ``target``, arriving at
-        ``t1`` (and stays there until its next move)."""
-        self.check_until(t0)
+        ``t1`` (and stays there until its next move). Only this UAV's pairs are checked up to
+        ``t0`` now (its track is about to change); the others', when one of them moves, or
+        at :meth:`check_until`: with every UAV reporting every tick, that is N pairs a report,
+        not N^2."""
         tr = self._tracks.get(uav)
+        if tr is None:  # it appears at t0: nothing to check with it before then
+            for other in self._tracks:
+                key = (uav, other) if uav < other else (other, uav)
+                self._pair_s[key] = max(self._pair_s.get(key, self._checked_s), t0)
+        else:
+            self._check_uav_until(uav, t0)
         start = tr.at(t0) if tr is not None and t0 < tr.gone_s else target
         self._tracks[uav] = Track(t0, start, max(t1, t0), target, self._crash_s.get(uav, math.inf))
 
@@ -161,7 +170,7 @@ class SeparationMonitor:
 
     def remove(self, uav: int, t: float) -> None:
         """UAV ``uav`` leaves the air at ``t`` (a crash, a landing)."""
-        self.check_until(t)
+        self._check_uav_until(uav, t)
         self._out_of_the_air(uav, t)
 
     def remove_at(self, uav: int, t: float) -> None:
@@ -178,20 +187,41 @@ class SeparationMonitor:
         """Check every pair over the time not yet checked, up to ``t``: exactly, piece by
         piece of straight-line relative motion (the closest approach and the entry and exit
         of an overlap are the roots of a quadratic)."""
-        lo = self._checked_s
-        if t <= lo:
+        base = self._checked_s
+        if t <= base:
             return
-        ids = sorted(u for u, tr in self._tracks.items() if lo < tr.gone_s)
+        ids = sorted(u for u, tr in self._tracks.items() if base < tr.gone_s)
         for i, ua in enumerate(ids):
             for ub in ids[i + 1:]:
-                self._check_pair(ua, ub, lo, t)
+                lo = self._pair_s.get((ua, ub), base)
+                if lo < t:
+                    self._check_pair(ua, ub, lo, t)
         for key in [k for k, cur in self._open.items() if cur.end_s < t - 1e-9]:  # apart, or out of the air
             cur = self._open.pop(key)
             self.losses.append(cur)
         self._checked_s = t
+        self._pair_s = {k: v for k, v in self._pair_s.items() if v > t}
+
+    def _check_uav_until(self, uav: int, t: float) -> None:
+        """Check ``uav``'s pairs up to ``t``."""
+        tr = self._tracks.get(uav)
+        if tr is None:
+            return
+        for other, tro in self._tracks.items():
+            if other == uav:
+                continue
+            key = (uav, other) if uav < other else (other, uav)
+            lo = self._pair_s.get(key, self._checked_s)
+            if lo < t:
+                if lo < tr.gone_s and lo < tro.gone_s:
+                    self._check_pair(key[0], key[1], lo, t)
+                self._pair_s[key] = t
 
     def _check_pair(self, ua: int, ub: int, lo: float, hi: float) -> None:
-        for start, end, d, where in overlaps(self._tracks[ua], self._tracks[ub], lo, hi, self.separation, self):
+        ta, tb = self._tracks[ua], self._tracks[ub]
+        if _far_apart(ta, tb, lo, hi, self.separation.height_m, max(self.separation.horizontal_m, self.min_distance_m)):
+            return  # no loss possible, and no closer approach than the closest already seen
+        for start, end, d, where in overlaps(ta, tb, lo, hi, self.separation, self):
             self._overlap(ua, ub, start, end, d, where)
 
     def _overlap(self, ua: int, ub: int, start: float, end: float, d: float, where: Ned) -> None:
@@ -220,6 +250,24 @@ class SeparationMonitor:
         self._open.clear()
         self.losses.sort(key=lambda x: (x.start_s, x.a, x.b))
         return self.losses
+
+
+def _box(tr: Track, lo: float, hi: float) -> tuple[float, float, float, float, float, float]:
+    """The bounding box of where ``tr`` is over [lo, hi] (its motion is linear between breaks)."""
+    pts = [tr.at(lo), tr.at(hi)] + [tr.at(x) for x in (tr.t0, tr.t1) if lo < x < hi]
+    ns, es, ds = [p.north_m for p in pts], [p.east_m for p in pts], [p.down_m for p in pts]
+    return min(ns), max(ns), min(es), max(es), min(ds), max(ds)
+
+
+def _far_apart(ta: Track, tb: Track, lo: float, hi: float, vmax: float, hmin: float) -> bool:
+    """Are the two tracks, over [lo, hi], at least ``vmax`` apart vertically or ``hmin`` apart
+    horizontally, at every pair of instants (their bounding boxes are)?"""
+    a, b = _box(ta, lo, hi), _box(tb, lo, hi)
+    gap_d = max(a[4] - b[5], b[4] - a[5])
+    if gap_d >= vmax:
+        return True
+    gap_n, gap_e = max(0.0, a[0] - b[1], b[0] - a[1]), max(0.0, a[2] - b[3], b[2] - a[3])
+    return math.hypot(gap_n, gap_e) >= hmin
 
 
 def overlaps(ta: Track, tb: Track, lo: float, hi: float, sep: Separation, seen: SeparationMonitor | None = None):

@@ -198,3 +198,37 @@ def test_property_deconfliction_never_loses_separation_and_places_each_brick_onc
     placed = [e["brick"] for e in log if e["event"] == "place_ok"]
     assert len(placed) == len(set(placed))
     assert r.extra["premature_placements"] == 0  # (a release on a filled slot lets the brick fall: no placement)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(moves=st.lists(st.tuples(st.integers(1, 5), st.floats(-8, 8), st.floats(-8, 8), st.floats(-6, 0),
+                                st.floats(0.05, 3.0)), min_size=5, max_size=60))
+def test_checking_only_the_moved_uavs_pairs_finds_what_checking_every_pair_finds(moves):
+    """The monitor checks a UAV's pairs when it moves (N pairs a report), the rest lazily, and
+    skips pairs whose bounding boxes are far apart; the eager reference checks every pair at
+    every move, exactly. Same losses, same closest approach."""
+    import planner.separation as sep_mod
+
+    lazy, eager = _monitor(), _monitor()
+    far = sep_mod._far_apart
+
+    def exact(m, f):
+        sep_mod._far_apart = lambda *a: False
+        try:
+            f(m)
+        finally:
+            sep_mod._far_apart = far
+
+    t = 0.0
+    for uav, n, e, d, dt in moves:
+        p = Ned(n, e, d)
+        exact(eager, lambda m: m.check_until(t))
+        lazy.move(uav, t, p, t + dt)
+        exact(eager, lambda m: m.move(uav, t, p, t + dt))
+        t += dt / 2
+    a = lazy.close(t + 5.0)
+    b = []
+    exact(eager, lambda m: b.extend(m.close(t + 5.0)))
+    assert [(x.a, x.b, round(x.start_s, 9), round(x.end_s, 9)) for x in a] == \
+        [(x.a, x.b, round(x.start_s, 9), round(x.end_s, 9)) for x in b]
+    assert lazy.min_distance_m == pytest.approx(eager.min_distance_m)
