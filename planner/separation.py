@@ -252,22 +252,20 @@ class SeparationMonitor:
         return self.losses
 
 
-def _box(tr: Track, lo: float, hi: float) -> tuple[float, float, float, float, float, float]:
-    """The bounding box of where ``tr`` is over [lo, hi] (its motion is linear between breaks)."""
-    pts = [tr.at(lo), tr.at(hi)] + [tr.at(x) for x in (tr.t0, tr.t1) if lo < x < hi]
-    ns, es, ds = [p.north_m for p in pts], [p.east_m for p in pts], [p.down_m for p in pts]
-    return min(ns), max(ns), min(es), max(es), min(ds), max(ds)
-
-
 def _far_apart(ta: Track, tb: Track, lo: float, hi: float, vmax: float, hmin: float) -> bool:
     """Are the two tracks, over [lo, hi], at least ``vmax`` apart vertically or ``hmin`` apart
-    horizontally, at every pair of instants (their bounding boxes are)?"""
-    a, b = _box(ta, lo, hi), _box(tb, lo, hi)
-    gap_d = max(a[4] - b[5], b[4] - a[5])
+    horizontally, at every pair of instants? A track is one straight leg, so where it is over
+    an interval is the segment between where it is at both ends: their bounding boxes tell."""
+    a0, a1, b0, b1 = ta.at(lo), ta.at(hi), tb.at(lo), tb.at(hi)
+    gap_d = max(min(a0.down_m, a1.down_m) - max(b0.down_m, b1.down_m),
+                min(b0.down_m, b1.down_m) - max(a0.down_m, a1.down_m))
     if gap_d >= vmax:
         return True
-    gap_n, gap_e = max(0.0, a[0] - b[1], b[0] - a[1]), max(0.0, a[2] - b[3], b[2] - a[3])
-    return math.hypot(gap_n, gap_e) >= hmin
+    gap_n = max(0.0, min(a0.north_m, a1.north_m) - max(b0.north_m, b1.north_m),
+                min(b0.north_m, b1.north_m) - max(a0.north_m, a1.north_m))
+    gap_e = max(0.0, min(a0.east_m, a1.east_m) - max(b0.east_m, b1.east_m),
+                min(b0.east_m, b1.east_m) - max(a0.east_m, a1.east_m))
+    return gap_n * gap_n + gap_e * gap_e >= hmin * hmin
 
 
 def overlaps(ta: Track, tb: Track, lo: float, hi: float, sep: Separation, seen: SeparationMonitor | None = None):
