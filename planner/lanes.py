@@ -1,4 +1,4 @@
-"""Lanes and wall windows: deconfliction without messages, for the communication-less strategy.
+"""Lanes and turns at the wall: deconfliction without messages, for the communication-less strategy.
 
 Sans-IO: a fixed plan, made offline from the structure and the fleet size (like the offline
 partition), and the time. No UAV tells another anything; each follows the plan and looks at
