@@ -121,9 +121,6 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             stats.dropped += 1
             if answer is GateAnswer.CLOSED:
                 log.emit(clock.now(), uav, "dropped", brick.id)
-                # the slot is filled: the wall has the brick, whoever put it there (maybe this
-                # UAV, by a release its gripper reported failed), and the mission counts it
-                log.emit(clock.now(), uav, "found_placed", brick.id)
             else:
                 log.emit(clock.now(), uav, "dropped", brick.id, reason="abandoned: a dependency has nobody bringing it")
             return Delivery.DROPPED
