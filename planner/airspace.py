@@ -16,8 +16,9 @@ Granting covers all three places where UAVs meet: the stock (each UAV has its ow
 :func:`stock_pads`, so waits there are rare), the transit between stock and wall, and the
 wall work zones (a slot's neighbourhood out to the separation distance is wherever a UAV
 working there is). :class:`AirspacePlan` offers the routes worth asking for, shortest first:
-the straight line; the same with a square exit from and entry to the wall; over each transit
-layer (``height_m`` + 0.5 m apart, above everything worked on), lowest first. A UAV that has
+the straight line; the same with a square exit from and entry to the wall; over each of a
+few shared transit layers (``height_m``, the margin and 0.5 m apart, above everything worked
+on), lowest first. A UAV that has
 waited too long for a grant parks above all the layers, which breaks any circle of UAVs
 waiting for each other. A UAV presumed failed keeps its reservation until :meth:`release`
 (after its completion belief has run out, or its loss is certain), never before: a silent UAV
@@ -26,6 +27,7 @@ may still be in the air on what it was granted. Positions are local NED metres.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -35,6 +37,9 @@ from planner.errors import StructureError
 from planner.structure import Structure
 
 __all__ = ["AirspaceReservations", "AirspacePlan", "stock_pads", "segments_conflict", "routes_conflict"]
+
+_CELL_M = 0.5
+"""A point within this of a slot (horizontally) is at the wall; also the slot grid's cell."""
 
 
 def _clip(poly: list[tuple[float, float]], a: float, b: float, c: float) -> list[tuple[float, float]]:
@@ -169,9 +174,11 @@ class AirspaceReservations:
 
 @dataclass
 class AirspacePlan:
-    """The site's airspace for ``n`` UAVs: a pick pad and a transit layer per UAV, a parking
-    altitude above all layers, and the routes between (module docstring). Altitudes are
-    ``down_m`` values (negative up), local NED metres. ``margin_m`` is the reservations' (the
+    """The site's airspace for ``n`` UAVs: a pick pad and a holding point per UAV, at most
+    ``max_layers`` shared transit layers, two parking levels above them, and the routes
+    between (module docstring). Altitudes are
+    ``down_m`` values (negative up), local NED metres; ``hover_m`` and ``approach_m`` are how
+    high above the pads and the slots UAVs work. ``margin_m`` is the reservations' (the
     plan's points are that much further apart, so that they can all be held at once)."""
 
     structure: Structure
@@ -180,6 +187,8 @@ class AirspacePlan:
     clearance_m: float = 0.1
     margin_m: float = 0.05
     max_layers: int = 3
+    approach_m: float = 1.0
+    hover_m: float = 2.0
     pads: list[Ned] = field(init=False)
     top_down_m: float = field(init=False)
     step_m: float = field(init=False)
@@ -190,11 +199,15 @@ class AirspacePlan:
         self.pads = self._pads()
         # the layers clear every point where a UAV works (pad hovers, approach points) by a
         # protected height and a margin: a UAV at its layer never meets one at work
-        highest = min([s.stock.down_m - 2.0] + [b.pose.position.down_m - 1.0 for b in s.bricks])
+        highest = min([s.stock.down_m - self.hover_m] + [b.pose.position.down_m - self.approach_m for b in s.bricks])
         self.step_m = self.separation.height_m + self.margin_m + 0.5
         self.layers = max(1, min(self.n, self.max_layers))
         self.top_down_m = highest - self.step_m - self.clearance_m
         self.holds = self._holding_points()
+        self._slot_cells: dict[tuple[int, int], list[Ned]] = {}
+        for b in s.bricks:
+            q = b.pose.position
+            self._slot_cells.setdefault((math.floor(q.north_m / _CELL_M), math.floor(q.east_m / _CELL_M)), []).append(q)
 
     def _pads(self) -> list[Ned]:
         """The structure's own pick pads (the first ``n``), else a row through the stock
@@ -312,7 +325,13 @@ class AirspacePlan:
         return Ned(point.north_m + dn / norm * gap, point.east_m + de / norm * gap, point.down_m)
 
     def _front_if_at_wall(self, point: Ned) -> Ned | None:
-        near = any(point.horizontal_distance_to(b.pose.position) < 0.5 for b in self.structure.bricks)
+        """``front(point)`` if ``point`` is above a slot (within 0.5 m horizontally), else
+        ``None``. Looked up in a grid of the slots, made once: a route is asked for every
+        half second by every waiting UAV, and a wall may have 100,000 slots."""
+        cells = self._slot_cells
+        cn, ce = math.floor(point.north_m / _CELL_M), math.floor(point.east_m / _CELL_M)
+        near = any(point.horizontal_distance_to(p) < _CELL_M
+                   for dn in (-1, 0, 1) for de in (-1, 0, 1) for p in cells.get((cn + dn, ce + de), ()))
         return self.front(point) if near else None
 
     def stage(self, approach: Ned, start: Ned) -> Ned | None:
