@@ -22,14 +22,12 @@ import asyncio
 import logging
 
 from planner.errors import SkymasonError
-from planner.airspace import AirspacePlan
-from planner.lanes import LanePlan
 from planner.separation import Separation
 from mission.config import ConfigError, MissionConfig
 from mission.events import EventLog
 from mission.journal import Journal, Resumed
 from mission.metrics import MissionResult
-from mission.runner import MAVLINK_SLOT_S, Prepared, lane_plan, prepare, run_mission, vehicle_margin_m
+from mission.runner import MAVLINK_SLOT_S, Prepared, deconfliction_plan, prepare, run_mission, vehicle_margin_m
 from vehicles.base import Vehicle
 from vehicles.clock import Clock
 from vehicles.flight_profile import FlightProfile
@@ -216,10 +214,7 @@ def mock_fleet_for(cfg: MissionConfig, prep: Prepared, *, speedup: float, autopi
     spawn = SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs)
     pads = None
     if cfg.deconflict:
-        plan: AirspacePlan | LanePlan = (
-            lane_plan(cfg, prep, cfg.uavs, vehicle_margin_m(cfg), MAVLINK_SLOT_S) if cfg.strategy == "decentralized"
-            else AirspacePlan(prep.structure, cfg.uavs, Separation(cfg.separation_m, cfg.separation_height_m),
-                              margin_m=vehicle_margin_m(cfg)))
+        plan = deconfliction_plan(cfg, prep, cfg.uavs, vehicle_margin_m(cfg), MAVLINK_SLOT_S)
         pads = plan.pads
         spawn = SpawnLayout.at([plan.spawn(k).as_tuple() for k in range(1, cfg.uavs + 1)])
     return MockFleet(n=cfg.uavs, site=site_from_structure(prep.structure, pads), autopilot=autopilot, speedup=speedup,

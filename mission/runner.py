@@ -127,39 +127,43 @@ def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
     outages: dict[int, list[Outage]] = {}
     for o in cfg.outages:
         outages.setdefault(o.uav, []).append(Outage(o.at_s, o.duration_s))
-    vehicles: list[Vehicle] = []
-    sep = Separation(cfg.separation_m, cfg.separation_height_m)
-    margin = simulated_margin_m(cfg)
-    lanes = lane_plan(cfg, prep, cfg.uavs, margin, 1.0) if cfg.deconflict and cfg.strategy == "decentralized" else None
-    plan = AirspacePlan(prep.structure, cfg.uavs, sep, margin_m=margin) if cfg.deconflict and lanes is None else None
-    reservations = AirspaceReservations(sep, margin) if plan is not None else None
-    for k in range(1, cfg.uavs + 1):
-        vehicles.append(SimulatedVehicle(
-            k, site, clock, start=(plan.spawn(k) if plan is not None else lanes.spawn(k) if lanes is not None
-                                   else spawn_point(prep.structure, k, cfg.uavs)),
+    plan = deconfliction_plan(cfg, prep, cfg.uavs, simulated_margin_m(cfg), SIMULATED_SLOT_S) if cfg.deconflict else None
+    vehicles: list[Vehicle] = [
+        SimulatedVehicle(
+            k, site, clock, start=plan.spawn(k) if plan is not None else spawn_point(prep.structure, k, cfg.uavs),
             rng=random.Random(f"{cfg.seed}/vehicle/{k}"),
             cruise_speed_m_s=cfg.cruise_speed_m_s, pick_s=cfg.pick_s, place_s=cfg.place_s,
             fail_prob=cfg.fail_prob, approach_m=prep.model.approach_m, crash_at_s=crash.get(k),
             outages=outages.get(k, ()), link_timeout_s=cfg.link_timeout_s,
-        ))
-        if lanes is not None:
-            vehicles[-1] = LaneVehicle(vehicles[-1], lanes, clock, _site_camera(site, clock), log=log)
-        if plan is not None:
-            vehicles[-1] = DeconflictedVehicle(vehicles[-1], plan, reservations, clock,
-                                               approach_m=prep.model.approach_m, hover_m=prep.model.hover_m, log=log)
+        )
+        for k in range(1, cfg.uavs + 1)
+    ]
+    if plan is not None:
+        vehicles = deconflicted(prep, vehicles, clock, log, plan, _site_camera(site, clock))
     return site, vehicles
 
+
+SIMULATED_SLOT_S = 1.0
+"""The communication-less turns' slot for simulated vehicles, mission seconds (the simulated
+site camera has no lag)."""
 
 MAVLINK_SLOT_S = 4.0
 """The communication-less turns' slot over MAVLink, mission seconds: a quarter of it outlasts
 the lag of the vehicles' telemetry (which stands for the site camera)."""
 
 
-def lane_plan(cfg: MissionConfig, prep: Prepared, n: int, margin_m: float, slot_s: float) -> LanePlan:
-    """The communication-less strategy's deconfliction (:mod:`planner.lanes`); ``slot_s`` must
-    outlast the lag of the UAVs' view of each other."""
-    return LanePlan(prep.structure, n, Separation(cfg.separation_m, cfg.separation_height_m),
-                    approach_m=prep.model.approach_m, hover_m=prep.model.hover_m, margin_m=margin_m, slot_s=slot_s)
+def deconfliction_plan(cfg: MissionConfig, prep: Prepared, n: int, margin_m: float,
+                       slot_s: float) -> AirspacePlan | LanePlan:
+    """The site's deconfliction plan for ``n`` UAVs: the communication-less strategy's lanes
+    and turns (:mod:`planner.lanes`; ``slot_s`` must outlast the lag of the UAVs' view of each
+    other), else the centralized airspace plan (:mod:`planner.airspace`). Its pads and spawn
+    points are where the vehicles pick and start."""
+    sep = Separation(cfg.separation_m, cfg.separation_height_m)
+    if cfg.strategy == "decentralized":
+        return LanePlan(prep.structure, n, sep, approach_m=prep.model.approach_m, hover_m=prep.model.hover_m,
+                        margin_m=margin_m, slot_s=slot_s)
+    return AirspacePlan(prep.structure, n, sep, margin_m=margin_m, approach_m=prep.model.approach_m,
+                        hover_m=prep.model.hover_m)
 
 
 def _site_camera(site: SimulatedSite, clock: Clock) -> Callable[[], dict[int, Ned]]:
@@ -180,22 +184,14 @@ def vehicle_margin_m(cfg: MissionConfig) -> float:
     return 1.0 if cfg.airspace_margin_m is None else cfg.airspace_margin_m
 
 
-def deconflicted(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock,
-                 log: EventLog) -> list[Vehicle]:
-    """``vehicles`` (MAVLink adapters, your own) flying only granted routes: one airspace plan
-    and one set of reservations, with ``cfg.airspace_margin_m`` (default 1 m) over the
-    protected volumes for the vehicles' tracking error and arrival tolerance."""
-    margin = vehicle_margin_m(cfg)
-    if cfg.strategy == "decentralized":  # lanes and windows; the vehicles' telemetry stands for a site camera
-        lanes = lane_plan(cfg, prep, len(vehicles), margin, MAVLINK_SLOT_S)
-
-        def observe() -> dict[int, Ned]:
-            return {v.uav_id: v.position for v in vehicles}
-
-        return [LaneVehicle(v, lanes, clock, observe, log=log) for v in vehicles]
-    sep = Separation(cfg.separation_m, cfg.separation_height_m)
-    plan = AirspacePlan(prep.structure, len(vehicles), sep, margin_m=margin)
-    reservations = AirspaceReservations(sep, margin)
+def deconflicted(prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock, log: EventLog | None,
+                 plan: AirspacePlan | LanePlan, observe: Callable[[], dict[int, Ned]]) -> list[Vehicle]:
+    """``vehicles`` flying by ``plan``: in lanes and turns, seeing each other through
+    ``observe`` (a site camera), or along routes granted by one set of airspace reservations
+    with the plan's margin over the protected volumes."""
+    if isinstance(plan, LanePlan):
+        return [LaneVehicle(v, plan, clock, observe, log=log) for v in vehicles]
+    reservations = AirspaceReservations(plan.separation, plan.margin_m)
     return [DeconflictedVehicle(v, plan, reservations, clock, approach_m=prep.model.approach_m,
                                 hover_m=prep.model.hover_m, log=log) for v in vehicles]
 
@@ -241,7 +237,11 @@ async def run_mission(
     if vehicles is None:
         site, vehicles = simulated_fleet(cfg, prep, clock, log)
     elif cfg.deconflict and not any(isinstance(v, (DeconflictedVehicle, LaneVehicle)) for v in vehicles):
-        vehicles = deconflicted(cfg, prep, vehicles, clock, log)
+        # real vehicles: a margin for tracking and arrival tolerance, their telemetry for a camera
+        given = list(vehicles)
+        vehicles = deconflicted(prep, given, clock, log,
+                                deconfliction_plan(cfg, prep, len(given), vehicle_margin_m(cfg), MAVLINK_SLOT_S),
+                                lambda: {v.uav_id: v.position for v in given})
     if site is not None and (cfg.watch_separation or cfg.deconflict):
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
 
