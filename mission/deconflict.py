@@ -157,6 +157,14 @@ class DeconflictedVehicle(VehicleWrapper):
             self._leg_to = None
             self.reservations.progress(self.uav_id, [wp, *rest])
 
+    def wait_point(self, brick: Brick) -> Ned:
+        """Not the segment's safe point, shared by every UAV working on that segment: with its
+        brick the UAV stays above its own pad (separated from everyone, out of everyone's way)
+        until the place sends it to the slot; elsewhere, its own holding point."""
+        if self.inner.position.horizontal_distance_to(self.pick_pad) < 0.5:
+            return self.pad_hover
+        return self.plan.holds[self.uav_id - 1]
+
     @property
     def pad_hover(self) -> Ned:
         """Where the UAV waits with a brick, and for its next one: ``hover_m`` above its own
@@ -172,13 +180,7 @@ class DeconflictedVehicle(VehicleWrapper):
         """Fly to ``target`` by the shortest route granted: the straight line if it is free,
         else over the lowest transit layer that is. With ``stage`` (a slot's approach point),
         a UAV refused every route flies to :meth:`~planner.airspace.AirspacePlan.front`
-        instead, just outside the work zone, and waits there. A segment's safe point is a
-        point of transit shared by every UAV working on that segment: a UAV sent there with
-        its brick stays above its own pad (separated from everyone, out of everyone's way)
-        until the place sends it to the slot."""
-        if any(target.distance_to(p) < 1e-6 for p in self.plan.structure.safe_points.values()):
-            target = self.pad_hover if self.inner.position.horizontal_distance_to(self.pick_pad) < 0.5 \
-                else self.plan.holds[self.uav_id - 1]
+        instead, just outside the work zone, and waits there."""
         if column is None and target.horizontal_distance_to(self.pick_pad) < 0.05:
             column = self.pick_pad  # the grasp goes down to the pad
         if self.inner.position.distance_to(target) < self.there_m:
@@ -211,7 +213,6 @@ class DeconflictedVehicle(VehicleWrapper):
         return ok
 
     async def place(self, brick: Brick) -> bool:
-        await self._settle()
         await self.fly_to(slot_approach(brick, self.approach_m), stage=True, column=brick.pose.position)
         ok = await self.inner.place(brick)
         if ok or not (await self.inner.health()).holding_brick:
@@ -236,8 +237,9 @@ class DeconflictedVehicle(VehicleWrapper):
         """Home the deconflicted way, to the hover above home with the column below it
         granted, and land straight down there. The column stays reserved: a vehicle on the
         ground at the end of its mission is still under whoever would fly over it."""
-        await self._settle()
         if self._home is not None:
             top, ground = self._home
             await self.fly_to(top, column=ground)
+        else:
+            await self._settle()
         await self.inner.land_here()

@@ -82,14 +82,15 @@ class LaneVehicle(VehicleWrapper):
         await self.inner.fly_to(h)
 
     async def _lane(self, target: Ned) -> None:
-        for wp in self.plan.lane_route(self.uav_id, self.inner.position, target):
-            await self.inner.fly_to(wp)
+        await self._fly(self.plan.lane_route(self.uav_id, self.inner.position, target))
+
+    def wait_point(self, brick: Brick) -> Ned:
+        """The UAV's own holding point (not the segment's shared safe point)."""
+        return self.hold
 
     async def fly_to(self, target: Ned) -> None:
-        """In the lane to ``target`` (a segment's safe point: the UAV's holding point)."""
+        """In the lane to ``target``."""
         await self._leave_zone()
-        if any(target.distance_to(p) < 1e-6 for p in self.plan.structure.safe_points.values()):
-            target = self.hold
         if self.inner.position.distance_to(target) > 1e-6:
             await self._lane(target)
 

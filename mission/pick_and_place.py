@@ -88,7 +88,7 @@ async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clo
                 _give_up(log, clock, uav, brick, f"{attempt} grasp attempts in a row failed")
             attempt += 1
         with _span(stats, clock, "flying", brick.id):
-            await vehicle.fly_to(structure.safe_point(brick))
+            await vehicle.fly_to(vehicle.wait_point(brick) or structure.safe_point(brick))
         log.emit(clock.now(), uav, "at_wall", brick.id)
     finally:
         stats.active_s += clock.now() - t0

@@ -108,7 +108,8 @@ def test_no_message_passes_between_agents():
     finally:
         loop.close()
     assert r.complete
-    assert set(calls) <= {"start", "fly_to", "pick", "place", "observe_site", "drop", "health", "land", "cancel_pending"}
+    assert set(calls) <= {"start", "fly_to", "pick", "place", "observe_site", "drop", "health", "land", "cancel_pending",
+                          "wait_point"}
     assert "observe_site" in calls
     # the agents hold no reference to one another and get no planner
     agents_part = prep.partition("metis", 3)

@@ -96,6 +96,12 @@ class Vehicle(abc.ABC):
     """Where this vehicle picks bricks, if it has a pad of its own at the stock (local NED
     metres; ``None``: the structure's stock point)."""
 
+    def wait_point(self, brick: Brick) -> Ned | None:
+        """Where this vehicle goes with ``brick`` to wait until it may place it, if it has a
+        place of its own (local NED metres; ``None``: the brick's segment safe point, shared by
+        every UAV working on that segment)."""
+        return None
+
     async def observe_site(self) -> frozenset[int]:
         """The ids of the bricks the vehicle sees placed on the structure, from its
         :attr:`site_source`; :class:`~vehicles.site_source.SiteUnobservable` if it has none."""
