@@ -227,24 +227,22 @@ class CentralizedPlanner:
 
     def risky_set(self, uav: int, position: Ned, now: float) -> set[int]:
         """R(t, r) (Algorithm 2) for robot ``uav`` at ``position``."""
-        out: set[int] = set()
         memo: dict[int, float] = {}
-        for b in self._near:
-            t_plc = now + self._until_place(b, position)
-            if all(d in self.closed or self._done(d, memo) < t_plc for d in self._deps[b]):
-                out.add(b)
-        return out
+        return {b for b in self._near if self._risky_slack_s(b, position, now, memo) < 0}
+
+    def _risky_slack_s(self, b: int, position: Ned, now: float, memo: dict[int, float]) -> float:
+        """How long after a robot at ``position`` could place ``b`` the last of its open
+        dependencies is believed done (negative: ``b`` is risky-feasible for it, R(t, r))."""
+        t_plc = now + self._until_place(b, position)
+        return max((self._done(d, memo) for d in self._deps[b] if d not in self.closed), default=-math.inf) - t_plc
 
     def _until_risky(self, position: Ned, now: float) -> float:
         """How long until a near brick enters R(t, r) for a robot at ``position`` with nothing
         else changing (its dependencies' completion beliefs drawing close enough), capped at
         ``idle_s``; a change that can give work (a placement, a release) may come sooner."""
         memo: dict[int, float] = {}
-        soonest = self._idle_s
-        for b in self._near:
-            need = max((self._done(d, memo) for d in self._deps[b] if d not in self.closed), default=now)
-            soonest = min(soonest, need - (now + self._until_place(b, position)))
-        return max(soonest, 1e-3)
+        soonest = min((self._risky_slack_s(b, position, now, memo) for b in self._near), default=self._idle_s)
+        return max(min(soonest, self._idle_s), 1e-3)
 
     def _until_place(self, brick: int, position: Ned) -> float:
         """``model.until_place_s`` (the same sum, term by term), with the legs that do not
