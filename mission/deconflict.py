@@ -75,7 +75,7 @@ class DeconflictedVehicle(VehicleWrapper):
         after ``park_after_s`` (another's volume is there), cannot fly deconflicted."""
         await self.inner.start()
         if self._home is None:
-            home = getattr(self.inner, "home_point", None)
+            home = self.inner.home_point
             here = self.inner.position
             self._home = (home.above(self.hover_m), home) if home is not None else (here, Ned(here.north_m, here.east_m, 0.0))
         if self.reservations.held(self.uav_id) is not None:

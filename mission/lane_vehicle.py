@@ -63,7 +63,7 @@ class LaneVehicle(VehicleWrapper):
     async def start(self) -> None:
         await self.inner.start()
         if self._home is None:
-            home = getattr(self.inner, "home_point", None)
+            home = self.inner.home_point
             self._home = home if home is not None else self.inner.position
 
     # -- moving ----------------------------------------------------------------------------------

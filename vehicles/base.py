@@ -96,6 +96,10 @@ class Vehicle(abc.ABC):
     """Where this vehicle picks bricks, if it has a pad of its own at the stock (local NED
     metres; ``None``: the structure's stock point)."""
 
+    home_point: Ned | None = None
+    """Where the vehicle started on the ground, if it knows (local NED metres; ``None``: it
+    is airborne at start, above where it took off)."""
+
     def wait_point(self, brick: Brick) -> Ned | None:
         """Where this vehicle goes with ``brick`` to wait until it may place it, if it has a
         place of its own (local NED metres; ``None``: the brick's segment safe point, shared by
