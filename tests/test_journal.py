@@ -21,6 +21,15 @@ ROOT = Path(__file__).resolve().parents[1]
 DIE = [sys.executable, str(ROOT / "tests" / "tools" / "die_after_placements.py")]
 
 
+def _placements_so_far(journal_path):
+    """The placements of a journal another process is writing: none before its file and
+    schema exist (the child creates them; polling can come in between)."""
+    try:
+        return _placements(journal_path) if journal_path.exists() else []
+    except sqlite3.OperationalError:  # "no such table": created, not yet initialised
+        return []
+
+
 def _placements(journal_path):
     db = sqlite3.connect(journal_path)
     try:
@@ -112,7 +121,7 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             await asyncio.sleep(0.2)
-            if j.exists() and len(_placements(j)) >= 5:
+            if len(_placements_so_far(j)) >= 5:
                 break
         proc.send_signal(signal.SIGKILL)
         await proc.wait()
