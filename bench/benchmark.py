@@ -23,6 +23,10 @@ scale      whole-mission wall time (loading the structure, its graph and partiti
            on generated walls of ~1,000 and ~10,000 bricks (``--scale-max 100k``: and ~100,000)
            with 3, 10 and 100 UAVs, both strategies, each run in a fresh process (peak memory
            measured per run); the fitted growth exponent of time with the bricks.
+partition  the communication-less strategy's offline partition alone (metis) on the same
+           walls with 3, 10 and 100 UAVs: time and eq. 10 without a time budget (the
+           deterministic, work-bounded search), its growth exponents with the bricks and with
+           the UAVs, and what time budgets of 0, 0.25 and 1 s give (time taken, eq. 10).
 
 Figures are medians over repeats measured in this one run, on this machine.
 """
@@ -415,8 +419,45 @@ def bench_scale(quick: bool) -> None:
                   + (f"   (100/10 UAVs: {ratios})" if uavs == 100 else ""))
 
 
+def bench_partition(quick: bool) -> None:
+    from planner.assembly_graph import AssemblyGraph
+    from planner.durations import DurationModel
+    from planner.library import load_structure
+    from planner.partition import eq10, make_partition
+
+    sizes = list(SCALE_WALLS)[: list(SCALE_WALLS).index(SCALE_MAX) + 1]
+    fleets = (3, 10, 100)
+    budgets = (0.0, 0.25, 1.0)
+    model = DurationModel()
+    print(f"partition: metis, seed 0, generated walls, one run each (the search is deterministic without a budget); "
+          f"budgets of {', '.join(f'{b:g}' for b in budgets)} s measured with time.perf_counter")
+    free: dict[tuple[str, int], tuple[int, float]] = {}
+    for size in sizes:
+        g = AssemblyGraph(load_structure(SCALE_WALLS[size]))
+        for uavs in fleets:
+            t = time.perf_counter()
+            p = make_partition("metis", g, model, uavs, seed=0)
+            dt = time.perf_counter() - t
+            free[size, uavs] = (len(g.graph), dt)
+            row = f"  {len(g.graph):>7,} bricks {uavs:>4} UAVs: {dt:6.2f} s, eq. 10 = {eq10(g, p):>6,}"
+            if not quick or size == "1k":
+                for b in budgets:
+                    t = time.perf_counter()
+                    q = make_partition("metis", g, model, uavs, seed=0, time_budget_s=b, clock=time.perf_counter)
+                    row += f" | budget {b:g} s: {time.perf_counter() - t:5.2f} s, eq. 10 = {eq10(g, q):>6,}"
+            print(row, flush=True)
+    print("  growth exponent of the unbudgeted time with the bricks (per fleet), and with the UAVs (per wall):")
+    for uavs in fleets:
+        ge = _growth([free[z, uavs] for z in sizes])
+        print(f"    {uavs:>4} UAVs: {'-' if ge is None else f'{ge:.2f}'}")
+    for size in sizes:
+        gu = _growth([(u, free[size, u][1]) for u in fleets])
+        print(f"    {free[size, 3][0]:>7,} bricks: {'-' if gu is None else f'{gu:.2f}'} (3 -> 100 UAVs)")
+
+
 SECTIONS = {"missions": bench_missions, "decisions": bench_decisions, "decentralized": bench_decentralized,
-            "mavlink": bench_mavlink, "scale": bench_scale}
+            "mavlink": bench_mavlink, "scale": bench_scale,
+            "partition": bench_partition}
 
 
 def main() -> None:

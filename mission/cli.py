@@ -16,6 +16,7 @@ import asyncio
 import json
 import signal
 import sys
+import time
 from collections.abc import Awaitable, Callable, Sequence
 from typing import NoReturn, TypeVar
 
@@ -143,6 +144,10 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="re-allocation threshold: how long a UAV observes a blocked risky brick before taking over (default: 5)")
     d.add_argument("--partition", default="metis", metavar="METHOD",
                    help=f"offline partition: {', '.join(_partition_names())} (default: metis)")
+    d.add_argument("--partition-budget", type=float, default=None, metavar="S",
+                   help="wall-clock seconds the metis partition may search before take-off; it then flies the best "
+                        "found so far (default: no time limit, a work-bounded search that gives the same partition on "
+                        "every machine)")
     d.add_argument("--policy", default="uniform", metavar="NAME",
                    help="decision between best safe and best risky brick: uniform (paper), cautious, unblocking (default: uniform)")
     d.add_argument("--takeover", choices=["threshold", "progress"], default="threshold",
@@ -162,7 +167,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         progress_reports=a.progress_reports, separation_m=a.separation_m, separation_height_m=a.separation_height_m,
         deconflict=a.deconflict, airspace_margin_m=a.airspace_margin_m, wake_on_change=a.wake_on_change,
         link_timeout_s=a.link_timeout or None,
-        partition=a.partition, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
+        partition=a.partition, partition_budget_s=a.partition_budget, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
     kw.update(over)
     return MissionConfig(**kw)  # type: ignore[arg-type]
@@ -235,6 +240,8 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     part.add_argument("--uavs", type=int, default=3)
     part.add_argument("--method", default="metis", help=f"{', '.join(_partition_names())} (default: metis)")
     part.add_argument("--seed", type=int, default=0)
+    part.add_argument("--budget", type=float, default=None, metavar="S",
+                      help="wall-clock seconds the metis search may take (default: no time limit, same result everywhere)")
     part.add_argument("--json", action="store_true", help="print the partition and its inter-dependencies as JSON")
     part.add_argument("--out", default=None, metavar="PNG", help="picture file (default: <structure>-partition.png)")
     part.set_defaults(func=cmd_partition)
@@ -528,7 +535,8 @@ def cmd_partition(a: argparse.Namespace) -> int:
         raise ConfigError(f"--uavs: 1..{MAX_UAVS} UAVs (they are MAVLink system ids), got {a.uavs}")
     g = AssemblyGraph(load_structure(a.structure))
     model = DurationModel()
-    p = make_partition(a.method, g, model, a.uavs, seed=a.seed)
+    p = make_partition(a.method, g, model, a.uavs, seed=a.seed, time_budget_s=a.budget,
+                       clock=None if a.budget is None else time.perf_counter)
     rep = interdependencies(g, p, model)
     doc = {
         "structure": g.structure.name, "uavs": a.uavs, "method": p.method,

@@ -132,6 +132,7 @@ class MissionConfig:
     # communication-less strategy (issue 4)
     threshold_s: float = 5.0
     partition: str = "metis"
+    partition_budget_s: float | None = None  # wall-clock seconds the offline partition may search (None: work-bounded only)
     policy: str = "uniform"
     takeover: str = "threshold"
     liveness_s: float = 25.0
@@ -164,6 +165,8 @@ class MissionConfig:
         if self.link_timeout_s is not None:
             ranges["--link-timeout"] = (self.link_timeout_s, 0.0, MAX_MISSION_S, True,
                                         f"a positive number of seconds, at most {day} (0: never)")
+        if self.partition_budget_s is not None:
+            ranges["--partition-budget"] = (self.partition_budget_s, 0.0, MAX_MISSION_S, False, f"0..{day} of wall time")
         if self.max_mission_s is not None:
             ranges["mission time limit"] = (self.max_mission_s, 0.0, MAX_MISSION_S, True, f"0 < limit <= {day}")
         for name, (v, lo, hi, lo_open, rule) in ranges.items():

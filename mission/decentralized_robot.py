@@ -100,7 +100,7 @@ def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Seque
                              log: EventLog, stats: dict[int, UavStats],
                              mission_done: Callable[[], bool] = lambda: False) -> tuple[list, NoLink]:
     """Partition offline, then one independent agent and robot per vehicle."""
-    part = prep.partition(cfg.partition, len(vehicles))
+    part = prep.partition(cfg.partition, len(vehicles), budget_s=cfg.partition_budget_s)
     agents = [
         CommunicationlessAgent(v.uav_id, prep.graph, part.assignment, threshold_s=cfg.threshold_s,
                                policy=cfg.policy, heuristic=cfg.heuristic, seed=cfg.seed, takeover=cfg.takeover,

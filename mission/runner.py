@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import math
 import random
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import IO
@@ -67,13 +68,17 @@ class Prepared:
             b = self._bounds[key] = self.graph.lower_bound_s(self.model, n)
         return b
 
-    def partition(self, method: str, n: int, seed: int = 0) -> Partition:
-        """The offline partition (computed once per method, UAV count and seed: it is part
-        of the mission plan made before take-off, not of a run)."""
-        key = (method, n, seed, self.model)
+    def partition(self, method: str, n: int, seed: int = 0, budget_s: float | None = None) -> Partition:
+        """The offline partition (computed once per method, UAV count, seed and time budget:
+        it is part of the mission plan made before take-off, not of a run). ``budget_s``:
+        wall-clock seconds the search may take (:func:`time.perf_counter`), None for the
+        deterministic work-bounded search."""
+        key = (method, n, seed, self.model, budget_s)
         p = self._partitions.get(key)
         if p is None:
-            p = self._partitions[key] = make_partition(method, self.graph, self.model, n, seed=seed)
+            p = self._partitions[key] = make_partition(method, self.graph, self.model, n, seed=seed,
+                                                       time_budget_s=budget_s,
+                                                       clock=None if budget_s is None else time.perf_counter)
         return p
 
 

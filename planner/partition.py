@@ -39,7 +39,11 @@ Methods (:func:`partition_methods`, chosen by name in :func:`make_partition`):
 
 Everything here is pure: no I/O, no clock, no global random state. Randomness comes from
 the ``seed`` argument only, and the local search is bounded by pass and work counts (not by
-time), so the same inputs always give the same partition.
+time), so the same inputs always give the same partition. The work allowed grows linearly
+with the number of bricks. A caller that needs an answer by a deadline also passes
+``time_budget_s`` and the ``clock`` to measure it with (the planner has no clock of its
+own): the search then stops at the budget with the best partition found so far, which is
+still complete and balanced, but may then depend on the machine's speed.
 
 Graphs: the functions take an :class:`~planner.assembly_graph.AssemblyGraph` or a bare
 ``networkx.DiGraph`` over brick ids (same edge convention). With a bare graph there is no
@@ -380,8 +384,12 @@ def _weights(graph: GraphLike, model: DurationModel | None) -> dict[int, float]:
 class _Ctx:
     """Index-based view of the graph: bricks 0..N-1 in id order, adjacency lists, weights."""
 
-    def __init__(self, graph: GraphLike, model: DurationModel | None, n: int, eps: float) -> None:
+    def __init__(self, graph: GraphLike, model: DurationModel | None, n: int, eps: float,
+                 clock: Callable[[], float] | None = None, time_budget_s: float | None = None) -> None:
         g = _digraph(graph)
+        self.clock = clock
+        self.deadline = None if clock is None or time_budget_s is None else clock() + time_budget_s
+        self.spent = False
         self.graph = graph
         self.structure: Structure | None = graph.structure if isinstance(graph, AssemblyGraph) else None
         self.ids: list[int] = sorted(g)
@@ -404,6 +412,13 @@ class _Ctx:
             self.rank[ix[b]] = r
         self.by_rank = [ix[b] for b in order]
         self.cap = max((1.0 + eps) * self.mean, _lpt_bound(self.w, n))
+
+    def expired(self) -> bool:
+        """True once the caller's time budget is spent (never without one). Once spent, it
+        stays spent without reading the clock again."""
+        if not self.spent and self.deadline is not None and self.clock is not None:
+            self.spent = self.clock() >= self.deadline
+        return self.spent
 
     def to_assignment(self, part: list[int]) -> dict[int, int]:
         return {self.ids[i]: part[i] + 1 for i in range(self.N)}
@@ -643,6 +658,10 @@ class _LocalSearch:
     def value(self) -> int:
         return sum(self.T)
 
+    def exhausted(self) -> bool:
+        """No work budget left, or the caller's time budget is spent."""
+        return self.budget <= 0 or self.ctx.expired()
+
     def _removal(self, b: int, p: int) -> tuple[int, list[int]]:
         """(change of T_p, bricks leaving conn(A_p)) if b leaves A_p."""
         D, A = self.D[p], self.A[p]
@@ -813,7 +832,7 @@ class _LocalSearch:
         best = self.snapshot()
         best_score = (self.value, max(self.load))
         for _ in range(rounds):
-            if self.budget <= 0:
+            if self.exhausted():
                 break
             self.perturb(rng, rng.randint(1, max(2, min(12, self.ctx.N // 8))))
             self.run(rng, passes)
@@ -831,7 +850,7 @@ class _LocalSearch:
             rng.shuffle(order)
             improved = False
             for b in order:
-                if self.budget <= 0:
+                if self.exhausted():
                     return
                 targets = self._neighbour_parts(b)
                 if not targets:
@@ -859,9 +878,14 @@ def _metis_method(ctx: _Ctx, seed: int) -> list[int]:
     def ew_height(u: int, v: int, c: set[int]) -> int:
         return 1 + h[v]
 
+    # once the time budget is spent, the remaining METIS and Louvain starts are skipped (the
+    # first METIS start always runs); the seeds are drawn all the same, so without a budget
+    # the starts do not depend on the clock
     allnodes = list(range(ctx.N))
     for ew in (None, _ew_columns, ew_height):
-        candidates.append(_metis(ctx, allnodes, ctx.n, rng.randrange(2**31), ew))
+        seed_ew = rng.randrange(2**31)
+        if ew is None or not ctx.expired():
+            candidates.append(_metis(ctx, allnodes, ctx.n, seed_ew, ew))
     if len(comps) > 1:
         candidates.append(_pack(ctx, comps, rng.randrange(2**31)))
     if ctx.structure is not None:
@@ -869,13 +893,16 @@ def _metis_method(ctx: _Ctx, seed: int) -> list[int]:
     candidates.append(_layered(ctx, 0))
     candidates.append(_sparse(ctx, 0))
     if ctx.N <= 3000:
-        g = nx.Graph()
-        g.add_nodes_from(range(ctx.N))
-        g.add_edges_from(ctx.edges)
-        comms = nx.community.louvain_communities(g, seed=rng.randrange(2**31))
-        candidates.append(_pack(ctx, [sorted(c) for c in sorted(comms, key=min)], rng.randrange(2**31)))
+        seed_louvain = rng.randrange(2**31)
+        if not ctx.expired():
+            g = nx.Graph()
+            g.add_nodes_from(range(ctx.N))
+            g.add_edges_from(ctx.edges)
+            comms = nx.community.louvain_communities(g, seed=seed_louvain)
+            candidates.append(_pack(ctx, [sorted(c) for c in sorted(comms, key=min)], rng.randrange(2**31)))
     # local search from every start on small graphs (from the best few on large ones), then
-    # iterated local search from the two best results while the graph is small enough
+    # iterated local search from the two best results while the graph is small enough; once
+    # the time budget is spent, the remaining starts are only repaired to balance
     budget_total = max(200_000, 400 * ctx.N)
     scored = sorted(range(len(candidates)), key=lambda k: (ctx.eq10(candidates[k]), k))
     keep = scored if ctx.N <= 2000 else scored[:2]
@@ -889,6 +916,8 @@ def _metis_method(ctx: _Ctx, seed: int) -> list[int]:
     best = results[0]
     if ctx.N <= 2000:
         for _, ls in results[:2]:
+            if ctx.expired():
+                break
             ls.budget = budget_total // 4
             ls.iterate(rng, rounds=max(20, min(150, 20_000 // ctx.N)), passes=10)
             score = (max(ls.load) > ctx.cap + 1e-9, ls.value, max(ls.load), -1)
@@ -926,7 +955,8 @@ def partition_methods() -> dict[str, str]:
 
 def make_partition(
     method: str, graph: GraphLike, model: DurationModel | None, n: int, seed: int = 0,
-    *, eps: float = DEFAULT_EPS,
+    *, eps: float = DEFAULT_EPS, time_budget_s: float | None = None,
+    clock: Callable[[], float] | None = None,
 ) -> Partition:
     """Split the bricks of ``graph`` among UAVs ``1..n`` with the method named ``method``.
 
@@ -935,8 +965,15 @@ def make_partition(
     tolerance of ``metis``: no UAV's expected load exceeds ``(1 + eps) * mean`` (or the
     LPT bound, if single bricks make that impossible). Same arguments, same partition.
 
+    ``time_budget_s`` (seconds, measured with ``clock``, e.g. :func:`time.perf_counter`;
+    both or neither) bounds ``metis``'s search by time as well as by work: once spent, the
+    search stops with the best complete, balanced partition found so far. The first METIS
+    start and the balance repair always run, so a budget of 0 returns a METIS partition
+    repaired to balance. The other methods take no measurable time and ignore it. With a
+    budget, the result can depend on the machine's speed.
+
     Raises :class:`PartitionError` for an unknown method (the message lists the known
-    ones), ``n < 1`` or ``eps < 0``.
+    ones), ``n < 1``, ``eps < 0``, or a negative or clockless time budget.
 
     >>> g = nx.DiGraph([(2, 1), (3, 1)])
     >>> make_partition("sparse", g, None, 2).assignment[1]
@@ -956,7 +993,12 @@ def make_partition(
         raise PartitionError(f"balance tolerance eps must be >= 0, got {eps}")
     if not isinstance(graph, (AssemblyGraph, nx.DiGraph)):
         raise PartitionError(f"expected an AssemblyGraph or a networkx DiGraph, got {type(graph).__name__}")
-    ctx = _Ctx(graph, model, n, eps)
+    if time_budget_s is not None:
+        if clock is None:
+            raise PartitionError("a partition time budget needs the clock to measure it with (e.g. time.perf_counter)")
+        if not isinstance(time_budget_s, (int, float)) or isinstance(time_budget_s, bool) or not time_budget_s >= 0:
+            raise PartitionError(f"the partition time budget must be a number of seconds >= 0, got {time_budget_s!r}")
+    ctx = _Ctx(graph, model, n, eps, clock, time_budget_s)
     if ctx.N == 0:
         return Partition({}, n, method)
     if n == 1:

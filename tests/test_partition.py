@@ -281,3 +281,63 @@ def test_large_connected_wall_local_search_is_bounded():
     r = interdependencies(g, p, MODEL)
     assert r.imbalance <= 1.16, r.summary()
     assert r.eq10 < eq10(g, make_partition("layered", g, MODEL, 6)), r.summary()
+
+
+# -- time budget ---------------------------------------------------------------------------
+class TickClock:
+    """A clock the test controls: every reading advances it by ``step`` seconds, so a budget
+    runs out after a known number of readings, on any machine."""
+
+    def __init__(self, step: float) -> None:
+        self.t, self.step, self.readings = 0.0, step, 0
+
+    def __call__(self) -> float:
+        self.readings += 1
+        self.t += self.step
+        return self.t
+
+
+def test_time_budget_stops_the_search_with_a_complete_balanced_partition():
+    g = AssemblyGraph(load_structure("gen:segments=2,layers=8,length=10,seed=3"))
+    free = make_partition("metis", g, MODEL, 5, seed=0)
+    r_free = interdependencies(g, free, MODEL)
+    for budget in (0.0, 5.0, 50.0):
+        clock = TickClock(1.0)
+        p = make_partition("metis", g, MODEL, 5, seed=0, time_budget_s=budget, clock=clock)
+        assert_complete(p, g, 5)
+        r = interdependencies(g, p, MODEL)
+        assert r.imbalance <= 1.16, (budget, r.summary())  # the balance repair always runs
+        assert clock.readings <= budget + 3  # checked at the first reading past the deadline
+    # budget 0: the first METIS start repaired to balance, no local search at all
+    zero = make_partition("metis", g, MODEL, 5, seed=0, time_budget_s=0.0, clock=TickClock(1.0))
+    assert interdependencies(g, zero, MODEL).eq10 > r_free.eq10
+
+
+def test_a_budget_that_never_runs_out_gives_the_unbudgeted_partition():
+    g = AssemblyGraph(load_structure("gen:segments=3,layers=6,length=8,seed=4"))
+    for n in (2, 4, 9):
+        free = make_partition("metis", g, MODEL, n, seed=1)
+        clock = TickClock(0.0)  # time never moves
+        timed = make_partition("metis", g, MODEL, n, seed=1, time_budget_s=1.0, clock=clock)
+        assert timed.assignment == free.assignment
+        assert clock.readings > 10  # it kept looking at the clock while it searched
+
+
+def test_same_clock_readings_same_partition():
+    g = AssemblyGraph(load_structure("gen:segments=2,layers=8,length=10,seed=3"))
+    a = make_partition("metis", g, MODEL, 4, seed=0, time_budget_s=300.0, clock=TickClock(1.0))
+    b = make_partition("metis", g, MODEL, 4, seed=0, time_budget_s=300.0, clock=TickClock(1.0))
+    assert a.assignment == b.assignment
+
+
+def test_time_budget_refusals():
+    g = AssemblyGraph(load_structure("icuas2020"))
+    with pytest.raises(PartitionError, match="needs the clock"):
+        make_partition("metis", g, MODEL, 3, time_budget_s=1.0)
+    for bad in (-1.0, float("nan"), "1", True):
+        with pytest.raises(PartitionError, match="time budget must be a number of seconds >= 0"):
+            make_partition("metis", g, MODEL, 3, time_budget_s=bad, clock=TickClock(1.0))  # type: ignore[arg-type]
+    # the other methods take no measurable time: a budget is accepted and changes nothing
+    for method in ("sparse", "layered", "columns"):
+        assert make_partition(method, g, MODEL, 3, time_budget_s=0.0, clock=TickClock(1.0)).assignment == \
+            make_partition(method, g, MODEL, 3).assignment
