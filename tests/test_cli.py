@@ -52,7 +52,8 @@ def test_graph_png(tmp_path, capsys):
 
 def test_user_errors_have_no_traceback():
     for args in (["run", "--structure", "nope"], ["run", "--crash", "9@1"], ["run", "--crash", "x"],
-                 ["run", "--heuristic", "h7"]):
+                 ["run", "--heuristic", "h7"], ["run", "--strategy", "decentralized", "--partition-budget", "-1"],
+                 ["partition", "--budget", "nan"]):
         p = subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=60)
         assert p.returncode == 2, (args, p.stderr)
         assert p.stderr.startswith("skymason: error:") and "Traceback" not in p.stderr

@@ -341,3 +341,17 @@ def test_time_budget_refusals():
     for method in ("sparse", "layered", "columns"):
         assert make_partition(method, g, MODEL, 3, time_budget_s=0.0, clock=TickClock(1.0)).assignment == \
             make_partition(method, g, MODEL, 3).assignment
+
+
+def test_a_mission_flies_the_budgeted_partition():
+    from mission.config import MissionConfig
+    from mission.runner import prepare, simulate
+
+    spec = "gen:segments=2,layers=8,length=10,seed=3"
+    cfg = MissionConfig(structure=spec, uavs=5, strategy="decentralized", fail_prob=0.0, partition_budget_s=0.0,
+                        watch_separation=False)
+    prep = prepare(cfg)
+    assert prep.partition("metis", 5, budget_s=0.0).assignment != prep.partition("metis", 5).assignment
+    r = simulate(cfg)
+    assert r.complete
+    assert prep._partitions.keys() >= {("metis", 5, 0, prep.model, 0.0)}
