@@ -71,7 +71,7 @@ def _check_file_options(a: argparse.Namespace) -> None:
 
 _PRESET_OPTIONS = {"heuristic": "heuristic", "risky": "risky", "fault_margin_s": "fault_margin",
                    "link_timeout_s": "link_timeout", "threshold_s": "threshold", "policy": "policy", "takeover": "takeover",
-                   "progress_reports": "progress_reports"}
+                   "progress_reports": "progress_reports", "wake_on_change": "wake_on_change"}
 """MissionConfig field -> command-line option (dest) that a preset sets."""
 
 
@@ -115,9 +115,10 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="centralized: robots speak only to ask for work and to report a placement (the paper's "
                         "setting); by default each grasp or release attempt tells the planner the robot is alive, so "
                         "a slow robot (a lossy link) is not taken for failed")
-    p.add_argument("--wake-on-change", action="store_true",
+    p.add_argument("--wake-on-change", action=argparse.BooleanOptionalAction, default=True,
                    help="centralized: a UAV with nothing to do waits for the planner's next change that can give it "
-                        "work (a placement, a release), instead of asking again every --wait seconds")
+                        "work (a placement, a release), asking again only every 10 x --wait seconds as a fallback; "
+                        "--no-wake-on-change: ask again every --wait seconds, as in the paper (default: on)")
     p.add_argument("--deconflict", action="store_true",
                    help="keep the UAVs apart: a pick pad per UAV, and every flight a route (straight, square to the "
                         "wall, or over a transit layer) granted only clear of the airspace every other UAV holds; "

@@ -74,14 +74,15 @@ def _seconds(number: str, text: str, option: str) -> float:
 PRESETS: dict[str, dict[str, object]] = {
     "paper": {
         "heuristic": "h3", "risky": True, "fault_margin_s": 0.0, "link_timeout_s": None, "progress_reports": False,
-        "threshold_s": 5.0, "policy": "uniform", "takeover": "threshold",
+        "threshold_s": 5.0, "policy": "uniform", "takeover": "threshold", "wake_on_change": False,
     },
 }
 """Named settings. ``paper``: Umili et al.'s setting, where it differs from skymason's
 defaults: h3 with risky allocations; a task not done when its completion belief says is
 presumed failed at once (no fault margin), and failures are noticed only through those
 beliefs (no link-level detection, no progress reports: robots speak only to ask and to report
-a placement); the communication-less strategy with the uniform policy,
+a placement); a robot told to wait asks again after a fixed time (section IV-B: no waking at
+the planner's next change); the communication-less strategy with the uniform policy,
 the threshold takeover and a 5 s threshold."""
 
 
@@ -122,7 +123,7 @@ class MissionConfig:
     max_attempts: int = 20
     stall_timeout_s: float = 240.0
     progress_reports: bool = True
-    wake_on_change: bool = False  # centralized: idle robots woken by the planner's changes, not polling (issue 11)
+    wake_on_change: bool = True  # centralized: idle robots woken by the planner's changes (False: re-ask every wait_s, as in the paper)
     deconflict: bool = False  # keep UAVs apart: pads, transit layers, granted flights (mission.deconflict)
     watch_separation: bool = True  # simulated runs: watch the protected volumes (costs ~40 % of a run's time)
     separation_m: float = 1.5  # radius of each UAV's protected cylinder, metres

@@ -10,8 +10,8 @@ from mission.runner import simulate
 RUNS = 24
 
 
-def rows(**kw):
-    res = [simulate(MissionConfig(seed=s, **kw)) for s in range(RUNS)]
+def rows(runs=RUNS, **kw):
+    res = [simulate(MissionConfig(seed=s, **kw)) for s in range(runs)]
     assert all(r.complete for r in res)
     return statistics.median(r.makespan_s for r in res), statistics.median(r.active_ratio for r in res)
 
@@ -27,6 +27,8 @@ def test_table1_shape_cautious_waits_risky_cuts_a_third():
 
 
 def test_the_default_strategy_beats_h3_with_risky_allocations():
-    default_mk, default_ar = rows()
-    h3_mk, h3_ar = rows(heuristic="h3", risky=True)
+    # on the README's 100 seeds: the two are close (about 1 s and half a point of activity),
+    # so fewer seeds can tie on the active ratio
+    default_mk, default_ar = rows(100)
+    h3_mk, h3_ar = rows(100, heuristic="h3", risky=True)
     assert default_mk < h3_mk and default_ar > h3_ar

@@ -12,8 +12,8 @@ def _waits(**kw):
 
 
 def test_idle_uavs_are_woken_by_changes_instead_of_polling():
-    polled, polls = _waits()
-    woken, wakes = _waits(wake_on_change=True)
+    polled, polls = _waits(wake_on_change=False)
+    woken, wakes = _waits()  # the default
     assert polled.complete and woken.complete
     assert wakes < polls / 3  # 30 UAVs on 23 bricks: most of them idle, asking again every second when polling
     assert woken.makespan_s <= polled.makespan_s * 1.05  # and no slower: a placement wakes them at once
