@@ -162,6 +162,9 @@ class CentralizedPlanner:
         # for the bricks whose belief or robot's last word changed (``_stale``)
         self._overdue: dict[int, float] = {}
         self._stale: set[int] = set()
+        # ct(r, b) of every assigned brick computed so far, kept until a change of b or of an
+        # assigned brick it waits on (``_beliefs_changed``) makes it stale
+        self._belief: dict[int, float] = {}
         self._held: dict[int, set[int]] = {}  # uav -> its assigned bricks
 
     def resume(self, closed: Iterable[int], assigned: Mapping[int, tuple[int, float]] = {}, now: float = 0.0) -> None:
@@ -207,7 +210,7 @@ class CentralizedPlanner:
     def done_belief(self, brick: int) -> float:
         """ct(r, b) for an assigned brick: believed completion time (mission s); ``inf``
         while one of its dependencies is open (nobody is bringing it)."""
-        memo: dict[int, float] = {}
+        memo = self._belief
         return self._done(brick, memo)
 
     def _done(self, brick: int, memo: dict[int, float]) -> float:
@@ -227,7 +230,7 @@ class CentralizedPlanner:
 
     def risky_set(self, uav: int, position: Ned, now: float) -> set[int]:
         """R(t, r) (Algorithm 2) for robot ``uav`` at ``position``."""
-        memo: dict[int, float] = {}
+        memo = self._belief
         return {b for b in self._near if self._risky_slack_s(b, position, now, memo) < 0}
 
     def _risky_slack_s(self, b: int, position: Ned, now: float, memo: dict[int, float]) -> float:
@@ -240,7 +243,7 @@ class CentralizedPlanner:
         """How long until a near brick enters R(t, r) for a robot at ``position`` with nothing
         else changing (its dependencies' completion beliefs drawing close enough), capped at
         ``idle_s``; a change that can give work (a placement, a release) may come sooner."""
-        memo: dict[int, float] = {}
+        memo = self._belief
         soonest = min((self._risky_slack_s(b, position, now, memo) for b in self._near), default=self._idle_s)
         return max(min(soonest, self._idle_s), 1e-3)
 
@@ -460,11 +463,14 @@ class CentralizedPlanner:
                     seen.add(p)
                     stack.append(p)
         self._stale |= seen
+        belief = self._belief
+        for x in seen:
+            belief.pop(x, None)
 
     def next_deadline(self) -> float | None:
         """The earliest mission time at which :meth:`check` may presume a robot failed."""
         if self._stale:
-            memo: dict[int, float] = {}
+            memo = self._belief
             overdue, assigned = self._overdue, self.assigned
             for b in self._stale:
                 if b in assigned:
@@ -482,7 +488,7 @@ class CentralizedPlanner:
         if dl is None or dl > now:
             return out
         while self.assigned:
-            memo: dict[int, float] = {}
+            memo = self._belief
             late = [a for b, a in self.assigned.items() if self._overdue_at(b, memo) <= now]
             if not late:
                 break
