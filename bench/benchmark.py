@@ -43,11 +43,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mission.config import MissionConfig  # noqa: E402
-from mission.events import EventLog  # noqa: E402
-from mission.experiments import run_many  # noqa: E402
-from mission.runner import simulate  # noqa: E402
-from mission.virtual_time import VirtualTimeLoop  # noqa: E402
+from skymason.mission.config import MissionConfig  # noqa: E402
+from skymason.mission.events import EventLog  # noqa: E402
+from skymason.mission.experiments import run_many  # noqa: E402
+from skymason.mission.runner import simulate  # noqa: E402
+from skymason.mission.virtual_time import VirtualTimeLoop  # noqa: E402
 
 WALL_1K = "gen:segments=10,layers=13,length=6,seed=1"
 WALL_10K = "gen:segments=64,layers=20,length=6,seed=1"
@@ -77,7 +77,7 @@ def bench_missions(quick: bool) -> None:
     rates = _rates_one_process(cfgs)
     jobs = os.cpu_count() or 1
     par = []
-    for rep in range(3):
+    for _ in range(3):
         t = time.perf_counter()
         run_many(cfgs * 2, jobs=jobs)
         par.append(2 * n / (time.perf_counter() - t))
@@ -92,8 +92,8 @@ def bench_missions(quick: bool) -> None:
 
 
 def _timed_decisions(spec: str, uavs: int) -> tuple[list[float], float, int]:
-    import planner.centralized as pc
-    from planner.messages import TaskRequest
+    import skymason.planner.centralized as pc
+    from skymason.planner.messages import TaskRequest
 
     samples: list[float] = []
     orig = pc.CentralizedPlanner.handle
@@ -130,7 +130,7 @@ def bench_decisions(quick: bool) -> None:
 
 
 def bench_decentralized(quick: bool) -> None:
-    from mission.experiments import fig11, format_rows
+    from skymason.mission.experiments import fig11, format_rows
 
     n = 100 if quick else 400
     rates = _rates_one_process([MissionConfig(strategy="decentralized", seed=s) for s in range(n)])
@@ -176,9 +176,9 @@ def _mavlink_run(cfg: MissionConfig, speedup: float, wall_limit_s: float) -> dic
       (the mission's clock: its timeouts, polls and sleeps share that loop)."""
     import asyncio
 
-    from mission.mavlink_backend import demo
-    from mock_autopilot.udp import VehicleEndpoint
-    from vehicles.startup import BootClockWatch
+    from skymason.mission.mavlink_backend import demo
+    from skymason.mock_autopilot.udp import VehicleEndpoint
+    from skymason.vehicles.startup import BootClockWatch
 
     k = float(speedup)
     ticks: list[tuple[float, float]] = []  # (loop time, lateness in wall s)
@@ -285,7 +285,7 @@ def _keep_up_line(r: dict) -> str:
 
 
 def bench_mavlink(quick: bool) -> None:
-    from planner.library import load_structure
+    from skymason.planner.library import load_structure
 
     n = 10
     print(f"mavlink: mock fleet and mission in one process (one asyncio loop), UDP on 127.0.0.1, pymavlink backend, "
@@ -348,8 +348,8 @@ def bench_mavlink(quick: bool) -> None:
 _SCALE_RUN = """
 import json, sys, time
 t = time.perf_counter()
-from mission.config import MissionConfig
-from mission.runner import simulate
+from skymason.mission.config import MissionConfig
+from skymason.mission.runner import simulate
 r = simulate(MissionConfig(structure=sys.argv[1], uavs=int(sys.argv[2]), strategy=sys.argv[3], seed=int(sys.argv[4]),
                            watch_separation=False))
 print(json.dumps({"wall_s": time.perf_counter() - t, "bricks": r.bricks, "complete": r.complete,
@@ -420,10 +420,10 @@ def bench_scale(quick: bool) -> None:
 
 
 def bench_partition(quick: bool) -> None:
-    from planner.assembly_graph import AssemblyGraph
-    from planner.durations import DurationModel
-    from planner.library import load_structure
-    from planner.partition import eq10, make_partition
+    from skymason.planner.assembly_graph import AssemblyGraph
+    from skymason.planner.durations import DurationModel
+    from skymason.planner.library import load_structure
+    from skymason.planner.partition import eq10, make_partition
 
     sizes = list(SCALE_WALLS)[: list(SCALE_WALLS).index(SCALE_MAX) + 1]
     fleets = (3, 10, 100)

@@ -30,8 +30,8 @@ Row = tuple[bool, float | None, int, float | None, float]
 
 
 def one(args: tuple[str, str, int, int, bool]) -> Row:
-    from mission.config import MissionConfig
-    from mission.runner import simulate
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.runner import simulate
 
     strategy, structure, uavs, seed, deconflict = args
     r = simulate(MissionConfig(structure=structure, uavs=uavs, seed=seed, strategy=strategy, deconflict=deconflict,
@@ -40,8 +40,8 @@ def one(args: tuple[str, str, int, int, bool]) -> Row:
 
 
 def one_mavlink(args: tuple[str, str, int, int, bool]) -> Row:
-    from mission.config import MissionConfig
-    from mission.mavlink_backend import demo
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.mavlink_backend import demo
 
     strategy, structure, uavs, seed, deconflict = args
     r, mock = asyncio.run(demo(MissionConfig(structure=structure, uavs=uavs, seed=seed, strategy=strategy,

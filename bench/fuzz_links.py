@@ -17,9 +17,9 @@ What is fed:
 
 Into: a mock vehicle, sans-IO (``MockVehicle.receive_bytes`` and ``tick``; one in eight
 packets to a vehicle with signing on; vehicles renewed every 25,000 packets, a
-:class:`~mock_autopilot.testing.VehicleHarness` then checks that the vehicle still answers a
+:class:`~skymason.mock_autopilot.testing.VehicleHarness` then checks that the vehicle still answers a
 command), the pymavlink link's parser (``MavlinkLink._feed``; one in four to a signing link),
-and over real loopback UDP (127.0.0.1) into a running :class:`~mock_autopilot.MockFleet`
+and over real loopback UDP (127.0.0.1) into a running :class:`~skymason.mock_autopilot.MockFleet`
 vehicle and into a listening ``MavlinkLink``, while a legitimate link flies on: afterwards
 both still talk to each other (the vehicle did not re-target, nothing stopped).
 
@@ -50,10 +50,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 from pymavlink.generator.mavcrc import x25crc  # noqa: E402
 
-from mock_autopilot.site import Site, SiteSlot  # noqa: E402
-from mock_autopilot.testing import VehicleHarness  # noqa: E402
-from mock_autopilot.vehicle import MockVehicle, VehicleConfig  # noqa: E402
-from vehicles.signing import signing_timestamp  # noqa: E402
+from skymason.mock_autopilot.site import Site, SiteSlot  # noqa: E402
+from skymason.mock_autopilot.testing import VehicleHarness  # noqa: E402
+from skymason.mock_autopilot.vehicle import MockVehicle, VehicleConfig  # noqa: E402
+from skymason.vehicles.signing import signing_timestamp  # noqa: E402
 
 __all__ = ["PacketFactory", "fuzz_mock", "fuzz_link", "fuzz_udp", "rss_kb", "max_rss_kb", "main"]
 
@@ -314,8 +314,8 @@ def fuzz_mock(n: int, seed: int = 0, *, renew_every: int = 25_000, signed_share:
 
 
 async def _fuzz_link(n: int, seed: int, signed_share: float) -> dict:
-    from vehicles.clock import Clock
-    from vehicles.mavlink_link import MavlinkLink
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.mavlink_link import MavlinkLink
 
     pf = PacketFactory(seed + 1, target_system=255)
     rng = random.Random(seed + 2)
@@ -354,9 +354,9 @@ def fuzz_link(n: int, seed: int = 0, *, signed_share: float = 0.25) -> dict:
 async def _fuzz_udp(n: int, seed: int) -> dict:
     import socket
 
-    from mock_autopilot.fleet import MockFleet
-    from vehicles.clock import Clock
-    from vehicles.mavlink_link import MavlinkLink
+    from skymason.mock_autopilot.fleet import MockFleet
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.mavlink_link import MavlinkLink
 
     pf = PacketFactory(seed + 3)
     stats: dict = {"packets": 0, "exceptions": 0}

@@ -1,5 +1,5 @@
 import sys
 
-from mission.cli import main
+from skymason.mission.cli import main
 
 sys.exit(main())

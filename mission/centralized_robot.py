@@ -10,14 +10,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from planner.messages import Abandon, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
-from planner.structure import Structure
-from mission.events import EventLog
-from mission.metrics import UavStats
-from mission.pick_and_place import Delivery, GateAnswer, pick_and_place, with_recovery
-from mission.planner_link import PlannerLink
-from vehicles.base import Vehicle
-from vehicles.clock import Clock
+from skymason.planner.messages import Abandon, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
+from skymason.planner.structure import Structure
+from skymason.mission.events import EventLog
+from skymason.mission.metrics import UavStats
+from skymason.mission.pick_and_place import Delivery, GateAnswer, pick_and_place, with_recovery
+from skymason.mission.planner_link import PlannerLink
+from skymason.vehicles.base import Vehicle
+from skymason.vehicles.clock import Clock
 
 __all__ = ["run_centralized_robot"]
 

@@ -20,13 +20,14 @@ import time
 from collections.abc import Awaitable, Callable, Sequence
 from typing import NoReturn, TypeVar
 
-from mock_autopilot.errors import MockAutopilotError
-from planner.errors import SkymasonError
-from planner.heuristics import heuristic_names
-from planner.limits import MAX_JOBS, MAX_RUNS, MAX_UAVS, check_geo, dashdash_value, short
-from mission.config import PRESETS, ConfigError, MissionConfig, parse_crash, parse_outage, preset
-from mission.metrics import MissionResult
-from vehicles.flight_profile import FlightProfile
+from skymason.mock_autopilot.errors import MockAutopilotError
+from skymason.planner.errors import SkymasonError
+from skymason.planner.heuristics import heuristic_names
+from skymason.planner.limits import MAX_JOBS, MAX_RUNS, MAX_UAVS, check_geo, dashdash_value, short
+from skymason._version import __version__
+from skymason.mission.config import PRESETS, ConfigError, MissionConfig, parse_crash, parse_outage, preset
+from skymason.mission.metrics import MissionResult
+from skymason.vehicles.flight_profile import FlightProfile
 
 __all__ = ["main", "build_parser"]
 
@@ -175,7 +176,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
 
 
 def _partition_names() -> list[str]:
-    from planner.partition import partition_methods
+    from skymason.planner.partition import partition_methods
 
     return list(partition_methods())
 
@@ -183,6 +184,7 @@ def _partition_names() -> list[str]:
 def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     """The command line; ``preset_name`` sets the defaults of a preset (``--preset``)."""
     parser = _OneLineParser(prog="skymason", description="Cooperative brick construction with a team of UAVs.")
+    parser.add_argument("--version", action="version", version=f"skymason {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="fly a mission and report its metrics")
@@ -320,8 +322,8 @@ def _speedup(a: argparse.Namespace, default: float) -> float:
 
 
 def cmd_run(a: argparse.Namespace) -> int:
-    from mission.events import EventLog
-    from mission.runner import simulate
+    from skymason.mission.events import EventLog
+    from skymason.mission.runner import simulate
 
     cfg = _config(a)
     cfg.validate()
@@ -338,7 +340,7 @@ def cmd_run(a: argparse.Namespace) -> int:
         resumed = journal.resumed()
         journal.begin_run()
     elif a.journal:
-        from mission.journal import Journal
+        from skymason.mission.journal import Journal
 
         journal = Journal.create(a.journal, _redacted(getattr(a, "argv", ["run"])))
     stream = open(a.events, "a" if resumed is not None else "w", encoding="utf-8") if a.events else None
@@ -349,7 +351,7 @@ def cmd_run(a: argparse.Namespace) -> int:
                 raise ConfigError("--connect needs --backend mavlink or mavsdk")
             result = simulate(cfg, log=log, journal=journal, resumed=resumed)
         else:
-            from mission.mavlink_backend import fly
+            from skymason.mission.mavlink_backend import fly
 
             result = _run_stoppable(lambda stop: fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
                                                      log=log, signing_key=key, profile=_profile(a),
@@ -361,8 +363,8 @@ def cmd_run(a: argparse.Namespace) -> int:
             journal.close()
     code = _report(result, a.json)
     if a.plot:
-        from mission.plots import plot_mission
-        from mission.runner import prepare
+        from skymason.mission.plots import plot_mission
+        from skymason.mission.runner import prepare
 
         out = plot_mission(result, prepare(cfg).structure, log.records, a.plot)
         print(f"mission picture -> {out}", file=sys.stderr if a.json else sys.stdout)
@@ -380,12 +382,12 @@ def _key_text(a: argparse.Namespace) -> str | None:
 
 def _signing_key(text: str, backend: str) -> bytes:
     """``--signing-key``'s 32-byte key (64 hex digits or a passphrase); refused where it cannot sign."""
-    from vehicles.signing import SigningKeyError, parse_signing_key
+    from skymason.vehicles.signing import SigningKeyError, parse_signing_key
 
     if backend == "sim":
         raise ConfigError("--signing-key needs --backend mavlink")
     if backend == "mavsdk":
-        from vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED
+        from skymason.vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED
 
         raise ConfigError(SIGNING_UNSUPPORTED)
     try:
@@ -396,7 +398,7 @@ def _signing_key(text: str, backend: str) -> bytes:
 
 def _load_structure(cfg: MissionConfig) -> None:
     """Read and check the structure (cached for the mission) before anything is opened or flown."""
-    from mission.runner import prepare
+    from skymason.mission.runner import prepare
 
     prepare(cfg)
 
@@ -443,7 +445,7 @@ def _profile(a: argparse.Namespace) -> FlightProfile:
 def _origin(text: str | None):  # -> GeoOrigin | None
     if text is None:
         return None
-    from vehicles.geo import GeoOrigin
+    from skymason.vehicles.geo import GeoOrigin
 
     try:
         lat, lon, alt = (float(x) for x in text.split(","))
@@ -456,8 +458,8 @@ def _origin(text: str | None):  # -> GeoOrigin | None
 
 
 def cmd_demo(a: argparse.Namespace) -> int:
-    from mission.events import EventLog
-    from mission.mavlink_backend import demo
+    from skymason.mission.events import EventLog
+    from skymason.mission.mavlink_backend import demo
 
     cfg = _config(a)
     cfg.validate()
@@ -511,14 +513,14 @@ def format_summary(result: MissionResult) -> str:
 
 
 def cmd_graph(a: argparse.Namespace) -> int:
-    from planner.assembly_graph import AssemblyGraph
-    from planner.library import load_structure
+    from skymason.planner.assembly_graph import AssemblyGraph
+    from skymason.planner.library import load_structure
 
     g = AssemblyGraph(load_structure(a.structure))
     if a.json:
         print(json.dumps(g.to_json()))
         return 0
-    from mission.drawing import draw_graph
+    from skymason.mission.drawing import draw_graph
 
     out = a.out or f"{g.structure.name.replace(':', '_').replace(',', '_').replace('=', '')}-graph.png"
     draw_graph(g, out)
@@ -527,10 +529,10 @@ def cmd_graph(a: argparse.Namespace) -> int:
 
 
 def cmd_partition(a: argparse.Namespace) -> int:
-    from planner.assembly_graph import AssemblyGraph
-    from planner.durations import DurationModel
-    from planner.library import load_structure
-    from planner.partition import interdependencies, make_partition
+    from skymason.planner.assembly_graph import AssemblyGraph
+    from skymason.planner.durations import DurationModel
+    from skymason.planner.library import load_structure
+    from skymason.planner.partition import interdependencies, make_partition
 
     if not 1 <= a.uavs <= MAX_UAVS:
         raise ConfigError(f"--uavs: 1..{MAX_UAVS} UAVs (they are MAVLink system ids), got {a.uavs}")
@@ -548,7 +550,7 @@ def cmd_partition(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(doc))
         return 0
-    from mission.drawing import draw_graph
+    from skymason.mission.drawing import draw_graph
 
     out = a.out or f"{g.structure.name.replace(':', '_').replace(',', '_').replace('=', '')}-partition-{p.method}-{a.uavs}uavs.png"
     draw_graph(g, out, allocation=p.assignment, edges=False,
@@ -577,7 +579,7 @@ def _thresholds(text: str | None) -> tuple[float, ...]:
 
 
 def cmd_faults(a: argparse.Namespace) -> int:
-    from mission.faults import format_campaign, run_campaign
+    from skymason.mission.faults import format_campaign, run_campaign
 
     if not 1 <= a.runs <= 1_000_000 or not 0 <= a.mock <= 10_000 or a.jobs < 0:
         raise ConfigError("--runs must be 1..1000000, --mock 0..10000, --jobs >= 0")
@@ -609,7 +611,7 @@ def cmd_experiment(a: argparse.Namespace) -> int:
     thresholds = _thresholds(a.thresholds)
     if a.thresholds is not None and a.name != "fig11":
         raise ConfigError("--thresholds applies to fig11 only")
-    from mission import experiments as ex
+    from skymason.mission import experiments as ex
 
     kw = dict(uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, preset=a.preset, progress=not a.json)
     executor = ex.open_executor(a.executor, a.jobs or None, a.scheduler)  # refuses here (dask missing, bad address)
@@ -639,7 +641,7 @@ def cmd_experiment(a: argparse.Namespace) -> int:
 def _cmd_optimal(a: argparse.Namespace) -> int:
     import math
 
-    from mission.optimal_experiment import format_optimal, optimal_experiment
+    from skymason.mission.optimal_experiment import format_optimal, optimal_experiment
 
     if not (math.isfinite(a.time_limit) and a.time_limit > 0):
         raise ConfigError(f"--time-limit must be a positive number of seconds, got {a.time_limit}")
@@ -684,7 +686,7 @@ def _resumed_argv(argv: list[str]) -> tuple[list[str], object]:
     """``run --resume JOURNAL [--json] [--plot FILE] [--signing-key KEY]``: the journal's own
     command line (plus those), and the open journal. The journal never holds the signing key:
     a signed mission needs it given again."""
-    from mission.journal import Journal
+    from skymason.mission.journal import Journal
 
     r = argparse.ArgumentParser(prog="skymason run", add_help=False)
     r.add_argument("--resume", required=True)
@@ -713,7 +715,7 @@ def _resumed_argv(argv: list[str]) -> tuple[list[str], object]:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["mock-autopilot"]:  # hand the whole command line to the mock's own parser
-        from mock_autopilot.cli import main as mock_main
+        from skymason.mock_autopilot.cli import main as mock_main
 
         return mock_main(argv[1:], prog="skymason mock-autopilot")
     bad = dashdash_value(argv)

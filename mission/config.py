@@ -6,10 +6,10 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from planner.errors import SkymasonError
-from planner.limits import (MAX_ACTION_S, MAX_MISSION_S, MAX_SPEED_M_S, MAX_UAVS, MIN_SPEED_M_S, MIN_WAIT_S,
+from skymason.planner.errors import SkymasonError
+from skymason.planner.limits import (MAX_ACTION_S, MAX_MISSION_S, MAX_SPEED_M_S, MAX_UAVS, MIN_SPEED_M_S, MIN_WAIT_S,
                             short)
-from planner.structure import Structure
+from skymason.planner.structure import Structure
 
 __all__ = ["MissionConfig", "CrashSpec", "OutageSpec", "ConfigError", "parse_crash", "parse_outage", "PRESETS",
            "preset"]
@@ -99,7 +99,7 @@ class MissionConfig:
     """Everything a mission run depends on. Same config (and seed), same run.
 
     Times are mission seconds, speeds metres per second. ``structure`` is a built-in name,
-    a ``gen:...`` spec, a file path or a :class:`~planner.structure.Structure`.
+    a ``gen:...`` spec, a file path or a :class:`~skymason.planner.structure.Structure`.
     """
 
     structure: str | Structure = "icuas2020"
@@ -140,7 +140,7 @@ class MissionConfig:
     options: dict = field(default_factory=dict)
 
     def validate(self) -> None:
-        """Every field within :mod:`planner.limits` (ConfigError naming the option otherwise)."""
+        """Every field within :mod:`skymason.planner.limits` (ConfigError naming the option otherwise)."""
         if not (isinstance(self.uavs, int) and not isinstance(self.uavs, bool) and 1 <= self.uavs <= MAX_UAVS):
             raise ConfigError(f"--uavs: 1..{MAX_UAVS} UAVs (they are MAVLink system ids), got {short(self.uavs)}")
         day = f"{MAX_MISSION_S:,.0f} s"

@@ -1,7 +1,7 @@
 """The robot life cycle of the communication-less strategy (paper Fig. 8).
 
 Each robot observes the construction through its own vehicle (``observe_site``), asks its
-own :class:`~planner.decentralized.CommunicationlessAgent` what to do, and executes the
+own :class:`~skymason.planner.decentralized.CommunicationlessAgent` what to do, and executes the
 pick-and-place. No message passes between robots, nor to a planner: the only shared thing
 is the wall itself. At the wall a robot looks again: if the slot is already filled (another
 robot took the brick over), it drops its brick.
@@ -12,17 +12,17 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
-from planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
-from planner.structure import Structure
-from mission.events import EventLog
-from mission.metrics import UavStats
-from mission.pick_and_place import Delivery, GateAnswer, pick_and_place, with_recovery
-from vehicles.base import Vehicle
-from vehicles.clock import Clock
+from skymason.planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
+from skymason.planner.structure import Structure
+from skymason.mission.events import EventLog
+from skymason.mission.metrics import UavStats
+from skymason.mission.pick_and_place import Delivery, GateAnswer, pick_and_place, with_recovery
+from skymason.vehicles.base import Vehicle
+from skymason.vehicles.clock import Clock
 
 if TYPE_CHECKING:
-    from mission.config import MissionConfig
-    from mission.runner import Prepared
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.prepared import Prepared
 
 __all__ = ["run_decentralized_robot", "decentralized_coroutines", "NoLink"]
 

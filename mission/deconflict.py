@@ -1,10 +1,10 @@
 """Deconfliction: a vehicle that flies only what the airspace grants it (issue 10).
 
-:class:`DeconflictedVehicle` wraps any :class:`~vehicles.base.Vehicle` and is one itself,
+:class:`DeconflictedVehicle` wraps any :class:`~skymason.vehicles.base.Vehicle` and is one itself,
 so the robots' life cycles (both strategies) are unchanged. Every flight is one of the
-routes :meth:`planner.airspace.AirspacePlan.routes` offers (the straight line, a square exit
+routes :meth:`skymason.planner.airspace.AirspacePlan.routes` offers (the straight line, a square exit
 and entry at the wall, over a transit layer), flown only once
-:class:`~planner.airspace.AirspaceReservations` has granted it whole, clear of the volume
+:class:`~skymason.planner.airspace.AirspaceReservations` has granted it whole, clear of the volume
 every other UAV holds; as the UAV flies, what is behind it is given back. Refused, the UAV
 hovers where it is (its reservation) and asks again every ``retry_s``; a UAV bound for a slot
 may wait instead just outside the work zone; after ``park_after_s`` of refusals it climbs to
@@ -27,14 +27,14 @@ from __future__ import annotations
 
 import asyncio
 
-from planner.airspace import AirspacePlan, AirspaceReservations
-from planner.geometry import Ned
-from planner.structure import Brick
-from planner.durations import slot_approach
-from mission.events import EventLog
-from vehicles.base import Vehicle, VehicleError
-from vehicles.wrapper import VehicleWrapper
-from vehicles.clock import Clock
+from skymason.planner.airspace import AirspacePlan, AirspaceReservations
+from skymason.planner.geometry import Ned
+from skymason.planner.structure import Brick
+from skymason.planner.durations import slot_approach
+from skymason.mission.events import EventLog
+from skymason.vehicles.base import Vehicle, VehicleError
+from skymason.vehicles.wrapper import VehicleWrapper
+from skymason.vehicles.clock import Clock
 
 __all__ = ["DeconflictedVehicle"]
 
@@ -179,7 +179,7 @@ class DeconflictedVehicle(VehicleWrapper):
     async def _fly_to(self, target: Ned, *, stage: bool = False, column: Ned | None = None) -> None:
         """Fly to ``target`` by the shortest route granted: the straight line if it is free,
         else over the lowest transit layer that is. With ``stage`` (a slot's approach point),
-        a UAV refused every route flies to :meth:`~planner.airspace.AirspacePlan.front`
+        a UAV refused every route flies to :meth:`~skymason.planner.airspace.AirspacePlan.front`
         instead, just outside the work zone, and waits there."""
         if column is None and target.horizontal_distance_to(self.pick_pad) < 0.05:
             column = self.pick_pad  # the grasp goes down to the pad

@@ -7,8 +7,8 @@ import textwrap
 from collections.abc import Mapping
 from pathlib import Path
 
-from planner.assembly_graph import AssemblyGraph
-from planner.structure import BRICK_HEIGHT_M, BrickType, Structure
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.structure import BRICK_HEIGHT_M, BrickType, Structure
 
 __all__ = ["draw_graph", "unrolled_offsets"]
 

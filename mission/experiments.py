@@ -24,11 +24,12 @@ import re
 import statistics
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, Protocol
 
-from mission.config import ConfigError, MissionConfig, preset as preset_fields
+from skymason.mission.config import ConfigError, MissionConfig, preset as preset_fields
+from skymason.mission.experiment import Experiment
 
 __all__ = ["run_many", "ExperimentPool", "LocalExecutor", "DaskExecutor", "MissionExecutor", "open_executor",
            "ExecutorUnavailableError", "EXECUTORS", "DASK_MISSING", "check_scheduler_address", "Experiment", "table1",
@@ -106,8 +107,8 @@ def _r(x: float | None, nd: int) -> float | None:
 
 
 def _run_chunk(cfgs: Sequence[MissionConfig]) -> list[dict[str, Any]]:
-    from mission.runner import simulate
-    from mission.virtual_time import VirtualTimeLoop
+    from skymason.mission.runner import simulate
+    from skymason.mission.virtual_time import VirtualTimeLoop
 
     loop = VirtualTimeLoop()
     try:
@@ -153,7 +154,7 @@ class ExperimentPool:
 
     def __enter__(self) -> ExperimentPool:
         if self.jobs > 1 and self._executor is None:
-            import mission.runner  # noqa: F401  (imported once here, inherited by forked workers)
+            import skymason.mission.runner  # noqa: F401  (imported once here, inherited by forked workers)
 
             self._executor = ProcessPoolExecutor(max_workers=self.jobs)
         return self
@@ -371,21 +372,6 @@ def _config_doc(cfg: MissionConfig, drop: Iterable[str]) -> dict[str, Any]:
     return json.loads(json.dumps(d, default=str))
 
 
-@dataclass
-class Experiment:
-    """What an experiment produced: its ``settings``, one statistics dict per row
-    (``rows``) and, per row, the per-run values behind them (``samples``: metric -> one value
-    per seed 0..runs-1, ``None`` for the execution time of a run that did not complete)."""
-
-    name: str
-    settings: dict[str, Any]
-    rows: list[dict[str, Any]]
-    samples: list[dict[str, list[Any]]] = field(default_factory=list)
-
-    def to_json(self) -> dict[str, Any]:
-        return {"experiment": self.name, "settings": self.settings, "rows": self.rows, "samples": self.samples}
-
-
 def _samples(res: Sequence[dict[str, Any]]) -> dict[str, list[Any]]:
     return {
         "makespan_s": [r["makespan_s"] if r["complete"] else None for r in res],
@@ -413,7 +399,7 @@ def run_table1(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, 
                progress: bool = False) -> Experiment:
     """The rows of Table I (:data:`TABLE1_ROWS`), all missions through one worker pool.
 
-    ``preset`` applies :func:`mission.config.preset`'s fields to every row's config (each
+    ``preset`` applies :func:`skymason.mission.config.preset`'s fields to every row's config (each
     row's own heuristic and risky setting still win). The paper's figures are columns of
     the rows only on the paper's wall (icuas2020) with 3 UAVs."""
     base = _base_config(structure, uavs, fail_prob, preset, strategy="centralized")
@@ -564,7 +550,7 @@ def _table1_markdown(exp: Experiment) -> str:
 def write_table1(exp: Experiment, out_dir: str | Path) -> list[Path]:
     """Write ``table1.md``, ``table1.csv``, ``table1.json`` and ``table1.png`` into ``out_dir``
     (created if needed); returns their paths."""
-    from mission.plots import plot_table1
+    from skymason.mission.plots import plot_table1
 
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
@@ -645,10 +631,10 @@ def run_partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 1
                    takeover: str | None = None, preset: str | None = None, jobs: int | None = None,
                    pool: MissionExecutor | None = None, progress: bool = False) -> Experiment:
     """Offline partitions compared (Fig. 7 cases): eq. 10 and the makespan they lead to."""
-    from planner.assembly_graph import AssemblyGraph
-    from planner.durations import DurationModel
-    from planner.library import load_structure
-    from planner.partition import interdependencies, make_partition
+    from skymason.planner.assembly_graph import AssemblyGraph
+    from skymason.planner.durations import DurationModel
+    from skymason.planner.library import load_structure
+    from skymason.planner.partition import interdependencies, make_partition
 
     base = _base_config(structure, uavs, fail_prob, preset, strategy="decentralized", takeover=takeover,
                         threshold_s=threshold_s)
@@ -714,7 +700,7 @@ def write_rows(exp: Experiment, out_dir: str | Path, first: str) -> list[Path]:
 def write_fig11(exp: Experiment, out_dir: str | Path) -> list[Path]:
     """Write ``fig11.png`` (the four box plots of the paper's Fig. 11), ``fig11.csv`` and
     ``fig11.json`` into ``out_dir`` (created if needed); returns their paths."""
-    from mission.plots import plot_fig11
+    from skymason.mission.plots import plot_fig11
 
     paths = write_rows(exp, out_dir, "threshold_s")
     png = Path(out_dir) / "fig11.png"

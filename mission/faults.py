@@ -5,7 +5,7 @@ strategy, the structure (the paper's wall, its split variant, generated walls of
 and 1-4 layers), 1-5 UAVs, the failure probability p (0-0.9), crashes and outages of random
 UAVs at random times, the link time-out (3 s, or none: failures seen only by the planner's
 beliefs, the paper's setting), and, in a quarter of them, a *kill*: the process dies at a
-random event (its journal stops there, :attr:`~mission.journal.Journal.frozen`) and the
+random event (its journal stops there, :attr:`~skymason.mission.journal.Journal.frozen`) and the
 mission is resumed from the journal on a fresh fleet, as ``skymason run --resume`` does.
 
 After every run the invariants are checked against the simulated wall, not against what the
@@ -34,9 +34,9 @@ from collections import Counter
 from dataclasses import dataclass, replace
 from typing import Any
 
-from mission.config import CrashSpec, MissionConfig, OutageSpec
-from mission.events import EventLog
-from mission.journal import Journal
+from skymason.mission.config import CrashSpec, MissionConfig, OutageSpec
+from skymason.mission.events import EventLog
+from skymason.mission.journal import Journal
 
 __all__ = ["Scenario", "scenario", "run_scenario", "run_campaign", "format_campaign"]
 
@@ -89,8 +89,8 @@ class _Killed(Exception):
 
 
 def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[int | None, float]], log: Any = None):
-    from mission.runner import simulated_fleet
-    from vehicles.simulated import Placement
+    from skymason.mission.runner import simulated_fleet
+    from skymason.vehicles.simulated import Placement
 
     site, vehicles = simulated_fleet(cfg, prep, clock, log)
     for b, (u, t) in placed.items():
@@ -100,8 +100,8 @@ def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[in
 
 async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, resumed: Any, kill_at: int | None):
     """One process's part of the mission: returns (result or None if killed, its site)."""
-    from mission.runner import run_mission
-    from vehicles.clock import Clock
+    from skymason.mission.runner import run_mission
+    from skymason.vehicles.clock import Clock
 
     clock = Clock()
     site, vehicles = _fleet(cfg, prep, clock, resumed.placed if resumed is not None else {}, log)
@@ -130,8 +130,8 @@ async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, r
 
 def run_scenario(sc: Scenario) -> dict[str, Any]:
     """Run one scenario (killed and resumed if it says so) and check it (module docstring)."""
-    from mission.runner import prepare
-    from mission.virtual_time import VirtualTimeLoop
+    from skymason.mission.runner import prepare
+    from skymason.mission.virtual_time import VirtualTimeLoop
 
     out: dict[str, Any] = {"index": sc.index, "killed": sc.kill_at_event is not None}
     loop = VirtualTimeLoop()
@@ -195,8 +195,8 @@ def _mock_scenario(seed: int, k: int) -> tuple[Scenario, float]:
 async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0) -> tuple[Any, Any, Journal]:
     """The scenario over MAVLink on an in-process mock fleet; a kill cancels the mission (its
     journal frozen at that event) and a second mission resumes it on the same, still flying, fleet."""
-    from mission.mavlink_backend import fly, mock_faults, mock_fleet_for
-    from mission.runner import prepare
+    from skymason.mission.mavlink_backend import fly, mock_faults, mock_fleet_for
+    from skymason.mission.runner import prepare
 
     cfg = sc.cfg
     journal = Journal.in_memory(["run"])
@@ -252,7 +252,7 @@ def run_mock_scenario(sc: Scenario, packet_loss_pct: float) -> dict[str, Any]:
 def run_campaign(runs: int, *, seed: int = 0, jobs: int | None = None, mock: int = 0,
                  progress: bool = False) -> dict[str, Any]:
     """Run ``runs`` simulated scenarios (and ``mock`` MAVLink ones) and tally them."""
-    from mission.experiments import ExperimentPool
+    from skymason.mission.experiments import ExperimentPool
 
     scs = [scenario(seed, k) for k in range(runs)]
     chunk = 20
@@ -301,7 +301,9 @@ def run_campaign(runs: int, *, seed: int = 0, jobs: int | None = None, mock: int
 
 
 def format_campaign(t: dict[str, Any]) -> str:
-    pct = (lambda a, b: f"{100.0 * a / b:.2f} %" if b else "-")
+    def pct(a: float, b: float) -> str:
+        return f"{100.0 * a / b:.2f} %" if b else "-"
+
     lines = [
         f"skymason faults: seed {t['seed']}, {t['scenarios']} scenarios ({t['simulated']} simulated, {t['mock']} on the "
         f"mock over MAVLink; {t['killed_and_resumed']} killed and resumed from their journal)",

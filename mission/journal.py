@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from planner.errors import SkymasonError
-from mission.metrics import Span, UavStats
+from skymason.planner.errors import SkymasonError
+from skymason.mission.metrics import Span, UavStats
 
 __all__ = ["Journal", "JournalError", "Resumed"]
 
@@ -59,7 +59,7 @@ class Journal:
     """One mission's journal at ``path`` (see the module docstring).
 
     :meth:`create` starts a new one (refusing to overwrite a journal), :meth:`open` an
-    existing one for ``--resume``. :meth:`record` is an :class:`~mission.events.EventLog`
+    existing one for ``--resume``. :meth:`record` is an :class:`~skymason.mission.events.EventLog`
     listener; :meth:`record_span` receives the UAVs' timeline stretches.
     """
 

@@ -1,7 +1,7 @@
 """A vehicle that keeps to its lane and enters the wall zone only on its turn (issue 10).
 
-:class:`LaneVehicle` wraps any :class:`~vehicles.base.Vehicle` and is one itself: the
-communication-less robots' life cycle is unchanged. It follows :class:`planner.lanes.LanePlan`
+:class:`LaneVehicle` wraps any :class:`~skymason.vehicles.base.Vehicle` and is one itself: the
+communication-less robots' life cycle is unchanged. It follows :class:`skymason.planner.lanes.LanePlan`
 and nothing else: no message to or from anyone. Its only input besides its own vehicle is
 ``observe()``, the positions of the UAVs in the air as the site sees them (a camera over the
 site: the same observation channel as the wall's), used for one question: is anybody in the
@@ -22,14 +22,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from mission.events import EventLog
-from planner.durations import slot_approach
-from planner.geometry import Ned
-from planner.lanes import LanePlan
-from planner.structure import Brick
-from vehicles.base import Vehicle
-from vehicles.wrapper import VehicleWrapper
-from vehicles.clock import Clock
+from skymason.mission.events import EventLog
+from skymason.planner.durations import slot_approach
+from skymason.planner.geometry import Ned
+from skymason.planner.lanes import LanePlan
+from skymason.planner.structure import Brick
+from skymason.vehicles.base import Vehicle
+from skymason.vehicles.wrapper import VehicleWrapper
+from skymason.vehicles.clock import Clock
 
 __all__ = ["LaneVehicle"]
 

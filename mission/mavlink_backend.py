@@ -1,7 +1,7 @@
 """Fly a mission on MAVLink vehicles (pymavlink or MAVSDK adapter), or on a mock fleet.
 
 ``fly(cfg, urls, backend=...)`` connects UAV k (1..N) and runs the very same mission code as
-the simulated backend, on a :class:`~vehicles.clock.Clock` scaled by ``speedup`` (1 for real
+the simulated backend, on a :class:`~skymason.vehicles.clock.Clock` scaled by ``speedup`` (1 for real
 vehicles; K to match a mock or SITL running K times faster than real time).
 
 Connection strings: one per UAV (``--connect`` repeated N times, UAV k on the k-th), or a
@@ -21,18 +21,18 @@ from typing import Any
 import asyncio
 import logging
 
-from planner.errors import SkymasonError
-from planner.separation import Separation
-from mission.config import ConfigError, MissionConfig
-from mission.events import EventLog
-from mission.journal import Journal, Resumed
-from mission.metrics import MissionResult
-from mission.runner import MAVLINK_SLOT_S, Prepared, deconfliction_plan, prepare, run_mission, vehicle_margin_m
-from vehicles.base import Vehicle
-from vehicles.clock import Clock
-from vehicles.flight_profile import FlightProfile
-from vehicles.geo import GeoOrigin
-from vehicles.site_source import SiteSource
+from skymason.planner.errors import SkymasonError
+from skymason.planner.separation import Separation
+from skymason.mission.config import ConfigError, MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.journal import Journal, Resumed
+from skymason.mission.metrics import MissionResult
+from skymason.mission.runner import MAVLINK_SLOT_S, Prepared, deconfliction_plan, prepare, run_mission, vehicle_margin_m
+from skymason.vehicles.base import Vehicle
+from skymason.vehicles.clock import Clock
+from skymason.vehicles.flight_profile import FlightProfile
+from skymason.vehicles.geo import GeoOrigin
+from skymason.vehicles.site_source import SiteSource
 
 __all__ = ["fly", "demo", "mock_fleet_for", "mock_faults", "BACKENDS", "MissionSetupError"]
 
@@ -48,8 +48,8 @@ logger = logging.getLogger(__name__)
 async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site_bricks: list[int],
                    signing_key: bytes | str | None, closers: list, profile: FlightProfile | None = None) -> list[Vehicle]:
     if backend == "mavlink":
-        from vehicles.mavlink import MavlinkVehicle
-        from vehicles.mavlink_link import MavlinkLink
+        from skymason.vehicles.mavlink import MavlinkVehicle
+        from skymason.vehicles.mavlink_link import MavlinkLink
 
         if len(urls) == 1 and n > 1:
             link = await MavlinkLink(urls[0], clock, signing_key=signing_key).open()
@@ -62,7 +62,7 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
             vs.append(MavlinkVehicle(link, k, site_bricks=site_bricks, profile=profile))
         return vs
     if backend == "mavsdk":
-        from vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED, connect_mavsdk_fleet
+        from skymason.vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED, connect_mavsdk_fleet
 
         if signing_key is not None:
             raise ConfigError(SIGNING_UNSUPPORTED)
@@ -80,10 +80,10 @@ def _check_signing(backend: str, signing_key: bytes | str | None) -> None:
     if signing_key is None:
         return
     if backend == "mavsdk":
-        from vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED
+        from skymason.vehicles.mavsdk_vehicle import SIGNING_UNSUPPORTED
 
         raise ConfigError(SIGNING_UNSUPPORTED)
-    from vehicles.signing import SigningKeyError, parse_signing_key
+    from skymason.vehicles.signing import SigningKeyError, parse_signing_key
 
     try:
         parse_signing_key(signing_key)
@@ -128,7 +128,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
 
     Site observation (the communication-less strategy's only input): by default each vehicle
     asks over its own link with the TUNNEL site protocol; ``site_source(vehicle)`` gives each
-    vehicle a :class:`~vehicles.site_source.SiteSource` of your own instead (a camera, a
+    vehicle a :class:`~skymason.vehicles.site_source.SiteSource` of your own instead (a camera, a
     motion-capture system). It is tried once before the mission: no answer is a
     :class:`MissionSetupError`, not a lost UAV.
 
@@ -207,8 +207,8 @@ def mock_fleet_for(cfg: MissionConfig, prep: Prepared, *, speedup: float, autopi
     """The (unstarted) mock fleet of ``cfg``: its structure's site, UAV count, p and seed, the
     vehicles spawned behind the stock on free loopback ports; deconflicted (``cfg.deconflict``),
     the site has the airspace plan's pick pads and each vehicle spawns behind its own pad."""
-    from mock_autopilot.fleet import MockFleet, SpawnLayout
-    from mock_autopilot.site import site_from_structure
+    from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+    from skymason.mock_autopilot.site import site_from_structure
 
     st = prep.structure.stock
     spawn = SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs)

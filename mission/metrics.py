@@ -133,7 +133,7 @@ class MissionResult:
     @property
     def efficiency(self) -> float | None:
         """lower bound / makespan, <= 1 (1 would be a schedule that wasted nothing of what
-        this run's bricks needed; see :func:`planner.bounds.hindsight_lower_bound`)."""
+        this run's bricks needed; see :func:`skymason.planner.bounds.hindsight_lower_bound`)."""
         return self.lower_bound_s / self.makespan_s if self.makespan_s else None
 
     def summary(self) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 
 For each structure and UAV count, every strategy is simulated once with p = 0 and no faults
 (the random heuristic h0 over a few seeds, median reported), then CP-SAT searches the
-deterministic problem (:mod:`planner.optimal`), starting from the best simulated schedule.
+deterministic problem (:mod:`skymason.planner.optimal`), starting from the best simulated schedule.
 Each strategy's makespan is compared with the best schedule found and with the solver's
 proven lower bound. A simulated run at p = 0 is a feasible schedule of the same problem, so
 its makespan can never be below that bound: each row says whether it is (``consistent``).
@@ -15,10 +15,10 @@ import time
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from planner.optimal import solve_optimal
-from planner.structure import Structure
-from mission.config import MissionConfig
-from mission.events import EventLog
+from skymason.planner.optimal import solve_optimal
+from skymason.planner.structure import Structure
+from skymason.mission.config import MissionConfig
+from skymason.mission.events import EventLog
 
 __all__ = ["optimal_experiment", "format_optimal", "HEURISTICS", "H0_SEEDS"]
 
@@ -29,7 +29,7 @@ H0_SEEDS = 5
 
 def _simulate(cfg: MissionConfig, loop) -> tuple[float | None, list[list[int]]]:
     """The makespan of one run and each UAV's placed bricks in order."""
-    from mission.runner import simulate
+    from skymason.mission.runner import simulate
 
     log = EventLog()
     r = simulate(cfg, loop=loop, log=log)
@@ -60,8 +60,8 @@ def optimal_experiment(
     ``best_s``, ``bound_s``, ``status``, ``solve_s``, ``time_limit_s``. ``time_limit_s``,
     ``workers`` and ``seed`` go to CP-SAT for each (structure, UAV count).
     """
-    from mission.runner import prepare, spawn_point
-    from mission.virtual_time import VirtualTimeLoop
+    from skymason.mission.runner import prepare, spawn_point
+    from skymason.mission.virtual_time import VirtualTimeLoop
 
     cases = [(s, n) for s in structures for n in uav_counts]
     bar = None

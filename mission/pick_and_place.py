@@ -4,10 +4,10 @@
 point and then asks a *gate* (the planner's answer in the centralized strategy, the observed
 wall in the communication-less one) whether to place, hold, or drop; places are retried
 until one succeeds. Time spent in actions counts as *active*, time spent holding or waiting
-as *waiting* (:class:`~mission.metrics.UavStats`). Every action and wait is also recorded
+as *waiting* (:class:`~skymason.mission.metrics.UavStats`). Every action and wait is also recorded
 in the UAV's timeline (flying, picking, placing, holding, waiting, lost), and every brick
-placed leaves a :class:`~mission.metrics.Work` record of what it took (the hindsight bound
-of :mod:`planner.bounds`).
+placed leaves a :class:`~skymason.mission.metrics.Work` record of what it took (the hindsight bound
+of :mod:`skymason.planner.bounds`).
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import contextlib
 import enum
 from collections.abc import Awaitable, Callable, Iterator
 
-from planner.structure import Brick, Structure
-from mission.events import EventLog
-from mission.metrics import UavStats, Work
-from vehicles.base import Vehicle, VehicleError, VehicleLost
-from vehicles.clock import Clock
+from skymason.planner.structure import Brick, Structure
+from skymason.mission.events import EventLog
+from skymason.mission.metrics import UavStats, Work
+from skymason.vehicles.base import Vehicle, VehicleError, VehicleLost
+from skymason.vehicles.clock import Clock
 
 __all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return", "with_recovery",
            "GripperGaveUp"]
@@ -103,7 +103,7 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
     ``GO`` places (retrying failed releases, asking the gate again before each retry),
     ``HOLD`` waits the given seconds, ``CLOSED`` drops the brick (its slot is filled).
     ``give_up(waited_s)`` may end a hold early (communication-less threshold): the brick is
-    kept and ``ABANDONED`` returned. On ``PLACED``, a :class:`~mission.metrics.Work` record
+    kept and ``ABANDONED`` returned. On ``PLACED``, a :class:`~skymason.mission.metrics.Work` record
     of ``fetch_s`` (the fetch that brought the brick) and the place attempts is kept. After
     ``max_attempts`` failed releases of a held brick (0: no cap) it drops the brick and raises
     :class:`GripperGaveUp`. With ``confirm``, a release is a placement only once the site

@@ -6,7 +6,7 @@ timer at the planner's next fault-detection deadline so a silent robot is notice
 nobody else speaks. ``latency_s`` models a one-way radio delay each way.
 
 :meth:`PlannerLink.on_event` (an event-log listener) sends the planner a
-:class:`~planner.messages.Progress` report for every step a robot finishes on its brick (a
+:class:`~skymason.planner.messages.Progress` report for every step a robot finishes on its brick (a
 grasp or release attempt, the arrival at the wall), after ``latency_s``: the robot is alive.
 """
 
@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import asyncio
 
-from planner.centralized import CentralizedPlanner
-from planner.messages import Progress, Reply, RobotMessage
+from skymason.planner.centralized import CentralizedPlanner
+from skymason.mission.events import EventLog
+from skymason.planner.messages import Progress, Reply, RobotMessage
+from skymason.vehicles.clock import Clock
 
 PROGRESS_EVENTS = frozenset({"pick_ok", "pick_fail", "place_fail", "at_wall", "airspace_wait", "airspace_grant"})
-from mission.events import EventLog
-from vehicles.clock import Clock
 
 __all__ = ["PlannerLink"]
 

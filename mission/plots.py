@@ -14,19 +14,19 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mission.metrics import STATES, MissionResult, UavStats
+from skymason.mission.metrics import STATES, MissionResult, UavStats
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from mission.experiments import Experiment
-    from planner.structure import Structure
+    from skymason.mission.experiment import Experiment
+    from skymason.planner.structure import Structure
 
 __all__ = ["plot_table1", "plot_fig11", "plot_mission", "timeline_bars", "placement_times", "STATE_COLOURS"]
 
 STATE_COLOURS = {"flying": "#4c8fd6", "picking": "#f0a23b", "placing": "#2e9e4f", "holding": "#9a6cc9",
                  "waiting": "#c9c9c9", "lost": "#d62728"}
-"""Bar colour of each UAV state (:data:`mission.metrics.STATES`) in the Gantt chart."""
+"""Bar colour of each UAV state (:data:`skymason.mission.metrics.STATES`) in the Gantt chart."""
 
 PAPER_MARK = dict(marker="D", color="#d62728", markersize=8, linestyle="none", markeredgecolor="black", zorder=5)
 MEAN_MARK = dict(marker="^", markerfacecolor="white", markeredgecolor="black", markersize=6)
@@ -140,7 +140,7 @@ def plot_fig11(exp: Experiment, path: str | Path) -> Path:
 
 def timeline_bars(per_uav: Sequence[UavStats]) -> dict[int, dict[str, list[tuple[float, float]]]]:
     """The Gantt bars of a mission: UAV -> state -> ``(start_s, duration_s)`` of every span of
-    its timeline in that state (states in :data:`~mission.metrics.STATES` order; empty ones
+    its timeline in that state (states in :data:`~skymason.mission.metrics.STATES` order; empty ones
     left out)."""
     out: dict[int, dict[str, list[tuple[float, float]]]] = {}
     for u in per_uav:
@@ -185,7 +185,7 @@ def plot_mission(result: MissionResult, structure: Structure, events: Iterable[M
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch, Rectangle
 
-    from planner.structure import BRICK_HEIGHT_M
+    from skymason.planner.structure import BRICK_HEIGHT_M
 
     events = list(events)
     bars = timeline_bars(result.per_uav)
@@ -193,7 +193,7 @@ def plot_mission(result: MissionResult, structure: Structure, events: Iterable[M
     end = _mission_end(result, events)
     placed, already = placement_times(events)
 
-    from mission.drawing import unrolled_offsets
+    from skymason.mission.drawing import unrolled_offsets
 
     offset = unrolled_offsets(structure)
     wall_len = max(max(offset[seg.id] + seg.length_m for seg in structure.segments), 1.0)

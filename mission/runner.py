@@ -1,7 +1,7 @@
 """Run a mission: build the planner, the robots and (by default) simulated vehicles.
 
 :func:`run_mission` is the asyncio entry point: it runs on whatever loop is running, so the
-same code runs on a :class:`~mission.virtual_time.VirtualTimeLoop` (Monte Carlo, tests) and
+same code runs on a :class:`~skymason.mission.virtual_time.VirtualTimeLoop` (Monte Carlo, tests) and
 on the wall clock against MAVLink vehicles (pass ``vehicles`` and a ``clock``).
 :func:`simulate` is the synchronous convenience for simulated runs on virtual time.
 """
@@ -11,34 +11,30 @@ from __future__ import annotations
 import asyncio
 import math
 import random
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import IO
 
-from planner.assembly_graph import AssemblyGraph
-from planner.bounds import hindsight_lower_bound
-from planner.centralized import CentralizedPlanner
-from planner.durations import DurationModel, slot_approach, stock_hover
-from planner.geometry import Ned
-from planner.library import load_structure
-from planner.partition import Partition, make_partition
-from planner.airspace import AirspacePlan, AirspaceReservations
-from planner.lanes import LanePlan
-from planner.separation import Separation, SeparationLoss, SeparationMonitor
-from planner.structure import Structure
-from mission.centralized_robot import run_centralized_robot
-from mission.config import MissionConfig
-from mission.deconflict import DeconflictedVehicle
-from mission.lane_vehicle import LaneVehicle
-from mission.events import EventLog
-from mission.journal import Journal, Resumed
-from mission.metrics import MissionResult, UavStats
-from mission.planner_link import PlannerLink
-from mission.virtual_time import VirtualTimeLoop
-from vehicles.base import Vehicle, VehicleError
-from vehicles.clock import Clock
-from vehicles.simulated import Outage, SimulatedSite, SimulatedVehicle
+from skymason.planner.bounds import hindsight_lower_bound
+from skymason.planner.centralized import CentralizedPlanner
+from skymason.planner.durations import slot_approach, stock_hover
+from skymason.planner.geometry import Ned
+from skymason.planner.airspace import AirspacePlan, AirspaceReservations
+from skymason.planner.lanes import LanePlan
+from skymason.planner.separation import Separation, SeparationLoss, SeparationMonitor
+from skymason.planner.structure import Structure
+from skymason.mission.centralized_robot import run_centralized_robot
+from skymason.mission.config import MissionConfig
+from skymason.mission.deconflict import DeconflictedVehicle
+from skymason.mission.lane_vehicle import LaneVehicle
+from skymason.mission.events import EventLog
+from skymason.mission.journal import Journal, Resumed
+from skymason.mission.metrics import MissionResult, UavStats
+from skymason.mission.planner_link import PlannerLink
+from skymason.mission.prepared import Prepared, prepare
+from skymason.mission.virtual_time import VirtualTimeLoop
+from skymason.vehicles.base import Vehicle, VehicleError
+from skymason.vehicles.clock import Clock
+from skymason.vehicles.simulated import Outage, SimulatedSite, SimulatedVehicle
 
 __all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point", "GRACE_S"]
 
@@ -48,63 +44,6 @@ GRACE_S = 30.0
 QUIET_EVENTS = frozenset({"wait", "hold", "mission_start"})
 """Events that are no sign of progress: a robot told to wait, or holding at the wall, asks
 again every second forever if nothing else happens."""
-
-
-@dataclass
-class Prepared:
-    """The parts of a mission that do not change between runs of the same structure."""
-
-    structure: Structure
-    graph: AssemblyGraph
-    model: DurationModel
-    _partitions: dict = field(default_factory=dict)
-    _bounds: dict = field(default_factory=dict)
-
-    def expected_lower_bound_s(self, n: int) -> float:
-        """The bound on the expected makespan of ``n`` UAVs (computed once per UAV count)."""
-        key = (n, self.model)
-        b = self._bounds.get(key)
-        if b is None:
-            b = self._bounds[key] = self.graph.lower_bound_s(self.model, n)
-        return b
-
-    def partition(self, method: str, n: int, seed: int = 0, budget_s: float | None = None) -> Partition:
-        """The offline partition (computed once per method, UAV count, seed and time budget:
-        it is part of the mission plan made before take-off, not of a run). ``budget_s``:
-        wall-clock seconds the search may take (:func:`time.perf_counter`), None for the
-        deterministic work-bounded search."""
-        key = (method, n, seed, self.model, budget_s)
-        p = self._partitions.get(key)
-        if p is None:
-            p = self._partitions[key] = make_partition(method, self.graph, self.model, n, seed=seed,
-                                                       time_budget_s=budget_s,
-                                                       clock=None if budget_s is None else time.perf_counter)
-        return p
-
-
-_PREPARED: dict[tuple, Prepared] = {}
-_PREPARED_OBJECTS: list[Prepared] = []  # the last few structures given as objects (by identity)
-
-
-def prepare(cfg: MissionConfig) -> Prepared:
-    """Load the structure, build its graph and the duration model (cached per structure: by
-    name or spec, or by identity for a :class:`Structure` object; a structure never changes)."""
-    model = DurationModel(cfg.cruise_speed_m_s, cfg.pick_s, cfg.place_s, cfg.fail_prob)
-    if isinstance(cfg.structure, Structure):
-        s = cfg.structure
-        p = next((q for q in _PREPARED_OBJECTS if q.structure is s), None)
-        if p is None:
-            p = Prepared(s, AssemblyGraph(s), model)
-            _PREPARED_OBJECTS[:] = [p, *_PREPARED_OBJECTS[:3]]
-        return Prepared(p.structure, p.graph, model, p._partitions, p._bounds)
-    key = (cfg.structure,)
-    p = _PREPARED.get(key)
-    if p is None:
-        s = load_structure(cfg.structure)
-        p = _PREPARED[key] = Prepared(s, AssemblyGraph(s), model)
-        if len(_PREPARED) > 16:
-            _PREPARED.pop(next(iter(_PREPARED)))
-    return Prepared(p.structure, p.graph, model, p._partitions, p._bounds)
 
 
 def longest_leg_m(prep: Prepared) -> float:
@@ -160,8 +99,8 @@ the lag of the vehicles' telemetry (which stands for the site camera)."""
 def deconfliction_plan(cfg: MissionConfig, prep: Prepared, n: int, margin_m: float,
                        slot_s: float) -> AirspacePlan | LanePlan:
     """The site's deconfliction plan for ``n`` UAVs: the communication-less strategy's lanes
-    and turns (:mod:`planner.lanes`; ``slot_s`` must outlast the lag of the UAVs' view of each
-    other), else the centralized airspace plan (:mod:`planner.airspace`). Its pads and spawn
+    and turns (:mod:`skymason.planner.lanes`; ``slot_s`` must outlast the lag of the UAVs' view of each
+    other), else the centralized airspace plan (:mod:`skymason.planner.airspace`). Its pads and spawn
     points are where the vehicles pick and start."""
     sep = Separation(cfg.separation_m, cfg.separation_height_m)
     if cfg.strategy == "decentralized":
@@ -216,7 +155,7 @@ async def run_mission(
     """Run one mission to its end and return its metrics.
 
     ``journal`` records every event and timeline stretch durably as it happens
-    (:mod:`mission.journal`); ``resumed`` (read from a journal) continues a mission that was
+    (:mod:`skymason.mission.journal`); ``resumed`` (read from a journal) continues a mission that was
     cut short: its placed bricks stay placed, the mission clock goes on from the journal's
     last time, and the metrics cover the whole mission.
 
@@ -257,7 +196,7 @@ async def run_mission(
 
         monitor.on_loss = on_loss
     if site is not None and resumed is not None:  # the simulated wall is as the journal left it
-        from vehicles.simulated import Placement
+        from skymason.vehicles.simulated import Placement
 
         for b, (u, t) in resumed.placed.items():
             site.placed[b] = Placement(b, u or 0, t, False)
@@ -347,7 +286,7 @@ async def run_mission(
                                        max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place)
                  for v in vehicles]
     else:
-        from mission.decentralized_robot import decentralized_coroutines
+        from skymason.mission.decentralized_robot import decentralized_coroutines
 
         coros, link = decentralized_coroutines(cfg, prep, vehicles, clock, log, stats, mission_done)
 

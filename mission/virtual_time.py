@@ -3,7 +3,7 @@
 :class:`VirtualTimeLoop` is a normal :class:`asyncio.SelectorEventLoop` whose clock only
 moves when every task is waiting: then it jumps straight to the next timer (like trio's
 ``MockClock(autojump_threshold=0)`` and the ``looptime`` package). Mission code is unchanged:
-it sleeps through :class:`vehicles.clock.Clock`, which reads the loop's time. Time is kept as
+it sleeps through :class:`skymason.vehicles.clock.Clock`, which reads the loop's time. Time is kept as
 integer nanoseconds, so long runs do not drift.
 
 If every task waits and no timer is set (nothing can ever happen again), the loop raises
@@ -18,7 +18,7 @@ import selectors
 from collections.abc import Coroutine
 from typing import Any, TypeVar
 
-from planner.errors import SkymasonError
+from skymason.planner.errors import SkymasonError
 
 __all__ = ["VirtualTimeLoop", "VirtualDeadlock", "run_virtual"]
 

@@ -1,7 +1,7 @@
-"""``python -m mock_autopilot``: see :mod:`mock_autopilot.cli`."""
+"""``python -m skymason.mock_autopilot``: see :mod:`skymason.mock_autopilot.cli`."""
 
 import sys
 
-from mock_autopilot.cli import main
+from skymason.mock_autopilot.cli import main
 
 sys.exit(main())

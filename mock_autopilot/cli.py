@@ -1,4 +1,4 @@
-"""Command line of the mock autopilot: ``python -m mock_autopilot`` / ``skymason mock-autopilot``.
+"""Command line of the mock autopilot: ``python -m skymason.mock_autopilot`` / ``skymason mock-autopilot``.
 
 Starts a fleet like N PX4 SITL instances: UAV k is system k, listens on
 ``--bind-port-base + k - 1`` (18570 + k - 1) and sends to ``--target-host:--target-port + k - 1``
@@ -25,13 +25,13 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from planner.limits import dashdash_value
-from mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError
-from mock_autopilot.fleet import DEFAULT_CLIENT_PORT_BASE, DEFAULT_VEHICLE_PORT_BASE, MockFleet, SpawnLayout
-from vehicles.geo import DEFAULT_HOME, GeoOrigin
-from mock_autopilot.gripper import GripperTolerances
-from mock_autopilot.site import Site, site_from_structure
-from planner.limits import MAX_COORD_M, MAX_MISSION_S, MAX_UAVS, check_geo, short
+from skymason.planner.limits import dashdash_value
+from skymason.mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError
+from skymason.mock_autopilot.fleet import DEFAULT_CLIENT_PORT_BASE, DEFAULT_VEHICLE_PORT_BASE, MockFleet, SpawnLayout
+from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin
+from skymason.mock_autopilot.gripper import GripperTolerances
+from skymason.mock_autopilot.site import Site, site_from_structure
+from skymason.planner.limits import MAX_COORD_M, MAX_MISSION_S, MAX_UAVS, check_geo, short
 
 __all__ = ["main", "build_parser", "parse_crash", "parse_outage", "load_site", "fleet_from_args"]
 
@@ -74,11 +74,11 @@ def _floats(spec: str, n: int, what: str) -> tuple[float, ...]:
 
 
 def load_site(spec: str) -> Site:
-    """The site of structure ``spec`` (a ``planner.library`` name or file), or an empty site for ``"none"``."""
+    """The site of structure ``spec`` (a ``skymason.planner.library`` name or file), or an empty site for ``"none"``."""
     if spec.lower() == "none":
         return Site([], (0.0, 0.0, 0.0))
     try:
-        from planner.library import load_structure  # lazy: the mock does not need the planner otherwise
+        from skymason.planner.library import load_structure  # lazy: the mock does not need the planner otherwise
     except ImportError as exc:
         raise SiteError(f"cannot load structure {spec!r}: planner.library is not available ({exc}); use --structure none") from None
     try:
@@ -220,7 +220,7 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
                           f"spawn NED ({p.north_m:.2f}, {p.east_m:.2f}, {p.down_m:.2f})", flush=True)
             try:
                 await asyncio.wait_for(stop.wait(), timeout=duration)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
     finally:
         for sig in installed:

@@ -25,4 +25,4 @@ class SiteError(MockAutopilotError, ValueError):
     """A construction site is inconsistent (duplicate brick ids, too many slots, ...)."""
 
 
-from vehicles.site_protocol import SiteProtocolError  # noqa: E402  (the protocol's own error, re-exported)
+from skymason.vehicles.site_protocol import SiteProtocolError  # noqa: E402  (the protocol's own error, re-exported)

@@ -44,13 +44,13 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from mock_autopilot.errors import ConfigError
-from planner.separation import DEFAULT_SEPARATION, Separation, SeparationMonitor
-from vehicles.geo import DEFAULT_HOME, GeoOrigin
-from mock_autopilot.gripper import GripperTolerances
-from mock_autopilot.site import Site
-from mock_autopilot.udp import SimClock, VehicleEndpoint, free_udp_ports
-from mock_autopilot.vehicle import PROFILES, MockVehicle, VehicleConfig
+from skymason.mock_autopilot.errors import ConfigError
+from skymason.planner.separation import DEFAULT_SEPARATION, Separation, SeparationMonitor
+from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin
+from skymason.mock_autopilot.gripper import GripperTolerances
+from skymason.mock_autopilot.site import Site
+from skymason.mock_autopilot.udp import SimClock, VehicleEndpoint, free_udp_ports
+from skymason.mock_autopilot.vehicle import PROFILES, MockVehicle, VehicleConfig
 
 __all__ = ["MockFleet", "SpawnLayout", "DEFAULT_CLIENT_PORT_BASE", "DEFAULT_VEHICLE_PORT_BASE"]
 
@@ -89,7 +89,7 @@ class SpawnLayout:
     def behind_stock(cls, stock: tuple[float, float, float], n: int, *, back_m: float = 3.0, spacing_m: float = 2.0) -> SpawnLayout:
         """A line ``back_m`` south of the stock, centred on it, ``spacing_m`` apart.
 
-        Same rule as ``mission.runner.spawn_point``: UAV k at
+        Same rule as ``skymason.mission.runner.spawn_point``: UAV k at
         ``(stock_n - back_m, stock_e + spacing_m * (k - (n + 1) / 2))``.
         """
         return cls(stock[0] - back_m, stock[1] - spacing_m * (n - 1) / 2.0, spacing_m)
@@ -101,7 +101,7 @@ class MockFleet:
     Times are sim seconds (``speedup`` sim seconds per wall second). ``crashes`` maps UAV k to
     the sim time of its crash, ``outages`` lists ``(k, start_s, duration_s)``. ``packet_loss_pct``
     applies to each link in both directions. ``vehicle_options`` are passed on to every
-    :class:`~mock_autopilot.vehicle.VehicleConfig`.
+    :class:`~skymason.mock_autopilot.vehicle.VehicleConfig`.
     """
 
     def __init__(
@@ -326,7 +326,7 @@ class MockFleet:
 
     @property
     def separation_losses(self) -> list:
-        """Every separation loss seen so far (:class:`planner.separation.SeparationLoss`,
+        """Every separation loss seen so far (:class:`skymason.planner.separation.SeparationLoss`,
         system ids), the open ones included."""
         if self.airspace is None:
             return []

@@ -35,7 +35,7 @@ Zones (defaults of :class:`GripperTolerances`):
   support or layer order.
 
 Dropped bricks (``DROPPED*`` and bricks held by a crashing vehicle) are counted in
-:attr:`mock_autopilot.site.Site.dropped_bricks`. ``ALREADY_HOLDING`` does not draw; a GRAB
+:attr:`skymason.mock_autopilot.site.Site.dropped_bricks`. ``ALREADY_HOLDING`` does not draw; a GRAB
 resent as COMMAND_INT after a lost ACK is therefore harmless.
 """
 
@@ -46,8 +46,8 @@ import math
 import random
 from dataclasses import dataclass
 
-from mock_autopilot.errors import ConfigError
-from mock_autopilot.site import Site
+from skymason.mock_autopilot.errors import ConfigError
+from skymason.mock_autopilot.site import Site
 
 __all__ = ["GripperTolerances", "GripperOutcome", "GripperResult", "Gripper", "GRIPPER_ACTION_RELEASE", "GRIPPER_ACTION_GRAB"]
 

@@ -19,7 +19,7 @@ import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from mock_autopilot.errors import ConfigError
+from skymason.mock_autopilot.errors import ConfigError
 
 __all__ = ["ParamSpec", "ParamStore", "px4_params", "ardupilot_params", "MAV_PARAM_TYPE_INT32", "MAV_PARAM_TYPE_REAL32"]
 

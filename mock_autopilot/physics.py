@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from mock_autopilot.errors import ConfigError
+from skymason.mock_autopilot.errors import ConfigError
 
 __all__ = ["Kinematics", "GROUND_DOWN_M", "ON_GROUND_TOLERANCE_M"]
 

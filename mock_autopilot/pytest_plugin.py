@@ -1,13 +1,13 @@
 """pytest fixtures for tests that need mock vehicles.
 
-Enable project-wide with ``pytest_plugins = ["mock_autopilot.pytest_plugin"]`` in the root
+Enable project-wide with ``pytest_plugins = ["skymason.mock_autopilot.pytest_plugin"]`` in the root
 ``conftest.py``, or import the fixtures into a test module
 (``from mock_autopilot.pytest_plugin import mock_fleet, mavlink_client``).
 
 ``mock_fleet`` is a factory: ``fleet = await mock_fleet(3, speedup=20, fail_prob=0.25, seed=1)``
-takes :class:`~mock_autopilot.fleet.MockFleet` arguments, starts the fleet on free loopback
+takes :class:`~skymason.mock_autopilot.fleet.MockFleet` arguments, starts the fleet on free loopback
 ports and closes it at teardown. ``mavlink_client`` is a factory of listening
-:class:`~mock_autopilot.testing.MavlinkClient` objects: ``client = await mavlink_client(port)``.
+:class:`~skymason.mock_autopilot.testing.MavlinkClient` objects: ``client = await mavlink_client(port)``.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from typing import Any
 
 import pytest_asyncio
 
-from mock_autopilot.fleet import MockFleet
-from mock_autopilot.testing import MavlinkClient
+from skymason.mock_autopilot.fleet import MockFleet
+from skymason.mock_autopilot.testing import MavlinkClient
 
 __all__ = ["mock_fleet", "mavlink_client"]
 

@@ -3,7 +3,7 @@
 A :class:`Site` is the ground truth of the construction: which slots of the structure hold a
 brick, how many bricks were dropped, where the brick stock is. All vehicles of one fleet hold
 the *same* ``Site`` object, so a brick placed by UAV 2 is seen by UAV 3 at once (through the
-TUNNEL site-state broadcast, see :mod:`vehicles.site_protocol`).
+TUNNEL site-state broadcast, see :mod:`skymason.vehicles.site_protocol`).
 
 Frames and units: local NED metres around the site origin (``down`` negative above ground).
 A slot is the centre of the brick that belongs there. Slot *index* ``i`` is the position of the
@@ -11,7 +11,7 @@ slot in the sequence given to :class:`Site` (for :func:`site_from_structure`: th
 ``structure.bricks``); the TUNNEL bitmap is indexed by it.
 
 The mock does not check structural rules (support, order of layers): that is the planner's
-business. It only checks where the gripper is when it lets go (see :mod:`mock_autopilot.gripper`).
+business. It only checks where the gripper is when it lets go (see :mod:`skymason.mock_autopilot.gripper`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from mock_autopilot.errors import SiteError
+from skymason.mock_autopilot.errors import SiteError
 
 __all__ = ["SiteSlot", "Site", "Placement", "site_from_structure", "MAX_SLOTS"]
 
@@ -96,7 +96,7 @@ class Site:
 
     @property
     def brick_ids(self) -> tuple[int, ...]:
-        """Brick ids in slot-index order (what :func:`~vehicles.site_protocol.decode_site_state` needs)."""
+        """Brick ids in slot-index order (what :func:`~skymason.vehicles.site_protocol.decode_site_state` needs)."""
         return tuple(s.brick_id for s in self.slots)
 
     def index_of(self, brick_id: int) -> int:

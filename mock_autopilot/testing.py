@@ -16,7 +16,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mock_autopilot.vehicle import MockVehicle
+from skymason.mock_autopilot.vehicle import MockVehicle
 
 __all__ = ["VehicleHarness", "MavlinkClient", "decode_datagrams", "GCS_SYSTEM_ID", "GCS_COMPONENT_ID"]
 
@@ -210,6 +210,6 @@ class MavlinkClient:
             self.send(self.mav.command_long_encode(system_id, 1, command, confirmation, *p), system_id)
             try:
                 return await fut
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 continue
         raise TimeoutError(f"no COMMAND_ACK for command {command} from system {system_id}")

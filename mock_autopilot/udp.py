@@ -1,4 +1,4 @@
-"""Thin asyncio UDP driver around a sans-IO :class:`~mock_autopilot.vehicle.MockVehicle`.
+"""Thin asyncio UDP driver around a sans-IO :class:`~skymason.mock_autopilot.vehicle.MockVehicle`.
 
 Each vehicle owns one UDP socket bound to its local address and sends to the address its
 link is configured for: the client port (14540 + k - 1 like PX4 SITL), and that of its
@@ -28,8 +28,8 @@ import math
 import socket
 from collections.abc import Callable
 
-from mock_autopilot.errors import ConfigError
-from mock_autopilot.vehicle import MockVehicle
+from skymason.mock_autopilot.errors import ConfigError
+from skymason.mock_autopilot.vehicle import MockVehicle
 
 __all__ = ["SimClock", "VehicleEndpoint", "free_udp_ports", "MIN_WALL_TICK_S"]
 

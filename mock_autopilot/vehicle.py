@@ -19,14 +19,14 @@ Messages whose ``target_system`` is neither 0 (broadcast) nor this vehicle, or w
 ``target_component`` is neither 0 nor 1, are ignored.
 
 Frames and units: local NED metres around the site origin (= HOME_POSITION of every vehicle
-of a fleet, also sent as GPS_GLOBAL_ORIGIN); global positions via :mod:`vehicles.geo`.
+of a fleet, also sent as GPS_GLOBAL_ORIGIN); global positions via :mod:`skymason.vehicles.geo`.
 
 Commands (COMMAND_LONG and COMMAND_INT alike, each answered by one COMMAND_ACK):
 ARM_DISARM (disarm in the air only with param2 = 21196), NAV_TAKEOFF (PX4: param7 AMSL or NaN
 -> MIS_TAKEOFF_ALT; ArduPilot: param7 metres above home, GUIDED mode required), NAV_LAND,
 NAV_RETURN_TO_LAUNCH (back to the *spawn point*, not the shared home), DO_SET_MODE,
 DO_REPOSITION, MISSION_START, DO_SET_MISSION_CURRENT, DO_PAUSE_CONTINUE, DO_CHANGE_SPEED,
-DO_GRIPPER (see :mod:`mock_autopilot.gripper`), REQUEST_MESSAGE, SET_MESSAGE_INTERVAL,
+DO_GRIPPER (see :mod:`skymason.mock_autopilot.gripper`), REQUEST_MESSAGE, SET_MESSAGE_INTERVAL,
 REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION, INJECT_FAILURE. Anything else gets
 MAV_RESULT_UNSUPPORTED. A COMMAND_LONG with ``confirmation > 0`` identical (sender, command,
 params) to the last executed one is a client resend: it gets the same ACK again and is not
@@ -53,18 +53,18 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mock_autopilot.errors import ConfigError
-from planner.geometry import Ned
-from planner.separation import SeparationMonitor
-from vehicles.geo import DEFAULT_HOME, GeoOrigin, LocalNed, global_to_ned, ned_to_global
-from mock_autopilot.gripper import Gripper, GripperOutcome, GripperTolerances
-from mock_autopilot.mission_protocol import GLOBAL_FRAMES, LOCAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionServer
-from mock_autopilot.modes import Behavior, FlightMode, mode_table
-from mock_autopilot.params import ParamStore, ardupilot_params, px4_params
-from mock_autopilot.physics import ON_GROUND_TOLERANCE_M, Kinematics
-from mock_autopilot.site import Site
-from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, encode_site_state_from_flags, pad_payload
-from vehicles.signing import MavlinkSigner, SignatureVerifier, SigningKeyError, parse_signing_key
+from skymason.mock_autopilot.errors import ConfigError
+from skymason.planner.geometry import Ned
+from skymason.planner.separation import SeparationMonitor
+from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin, LocalNed, global_to_ned, ned_to_global
+from skymason.mock_autopilot.gripper import Gripper, GripperOutcome, GripperTolerances
+from skymason.mock_autopilot.mission_protocol import GLOBAL_FRAMES, LOCAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionServer
+from skymason.mock_autopilot.modes import Behavior, FlightMode, mode_table
+from skymason.mock_autopilot.params import ParamStore, ardupilot_params, px4_params
+from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M, Kinematics
+from skymason.mock_autopilot.site import Site
+from skymason.vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, encode_site_state_from_flags, pad_payload
+from skymason.vehicles.signing import MavlinkSigner, SignatureVerifier, SigningKeyError, parse_signing_key
 
 __all__ = ["VehicleConfig", "MockVehicle", "AUTOPILOTS", "DEFAULT_STREAMS", "FORCE_DISARM_MAGIC", "PROFILES",
            "GRASP_SENSOR_NAME"]
@@ -145,13 +145,13 @@ class VehicleConfig:
     vehicle's body stays above the brick it holds); ``grasp_sensor_lies_at``: the GRASP
     report after the n-th gripper command says the opposite of the truth, once (0: never).
 
-    Limits (commanded values are clamped to them, :mod:`mock_autopilot.physics`):
+    Limits (commanded values are clamped to them, :mod:`skymason.mock_autopilot.physics`):
     ``max_speed_m_s`` horizontal (PX4 ``MPC_XY_VEL_MAX``), ``max_vertical_speed_m_s``,
     ``max_range_m`` from the site origin and ``max_altitude_m`` above the ground (a geofence).
     The effective speed limits are never below the configured cruise and climb speeds.
 
     Who may do what. ``signing_key`` (32 bytes, or 64 hex digits or a passphrase, see
-    :func:`vehicles.signing.parse_signing_key`; never shown in a ``repr``) turns MAVLink 2
+    :func:`skymason.vehicles.signing.parse_signing_key`; never shown in a ``repr``) turns MAVLink 2
     signing on: every packet sent is signed (link id ``signing_link_id``), and unsigned,
     badly signed, replayed and stale packets are dropped and counted
     (:attr:`MockVehicle.signing_stats`). INJECT_FAILURE is then accepted from signed packets;

@@ -5,7 +5,7 @@ reservation, a *route*: the polyline from where it is along the legs it was gran
 fly, ending at the point where it then stays until its next grant. A reservation is a swept
 volume, not a schedule: it holds whatever the UAV's speed, its stops, an outage in the middle
 of a leg or a real autopilot's timing. A request for a new route from where the UAV is is
-granted only if the protected volumes (:class:`~planner.separation.Separation`, with a
+granted only if the protected volumes (:class:`~skymason.planner.separation.Separation`, with a
 margin) swept along it stay apart from those swept along every other UAV's reservation; as
 the UAV flies, its reservation shrinks to what is left (:meth:`AirspaceReservations.progress`),
 never grows. Every reservation being separated from every other is thus an invariant, and a
@@ -31,10 +31,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from planner.geometry import Ned
-from planner.separation import DEFAULT_SEPARATION, Separation
-from planner.errors import StructureError
-from planner.structure import Structure
+from skymason.planner.geometry import Ned
+from skymason.planner.separation import DEFAULT_SEPARATION, Separation
+from skymason.planner.errors import StructureError
+from skymason.planner.structure import Structure
 
 __all__ = ["AirspaceReservations", "AirspacePlan", "stock_pads", "segments_conflict", "routes_conflict"]
 

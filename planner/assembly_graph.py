@@ -16,7 +16,7 @@ set, since one edge can come from several constraints):
    height. Within a segment, bricks touch end to end (a gap splits a row in two); where two
    segments meet (a corner of an L, a straight joint), bricks of both segments that touch
    at the same height join their runs into one row that runs round the corner
-   (see :mod:`planner.contacts`; not with ``Structure.rows_across_segments = False``). The
+   (see :mod:`skymason.planner.contacts`; not with ``Structure.rows_across_segments = False``). The
    row's *central brick* is the brick whose centre is closest to the row's midpoint, lengths
    measured along the row; when the midpoint falls on a joint, the brick nearer the row's
    start (the segment-origin side; a row starts at its end in the lowest segment). Every
@@ -32,7 +32,7 @@ set, since one edge can come from several constraints):
    support, so k layers are enough.
 
 Expert constraints given with the structure (``extra_dependencies``) are added as edges with
-constraint ``0``. A cycle is reported as a :class:`~planner.errors.StructureError`.
+constraint ``0``. A cycle is reported as a :class:`~skymason.planner.errors.StructureError`.
 """
 
 from __future__ import annotations
@@ -42,9 +42,9 @@ from typing import TypeVar
 
 import networkx as nx
 
-from planner.durations import DurationModel
-from planner.errors import StructureError
-from planner.structure import EPS_M, Brick, Structure, height_step_layers, near_in_row
+from skymason.planner.durations import DurationModel
+from skymason.planner.errors import StructureError
+from skymason.planner.structure import EPS_M, Brick, Structure, height_step_layers, near_in_row
 
 __all__ = ["AssemblyGraph", "central_brick"]
 
@@ -54,7 +54,7 @@ T = TypeVar("T")
 def central_brick(row: list[Brick]) -> Brick:
     """The central brick of a row of touching bricks sorted by ``start_m``.
 
-    >>> from planner.library import icuas2020
+    >>> from skymason.planner.library import icuas2020
     >>> w = icuas2020()
     >>> row = sorted((b for b in w.bricks if b.segment == 1 and b.layer == 0), key=lambda b: b.start_m)
     >>> [b.type.name for b in row], central_brick(row).start_m

@@ -14,7 +14,7 @@ constructor, so that:
   ``!!map``).
 
 Scalars are resolved as by ``yaml.safe_load`` (YAML 1.1: ``yes`` is true, ``.inf`` is a float),
-except that timestamps stay strings and ``1e3`` is a float (as in YAML 1.2). Every error is a :class:`~planner.errors.StructureError`
+except that timestamps stay strings and ``1e3`` is a float (as in YAML 1.2). Every error is a :class:`~skymason.planner.errors.StructureError`
 with ``rule="format"`` naming the line.
 """
 
@@ -30,8 +30,8 @@ from yaml.constructor import ConstructorError, SafeConstructor
 from yaml.nodes import ScalarNode
 from yaml.resolver import Resolver
 
-from planner import limits
-from planner.errors import StructureError
+from skymason.planner import limits
+from skymason.planner.errors import StructureError
 
 __all__ = ["load_yaml"]
 
@@ -100,7 +100,7 @@ def _resolve(e: ev.ScalarEvent, source: str | None) -> Any:
 
 def load_yaml(text: str, source: str | None = None) -> Any:
     """The value of the one YAML document in ``text`` (``None`` if empty), within the limits
-    of :mod:`planner.limits` (see the module docstring). ``source`` names the file in errors."""
+    of :mod:`skymason.planner.limits` (see the module docstring). ``source`` names the file in errors."""
     loader = _Loader(text)
     # stack frames: [container, key, has_key, first_budget_index, anchor, start_event]
     stack: list[list[Any]] = []

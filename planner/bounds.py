@@ -23,8 +23,8 @@ that was lost before it reported them) count as needing nothing, so the bound st
 It ignores everything the run wasted (failed deliveries, dropped bricks, waiting), which is
 what ``efficiency = bound / makespan`` measures.
 
->>> from planner.assembly_graph import AssemblyGraph
->>> from planner.library import icuas2020
+>>> from skymason.planner.assembly_graph import AssemblyGraph
+>>> from skymason.planner.library import icuas2020
 >>> g = AssemblyGraph(icuas2020())
 >>> b = hindsight_lower_bound(g, {x: (20.0, 5.0) for x in g.deps}, n_uavs=3)
 >>> abs(b.bound_s - max(b.work_s / 3, b.chain_s)) < 1e-6
@@ -37,7 +37,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from planner.assembly_graph import AssemblyGraph
+from skymason.planner.assembly_graph import AssemblyGraph
 
 __all__ = ["HindsightBound", "hindsight_lower_bound"]
 

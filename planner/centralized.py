@@ -6,7 +6,7 @@ robots' messages with the current mission time and gets one reply per message
 :meth:`CentralizedPlanner.next_deadline` for fault detection.
 
 Task states (section III): *closed* (placed, the set C(t)), *assigned* (A(t)) and *open*
-(O(t)). On a :class:`~planner.messages.TaskRequest` the planner classifies open tasks
+(O(t)). On a :class:`~skymason.planner.messages.TaskRequest` the planner classifies open tasks
 (eq. 3):
 
 - safe S(t) = open tasks whose dependencies are all closed (eq. 4);
@@ -27,7 +27,7 @@ since it was due at the wall (``ready_s``) nor for ``silence_s`` seconds (at lea
 ``fault_margin_s``) is presumed failed too. A robot holding a brick at the wall asks every ``wait_s`` and stays above
 suspicion; one that crashed on the way can no longer block the bricks that need its brick.
 With ``progress_aware`` (skymason's default; off in the paper's setting), a robot that
-reports :class:`~planner.messages.Progress` (a grasp or release attempt, its arrival at the
+reports :class:`~skymason.planner.messages.Progress` (a grasp or release attempt, its arrival at the
 wall) is not presumed failed by an overrun until it has also been silent for ``silence_s``:
 on a lossy link every action takes longer than believed, and a live robot's brick fetched a
 second time is a dropped brick. A robot marked failed that speaks again is taken
@@ -42,12 +42,12 @@ import random
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-from planner.assembly_graph import AssemblyGraph
-from planner.durations import DurationModel, slot_approach, stock_hover
-from planner.errors import PlannerError
-from planner.geometry import Ned
-from planner.heuristics import Heuristic, choice_set, make_heuristic
-from planner.messages import (
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.durations import DurationModel, slot_approach, stock_hover
+from skymason.planner.errors import PlannerError
+from skymason.planner.geometry import Ned
+from skymason.planner.heuristics import Heuristic, choice_set, make_heuristic
+from skymason.planner.messages import (
     Abandon, Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Progress, Reply, RobotMessage, Task,
     TaskRequest, Wait,
 )

@@ -18,7 +18,7 @@ half length and half width. Heights are the brick's bottom above the NED origin 
 ``step``
     ``a`` is ``k`` brick heights above ``b`` and the footprints touch or overlap.
 
-Two bricks whose volumes overlap are an error (:class:`~planner.errors.StructureError`,
+Two bricks whose volumes overlap are an error (:class:`~skymason.planner.errors.StructureError`,
 rule ``overlap``).
 
 >>> a = Footprint.of_span(0.0, 0.0, 0.0, 1.0, 0.0, 0.6, 0.2)   # east-west, 0-0.6 m
@@ -33,7 +33,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from planner.errors import StructureError
+from skymason.planner.errors import StructureError
 
 __all__ = ["Footprint", "BrickShape", "Contacts", "find_contacts", "EPS_M"]
 

@@ -40,11 +40,11 @@ counters of the dependencies missing from C(t) and from Ĉ_i(t), updated from wh
 the previous observation, as the centralized planner does; a decision costs what changed, not
 the wall. Over a mission an agent touches each brick and dependency a bounded number of times.
 What every agent of a graph shares (the topological order, the bricks by position, their
-dependencies) is built once per :class:`~planner.assembly_graph.AssemblyGraph`, and what every
+dependencies) is built once per :class:`~skymason.planner.assembly_graph.AssemblyGraph`, and what every
 agent of a partition shares (its owners) once per partition.
 
 An observation is any set of brick ids. One that is a *prefix view* of an append-only record
-of the wall (:class:`vehicles.simulated.SiteSnapshot`) offers ``observer_cache``, a dict shared
+of the wall (:class:`skymason.vehicles.simulated.SiteSnapshot`) offers ``observer_cache``, a dict shared
 by every view of that record, and ``changes_since(earlier)``, the bricks that appeared since
 an earlier view (in order; ``None`` if it cannot tell): the agents observing that wall then
 share one log of it, extended by the delta, each following it at its own prefix, and a
@@ -62,9 +62,9 @@ from types import MappingProxyType
 
 import networkx as nx
 
-from planner.assembly_graph import AssemblyGraph
-from planner.errors import UnknownHeuristicError
-from planner.heuristics import Heuristic, choice_set, make_heuristic
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.errors import UnknownHeuristicError
+from skymason.planner.heuristics import Heuristic, choice_set, make_heuristic
 
 __all__ = ["CommunicationlessAgent", "Execute", "Observe", "Finished", "Classification", "POLICIES", "TAKEOVERS"]
 
@@ -142,7 +142,7 @@ class _GraphIndex:
         self._owners: list[_Owners] = []
 
     def owners(self, assignment: Mapping[int, int]) -> _Owners:
-        """The shared owners of a read-only assignment (a :class:`~planner.partition.Partition`'s),
+        """The shared owners of a read-only assignment (a :class:`~skymason.planner.partition.Partition`'s),
         built once for the last few partitions; a plain mapping gets its own (it may change)."""
         if type(assignment) is not MappingProxyType:
             return _Owners(self, assignment)

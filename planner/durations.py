@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from planner.geometry import Ned
-from planner.structure import Brick, Structure
+from skymason.planner.geometry import Ned
+from skymason.planner.structure import Brick, Structure
 
 __all__ = ["DurationModel", "stock_hover", "slot_approach"]
 

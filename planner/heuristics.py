@@ -24,11 +24,11 @@ from collections.abc import Callable, Iterable, Set as AbstractSet
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from planner.errors import UnknownHeuristicError
-from planner.structure import Structure
+from skymason.planner.errors import UnknownHeuristicError
+from skymason.planner.structure import Structure
 
 if TYPE_CHECKING:
-    from planner.assembly_graph import AssemblyGraph
+    from skymason.planner.assembly_graph import AssemblyGraph
 
 __all__ = ["Heuristic", "ScoreHeuristic", "ScoredSet", "choice_set", "RandomHeuristic", "make_heuristic", "register_heuristic",
            "heuristic_names"]
@@ -123,7 +123,7 @@ _REGISTRY: dict[str, HeuristicFactory] = {}
 
 def register_heuristic(name: str, factory: HeuristicFactory) -> None:
     """Register ``factory(structure, rng, graph) -> Heuristic`` under ``name`` (``graph`` is
-    the structure's :class:`~planner.assembly_graph.AssemblyGraph`, or ``None``)."""
+    the structure's :class:`~skymason.planner.assembly_graph.AssemblyGraph`, or ``None``)."""
     _REGISTRY[name] = factory
 
 
@@ -135,7 +135,7 @@ def make_heuristic(name: str, structure: Structure, rng: random.Random | None = 
                    graph: AssemblyGraph | None = None) -> Heuristic:
     """The heuristic registered as ``name`` for ``structure``.
 
-    >>> from planner.library import icuas2020
+    >>> from skymason.planner.library import icuas2020
     >>> w = icuas2020()
     >>> h3 = make_heuristic("h3", w)
     >>> w.brick(h3.choose(b.id for b in w.bricks if b.layer == 1)).type.name
@@ -167,7 +167,7 @@ def _h3(s: Structure, rng: random.Random, graph: AssemblyGraph | None = None) ->
 
 
 def _h4(s: Structure, rng: random.Random, graph: AssemblyGraph | None = None) -> Heuristic:
-    from planner.assembly_graph import AssemblyGraph
+    from skymason.planner.assembly_graph import AssemblyGraph
 
     g = graph or AssemblyGraph(s)
     level: dict[int, int] = {}  # bricks on the longest chain of dependents, b included

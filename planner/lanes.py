@@ -34,11 +34,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from planner.durations import slot_approach
-from planner.errors import StructureError
-from planner.geometry import Ned
-from planner.separation import DEFAULT_SEPARATION, Separation
-from planner.structure import Brick, Structure
+from skymason.planner.durations import slot_approach
+from skymason.planner.errors import StructureError
+from skymason.planner.geometry import Ned
+from skymason.planner.separation import DEFAULT_SEPARATION, Separation
+from skymason.planner.structure import Brick, Structure
 
 __all__ = ["LanePlan", "FLAG_M"]
 

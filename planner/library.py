@@ -24,38 +24,18 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 
-from planner import limits
-from planner.errors import StructureError
-from planner.geometry import Ned
-from planner.structure import BrickType, Segment, Structure
+from skymason.planner import limits
+from skymason.planner.errors import StructureError
+from skymason.planner.geometry import Ned
+from skymason.planner.brick_rows import rows_to_bricks
+from skymason.planner.structure import BrickType, Segment, Structure
 
 __all__ = ["BUILTINS", "icuas2020", "icuas2020_split", "mbzirc2020", "generate_wall", "load_structure", "rows_to_bricks"]
 
 R, G, B, O = BrickType.RED, BrickType.GREEN, BrickType.BLUE, BrickType.ORANGE
-
-
-def rows_to_bricks(
-    rows: Iterable[tuple[int, int, float, Sequence[BrickType]]], first_id: int = 1
-) -> list[tuple[int, BrickType, int, int, float]]:
-    """Expand rows ``(segment, layer, start_m, [types...])`` of touching bricks into brick tuples.
-
-    Ids are given in order from ``first_id``.
-
-    >>> rows_to_bricks([(1, 0, 0.0, [BrickType.RED, BrickType.GREEN])])
-    [(1, <BrickType.RED: 0.3>, 1, 0, 0.0), (2, <BrickType.GREEN: 0.6>, 1, 0, 0.3)]
-    """
-    out = []
-    bid = first_id
-    for seg, layer, start, types in rows:
-        x = start
-        for t in types:
-            out.append((bid, t, seg, layer, round(x, 6)))
-            bid += 1
-            x += t.length_m
-    return out
 
 
 ICUAS2020_ROWS = (("GRGRG", "RRGRR"), ("BB", "O"), ("GRGRG", "RRGRR"))
@@ -300,7 +280,7 @@ def load_structure(spec: str | Path) -> Structure:
     except (OSError, ValueError):  # a NUL byte, a name too long for the file system...
         is_file = True  # read_structure_file says what is wrong with it
     if is_file:
-        from planner.structure_file import read_structure_file
+        from skymason.planner.structure_file import read_structure_file
 
         return read_structure_file(path)
     raise StructureError(

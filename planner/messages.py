@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from planner.geometry import Ned
+from skymason.planner.geometry import Ned
 
 __all__ = [
     "TaskRequest", "PlaceCheck", "Placed", "Dropped", "Lost", "Progress",

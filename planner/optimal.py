@@ -1,9 +1,9 @@
 """An optimal reference schedule of the deterministic problem (p = 0, no faults), by CP-SAT.
 
 The problem is the one the simulator runs when nothing fails, with the same duration model
-(:class:`~planner.durations.DurationModel`; flights are straight lines, 3-D distance over
+(:class:`~skymason.planner.durations.DurationModel`; flights are straight lines, 3-D distance over
 ``cruise_speed_m_s``). One task, brick ``b`` done by UAV ``u``, is the pick-and-place of
-:mod:`mission.pick_and_place`:
+:mod:`skymason.mission.pick_and_place`:
 
 1. fly from ``u``'s position to the stock hover point (from its spawn point for its first
    task, else from the slot approach point of the brick it placed last);
@@ -54,10 +54,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from planner.assembly_graph import AssemblyGraph
-from planner.durations import DurationModel, slot_approach, stock_hover
-from planner.errors import SkymasonError
-from planner.geometry import Ned
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.durations import DurationModel, slot_approach, stock_hover
+from skymason.planner.errors import SkymasonError
+from skymason.planner.geometry import Ned
 
 __all__ = [
     "OptimalResult", "ScheduledTask", "ScheduleError", "SolverUnavailableError",

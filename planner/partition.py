@@ -12,7 +12,7 @@ are disjoint). A good allocation
   transitively (the descendants of ``A`` in the assembly graph, whose edge ``(u, v)`` means
   *u depends on v*); and
 * **shares the work evenly**, by *expected task time* (the sum of
-  :meth:`~planner.durations.DurationModel.task_s` of the bricks of a UAV, seconds), not only
+  :meth:`~skymason.planner.durations.DurationModel.task_s` of the bricks of a UAV, seconds), not only
   by brick count.
 
 Methods (:func:`partition_methods`, chosen by name in :func:`make_partition`):
@@ -45,14 +45,14 @@ with the number of bricks. A caller that needs an answer by a deadline also pass
 own): the search then stops at the budget with the best partition found so far, which is
 still complete and balanced, but may then depend on the machine's speed.
 
-Graphs: the functions take an :class:`~planner.assembly_graph.AssemblyGraph` or a bare
+Graphs: the functions take an :class:`~skymason.planner.assembly_graph.AssemblyGraph` or a bare
 ``networkx.DiGraph`` over brick ids (same edge convention). With a bare graph there is no
 structure to compute task times from: a brick weighs its ``task_s`` node attribute if it
 has one, else 1 (loads are then brick counts).
 
->>> from planner.library import icuas2020
->>> from planner.assembly_graph import AssemblyGraph
->>> from planner.durations import DurationModel
+>>> from skymason.planner.library import icuas2020
+>>> from skymason.planner.assembly_graph import AssemblyGraph
+>>> from skymason.planner.durations import DurationModel
 >>> g, m = AssemblyGraph(icuas2020()), DurationModel()
 >>> p = make_partition("metis", g, m, 3, seed=0)
 >>> sorted(p.assignment) == sorted(g.graph.nodes), set(p.assignment.values()) <= {1, 2, 3}
@@ -69,14 +69,13 @@ import random
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Union
 
 import networkx as nx
 
-from planner.assembly_graph import AssemblyGraph
-from planner.durations import DurationModel
-from planner.errors import SkymasonError
-from planner.structure import Structure
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.durations import DurationModel
+from skymason.planner.errors import SkymasonError
+from skymason.planner.structure import Structure
 
 __all__ = [
     "DEFAULT_METHOD",
@@ -99,7 +98,7 @@ DEFAULT_METHOD = "metis"
 DEFAULT_EPS = 0.15
 """Default balance tolerance: every UAV's expected load stays <= (1 + eps) * mean load."""
 
-GraphLike = Union[AssemblyGraph, nx.DiGraph]
+GraphLike = AssemblyGraph | nx.DiGraph
 
 
 class PartitionError(SkymasonError, ValueError):

@@ -25,7 +25,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from planner.geometry import Ned
+from skymason.planner.geometry import Ned
 
 __all__ = ["Separation", "SeparationLoss", "SeparationMonitor", "DEFAULT_SEPARATION", "Track", "Path", "overlaps"]
 

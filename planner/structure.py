@@ -5,7 +5,7 @@ bricks laid along it. A brick is described by its segment, its layer (0 = the bo
 lying on the ground or on the segment's support) and the distance ``start_m`` from the
 segment origin to the brick's start. Its world pose follows from the segment geometry.
 
-Frames and units: the local NED frame of :mod:`planner.geometry`, metres and radians. A
+Frames and units: the local NED frame of :mod:`skymason.planner.geometry`, metres and radians. A
 segment's ``origin`` is the point at the base of the wall (on top of its support, if any)
 where the segment starts; the segment runs along ``heading_rad`` (0 = north, pi/2 = east).
 """
@@ -18,10 +18,10 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-from planner.contacts import EPS_M, BrickShape, Contacts, Footprint, find_contacts
-from planner.errors import StructureError
-from planner import limits
-from planner.geometry import Ned, Pose
+from skymason.planner.contacts import EPS_M, BrickShape, Contacts, Footprint, find_contacts
+from skymason.planner.errors import StructureError
+from skymason.planner import limits
+from skymason.planner.geometry import Ned, Pose
 
 __all__ = ["BrickType", "Brick", "Segment", "Structure", "BRICK_HEIGHT_M", "BRICK_WIDTH_M", "EPS_M", "height_step_layers"]
 
@@ -145,7 +145,7 @@ class Structure:
     altitude_m AMSL)`` of the local NED origin, where the structure is surveyed; MAVLink
     vehicles convert every position around it (``None``: the first vehicle's home).
     ``pads`` are the stock area's pick pads (local NED metres), one per UAV of a deconflicted
-    mission (:mod:`planner.airspace`); empty: a row of them is laid out through ``stock``.
+    mission (:mod:`skymason.planner.airspace`); empty: a row of them is laid out through ``stock``.
     Build instances with :meth:`Structure.build`, which derives poses and validates.
     """
 

@@ -28,7 +28,7 @@ The format (YAML shown; JSON and TOML are the same keys)::
 
 Every error names the file, the brick when there is one, and the rule it breaks. Files are
 untrusted input: size, nesting, aliases, duplicate keys, counts, ranges and types are checked
-against :mod:`planner.limits` before any work (rule ``limit`` when a limit is passed).
+against :mod:`skymason.planner.limits` before any work (rule ``limit`` when a limit is passed).
 """
 
 from __future__ import annotations
@@ -40,12 +40,12 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from planner import limits
-from planner.bounded_yaml import load_yaml
-from planner.errors import StructureError
-from planner.geometry import Ned
-from planner.library import rows_to_bricks
-from planner.structure import BrickType, Segment, Structure
+from skymason.planner import limits
+from skymason.planner.bounded_yaml import load_yaml
+from skymason.planner.errors import StructureError
+from skymason.planner.geometry import Ned
+from skymason.planner.brick_rows import rows_to_bricks
+from skymason.planner.structure import BrickType, Segment, Structure
 
 __all__ = ["read_structure_file", "structure_from_dict", "structure_to_dict", "parse_structure_text"]
 
@@ -54,7 +54,7 @@ _short = limits.short
 
 def read_structure_file(path: str | Path) -> Structure:
     """Read and validate a YAML (``.yaml``/``.yml``), JSON (``.json``) or TOML (``.toml``)
-    structure file, within :mod:`planner.limits`: a regular file of at most
+    structure file, within :mod:`skymason.planner.limits`: a regular file of at most
     ``MAX_FILE_BYTES``, UTF-8, refused before it is read if it is larger."""
     p = Path(path)
     src = str(p)
@@ -88,7 +88,7 @@ def read_structure_file(path: str | Path) -> Structure:
 
 def parse_structure_text(text: str, suffix: str = ".yaml", *, source: str | None = None) -> Any:
     """The parsed contents of a structure file's ``text`` (``suffix`` ``.toml``, ``.json``, else
-    YAML), with duplicate keys, YAML aliases, nesting and size within :mod:`planner.limits`."""
+    YAML), with duplicate keys, YAML aliases, nesting and size within :mod:`skymason.planner.limits`."""
     if len(text) > limits.MAX_FILE_BYTES:
         raise StructureError(f"text is longer than {limits.MAX_FILE_BYTES:,} characters", rule="limit", source=source)
     if suffix in (".toml", ".json"):
@@ -242,7 +242,7 @@ _LAYER = f"0..{limits.MAX_LAYER}"
 def structure_from_dict(data: Any, *, source: str | None = None, default_name: str = "structure") -> Structure:
     """Build a structure from the parsed file contents (see the module docstring).
 
-    Every value is checked for its type and range (:mod:`planner.limits`) before any brick is
+    Every value is checked for its type and range (:mod:`skymason.planner.limits`) before any brick is
     built: whole numbers are never truncated, booleans are not numbers, counts are bounded."""
     src = source
     if not isinstance(data, dict):
@@ -351,7 +351,7 @@ def structure_from_dict(data: Any, *, source: str | None = None, default_name: s
         rows_across_segments=across, geo_origin=geo, extra_dependencies=deps, pads=pads,
     )
     # The assembly graph must be acyclic; checked here so a bad file fails when read.
-    from planner.assembly_graph import AssemblyGraph
+    from skymason.planner.assembly_graph import AssemblyGraph
 
     AssemblyGraph(struct, source=src)
     return struct

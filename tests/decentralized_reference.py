@@ -1,7 +1,7 @@
 """The communication-less agent as it was before it became incremental: every decision walks
 the whole topological order (Ĉ_i), rebuilds S_i, R_i and the feasible set from the observed
 set, and searches the whole graph for eq. 18. Kept verbatim as the reference the incremental
-:class:`planner.decentralized.CommunicationlessAgent` must decide exactly like."""
+:class:`skymason.planner.decentralized.CommunicationlessAgent` must decide exactly like."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from collections.abc import Collection, Mapping
 
 import networkx as nx
 
-from planner.assembly_graph import AssemblyGraph
-from planner.decentralized import POLICIES, TAKEOVERS, Classification, Execute, Finished, Observe
-from planner.errors import UnknownHeuristicError
-from planner.heuristics import Heuristic, make_heuristic
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.decentralized import POLICIES, TAKEOVERS, Classification, Execute, Finished, Observe
+from skymason.planner.errors import UnknownHeuristicError
+from skymason.planner.heuristics import Heuristic, make_heuristic
 
 __all__ = ["ReferenceAgent"]
 

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from planner.geometry import Ned
-from planner.library import rows_to_bricks
-from planner.structure import BrickType, Segment, Structure
+from skymason.planner.geometry import Ned
+from skymason.planner.library import rows_to_bricks
+from skymason.planner.structure import BrickType, Segment, Structure
 
 G, R, B, O = BrickType.GREEN, BrickType.RED, BrickType.BLUE, BrickType.ORANGE
 

@@ -1,10 +1,15 @@
+import math
+
 import networkx as nx
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from planner.assembly_graph import AssemblyGraph
-from planner.durations import DurationModel
-from planner.library import generate_wall, icuas2020
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.durations import DurationModel
+from skymason.planner.errors import StructureError
+from skymason.planner.geometry import Ned
+from skymason.planner.library import generate_wall, icuas2020
+from skymason.planner.structure import Segment, Structure
 from tests.helpers import G, R, wall
 
 
@@ -118,11 +123,6 @@ def test_property_generated_walls_are_acyclic(segments, layers, length, seed, gr
 
 
 # -- rows across segments: corners and interlocking -----------------------------------------------
-import math
-
-from planner.errors import StructureError
-from planner.geometry import Ned
-from planner.structure import Segment, Structure
 
 EAST, NORTH = math.pi / 2, 0.0
 

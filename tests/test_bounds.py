@@ -4,11 +4,11 @@ import random
 
 import pytest
 
-from planner.assembly_graph import AssemblyGraph
-from planner.bounds import hindsight_lower_bound
-from mission.config import CrashSpec, MissionConfig, OutageSpec
-from mission.events import EventLog
-from mission.runner import simulate
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.bounds import hindsight_lower_bound
+from skymason.mission.config import CrashSpec, MissionConfig, OutageSpec
+from skymason.mission.events import EventLog
+from skymason.mission.runner import simulate
 from tests.helpers import G, wall
 
 

@@ -1,12 +1,12 @@
 import pytest
 
-from planner.assembly_graph import AssemblyGraph
-from planner.centralized import CentralizedPlanner
-from planner.durations import DurationModel
-from planner.errors import PlannerError, UnknownHeuristicError
-from planner.geometry import Ned
-from planner.library import icuas2020
-from planner.messages import Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.centralized import CentralizedPlanner
+from skymason.planner.durations import DurationModel
+from skymason.planner.errors import PlannerError, UnknownHeuristicError
+from skymason.planner.geometry import Ned
+from skymason.planner.library import icuas2020
+from skymason.planner.messages import Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Task, TaskRequest, Wait
 from tests.helpers import G, R, wall
 
 MODEL = DurationModel()
@@ -143,7 +143,7 @@ def test_resume_rejects_inconsistent_state():
 
 
 def test_h4_prefers_the_longest_chain_of_waiting_bricks():
-    from planner.heuristics import make_heuristic
+    from skymason.planner.heuristics import make_heuristic
 
     s = icuas2020()
     g = AssemblyGraph(s)
@@ -156,14 +156,14 @@ def test_h4_prefers_the_longest_chain_of_waiting_bricks():
             if level[a] > level[b]:
                 assert h4.score[a] < h4.score[b]
     # and it drives a complete mission
-    from mission.config import MissionConfig
-    from mission.runner import simulate
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.runner import simulate
 
     assert simulate(MissionConfig(heuristic="h4")).complete
 
 
 def test_holder_of_a_risky_brick_abandons_it_when_its_dependency_is_orphaned():
-    from planner.messages import Abandon
+    from skymason.planner.messages import Abandon
 
     s, g, p = fig4()
     far = Ned(-30.0, 1.2, -2.0)
@@ -178,8 +178,8 @@ def test_holder_of_a_risky_brick_abandons_it_when_its_dependency_is_orphaned():
 
 
 def test_two_uavs_one_crashing_never_deadlocks():
-    from mission.config import CrashSpec, MissionConfig
-    from mission.runner import simulate
+    from skymason.mission.config import CrashSpec, MissionConfig
+    from skymason.mission.runner import simulate
 
     for seed in range(3):
         for crash_at in range(20, 300, 20):

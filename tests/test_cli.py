@@ -2,7 +2,7 @@ import json
 import subprocess
 import sys
 
-from mission.cli import main
+from skymason.mission.cli import main
 
 
 def test_run_json_summary(capsys):
@@ -14,7 +14,7 @@ def test_run_json_summary(capsys):
 
 
 def test_preset_paper_sets_the_papers_setting_and_options_still_win(capsys):
-    from mission.cli import _config, build_parser
+    from skymason.mission.cli import _config, build_parser
 
     a = build_parser("paper").parse_args(["run", "--preset", "paper", "--fault-margin", "7"])
     cfg = _config(a)
@@ -54,7 +54,7 @@ def test_user_errors_have_no_traceback():
     for args in (["run", "--structure", "nope"], ["run", "--crash", "9@1"], ["run", "--crash", "x"],
                  ["run", "--heuristic", "h7"], ["run", "--strategy", "decentralized", "--partition-budget", "-1"],
                  ["partition", "--budget", "nan"]):
-        p = subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=60)
+        p = subprocess.run([sys.executable, "-m", "skymason.mission", *args], capture_output=True, text=True, timeout=60)
         assert p.returncode == 2, (args, p.stderr)
         assert p.stderr.startswith("skymason: error:") and "Traceback" not in p.stderr
 
@@ -79,7 +79,7 @@ def test_sigterm_stops_a_mavlink_mission_cleanly(tmp_path):
     import time
 
     ev = tmp_path / "ev.jsonl"
-    p = subprocess.Popen([sys.executable, "-m", "mission", "demo", "--json", "--events", str(ev), "--speedup", "20"],
+    p = subprocess.Popen([sys.executable, "-m", "skymason.mission", "demo", "--json", "--events", str(ev), "--speedup", "20"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60

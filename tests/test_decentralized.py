@@ -3,15 +3,15 @@
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from planner.assembly_graph import AssemblyGraph
-from planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
-from planner.errors import UnknownHeuristicError
-from planner.library import load_structure
-from mission.config import CrashSpec, MissionConfig
-from mission.events import EventLog
-from mission.runner import prepare, run_mission, simulate, simulated_fleet
-from mission.virtual_time import VirtualTimeLoop
-from vehicles.clock import Clock
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
+from skymason.planner.errors import UnknownHeuristicError
+from skymason.planner.library import load_structure
+from skymason.mission.config import CrashSpec, MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.runner import prepare, run_mission, simulate, simulated_fleet
+from skymason.mission.virtual_time import VirtualTimeLoop
+from skymason.vehicles.clock import Clock
 from tests.helpers import G, wall
 
 # layer 0: [G G G G] = 1..4 (2 central); layer 1: [G G G G] = 5..8 (6 central)
@@ -55,7 +55,9 @@ def test_risky_choice_observes_then_threshold_reallocation_on_the_shortest_path(
 def test_decision_policies():
     owner = {**OWNER, 7: 3}  # robot 3 owns 4, 7 and 8
     placed = {2, 3}
-    mk = lambda **kw: CommunicationlessAgent(3, AssemblyGraph(FIG9), owner, **kw)
+    def mk(**kw):
+        return CommunicationlessAgent(3, AssemblyGraph(FIG9), owner, **kw)
+
     c = mk().classify(placed)
     assert (c.safe, c.risky, c.unfeasible) == ({4}, {7}, {8})
     assert mk(policy="cautious").decide(placed, 0.0) == Execute(brick=4, kind="safe")

@@ -10,13 +10,12 @@ import random
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mission.config import CrashSpec, MissionConfig, OutageSpec
-from mission.events import EventLog
-from mission.runner import prepare, simulate
-from planner.decentralized import POLICIES, TAKEOVERS, CommunicationlessAgent
-from planner.partition import Partition
+from skymason.mission.config import CrashSpec, MissionConfig, OutageSpec
+from skymason.mission.events import EventLog
+from skymason.mission.runner import prepare, simulate
+from skymason.planner.decentralized import POLICIES, TAKEOVERS, CommunicationlessAgent
 from tests.decentralized_reference import ReferenceAgent
-from vehicles.simulated import SimulatedSite
+from skymason.vehicles.simulated import SimulatedSite
 
 
 def _setup(seed: int, uavs: int, given_partition: bool):
@@ -167,7 +166,7 @@ CONFIGS = [
 @pytest.mark.parametrize("kw", CONFIGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items() if k != "structure")
                          or kw["structure"])
 def test_whole_missions_match_the_full_walk(kw, monkeypatch):
-    import mission.decentralized_robot as robots
+    import skymason.mission.decentralized_robot as robots
 
     def run():
         out = []

@@ -6,12 +6,12 @@ import math
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mission.config import MissionConfig
-from planner.airspace import AirspacePlan, AirspaceReservations, routes_conflict, segments_conflict
-from planner.errors import StructureError
-from planner.geometry import Ned
-from planner.library import load_structure
-from planner.separation import Separation
+from skymason.mission.config import MissionConfig
+from skymason.planner.airspace import AirspacePlan, AirspaceReservations, routes_conflict, segments_conflict
+from skymason.planner.errors import StructureError
+from skymason.planner.geometry import Ned
+from skymason.planner.library import load_structure
+from skymason.planner.separation import Separation
 
 SEP = Separation(1.5, 2.0)
 
@@ -84,7 +84,7 @@ def test_the_plan_keeps_its_points_apart_by_the_margin_and_routes_square_legs():
 
 
 def test_structure_files_give_pick_pads_and_bad_pads_are_refused(tmp_path):
-    from planner.structure_file import structure_from_dict, structure_to_dict
+    from skymason.planner.structure_file import structure_from_dict, structure_to_dict
 
     d = structure_to_dict(load_structure("icuas2020"))
     d["pads"] = [[-8.0, -3.0, 0.0], [-8.0, 1.0, 0.0], [-8.0, 5.0, 0.0]]
@@ -107,8 +107,8 @@ def test_structure_files_give_pick_pads_and_bad_pads_are_refused(tmp_path):
 def test_the_mock_grabs_at_every_pick_pad():
     import random
 
-    from mock_autopilot.gripper import Gripper
-    from mock_autopilot.site import Site, SiteSlot
+    from skymason.mock_autopilot.gripper import Gripper
+    from skymason.mock_autopilot.site import Site, SiteSlot
 
     site = Site([SiteSlot(1, 0.0, 0.0, 0.0)], stock=(-8.0, 1.0, 0.0), pads=[(-8.0, -3.0, 0.0), (-8.0, 5.0, 0.0)])
     for n, e in ((-8.0, 1.0), (-8.0, -3.0), (-8.0, 5.0)):
@@ -125,7 +125,7 @@ def test_the_mock_grabs_at_every_pick_pad():
 ])
 @pytest.mark.asyncio
 async def test_deconflicted_missions_over_mavlink_never_lose_separation_as_the_mock_sees_it(structure, uavs, strategy):
-    from mission.mavlink_backend import demo
+    from skymason.mission.mavlink_backend import demo
 
     r, mock = await demo(MissionConfig(structure=structure, uavs=uavs, strategy=strategy, seed=0, fail_prob=0.25,
                                        deconflict=True), speedup=20.0)
@@ -137,7 +137,7 @@ async def test_deconflicted_missions_over_mavlink_never_lose_separation_as_the_m
 @pytest.mark.timeout(600)
 @pytest.mark.asyncio
 async def test_the_same_mission_over_mavlink_without_deconfliction_loses_separation():
-    from mission.mavlink_backend import demo
+    from skymason.mission.mavlink_backend import demo
 
     r, mock = await demo(MissionConfig(structure="icuas2020", uavs=3, seed=0, fail_prob=0.25), speedup=20.0)
     assert r.complete and mock["separation_losses"] > 0 and mock["min_separation_m"] < 1.0
@@ -146,12 +146,12 @@ async def test_the_same_mission_over_mavlink_without_deconfliction_loses_separat
 def test_vehicles_that_start_inside_each_others_volume_are_refused():
     """A UAV started where another's airspace is cannot fly deconflicted: a clear error, not a
     silent loss (e.g. MAVLink vehicles switched on 1 m apart)."""
-    from mission.deconflict import DeconflictedVehicle
-    from mission.events import EventLog
-    from mission.virtual_time import VirtualTimeLoop
-    from vehicles.base import VehicleError
-    from vehicles.clock import Clock
-    from vehicles.simulated import SimulatedSite, SimulatedVehicle
+    from skymason.mission.deconflict import DeconflictedVehicle
+    from skymason.mission.events import EventLog
+    from skymason.mission.virtual_time import VirtualTimeLoop
+    from skymason.vehicles.base import VehicleError
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.simulated import SimulatedSite, SimulatedVehicle
 
     s = load_structure("icuas2020")
     plan = AirspacePlan(s, 2, SEP)
@@ -173,10 +173,10 @@ def test_vehicles_that_start_inside_each_others_volume_are_refused():
 def test_the_planner_prefers_slots_clear_of_those_being_worked_on():
     """With spacing_m, the second UAV is given a brick far from the first one's, and a UAV
     that could only queue behind queue_depth others is told to wait."""
-    from planner.assembly_graph import AssemblyGraph
-    from planner.centralized import CentralizedPlanner
-    from planner.durations import DurationModel
-    from planner.messages import Task, TaskRequest, Wait
+    from skymason.planner.assembly_graph import AssemblyGraph
+    from skymason.planner.centralized import CentralizedPlanner
+    from skymason.planner.durations import DurationModel
+    from skymason.planner.messages import Task, TaskRequest, Wait
 
     s = load_structure("mbzirc2020")
     g = AssemblyGraph(s)
@@ -197,8 +197,8 @@ def test_the_planner_prefers_slots_clear_of_those_being_worked_on():
 
 # -- the communication-less strategy: lanes and turns, no messages ---------------------------
 def test_lanes_are_apart_and_the_holding_altitude_clears_every_approach():
-    from planner.durations import slot_approach
-    from planner.lanes import LanePlan
+    from skymason.planner.durations import slot_approach
+    from skymason.planner.lanes import LanePlan
 
     for name in ("icuas2020", "mbzirc2020"):
         s = load_structure(name)
@@ -216,7 +216,7 @@ def test_lanes_are_apart_and_the_holding_altitude_clears_every_approach():
 
 
 def test_turns_are_slots_in_turn_and_a_late_clock_keeps_its_turn():
-    from planner.lanes import LanePlan
+    from skymason.planner.lanes import LanePlan
 
     plan = LanePlan(load_structure("icuas2020"), 3, SEP, slot_s=1.0)
     assert [plan.turn(1, t) for t in (0.0, 0.1, 0.5, 2.9)] == [0.0, 0.1, 3.0, 3.0]
@@ -228,9 +228,9 @@ def test_turns_are_slots_in_turn_and_a_late_clock_keeps_its_turn():
 def test_a_uav_stuck_in_the_wall_zone_is_seen_and_waited_out():
     """Without any message: UAV 1 is stopped in the zone by a 40 s outage; UAV 2, on its turns,
     sees it there and waits; no loss, every brick placed once."""
-    from mission.config import OutageSpec
-    from mission.events import EventLog
-    from mission.runner import simulate
+    from skymason.mission.config import OutageSpec
+    from skymason.mission.events import EventLog
+    from skymason.mission.runner import simulate
 
     log = EventLog()
     r = simulate(MissionConfig(structure="mbzirc2020", uavs=2, strategy="decentralized", deconflict=True, seed=3,

@@ -12,9 +12,9 @@ import sys
 
 import pytest
 
-import mission.experiments as ex
-from mission.cli import main
-from mission.config import ConfigError
+import skymason.mission.experiments as ex
+from skymason.mission.cli import main
+from skymason.mission.config import ConfigError
 
 TINY = dict(runs=3, fail_prob=0.25)  # 7 Table I rows x 3 seeds of the paper's wall: a few seconds
 

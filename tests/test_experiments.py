@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-import mission.experiments as ex
-from mission.cli import main
-from mission.config import MissionConfig
+import skymason.mission.experiments as ex
+from skymason.mission.cli import main
+from skymason.mission.config import MissionConfig
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -1,11 +1,11 @@
 """skymason faults: the campaign and its checks (issue 9)."""
 
-from mission.cli import main
-from mission.config import CrashSpec, MissionConfig
-from mission.faults import Scenario, _check, run_campaign, run_scenario, scenario
-from mission.journal import Journal
-from mission.runner import prepare
-from vehicles.simulated import Placement, SimulatedSite
+from skymason.mission.cli import main
+from skymason.mission.config import CrashSpec, MissionConfig
+from skymason.mission.faults import Scenario, _check, run_campaign, run_scenario, scenario
+from skymason.mission.journal import Journal
+from skymason.mission.runner import prepare
+from skymason.vehicles.simulated import Placement, SimulatedSite
 
 def test_a_small_campaign_breaks_nothing_and_completes_whenever_a_uav_survives():
     t = run_campaign(60, seed=11, jobs=1)

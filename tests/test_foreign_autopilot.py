@@ -57,7 +57,7 @@ class Gcs:
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 data = b""
             if data:
                 self.peer = addr
@@ -190,7 +190,7 @@ def test_home_position_and_the_mavsdk_altitude_bug(foreign):
     """MAVSDK 4.1's TelemetryServer packs HOME_POSITION.altitude as ``alt_m * 1E-3`` (not 1E3):
     a 488 m home reads 0 mm. The harness compensates by default; ``mavsdk_home_altitude_bug``
     shows MAVSDK's own output."""
-    (fleet, bugged), (_, right) = foreign(1, speedup=5, mavsdk_home_altitude_bug=True), foreign(1, speedup=5)
+    (_, bugged), (_, right) = foreign(1, speedup=5, mavsdk_home_altitude_bug=True), foreign(1, speedup=5)
     for gcs, altitude in ((bugged, 0), (right, 488000)):
         t = time.monotonic()
         assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
@@ -350,7 +350,7 @@ def test_grasp_follows_the_harness_draw(foreign):
 
 # -- what the autopilot does not speak ------------------------------------------------------------------
 def test_unknown_commands_unsupported_and_site_protocol_ignored(foreign):
-    from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE
+    from skymason.vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE
 
     fleet, gcs = foreign(1, speedup=5)
     assert gcs.command(M.MAV_CMD_DO_SET_SERVO, 9, 1500) == M.MAV_RESULT_UNSUPPORTED
@@ -447,12 +447,12 @@ async def _fly(backend: str, n: int = 2, *, home_bug: bool = False, grasp: str =
     """A 7-brick wall, 2 UAVs with homes 5 m apart, p = 0.25. Returns what is wrong with the
     mission: it must complete, and physically so: every place_ok a release of a brick really
     held (GRASP), at a brick pose of one site frame (UAV 1's home, or the origin given)."""
-    from mission.config import MissionConfig
-    from mission.events import EventLog
-    from mission.mavlink_backend import fly
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.events import EventLog
+    from skymason.mission.mavlink_backend import fly
     from tests.helpers import G, wall
-    from vehicles.flight_profile import FlightProfile
-    from vehicles.geo import GeoOrigin
+    from skymason.vehicles.flight_profile import FlightProfile
+    from skymason.vehicles.geo import GeoOrigin
 
     s = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [G, G, G])])
     log = EventLog()
@@ -462,7 +462,7 @@ async def _fly(backend: str, n: int = 2, *, home_bug: bool = False, grasp: str =
         origin = GeoOrigin(*site) if give_origin else None
         source = None
         if camera:
-            from vehicles.site_source import CallbackSiteSource
+            from skymason.vehicles.site_source import CallbackSiteSource
 
             seen = _camera(fleet, s, site)
             source = lambda v: CallbackSiteSource(seen, uav_id=v.uav_id, name="test camera")  # noqa: E731
@@ -528,7 +528,7 @@ async def test_the_communication_less_strategy_with_a_site_source_of_its_own(bac
 @pytest.mark.parametrize("backend", ["mavlink", "mavsdk"])
 async def test_no_site_source_is_a_set_up_error_naming_it(backend):
     """Without one, the mission refuses before any brick work, naming the missing source."""
-    from mission.mavlink_backend import MissionSetupError
+    from skymason.mission.mavlink_backend import MissionSetupError
 
     with pytest.raises(MissionSetupError, match=r"UAV\(s\) 1, 2 gave no site state from their TUNNEL site protocol"):
         await _fly(backend, strategy="decentralized")

@@ -4,7 +4,7 @@ import random
 
 from hypothesis import given, settings, strategies as st
 
-from planner.heuristics import RandomHeuristic, ScoredSet, ScoreHeuristic, choice_set
+from skymason.planner.heuristics import RandomHeuristic, ScoredSet, ScoreHeuristic, choice_set
 
 
 @settings(max_examples=200, deadline=None)

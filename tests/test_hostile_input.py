@@ -7,6 +7,7 @@ then property-based fuzzing of structure files and of the ``run``/``graph``/``pa
 
 from __future__ import annotations
 
+import importlib
 import contextlib
 import io
 import json
@@ -21,18 +22,18 @@ import os
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-import mission.drawing
-import mission.mavlink_backend
-import mission.runner
-import mock_autopilot.cli as mock_cli
-from mission.cli import main
-from mission.config import ConfigError, MissionConfig, parse_crash, parse_outage
-from planner import limits
-from planner.errors import SkymasonError, StructureError
-from planner.library import load_structure
-from planner.structure import Structure
-import planner.structure_file
-from planner.structure_file import parse_structure_text, read_structure_file, structure_from_dict
+import skymason.mission.drawing
+import skymason.mission.mavlink_backend
+import skymason.mission.runner
+import skymason.mock_autopilot.cli as mock_cli
+from skymason.mission.cli import main
+from skymason.mission.config import ConfigError, MissionConfig, parse_crash, parse_outage
+from skymason.planner import limits
+from skymason.planner.errors import SkymasonError, StructureError
+from skymason.planner.library import load_structure
+from skymason.planner.structure import Structure
+import skymason.planner.structure_file
+from skymason.planner.structure_file import parse_structure_text, read_structure_file, structure_from_dict
 
 GOOD = """name: w
 stock: [-8.0, 1.8, 0.0]
@@ -158,7 +159,7 @@ def test_huge_file_is_refused_before_it_is_read(tmp_path, monkeypatch):
     with open(f, "wb") as fh:  # 100 MB, sparse: refused on its size, never opened
         fh.truncate(100 * 2**20)
     read = []
-    monkeypatch.setattr(planner.structure_file, "open", lambda *a, **k: read.append(a), raising=False)
+    monkeypatch.setattr(skymason.planner.structure_file, "open", lambda *a, **k: read.append(a), raising=False)
     t = time.monotonic()
     with pytest.raises(StructureError, match="104,857,600 bytes; structure files are at most 16,777,216") as e:
         read_structure_file(f)
@@ -251,7 +252,7 @@ def test_end_to_end_exit_codes(tmp_path):
     for args in (["run", "--structure", str(f)], ["run", "--uavs", "100000"],
                  ["mock-autopilot", "--home", "999,999,0", "--duration", "1", "--structure", "none"],
                  ["run", "--uavs", "x"]):
-        p = subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=60)
+        p = subprocess.run([sys.executable, "-m", "skymason.mission", *args], capture_output=True, text=True, timeout=60)
         assert p.returncode == 2, (args, p.stderr)
         lines = p.stderr.splitlines()
         assert len(lines) == 1 and lines[0].startswith("skymason: error: "), (args, p.stderr)
@@ -428,10 +429,10 @@ def no_flight(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "good.yaml").write_text(GOOD)
     (tmp_path / "bad.yaml").write_text(GOOD.replace("id: 100", "id: 100.5"))
-    monkeypatch.setattr(mission.runner, "simulate", _stop)
-    monkeypatch.setattr(mission.mavlink_backend, "fly", _stop)
-    monkeypatch.setattr(mission.drawing, "draw_graph", lambda *a, **k: None)
-    import planner.partition  # noqa: F401  (imported once, not inside a timed example)
+    monkeypatch.setattr(skymason.mission.runner, "simulate", _stop)
+    monkeypatch.setattr(skymason.mission.mavlink_backend, "fly", _stop)
+    monkeypatch.setattr(skymason.mission.drawing, "draw_graph", lambda *a, **k: None)
+    importlib.import_module("skymason.planner.partition")  # imported once, not inside a timed example
 
     async def no_run(*_a, **_k):
         raise _Validated

@@ -16,21 +16,21 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from mission.config import ConfigError, MissionConfig
-from mission.events import EventLog
-from mission.mavlink_backend import fly
-from mock_autopilot.errors import ConfigError as MockConfigError
-from mock_autopilot.fleet import MockFleet, SpawnLayout
-from mock_autopilot.site import Site, SiteSlot, site_from_structure
-from mock_autopilot.testing import MavlinkClient, VehicleHarness
-from mock_autopilot.udp import free_udp_ports
-from mock_autopilot.vehicle import MockVehicle, VehicleConfig
-from planner.library import load_structure
-from vehicles.clock import Clock
-from vehicles.geo import DEFAULT_HOME, ned_to_global
-from vehicles.mavlink import MavlinkVehicle
-from vehicles.mavlink_link import LinkError, MavlinkLink
-from vehicles.signing import SignatureVerifier, SigningKeyError, parse_signing_key, signing_timestamp
+from skymason.mission.config import ConfigError, MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.mavlink_backend import fly
+from skymason.mock_autopilot.errors import ConfigError as MockConfigError
+from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+from skymason.mock_autopilot.site import Site, SiteSlot, site_from_structure
+from skymason.mock_autopilot.testing import MavlinkClient, VehicleHarness
+from skymason.mock_autopilot.udp import free_udp_ports
+from skymason.mock_autopilot.vehicle import MockVehicle, VehicleConfig
+from skymason.planner.library import load_structure
+from skymason.vehicles.clock import Clock
+from skymason.vehicles.geo import DEFAULT_HOME, ned_to_global
+from skymason.vehicles.mavlink import MavlinkVehicle
+from skymason.vehicles.mavlink_link import LinkError, MavlinkLink
+from skymason.vehicles.signing import SignatureVerifier, SigningKeyError, parse_signing_key, signing_timestamp
 
 SPEEDUP = 20.0
 SITE = Site([SiteSlot(10, 0.0, 0.0, -0.1), SiteSlot(11, 0.0, 1.0, -0.1)], (-8.0, 2.0, 0.0))
@@ -262,7 +262,7 @@ def test_inject_failure_needs_an_authorised_source():
 
 
 def _decode(datagrams):
-    from mock_autopilot.testing import decode_datagrams
+    from skymason.mock_autopilot.testing import decode_datagrams
 
     p = M.MAVLink(None)
     p.robust_parsing = True
@@ -414,7 +414,6 @@ async def test_the_adapter_counts_confirmation_up_across_its_rounds():
         stop = False
 
         async def vehicle():
-            loop = asyncio.get_running_loop()
             parser = M.MAVLink(None)
             parser.robust_parsing = True
             while not stop:
@@ -467,7 +466,7 @@ async def test_a_mission_flown_signed_on_the_pymavlink_backend_and_the_key_shown
                                                                    0, 0, 0, 0, 0)), fleet.vehicle_addresses[0])
 
         task = asyncio.ensure_future(attack())
-        with open(events, "w", encoding="utf-8") as f:
+        with open(events, "w", encoding="utf-8") as f:  # noqa: ASYNC230 (a test's own event file)
             log = EventLog(f)
             r = await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, origin=fleet.site_origin,
                           speedup=30.0, log=log, signing_key=KEY.hex())
@@ -479,8 +478,8 @@ async def test_a_mission_flown_signed_on_the_pymavlink_backend_and_the_key_shown
         shown = [repr(fleet), repr(fleet.configs[0]), repr(fleet.vehicle(1).config), repr(fleet.vehicle(1)._signer),
                  repr(fleet.vehicle(1)._verifier), str(r.summary())]
     # the CLIs: the mock's banner, and the MAVSDK backend's refusal (one line)
-    from mission.cli import main as skymason
-    from mock_autopilot.cli import main as mock_main
+    from skymason.mission.cli import main as skymason
+    from skymason.mock_autopilot.cli import main as mock_main
 
     port = free_udp_ports(1)[0]
     assert await asyncio.to_thread(mock_main, ["--structure", "none", "--duration", "0.2", "--bind-port-base", "0",

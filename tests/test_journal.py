@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from mission.cli import main
-from mission.journal import Journal
-from planner.assembly_graph import AssemblyGraph
-from planner.library import load_structure
+from skymason.mission.cli import main
+from skymason.mission.journal import Journal
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.library import load_structure
 
 ROOT = Path(__file__).resolve().parents[1]
 DIE = [sys.executable, str(ROOT / "tests" / "tools" / "die_after_placements.py")]
@@ -86,7 +86,7 @@ def test_journal_refusals_are_one_line(tmp_path, capsys):
 
 def test_an_assignment_is_on_disk_before_the_robot_acts_on_it(tmp_path):
     """Every event is committed when emit() returns: a reader sees it at once."""
-    from mission.events import EventLog
+    from skymason.mission.events import EventLog
 
     j = Journal.create(tmp_path / "m.db", ["run"])
     log = EventLog()
@@ -103,8 +103,8 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
     """The real thing: `skymason run` over MAVLink against a mock fleet, SIGKILLed after 5
     placements; `skymason run --resume` finishes the wall. The mock's wall holds each brick
     once and no release fell on a filled slot."""
-    from mock_autopilot.fleet import MockFleet, SpawnLayout
-    from mock_autopilot.site import site_from_structure
+    from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+    from skymason.mock_autopilot.site import site_from_structure
 
     s = load_structure("icuas2020")
     st = s.stock
@@ -116,7 +116,7 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
                 "--origin", f"{o.lat_deg},{o.lon_deg},{o.alt_m}"]
         for url in fleet.connection_strings:
             args += ["--connect", url]
-        cmd = [sys.executable, "-m", "mission", *args]
+        cmd = [sys.executable, "-m", "skymason.mission", *args]
         proc = await asyncio.create_subprocess_exec(*cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
@@ -127,7 +127,7 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
         await proc.wait()
         killed = _placements(j)
         assert len(killed) >= 5 and len(fleet.site.placed_brick_ids()) < len(s.bricks)
-        resume = await asyncio.create_subprocess_exec(sys.executable, "-m", "mission", "run", "--resume", str(j), "--json",
+        resume = await asyncio.create_subprocess_exec(sys.executable, "-m", "skymason.mission", "run", "--resume", str(j), "--json",
                                                       cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         out, err = await asyncio.wait_for(resume.communicate(), timeout=120)
         assert resume.returncode == 0, err.decode()[-2000:]
@@ -141,7 +141,7 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
 def test_the_journal_never_keeps_the_signing_key(tmp_path, capsys):
     """A signed mission's journal holds its command line with the key blanked; resuming asks
     for the key again."""
-    from mission.cli import _redacted, _resumed_argv
+    from skymason.mission.cli import _redacted, _resumed_argv
 
     key = "correct horse battery staple"
     assert _redacted(["run", "--signing-key", key, "--uavs", "2"]) == ["run", "--signing-key", "<redacted>", "--uavs", "2"]
@@ -162,7 +162,7 @@ def test_the_signing_key_can_come_from_the_environment(monkeypatch):
     journal's command line never holds it."""
     import argparse
 
-    from mission.cli import SIGNING_KEY_ENV, _key_text
+    from skymason.mission.cli import SIGNING_KEY_ENV, _key_text
 
     monkeypatch.setenv(SIGNING_KEY_ENV, "from the environment")
     assert _key_text(argparse.Namespace(signing_key=None)) == "from the environment"

@@ -1,10 +1,16 @@
 """Dependencies point one way: the product (planner, vehicles) never imports the test harness
-(mock_autopilot); what both speak lives in vehicles/ (geo, site_protocol)."""
+(mock_autopilot); what both speak lives in vehicles/ (geo, site_protocol). Every module is
+imported by its name in the one namespace, ``skymason``, and no two modules import each other,
+directly or around a circle (counting imports inside functions and under TYPE_CHECKING)."""
 
 import ast
 from pathlib import Path
 
+import networkx as nx
+
 ROOT = Path(__file__).resolve().parents[1]
+FOLDERS = {"skymason": "skymason", "planner": "skymason.planner", "vehicles": "skymason.vehicles",
+           "mission": "skymason.mission", "mock_autopilot": "skymason.mock_autopilot"}
 
 
 def imports_of(path: Path) -> set[str]:
@@ -14,20 +20,57 @@ def imports_of(path: Path) -> set[str]:
             out |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module:
             out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names}  # (a submodule, if it is one)
+    return out
+
+
+def modules() -> dict[str, Path]:
+    """skymason module name -> its source file."""
+    out = {}
+    for folder, package in FOLDERS.items():
+        for f in sorted((ROOT / folder).glob("*.py")):
+            out[package if f.stem == "__init__" else f"{package}.{f.stem}"] = f
     return out
 
 
 def test_planner_and_vehicles_never_import_the_mock():
     offenders = {}
-    for pkg in ("planner", "vehicles"):
-        for f in (ROOT / pkg).glob("*.py"):
-            bad = sorted(m for m in imports_of(f) if m == "mock_autopilot" or m.startswith("mock_autopilot."))
+    for name, f in modules().items():
+        if name.startswith(("skymason.planner", "skymason.vehicles")):
+            bad = sorted(m for m in imports_of(f) if m.startswith("skymason.mock_autopilot"))
             if bad:
-                offenders[str(f.relative_to(ROOT))] = bad
+                offenders[name] = bad
     assert offenders == {}
 
 
 def test_planner_has_no_io_or_asyncio():
-    for f in (ROOT / "planner").glob("*.py"):
-        mods = imports_of(f)
-        assert not {"asyncio", "socket", "time"} & mods, f
+    for name, f in modules().items():
+        if name.startswith("skymason.planner"):
+            assert not {"asyncio", "socket", "time"} & imports_of(f), name
+
+
+def test_every_import_of_our_code_goes_through_the_skymason_namespace():
+    bare = ("planner", "vehicles", "mission", "mock_autopilot")
+    files = [*modules().values(), *sorted((ROOT / "tests").rglob("*.py")), *sorted((ROOT / "bench").glob("*.py")),
+             ROOT / "conftest.py"]
+    offenders = {str(f.relative_to(ROOT)): sorted(m for m in imports_of(f) if m.split(".")[0] in bare) for f in files}
+    assert {f: m for f, m in offenders.items() if m} == {}
+
+
+def test_no_import_circles():
+    mods = modules()
+    g = nx.DiGraph()
+    for name, f in mods.items():
+        if f.stem == "__init__":
+            continue  # the packages' __init__ are lazy facades over their modules
+        g.add_node(name)
+        found = imports_of(f)
+        for m in found:
+            if m in mods and m != name:
+                if mods[m].stem == "__init__" and any(x.startswith(m + ".") and x in mods for x in found):
+                    continue  # `from skymason.planner import limits`: the submodule, counted on its own
+                assert mods[m].stem != "__init__" or not name.startswith(m + "."), \
+                    f"{name} imports its own package's facade {m}: import the defining module instead"
+                g.add_edge(name, m)
+    cycles = sorted(sorted(c) for c in nx.simple_cycles(g))
+    assert cycles == [], cycles

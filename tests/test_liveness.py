@@ -2,14 +2,14 @@
 
 import pytest
 
-from mission.cli import main
-from mission.config import CrashSpec, MissionConfig
-from mission.events import EventLog
-from mission.runner import simulate
-from planner.assembly_graph import AssemblyGraph
-from planner.centralized import CentralizedPlanner
-from planner.durations import DurationModel
-from planner.messages import Hold, PlaceCheck, Task, TaskRequest
+from skymason.mission.cli import main
+from skymason.mission.config import CrashSpec, MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.runner import simulate
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.centralized import CentralizedPlanner
+from skymason.planner.durations import DurationModel
+from skymason.planner.messages import Hold, PlaceCheck, Task, TaskRequest
 from tests.helpers import G, wall
 
 
@@ -100,7 +100,7 @@ def test_a_robot_reporting_progress_is_not_taken_for_failed_when_it_overruns(awa
     """On a lossy link every step takes longer than believed. A robot that keeps reporting
     progress (each grasp attempt) is not presumed failed by an overrun until it is also silent
     for silence_s; in the paper's setting (progress_aware=False) the belief alone decides."""
-    from planner.messages import Progress
+    from skymason.planner.messages import Progress
 
     s, p = _two_layer_planner(fault_margin_s=0.0, silence_s=20.0, progress_aware=aware)
     t = p.handle(TaskRequest(uav=1, position=s.stock), 0.0)
@@ -117,7 +117,7 @@ def test_a_robot_reporting_progress_is_not_taken_for_failed_when_it_overruns(awa
 def test_progress_reports_cut_false_reallocations_in_simulation():
     """Slow grasps (p = 0.5) overrun the belief often; with progress reports the planner
     re-allocates less and fewer bricks are dropped, over the same 20 seeds."""
-    from mission.config import MissionConfig as C
+    from skymason.mission.config import MissionConfig as C
 
     def total(progress):
         rs = [simulate(C(uavs=3, seed=s, fail_prob=0.5, fault_margin_s=0.0, progress_reports=progress)) for s in range(20)]

@@ -6,19 +6,19 @@ import os
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mock_autopilot.fleet import MockFleet, SpawnLayout
-from mock_autopilot.site import site_from_structure
-from planner.assembly_graph import AssemblyGraph
-from planner.library import load_structure
-from mission.config import MissionConfig
-from mission.events import EventLog
-from mission.mavlink_backend import MissionSetupError, demo, fly
-from mission.runner import run_mission
-from vehicles.base import VehicleError, VehicleLost
-from vehicles.clock import Clock
-from vehicles.geo import GeoOrigin
-from vehicles.mavlink import MavlinkVehicle
-from vehicles.mavlink_link import LinkError, MavlinkLink, parse_connection_string
+from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+from skymason.mock_autopilot.site import site_from_structure
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.library import load_structure
+from skymason.mission.config import MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.mavlink_backend import MissionSetupError, demo, fly
+from skymason.mission.runner import run_mission
+from skymason.vehicles.base import VehicleError, VehicleLost
+from skymason.vehicles.clock import Clock
+from skymason.vehicles.geo import GeoOrigin
+from skymason.vehicles.mavlink import MavlinkVehicle
+from skymason.vehicles.mavlink_link import LinkError, MavlinkLink, parse_connection_string
 
 SPEEDUP = 30.0
 
@@ -262,7 +262,7 @@ async def test_communication_less_strategy_over_mavlink_observes_the_mock_site()
 async def test_demo_with_a_mock_crash_completes():
     """The mock crashes UAV 2 mid-mission; a brick it released just before going silent is
     found on the wall by the UAV sent to place it again (found_placed), not re-fetched forever."""
-    from mission.config import CrashSpec
+    from skymason.mission.config import CrashSpec
 
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=0, crashes=(CrashSpec(2, 40.0),)), speedup=SPEEDUP, log=log)
@@ -290,7 +290,7 @@ async def test_outgoing_packets_carry_increasing_sequence_numbers():
 @pytest.mark.asyncio
 @pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
 async def test_outage_longer_than_the_link_timeout_then_the_uav_rejoins(strategy):
-    from mission.config import OutageSpec
+    from skymason.mission.config import OutageSpec
 
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=1, strategy=strategy, outages=(OutageSpec(1, 30.0, 20.0),)),
@@ -336,7 +336,7 @@ async def test_strict_start_up_waits_retries_and_takes_off_to_the_autopilots_hei
     the grasp sensor do the rest."""
     s = load_structure("icuas2020")
     log = EventLog()
-    from vehicles.flight_profile import FlightProfile
+    from skymason.vehicles.flight_profile import FlightProfile
 
     async with fleet_for(s, 2, fail_prob=0.0, seed=2, autopilot=autopilot, profile="strict") as fleet:
         r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
@@ -392,7 +392,7 @@ def test_two_vehicles_with_one_id_behind_one_address_are_refused_by_their_boot_c
 
 
 def test_flavour_from_the_heartbeat():
-    from vehicles.startup import flavour_of
+    from skymason.vehicles.startup import flavour_of
 
     assert flavour_of(mavlink2.MAV_AUTOPILOT_PX4) == "px4"
     assert flavour_of(mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA) == "ardupilot"
@@ -405,7 +405,7 @@ async def test_grasp_sensor_tells_the_truth_where_the_ack_only_says_the_actuator
     """The strict mock ACKs every DO_GRIPPER ACCEPTED (as PX4/ArduPilot: the actuator moved)
     and tells the grasp only by its GRASP sensor. With --grasp sensor the failed grasps (p =
     0.3) are seen and retried, and every brick reported placed is on the mock's wall."""
-    from vehicles.flight_profile import FlightProfile
+    from skymason.vehicles.flight_profile import FlightProfile
 
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=2, seed=5, fail_prob=0.3, max_mission_s=70.0), backend=backend,
@@ -444,7 +444,7 @@ async def test_communication_less_without_a_site_source_is_a_set_up_error():
 async def test_one_site_frame_for_vehicles_whose_homes_are_apart(backend):
     """The strict mock puts each vehicle's HOME_POSITION where it booted (2 m apart). Given the
     site origin, every vehicle flies in that one frame: each brick lands in its slot."""
-    from vehicles.flight_profile import FlightProfile
+    from skymason.vehicles.flight_profile import FlightProfile
 
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=2, seed=3, fail_prob=0.0, max_mission_s=50.0), backend=backend,
@@ -466,8 +466,8 @@ async def test_without_an_origin_uav_1s_home_is_everybodys_frame():
 
 
 def test_a_grasp_below_the_minimum_clearance_is_refused():
-    from planner.geometry import Ned
-    from vehicles.flight_profile import FlightProfile, grasp_point
+    from skymason.planner.geometry import Ned
+    from skymason.vehicles.flight_profile import FlightProfile, grasp_point
 
     p = FlightProfile(gripper_offset_m=0.3, min_clearance_m=0.4)
     assert grasp_point(p, Ned(1.0, 2.0, -0.2), 0.0, 1) == Ned(1.0, 2.0, pytest.approx(-0.5))
@@ -482,7 +482,7 @@ async def test_a_grasp_sensor_that_lies_once(confirm):
     """UAV 1's first grab fails, and the GRASP sensor says it holds a brick (once). Trusting it,
     the UAV 'places' a brick that is not there; with --confirm-place the site observation
     catches it and another brick is fetched: every brick reported placed is on the wall."""
-    from vehicles.flight_profile import FlightProfile
+    from skymason.vehicles.flight_profile import FlightProfile
 
     s = load_structure("icuas2020")
     log = EventLog()

@@ -17,20 +17,20 @@ from mavsdk.plugins.action import ActionError, ActionResult  # noqa: E402
 from mavsdk.plugins.gripper import GripperResult  # noqa: E402
 from mavsdk.plugins.mavlink_direct import MavlinkDirectError, MavlinkDirectResult  # noqa: E402
 
-from mock_autopilot.fleet import MockFleet, SpawnLayout  # noqa: E402
-from vehicles.geo import DEFAULT_HOME, GeoOrigin, ned_to_global  # noqa: E402
-from mock_autopilot.site import site_from_structure  # noqa: E402
-from mock_autopilot.udp import free_udp_ports  # noqa: E402
-from mission.config import MissionConfig  # noqa: E402
-from mission.events import EventLog  # noqa: E402
-from mission.runner import run_mission  # noqa: E402
-from planner.assembly_graph import AssemblyGraph  # noqa: E402
-from planner.geometry import Ned  # noqa: E402
-from planner.library import load_structure  # noqa: E402
-from vehicles.base import CommandRejected, VehicleError, VehicleLost  # noqa: E402
-from vehicles.clock import Clock  # noqa: E402
-from vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE  # noqa: E402
-from vehicles.mavsdk_vehicle import (  # noqa: E402
+from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout  # noqa: E402
+from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin, ned_to_global  # noqa: E402
+from skymason.mock_autopilot.site import site_from_structure  # noqa: E402
+from skymason.mock_autopilot.udp import free_udp_ports  # noqa: E402
+from skymason.mission.config import MissionConfig  # noqa: E402
+from skymason.mission.events import EventLog  # noqa: E402
+from skymason.mission.runner import run_mission  # noqa: E402
+from skymason.planner.assembly_graph import AssemblyGraph  # noqa: E402
+from skymason.planner.geometry import Ned  # noqa: E402
+from skymason.planner.library import load_structure  # noqa: E402
+from skymason.vehicles.base import CommandRejected, VehicleError, VehicleLost  # noqa: E402
+from skymason.vehicles.clock import Clock  # noqa: E402
+from skymason.vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE  # noqa: E402
+from skymason.vehicles.mavsdk_vehicle import (  # noqa: E402
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
@@ -282,7 +282,7 @@ async def test_gripper_plugin_mode_cannot_see_a_fallen_brick():
 async def test_lost_gripper_acks_are_resent_not_executed_twice(monkeypatch):
     """The first COMMAND_ACK of every DO_GRIPPER is lost: the adapter resends with
     ``confirmation`` 1 and the mock answers from its cache instead of releasing again."""
-    from mock_autopilot.vehicle import MockVehicle
+    from skymason.mock_autopilot.vehicle import MockVehicle
 
     executed, dropped = [], []
     ack = MockVehicle._ack
@@ -363,9 +363,9 @@ def test_interpreter_exits_promptly_without_close():
     """A vehicle left open at exit: MAVSDK's atexit hook and the idle pool let the process end."""
     code = textwrap.dedent("""
         import asyncio
-        from mock_autopilot.fleet import MockFleet
-        from vehicles.clock import Clock
-        from vehicles.mavsdk_vehicle import connect_mavsdk_fleet
+        from skymason.mock_autopilot.fleet import MockFleet
+        from skymason.vehicles.clock import Clock
+        from skymason.vehicles.mavsdk_vehicle import connect_mavsdk_fleet
 
         async def main():
             fleet = await MockFleet(1, speedup=30).start()
@@ -477,7 +477,7 @@ async def test_the_vehicles_own_cruise_speed_sets_the_flight_budgets(autopilot):
 async def test_two_autopilots_with_one_system_id_are_refused():
     """Two mock processes both at system id 1, sending to one MAVSDK port. MAVSDK does not
     say who sent what; their two boot clocks in the position telemetry do: a clear refusal."""
-    from mock_autopilot.udp import free_udp_ports
+    from skymason.mock_autopilot.udp import free_udp_ports
 
     [port] = free_udp_ports(1)
     async with fleet_for(1, client_port_base=port) as first:

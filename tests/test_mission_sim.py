@@ -6,12 +6,12 @@ from collections import Counter
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from planner.assembly_graph import AssemblyGraph
-from planner.library import load_structure
-from mission.config import ConfigError, CrashSpec, MissionConfig, OutageSpec
-from mission.events import EventLog
-from mission.runner import simulate
-from mission.virtual_time import VirtualDeadlock, VirtualTimeLoop, run_virtual
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.library import load_structure
+from skymason.mission.config import ConfigError, CrashSpec, MissionConfig, OutageSpec
+from skymason.mission.events import EventLog
+from skymason.mission.runner import simulate
+from skymason.mission.virtual_time import VirtualDeadlock, VirtualTimeLoop, run_virtual
 
 
 def placements(log: EventLog) -> list[int]:
@@ -184,11 +184,11 @@ def test_mbzirc_wall_with_more_uavs():
 
 
 def test_a_brick_that_falls_on_a_filled_slot_is_found_placed():
-    from planner.geometry import Ned
-    from mission.metrics import UavStats
-    from mission.pick_and_place import Delivery, GateAnswer, deliver
-    from vehicles.base import Health
-    from vehicles.clock import Clock
+    from skymason.planner.geometry import Ned
+    from skymason.mission.metrics import UavStats
+    from skymason.mission.pick_and_place import Delivery, GateAnswer, deliver
+    from skymason.vehicles.base import Health
+    from skymason.vehicles.clock import Clock
 
     class FellVehicle:
         uav_id = 1
@@ -216,9 +216,9 @@ def _fleet_with_grippers(fail_probs, seed=0):
     """Simulated vehicles with their own gripper failure probabilities (1.0: broken)."""
     import random
 
-    from mission.runner import prepare, spawn_point
-    from vehicles.clock import Clock
-    from vehicles.simulated import SimulatedSite, SimulatedVehicle
+    from skymason.mission.runner import prepare, spawn_point
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.simulated import SimulatedSite, SimulatedVehicle
 
     cfg = MissionConfig(uavs=len(fail_probs), seed=seed, max_attempts=6)
     prep = prepare(cfg)
@@ -234,7 +234,7 @@ def _fleet_with_grippers(fail_probs, seed=0):
 def test_a_broken_gripper_gives_up_and_its_task_goes_to_another_uav(strategy):
     from dataclasses import replace
 
-    from mission.runner import run_mission
+    from skymason.mission.runner import run_mission
 
     cfg, vs, clock, site = _fleet_with_grippers([1.0, 0.0, 0.0])
     cfg = replace(cfg, strategy=strategy)
@@ -249,7 +249,7 @@ def test_a_broken_gripper_gives_up_and_its_task_goes_to_another_uav(strategy):
 
 
 def test_every_gripper_broken_ends_the_mission_with_a_clear_reason_not_a_loop():
-    from mission.runner import run_mission
+    from skymason.mission.runner import run_mission
 
     cfg, vs, clock, site = _fleet_with_grippers([1.0, 1.0])
     log = EventLog()

@@ -47,7 +47,7 @@ async def test_mavproxy_detects_vehicle_and_reads_params(mock_fleet, tmp_path, a
                     return m
         try:
             return await asyncio.wait_for(read(), timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise AssertionError(f"MAVProxy did not print {pattern!r} within {timeout} s:\n" + "".join(lines)) from None
 
     async def command(text: str) -> None:
@@ -90,12 +90,12 @@ async def test_mavproxy_watches_a_mission_through_the_ground_station_link(tmp_pa
     """Every mock vehicle has a second, ground-station link (like PX4 SITL's to 14550): MAVProxy
     listening there sees every vehicle while skymason flies the mission on the first links,
     and the mission loses nobody."""
-    from mock_autopilot.fleet import MockFleet, SpawnLayout
-    from mock_autopilot.site import site_from_structure
-    from mock_autopilot.udp import free_udp_ports
-    from mission.config import MissionConfig
-    from mission.mavlink_backend import fly
-    from planner.library import load_structure
+    from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+    from skymason.mock_autopilot.site import site_from_structure
+    from skymason.mock_autopilot.udp import free_udp_ports
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.mavlink_backend import fly
+    from skymason.planner.library import load_structure
 
     exe = _mavproxy()
     assert exe is not None, "MAVProxy is not installed: pip install -e '.[test]'"

@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from mock_autopilot.fleet import SpawnLayout
-from vehicles.geo import DEFAULT_HOME, ned_to_global
-from mock_autopilot.site import Site, SiteSlot
+from skymason.mock_autopilot.fleet import SpawnLayout
+from skymason.vehicles.geo import DEFAULT_HOME, ned_to_global
+from skymason.mock_autopilot.site import Site, SiteSlot
 
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402

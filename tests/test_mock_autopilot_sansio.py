@@ -9,14 +9,14 @@ import random
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-import vehicles.geo
-import vehicles.site_protocol
-from mock_autopilot.errors import ConfigError, SiteError, SiteProtocolError
-from vehicles.geo import DEFAULT_HOME, GeoOrigin, global_to_ned, ned_to_global
-from mock_autopilot.gripper import Gripper, GripperOutcome
-from mock_autopilot.modes import px4_custom_mode
-from mock_autopilot.site import Site, SiteSlot, site_from_structure
-from vehicles.site_protocol import (
+import skymason.vehicles.geo
+import skymason.vehicles.site_protocol
+from skymason.mock_autopilot.errors import ConfigError, SiteError, SiteProtocolError
+from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin, global_to_ned, ned_to_global
+from skymason.mock_autopilot.gripper import Gripper, GripperOutcome
+from skymason.mock_autopilot.modes import px4_custom_mode
+from skymason.mock_autopilot.site import Site, SiteSlot, site_from_structure
+from skymason.vehicles.site_protocol import (
     SITE_REQUEST_PAYLOAD_TYPE,
     SITE_STATE_PAYLOAD_TYPE,
     SLOTS_PER_CHUNK,
@@ -27,8 +27,8 @@ from vehicles.site_protocol import (
     encode_site_state,
     pad_payload,
 )
-from mock_autopilot.testing import VehicleHarness
-from mock_autopilot.vehicle import MockVehicle, VehicleConfig
+from skymason.mock_autopilot.testing import VehicleHarness
+from skymason.mock_autopilot.vehicle import MockVehicle, VehicleConfig
 
 STOCK = (-8.0, 2.0, 0.0)
 SLOTS = [SiteSlot(10, 0.0, 0.0, -0.1), SiteSlot(11, 0.0, 1.0, -0.1), SiteSlot(12, 0.0, 0.0, -0.3)]
@@ -70,7 +70,7 @@ def airborne(h: VehicleHarness, alt: float = 2.5) -> None:
 
 # ---------------------------------------------------------------------- geo & site ---
 def test_doctests_of_geo_and_site_protocol():
-    for mod in (vehicles.geo, vehicles.site_protocol):
+    for mod in (skymason.vehicles.geo, skymason.vehicles.site_protocol):
         assert doctest.testmod(mod).failed == 0
 
 
@@ -215,8 +215,8 @@ def test_telemetry_streams_and_identity():
     gps = next(m for m in got if m.get_type() == "GPS_RAW_INT")
     assert gps.fix_type == M.GPS_FIX_TYPE_3D_FIX
     home = next(m for m in got if m.get_type() == "HOME_POSITION")  # where it booted, 5 m south of the site origin
-    from vehicles.geo import ned_to_global
-    from planner.geometry import Ned
+    from skymason.vehicles.geo import ned_to_global
+    from skymason.planner.geometry import Ned
 
     g = ned_to_global(DEFAULT_HOME, Ned(-5.0, 0.0, 0.0))
     assert (home.latitude, home.longitude, home.altitude) == (round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), 488000)

@@ -11,13 +11,13 @@ import sys
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from mock_autopilot.cli import build_parser, fleet_from_args, main, parse_crash, parse_outage
-from mock_autopilot.errors import ConfigError, FaultSpecError
-from mock_autopilot.fleet import MockFleet, SpawnLayout
-from vehicles.geo import DEFAULT_HOME, ned_to_global
-from mock_autopilot.site import Site, SiteSlot
-from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, decode_site_state, pad_payload
-from mock_autopilot.udp import free_udp_ports
+from skymason.mock_autopilot.cli import build_parser, fleet_from_args, main, parse_crash, parse_outage
+from skymason.mock_autopilot.errors import ConfigError, FaultSpecError
+from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+from skymason.vehicles.geo import DEFAULT_HOME, ned_to_global
+from skymason.mock_autopilot.site import Site, SiteSlot
+from skymason.vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, decode_site_state, pad_payload
+from skymason.mock_autopilot.udp import free_udp_ports
 
 SITE = Site([SiteSlot(1, 0.0, 0.0, -0.1), SiteSlot(2, 0.0, 0.3, -0.1)], (-8.0, 1.8, 0.0))
 
@@ -144,7 +144,7 @@ async def test_cli_subprocess_exits_cleanly_on_sigterm(mavlink_client):
     port = free_udp_ports(1)[0]
     c = await mavlink_client(port)
     env = dict(os.environ, PYTHONPATH=os.getcwd())
-    p = await asyncio.create_subprocess_exec(sys.executable, "-m", "mock_autopilot", "--structure", "none", "--bind-port-base", "0",
+    p = await asyncio.create_subprocess_exec(sys.executable, "-m", "skymason.mock_autopilot", "--structure", "none", "--bind-port-base", "0",
                                              "--target-port", str(port), "-q", env=env)
     try:
         hb = await c.recv_match("HEARTBEAT", timeout=20)
@@ -164,7 +164,7 @@ async def test_shared_port_bus_delivers_a_packet_sent_to_every_vehicle_once():
 
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from mock_autopilot.fleet import MockFleet
+    from skymason.mock_autopilot.fleet import MockFleet
 
     async with MockFleet(2, shared_port=True, speedup=10) as fleet:
         mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -184,8 +184,8 @@ async def test_shared_port_bus_delivers_a_packet_sent_to_every_vehicle_once():
 
 @pytest.mark.asyncio
 async def test_first_sysid_for_separate_mock_processes():
-    from vehicles.clock import Clock
-    from vehicles.mavlink_link import MavlinkLink
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.mavlink_link import MavlinkLink
 
     async with MockFleet(n=2, first_sysid=5) as fleet:
         assert [v.system_id for v in fleet.vehicles] == [5, 6]

@@ -6,17 +6,17 @@ import sys
 
 import pytest
 
-from planner.assembly_graph import AssemblyGraph
-from planner.durations import DurationModel, slot_approach, stock_hover
-from planner.errors import SkymasonError
-from planner.geometry import Ned
-from planner.optimal import (
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.durations import DurationModel, slot_approach, stock_hover
+from skymason.planner.errors import SkymasonError
+from skymason.planner.geometry import Ned
+from skymason.planner.optimal import (
     ScheduledTask, ScheduleError, SolverUnavailableError, check_schedule, earliest_schedule, solve_optimal,
 )
-from mission.config import MissionConfig
-from mission.events import EventLog
-from mission.optimal_experiment import format_optimal, optimal_experiment
-from mission.runner import prepare, simulate, spawn_point
+from skymason.mission.config import MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.optimal_experiment import format_optimal, optimal_experiment
+from skymason.mission.runner import prepare, simulate, spawn_point
 from tests.helpers import G, R, wall
 
 ROW = wall([(0, 0.0, [G, G, G])])  # the middle brick first, then its two neighbours

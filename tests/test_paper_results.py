@@ -4,8 +4,8 @@ time by about a third."""
 
 import statistics
 
-from mission.config import MissionConfig
-from mission.runner import simulate
+from skymason.mission.config import MissionConfig
+from skymason.mission.runner import simulate
 
 RUNS = 24
 

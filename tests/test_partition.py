@@ -6,11 +6,11 @@ import networkx as nx
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from planner.assembly_graph import AssemblyGraph
-from planner.durations import DurationModel
-from planner.errors import SkymasonError
-from planner.library import generate_wall, load_structure
-from planner.partition import (
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.durations import DurationModel
+from skymason.planner.errors import SkymasonError
+from skymason.planner.library import generate_wall, load_structure
+from skymason.planner.partition import (
     Partition,
     PartitionError,
     conn_of_set,
@@ -344,8 +344,8 @@ def test_time_budget_refusals():
 
 
 def test_a_mission_flies_the_budgeted_partition():
-    from mission.config import MissionConfig
-    from mission.runner import prepare, simulate
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.runner import prepare, simulate
 
     spec = "gen:segments=2,layers=8,length=10,seed=3"
     cfg = MissionConfig(structure=spec, uavs=5, strategy="decentralized", fail_prob=0.0, partition_budget_s=0.0,

@@ -7,12 +7,12 @@ import random
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mission.config import CrashSpec, MissionConfig, OutageSpec
-from mission.events import EventLog
-from mission.runner import prepare, simulate
-from planner.centralized import CentralizedPlanner
-from planner.geometry import Ned
-from planner.messages import Dropped, Lost, PlaceCheck, Placed, Progress, Task, TaskRequest
+from skymason.mission.config import CrashSpec, MissionConfig, OutageSpec
+from skymason.mission.events import EventLog
+from skymason.mission.runner import prepare, simulate
+from skymason.planner.centralized import CentralizedPlanner
+from skymason.planner.geometry import Ned
+from skymason.planner.messages import Dropped, Lost, PlaceCheck, Placed, Progress, Task, TaskRequest
 
 
 def full_deadline(p: CentralizedPlanner) -> float | None:
@@ -69,8 +69,8 @@ def test_incremental_deadline_equals_the_full_recomputation(seed, uavs, progress
          link_timeout_s=None),
 ])
 def test_missions_decide_as_with_the_full_recomputation(kw, monkeypatch):
-    import mission.runner as runner
-    from mission.config import preset
+    import skymason.mission.runner as runner
+    from skymason.mission.config import preset
 
     kw = dict(kw)
     if kw.pop("preset_paper", False):

@@ -5,12 +5,12 @@ import sys
 
 import pytest
 
-from mission.cli import main
-from mission.config import CrashSpec, MissionConfig
-from mission.events import EventLog
-from mission.metrics import STATES
-from mission.plots import placement_times, plot_mission, timeline_bars
-from mission.runner import prepare, simulate
+from skymason.mission.cli import main
+from skymason.mission.config import CrashSpec, MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.metrics import STATES
+from skymason.mission.plots import placement_times, plot_mission, timeline_bars
+from skymason.mission.runner import prepare, simulate
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -61,7 +61,7 @@ def test_run_plot_decentralized_and_incomplete(tmp_path, capsys):
 
 
 def test_plot_of_a_mavlink_mission(tmp_path):
-    from mission.mavlink_backend import demo
+    from skymason.mission.mavlink_backend import demo
 
     log = EventLog()
     cfg = MissionConfig(uavs=2, seed=2)

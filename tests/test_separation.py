@@ -5,11 +5,11 @@ import math
 
 import pytest
 
-from mission.config import MissionConfig
-from mission.events import EventLog
-from mission.runner import simulate
-from planner.geometry import Ned
-from planner.separation import Separation, SeparationMonitor
+from skymason.mission.config import MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.runner import simulate
+from skymason.planner.geometry import Ned
+from skymason.planner.separation import Separation, SeparationMonitor
 
 
 def _monitor():
@@ -84,10 +84,10 @@ def test_one_uav_never_loses_separation():
 @pytest.mark.asyncio
 async def test_the_mock_observes_losses_itself_and_can_crash_colliders():
     """The mock's own monitor (not the mission's): two vehicles flown into one point."""
-    from mock_autopilot.fleet import MockFleet
-    from vehicles.clock import Clock
-    from vehicles.mavlink import MavlinkVehicle
-    from vehicles.mavlink_link import MavlinkLink
+    from skymason.mock_autopilot.fleet import MockFleet
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.mavlink import MavlinkVehicle
+    from skymason.vehicles.mavlink_link import MavlinkLink
 
     async with MockFleet(n=2, speedup=20.0, collision_radius_m=0.5) as fleet:
         clock = Clock(20.0)
@@ -108,8 +108,8 @@ async def test_the_mock_observes_losses_itself_and_can_crash_colliders():
 
 # -- prevention: --deconflict (simulated vehicles) ------------------------------------------------
 def _two(deconflict, structure=None):
-    from mission.runner import prepare, simulated_fleet
-    from vehicles.clock import Clock
+    from skymason.mission.runner import prepare, simulated_fleet
+    from skymason.vehicles.clock import Clock
 
     cfg = MissionConfig(uavs=2, deconflict=deconflict, fail_prob=0.0, **({"structure": structure} if structure else {}))
     prep = prepare(cfg)
@@ -123,7 +123,7 @@ def _two(deconflict, structure=None):
 def test_hand_made_scenarios_lose_separation_only_without_deconfliction(deconflict):
     """Two UAVs sent to adjacent slots, to the same stock point, and across each other's path:
     the monitor reports losses without deconfliction and none with it."""
-    from mission.virtual_time import VirtualTimeLoop
+    from skymason.mission.virtual_time import VirtualTimeLoop
 
     prep, clock, site, (a, b) = _two(deconflict)
     s = prep.structure
@@ -182,7 +182,7 @@ from hypothesis import HealthCheck, Phase, example, given, settings, strategies 
          outage=(5, 29.6, 14.9))
 def test_property_deconfliction_never_loses_separation_and_places_each_brick_once(
         segments, layers, length, wall_seed, uavs, p, strategy, seed, crash, outage):
-    from mission.config import CrashSpec, OutageSpec
+    from skymason.mission.config import CrashSpec, OutageSpec
 
     crashes = (CrashSpec(min(crash[0], uavs), round(crash[1], 1)),) if crash else ()
     outages = (OutageSpec(min(outage[0], uavs), round(outage[1], 1), round(outage[2], 1)),) if outage else ()
@@ -207,7 +207,7 @@ def test_checking_only_the_moved_uavs_pairs_finds_what_checking_every_pair_finds
     """The monitor checks a UAV's pairs when it moves (N pairs a report), the rest lazily, and
     skips pairs whose bounding boxes are far apart; the eager reference checks every pair at
     every move, exactly. Same losses, same closest approach."""
-    import planner.separation as sep_mod
+    import skymason.planner.separation as sep_mod
 
     lazy, eager = _monitor(), _monitor()
     far = sep_mod._far_apart

@@ -3,11 +3,11 @@ from collections import Counter
 
 import pytest
 
-from planner.assembly_graph import AssemblyGraph
-from planner.errors import StructureError
-from planner.library import generate_wall, icuas2020, load_structure, mbzirc2020
-from planner.structure import BrickType
-from planner.structure_file import read_structure_file, structure_to_dict
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.errors import StructureError
+from skymason.planner.library import generate_wall, icuas2020, load_structure, mbzirc2020
+from skymason.planner.structure import BrickType
+from skymason.planner.structure_file import read_structure_file, structure_to_dict
 
 import networkx as nx
 import yaml

@@ -3,7 +3,7 @@ built by 3 UAVs takes over a year."""
 
 import asyncio
 
-from mission.virtual_time import VirtualTimeLoop, run_virtual
+from skymason.mission.virtual_time import VirtualTimeLoop, run_virtual
 
 
 def test_timers_still_fire_past_two_to_the_24_seconds():

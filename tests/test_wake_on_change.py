@@ -1,8 +1,8 @@
 """Waiting without polling (issue 11): idle robots are woken by the planner's changes."""
 
-from mission.config import MissionConfig
-from mission.events import EventLog
-from mission.runner import simulate
+from skymason.mission.config import MissionConfig
+from skymason.mission.events import EventLog
+from skymason.mission.runner import simulate
 
 
 def _waits(**kw):
@@ -20,11 +20,11 @@ def test_idle_uavs_are_woken_by_changes_instead_of_polling():
 
 
 def test_a_waiting_robot_is_told_when_a_risky_task_can_open():
-    from planner.assembly_graph import AssemblyGraph
-    from planner.centralized import CentralizedPlanner
-    from planner.durations import DurationModel
-    from planner.library import load_structure
-    from planner.messages import Task, TaskRequest, Wait
+    from skymason.planner.assembly_graph import AssemblyGraph
+    from skymason.planner.centralized import CentralizedPlanner
+    from skymason.planner.durations import DurationModel
+    from skymason.planner.library import load_structure
+    from skymason.planner.messages import Task, TaskRequest, Wait
 
     s = load_structure("icuas2020")
     p = CentralizedPlanner(AssemblyGraph(s), DurationModel(), idle_s=10.0)

@@ -1,9 +1,9 @@
 """The vehicle interface: what the mission runtime needs from a UAV, and nothing more.
 
-Every backend (the in-process :class:`vehicles.simulated.SimulatedVehicle`, the pymavlink
+Every backend (the in-process :class:`skymason.vehicles.simulated.SimulatedVehicle`, the pymavlink
 and MAVSDK adapters) implements :class:`Vehicle`. Mission code holds a ``Vehicle`` and never
-knows which one it has. Positions are local NED metres (see :mod:`planner.geometry`), times
-are mission seconds of the vehicle's :class:`vehicles.clock.Clock`.
+knows which one it has. Positions are local NED metres (see :mod:`skymason.planner.geometry`), times
+are mission seconds of the vehicle's :class:`skymason.vehicles.clock.Clock`.
 
 Contract of the pick-and-place actions (paper section III):
 
@@ -25,30 +25,14 @@ import abc
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from planner.errors import SkymasonError
-from planner.geometry import Ned
-from planner.structure import Brick
+from skymason.planner.geometry import Ned
+from skymason.planner.structure import Brick
+from skymason.vehicles.errors import CommandRejected, VehicleError, VehicleLost
 
 if TYPE_CHECKING:
-    from vehicles.site_source import SiteSource
+    from skymason.vehicles.site_source import SiteSource
 
 __all__ = ["Vehicle", "Health", "VehicleError", "VehicleLost", "CommandRejected"]
-
-
-class VehicleError(SkymasonError):
-    """A vehicle could not do what it was asked."""
-
-    def __init__(self, uav_id: int, message: str):
-        self.uav_id = uav_id
-        super().__init__(f"UAV {uav_id}: {message}")
-
-
-class VehicleLost(VehicleError):
-    """The vehicle stopped answering (crash, outage, link loss): its current action is void."""
-
-
-class CommandRejected(VehicleError):
-    """The autopilot refused a command (e.g. arming denied)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,7 +74,7 @@ class Vehicle(abc.ABC):
         """One release attempt of the held brick at ``brick.pose``; ``True`` if it is placed."""
 
     site_source: SiteSource | None = None
-    """Where this vehicle's view of the construction comes from (:mod:`vehicles.site_source`)."""
+    """Where this vehicle's view of the construction comes from (:mod:`skymason.vehicles.site_source`)."""
 
     pick_pad: Ned | None = None
     """Where this vehicle picks bricks, if it has a pad of its own at the stock (local NED
@@ -108,9 +92,9 @@ class Vehicle(abc.ABC):
 
     async def observe_site(self) -> frozenset[int]:
         """The ids of the bricks the vehicle sees placed on the structure, from its
-        :attr:`site_source`; :class:`~vehicles.site_source.SiteUnobservable` if it has none."""
+        :attr:`site_source`; :class:`~skymason.vehicles.site_source.SiteUnobservable` if it has none."""
         if self.site_source is None:
-            from vehicles.site_source import SiteUnobservable
+            from skymason.vehicles.site_source import SiteUnobservable
 
             raise SiteUnobservable(self.uav_id, "no site observation source is configured")
         return await self.site_source.observe()

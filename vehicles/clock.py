@@ -4,7 +4,7 @@ Mission code and vehicle adapters never call ``time.time()`` or ``asyncio.sleep`
 they ask a :class:`Clock`. A clock reads the running asyncio loop's time, scaled by
 ``speedup``:
 
-- on a :class:`mission.virtual_time.VirtualTimeLoop` the loop's time jumps to the next timer
+- on a :class:`skymason.mission.virtual_time.VirtualTimeLoop` the loop's time jumps to the next timer
   whenever every task is waiting, so a 300 s mission runs in milliseconds;
 - on an ordinary loop with ``speedup=1`` it is the wall clock (field use);
 - on an ordinary loop with ``speedup=K`` it runs K times faster than the wall clock, to match

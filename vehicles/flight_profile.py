@@ -2,7 +2,7 @@
 
 One :class:`FlightProfile` serves both MAVLink adapters (pymavlink and MAVSDK), so they fly
 the same sequences with the same numbers. Distances are metres (local NED), times mission
-seconds of the vehicle's :class:`~vehicles.clock.Clock`.
+seconds of the vehicle's :class:`~skymason.vehicles.clock.Clock`.
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from planner.geometry import Ned
-from vehicles.base import VehicleError
+from skymason.planner.geometry import Ned
+from skymason.vehicles.base import VehicleError
 
-from vehicles.grasp import GRASP_SOURCES
+from skymason.vehicles.grasp import GRASP_SOURCES
 
 __all__ = ["FlightProfile", "apply_profile", "grasp_point"]
 
@@ -38,7 +38,7 @@ class FlightProfile:
     ``connect_timeout_s``: wait for the first heartbeat; ``ready_timeout_s``: how long start-up
     waits for the vehicle to become ready (pre-arm checks, home, a mode it needs) while it
     retries refused commands with back-off; ``grasp``: what tells whether a brick is held
-    (:data:`vehicles.grasp.GRASP_SOURCES`); ``grasp_timeout_s``: how long to wait for the grasp sensor's
+    (:data:`skymason.vehicles.grasp.GRASP_SOURCES`); ``grasp_timeout_s``: how long to wait for the grasp sensor's
     report after a gripper command."""
 
     flight_alt_m: float = 3.0

@@ -79,7 +79,7 @@ def ned_to_global(origin: GeoOrigin | tuple[float, float, float], ned: Any) -> G
     """Geodetic position of the local NED point ``ned`` (metres) around ``origin``.
 
     ``ned`` is a ``(north_m, east_m, down_m)`` tuple or any object with those attributes
-    (e.g. ``planner.geometry.Ned``). Returns degrees and metres AMSL.
+    (e.g. ``skymason.planner.geometry.Ned``). Returns degrees and metres AMSL.
     """
     lat0_deg, lon0_deg, alt0 = origin
     north, east, down = _ned_tuple(ned)

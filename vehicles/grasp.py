@@ -21,7 +21,7 @@ How a MAVLink adapter knows the outcome of a grasp or a release:
 
 from __future__ import annotations
 
-from vehicles.base import VehicleError
+from skymason.vehicles.base import VehicleError
 
 __all__ = ["GRASP_SOURCES", "GRASP_SENSOR_NAME", "grasp_outcome", "gripper_outcome", "no_sensor_report"]
 

@@ -1,4 +1,4 @@
-"""A :class:`~vehicles.base.Vehicle` over MAVLink with pymavlink (asyncio-native).
+"""A :class:`~skymason.vehicles.base.Vehicle` over MAVLink with pymavlink (asyncio-native).
 
 :class:`MavlinkVehicle` turns the pick-and-place actions into standard MAVLink command
 sequences that PX4 and ArduPilot (and skymason's mock autopilot) understand:
@@ -18,17 +18,17 @@ sequences that PX4 and ArduPilot (and skymason's mock autopilot) understand:
 - ``place``: fly to the approach point above the slot, descend until the gripper point is at
   the brick's pose (``release_height_m`` above it, default 0), DO_GRIPPER release, climb back;
 - ``observe_site``: ask the vehicle for the construction state (TUNNEL site protocol of
-  :mod:`vehicles.site_protocol`) and decode it;
+  :mod:`skymason.vehicles.site_protocol`) and decode it;
 - ``land``: RETURN_TO_LAUNCH; ``land_here`` (a deconflicted mission's end, above home): NAV_LAND.
 
 What a grab or a release did comes from the profile's grasp source
-(:data:`~vehicles.flight_profile.GRASP_SOURCES`). With ``ack`` (the default, skymason's mock)
+(:data:`~skymason.vehicles.flight_profile.GRASP_SOURCES`). With ``ack`` (the default, skymason's mock)
 the gripper's COMMAND_ACK tells it: ACCEPTED = holding (grab) or placed (release); FAILED = not
 holding (grab) or still holding (release); DENIED on a release = the brick fell (the slot was
 filled, or no slot there): :attr:`Health.holding_brick` turns false and the mission fetches a
 new brick. A real autopilot's ACK only says the actuator moved: use ``sensor`` (a grasp
 sensor's NAMED_VALUE_INT ``GRASP``) or, knowingly, ``unconfirmed``. A vehicle silent for ``link_timeout_s`` raises
-:class:`~vehicles.base.VehicleLost`; pymavlink errors never leave this module. All durations
+:class:`~skymason.vehicles.base.VehicleLost`; pymavlink errors never leave this module. All durations
 are mission seconds of the link's clock (scaled like the autopilot's speed factor).
 """
 
@@ -40,16 +40,16 @@ from collections.abc import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
-from vehicles.site_protocol import pad_payload
-from planner.geometry import Ned
-from vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
-from vehicles.flight_profile import FlightProfile, apply_profile
-from vehicles.grasp import GRASP_SENSOR_NAME
-from vehicles.mavlink_actions import MavlinkActions
-from vehicles.site_source import SiteSource
-from vehicles.mavlink_link import MavlinkLink, SystemState
-from vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of
+from skymason.vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
+from skymason.vehicles.site_protocol import pad_payload
+from skymason.planner.geometry import Ned
+from skymason.vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
+from skymason.vehicles.flight_profile import FlightProfile, apply_profile
+from skymason.vehicles.grasp import GRASP_SENSOR_NAME
+from skymason.vehicles.mavlink_actions import MavlinkActions
+from skymason.vehicles.site_source import SiteSource
+from skymason.vehicles.mavlink_link import MavlinkLink, SystemState
+from skymason.vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of
 
 __all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED", "flavour_of", "prearm_ok"]
 
@@ -78,7 +78,7 @@ class MavlinkVehicle(MavlinkActions):
 
     ``site_bricks`` is the structure's brick ids in order (slot order of the site protocol);
     ``origin`` the geodetic site origin (default: the vehicle's HOME_POSITION); heights,
-    tolerances and timeouts come from ``profile`` (a :class:`~vehicles.flight_profile.FlightProfile`),
+    tolerances and timeouts come from ``profile`` (a :class:`~skymason.vehicles.flight_profile.FlightProfile`),
     any of whose fields can also be given as a keyword.
     """
 
@@ -214,7 +214,7 @@ class MavlinkVehicle(MavlinkActions):
 
     def _refuse_duplicate(self) -> None:
         """Two vehicles with this system id: by their addresses, or (behind one address, a
-        router or a radio) by their boot clocks (:class:`~vehicles.startup.BootClockWatch`)."""
+        router or a radio) by their boot clocks (:class:`~skymason.vehicles.startup.BootClockWatch`)."""
         dup = self._state.duplicate
         if dup is not None:
             (h1, p1), (h2, p2) = dup

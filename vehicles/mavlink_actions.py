@@ -1,7 +1,7 @@
 """The pick-and-place over MAVLink, written once for both adapters.
 
-:class:`MavlinkActions` holds what the pymavlink adapter (:mod:`vehicles.mavlink`) and the
-MAVSDK adapter (:mod:`vehicles.mavsdk_vehicle`) do alike once the vehicle is in the air:
+:class:`MavlinkActions` holds what the pymavlink adapter (:mod:`skymason.vehicles.mavlink`) and the
+MAVSDK adapter (:mod:`skymason.vehicles.mavsdk_vehicle`) do alike once the vehicle is in the air:
 
 - ``fly_to``: send a goto (DO_REPOSITION) and re-send it every ``resend_s`` until the
   *position telemetry* is within the tolerances of the target (transit: ``arrival_tolerance_m``
@@ -12,16 +12,16 @@ MAVSDK adapter (:mod:`vehicles.mavsdk_vehicle`) do alike once the vehicle is in 
   below ``min_clearance_m``), DO_GRIPPER grab, climb back to where it started;
 - ``place``: the approach point above the slot, down until the gripper point is at the
   brick's pose, DO_GRIPPER release, climb back to the approach point;
-- what a grab or a release did, by the profile's grasp source (:mod:`vehicles.grasp`): the
+- what a grab or a release did, by the profile's grasp source (:mod:`skymason.vehicles.grasp`): the
   ACK, a grasp sensor's NAMED_VALUE_INT ``GRASP`` that arrived after the ACK, or nothing;
 - the site observation through ``site_source`` (by default the TUNNEL site protocol,
-  :class:`~vehicles.site_source.TunnelSiteSource`, over the adapter's link);
+  :class:`~skymason.vehicles.site_source.TunnelSiteSource`, over the adapter's link);
 - the end of start-up, per flavour, as QGroundControl and MAVSDK do it
   (:meth:`_arm_and_take_off`): on PX4 a best-effort *Hold* (PX4 takes off from any mode); on
   ArduPilot *GUIDED* before arming, or after it where the autopilot wants that; arm; take
   off; every refusal retried with back-off until the readiness deadline
-  (:func:`~vehicles.startup.retry_refused`); the climb done at the requested height or above
-  (:func:`~vehicles.startup.wait_for_climb`).
+  (:func:`~skymason.vehicles.startup.retry_refused`); the climb done at the requested height or above
+  (:func:`~skymason.vehicles.startup.wait_for_climb`).
 
 An adapter provides the MAVLink primitives: :meth:`_send_goto`, :meth:`wait_until`,
 :meth:`_ned`, :meth:`_gripper`, :meth:`_grasp_report`, :meth:`send_tunnel`,
@@ -36,14 +36,14 @@ import abc
 import math
 from collections.abc import Awaitable, Callable, Sequence
 
-from planner.durations import slot_approach
-from planner.geometry import Ned
-from planner.structure import Brick
-from vehicles.base import Vehicle, VehicleError, VehicleLost
-from vehicles.flight_profile import grasp_point
-from vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
-from vehicles.site_source import SiteSource, TunnelSiteSource
-from vehicles.startup import BootClockWatch, duplicate_id_message, retry_refused, wait_for_climb
+from skymason.planner.durations import slot_approach
+from skymason.planner.geometry import Ned
+from skymason.planner.structure import Brick
+from skymason.vehicles.base import Vehicle, VehicleError, VehicleLost
+from skymason.vehicles.flight_profile import grasp_point
+from skymason.vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
+from skymason.vehicles.site_source import SiteSource, TunnelSiteSource
+from skymason.vehicles.startup import BootClockWatch, duplicate_id_message, retry_refused, wait_for_climb
 
 __all__ = ["MavlinkActions", "GRIPPER_ACTION_GRAB", "GRIPPER_ACTION_RELEASE", "flight_budget_s"]
 
@@ -64,7 +64,7 @@ def flight_budget_s(distance_m: float, speed_m_s: float) -> float:
 class MavlinkActions(Vehicle):
     """The flight and gripper sequences of a MAVLink vehicle (see the module docstring).
 
-    Subclasses set ``clock``, ``uav_id``, ``origin`` and the :class:`~vehicles.flight_profile.FlightProfile`
+    Subclasses set ``clock``, ``uav_id``, ``origin`` and the :class:`~skymason.vehicles.flight_profile.FlightProfile`
     fields (``apply_profile``), call :meth:`_init_actions`, and implement the primitives."""
 
     origin: object | None
@@ -143,13 +143,13 @@ class MavlinkActions(Vehicle):
 
     def _refuse_duplicate(self) -> None:
         """Two autopilots answer as this system id: refused, with the one message of
-        :func:`~vehicles.startup.duplicate_id_message` (adapters that see addresses add that)."""
+        :func:`~skymason.vehicles.startup.duplicate_id_message` (adapters that see addresses add that)."""
         if self._boot_clock().duplicate:
             raise VehicleError(self.uav_id, duplicate_id_message(self.uav_id, "their position telemetry carries two boot clocks"))
 
     async def _watch_for_duplicates(self) -> None:
         """Look at a second of position telemetry (10 samples, at most 3 s) for two senders
-        (:class:`~vehicles.startup.BootClockWatch`), then :meth:`_refuse_duplicate`."""
+        (:class:`~skymason.vehicles.startup.BootClockWatch`), then :meth:`_refuse_duplicate`."""
         watch = self._boot_clock()
         try:
             await self.wait_until(lambda: watch.samples >= 10 or watch.duplicate, 3.0, "position telemetry")
@@ -240,7 +240,7 @@ class MavlinkActions(Vehicle):
 
     # -- gripper ------------------------------------------------------------------------------
     async def _grasp(self, action: int) -> bool:
-        """One DO_GRIPPER and what it did, by the grasp source (:func:`~vehicles.grasp.grasp_outcome`):
+        """One DO_GRIPPER and what it did, by the grasp source (:func:`~skymason.vehicles.grasp.grasp_outcome`):
         for a grab, whether a brick is now held; for a release, whether it left the gripper onto
         the slot. Updates ``holding_brick``."""
         r = await self._gripper(action)

@@ -15,7 +15,7 @@ Connection strings (pymavlink's spellings):
 ``serial:/dev/ttyUSB0:57600`` or ``/dev/ttyUSB0,57600``   a serial port (termios, raw, 8N1).
 
 MAVLink 2 signing: pass ``signing_key`` (32 bytes, or 64 hex digits or a passphrase, as
-:func:`vehicles.signing.parse_signing_key` reads them) to sign every outgoing packet and to drop
+:func:`skymason.vehicles.signing.parse_signing_key` reads them) to sign every outgoing packet and to drop
 unsigned, badly signed, replayed and stale incoming ones (:attr:`MavlinkLink.signing_stats`
 counts them; ``accept_unsigned=True`` lets unsigned ones through, never badly signed ones).
 
@@ -31,7 +31,7 @@ second of mission time to every vehicle it has heard, as QGroundControl and MAVP
 system id at two addresses are a *duplicate system id*: :attr:`SystemState.duplicate` names
 both addresses, and the vehicle adapter refuses to fly it.
 
-Time: every timeout is in mission seconds of the given :class:`~vehicles.clock.Clock`, so a
+Time: every timeout is in mission seconds of the given :class:`~skymason.vehicles.clock.Clock`, so a
 link to a mock running K times faster than real time uses the same scaled clock.
 """
 
@@ -47,10 +47,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from planner.errors import SkymasonError
-from vehicles.clock import Clock
-from vehicles.signing import MavlinkSigner, SignatureVerifier, SigningKeyError, parse_signing_key
-from vehicles.startup import BootClockWatch
+from skymason.planner.errors import SkymasonError
+from skymason.vehicles.clock import Clock
+from skymason.vehicles.signing import MavlinkSigner, SignatureVerifier, SigningKeyError, parse_signing_key
+from skymason.vehicles.startup import BootClockWatch
 
 __all__ = ["MavlinkLink", "SystemState", "LinkError", "parse_connection_string", "Endpoint", "GCS_SYSTEM_ID"]
 

@@ -1,7 +1,7 @@
-"""A :class:`~vehicles.base.Vehicle` over MAVSDK 4 (the native ``libcmavsdk`` binding).
+"""A :class:`~skymason.vehicles.base.Vehicle` over MAVSDK 4 (the native ``libcmavsdk`` binding).
 
 :class:`MavsdkVehicle` flies the very same action sequences as the pymavlink adapter
-(:class:`vehicles.mavlink.MavlinkVehicle`), through MAVSDK plugins:
+(:class:`skymason.vehicles.mavlink.MavlinkVehicle`), through MAVSDK plugins:
 
 - ``start``: find the system by id on its connection, subscribe to position / home / armed /
   battery telemetry, set the position (10 Hz) and home (1 Hz) rates, take the site origin
@@ -16,7 +16,7 @@
 - ``place``: fly to the approach point above the slot, descend until the gripper point is at
   the brick's pose (``release_height_m`` above it, default 0), gripper release, climb back;
 - ``observe_site``: ask for the construction state with the TUNNEL site protocol of
-  :mod:`vehicles.site_protocol`, sent and received with the ``MavlinkDirect`` plugin;
+  :mod:`skymason.vehicles.site_protocol`, sent and received with the ``MavlinkDirect`` plugin;
 - ``land``: ``Action.return_to_launch``; ``land_here`` (a deconflicted mission's end, above home): ``Action.land``.
 
 The gripper: MAVSDK's ``Gripper`` plugin folds MAV_RESULT_FAILED and MAV_RESULT_DENIED into
@@ -37,12 +37,12 @@ never on the event loop: some "``_async``" entry points of the binding block the
 (``Action.set_takeoff_altitude_async`` on PX4 waits for the whole parameter transfer), which on
 the loop would also freeze an in-process mock autopilot. Telemetry callbacks arrive on
 MAVSDK's callback thread and are handed to the loop with ``call_soon_threadsafe``, stamped with
-the mission :class:`~vehicles.clock.Clock` there. All of this module's timeouts are mission
+the mission :class:`~skymason.vehicles.clock.Clock` there. All of this module's timeouts are mission
 seconds; MAVSDK's own (command retransmission, 0.5 s by default) are wall seconds, so the
 connection sets them with ``mavsdk_set_timeout_s`` (exported by ``libcmavsdk`` but not
 wrapped in Python) to ``ack_timeout_s / speedup`` clamped to 0.05..0.5 s. MAVSDK's heartbeat
 timeout (3 s wall) is not configurable and is not used: a vehicle silent for
-``link_timeout_s`` mission seconds raises :class:`~vehicles.base.VehicleLost` from whatever
+``link_timeout_s`` mission seconds raises :class:`~skymason.vehicles.base.VehicleLost` from whatever
 action it is in. MAVSDK exceptions never leave this module.
 
 MAVLink 2 signing: not available. MAVSDK 4's Python binding (``libcmavsdk`` and its ctypes
@@ -70,15 +70,15 @@ import types
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
-from planner.geometry import Ned
-from vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
-from vehicles.flight_profile import FlightProfile, apply_profile
-from vehicles.clock import Clock
-from vehicles.grasp import GRASP_SENSOR_NAME, gripper_outcome
-from vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
-from vehicles.site_source import SiteSource
-from vehicles.startup import BootClockWatch, flavour_of
+from skymason.vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
+from skymason.planner.geometry import Ned
+from skymason.vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
+from skymason.vehicles.flight_profile import FlightProfile, apply_profile
+from skymason.vehicles.clock import Clock
+from skymason.vehicles.grasp import GRASP_SENSOR_NAME, gripper_outcome
+from skymason.vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
+from skymason.vehicles.site_source import SiteSource
+from skymason.vehicles.startup import BootClockWatch, flavour_of
 
 __all__ = [
     "SIGNING_UNSUPPORTED",
@@ -306,9 +306,9 @@ class MavsdkVehicle(MavlinkActions):
     """UAV ``uav_id`` (= MAVLink system id) behind ``connection`` (a :class:`MavsdkConnection`
     or a URL; a URL gets a connection of its own, opened by :meth:`start`).
 
-    Options as :class:`vehicles.mavlink.MavlinkVehicle` (``site_bricks`` the structure's brick
+    Options as :class:`skymason.vehicles.mavlink.MavlinkVehicle` (``site_bricks`` the structure's brick
     ids in slot order, ``origin`` the geodetic site origin, default the home position, and a
-    :class:`~vehicles.flight_profile.FlightProfile` or any of its fields), plus ``gripper``
+    :class:`~skymason.vehicles.flight_profile.FlightProfile` or any of its fields), plus ``gripper``
     (``"direct"``: DO_GRIPPER through MavlinkDirect, exact ACK; ``"plugin"``: the Gripper plugin).
     """
 
@@ -819,7 +819,7 @@ async def connect_mavsdk_fleet(urls: Sequence[str], clock: Clock, *, site_bricks
     Vehicles on the same URL share one connection (one ``Mavsdk`` instance). The vehicles are
     not started (``start()`` finds, arms and takes off each). ``opts`` go to
     :class:`MavsdkVehicle`; ``mavsdk_timeout_s`` (wall seconds) overrides
-    :func:`default_mavsdk_timeout`. Raises :class:`~vehicles.base.VehicleError` if a
+    :func:`default_mavsdk_timeout`. Raises :class:`~skymason.vehicles.base.VehicleError` if a
     connection cannot be opened (after closing the others).
     """
     timeout_s = opts.pop("mavsdk_timeout_s", None)

@@ -1,6 +1,6 @@
 """An in-process simulated vehicle and the simulated construction site.
 
-:class:`SimulatedVehicle` is a first-class :class:`~vehicles.base.Vehicle` backend, not a
+:class:`SimulatedVehicle` is a first-class :class:`~skymason.vehicles.base.Vehicle` backend, not a
 test hack: the mission runtime drives it exactly as it drives a MAVLink vehicle. It models
 
 - kinematics: straight flights at ``cruise_speed_m_s`` (metres per second, 3-D distance);
@@ -9,14 +9,14 @@ test hack: the mission runtime drives it exactly as it drives a MAVLink vehicle.
 - faults: a crash at mission time ``crash_at_s`` (permanent) and outages
   ``(start_s, duration_s)`` during which the vehicle is frozen (actions in progress are
   delayed by the overlap, as a UAV that stops and resumes). Like a MAVLink link, the vehicle
-  raises :class:`~vehicles.base.VehicleLost` once it has been silent for ``link_timeout_s``
+  raises :class:`~skymason.vehicles.base.VehicleLost` once it has been silent for ``link_timeout_s``
   (from its current action, or from :meth:`check_alive` when idle); an outage shorter than
   that goes unnoticed. With ``link_timeout_s=None`` (the paper's setting) nothing is
   detected at the link: a crashed vehicle's action just never ends.
 
 :class:`SimulatedSite` is the physical wall they share: a slot holds one brick; a release over
 a filled slot lets the brick fall (the mock autopilot's gripper contract). It records every placement, so tests can check that no brick is placed
-twice or before its dependencies. Its ``airspace`` (a :class:`~planner.separation.SeparationMonitor`)
+twice or before its dependencies. Its ``airspace`` (a :class:`~skymason.planner.separation.SeparationMonitor`)
 sees every vehicle's motion: each flight is a straight line at cruise speed from where the
 vehicle is, a grasp or release is a hover where it is, a crash takes it out of the air, and
 ``land`` flies it back to where it started and lands it.
@@ -29,13 +29,13 @@ import random
 from collections.abc import Iterable, Iterator, Sequence, Set as AbstractSet
 from dataclasses import dataclass
 
-from planner.assembly_graph import AssemblyGraph
-from planner.durations import slot_approach
-from planner.geometry import Ned
-from planner.separation import SeparationMonitor
-from planner.structure import Brick, Structure
-from vehicles.base import Health, Vehicle, VehicleLost
-from vehicles.clock import Clock
+from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.durations import slot_approach
+from skymason.planner.geometry import Ned
+from skymason.planner.separation import SeparationMonitor
+from skymason.planner.structure import Brick, Structure
+from skymason.vehicles.base import Health, Vehicle, VehicleLost
+from skymason.vehicles.clock import Clock
 
 __all__ = ["SimulatedSite", "SiteSnapshot", "SimulatedVehicle", "Placement", "Outage"]
 

@@ -18,8 +18,8 @@ Two private payload types (>= 32768, the range MAVLink leaves to private use) ar
 ``SITE_REQUEST_PAYLOAD_TYPE`` = 32800, client -> vehicle (``target_system`` = its id)
     Empty payload (``payload_length`` 0). The vehicle answers with all state chunks at once.
 
-Slot index ``i`` is the ``i``-th slot given to the mock's :class:`~mock_autopilot.site.Site`; for a
-site built with :func:`~mock_autopilot.site.site_from_structure` that is ``structure.bricks[i]``.
+Slot index ``i`` is the ``i``-th slot given to the mock's :class:`~skymason.mock_autopilot.site.Site`; for a
+site built with :func:`~skymason.mock_autopilot.site.site_from_structure` that is ``structure.bricks[i]``.
 Decoders take the list of brick ids in that order and check ``slot_count`` against it, so a
 client loaded with another structure gets a :class:`SiteProtocolError`
 instead of wrong ids.
@@ -38,7 +38,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from planner.errors import SkymasonError
+from skymason.planner.errors import SkymasonError
 
 
 class SiteProtocolError(SkymasonError, ValueError):

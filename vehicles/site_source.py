@@ -4,17 +4,17 @@ The communication-less strategy (paper section V, Alg. 3) has robots that only *
 wall: which bricks are placed. How a real team observes it is theirs to choose (a camera on
 each UAV, a motion-capture system, a construction-state service on the companion computer),
 so the observation sits behind one small interface, :class:`SiteSource`, and each
-:class:`~vehicles.base.Vehicle` holds one (``vehicle.site_source``, used by
-:meth:`~vehicles.base.Vehicle.observe_site`):
+:class:`~skymason.vehicles.base.Vehicle` holds one (``vehicle.site_source``, used by
+:meth:`~skymason.vehicles.base.Vehicle.observe_site`):
 
-- :class:`TunnelSiteSource`: the TUNNEL site protocol of :mod:`vehicles.site_protocol` over the
+- :class:`TunnelSiteSource`: the TUNNEL site protocol of :mod:`skymason.vehicles.site_protocol` over the
   vehicle's own MAVLink link (skymason's mock autopilot answers it; a companion computer can).
   Both MAVLink adapters give every vehicle one by default.
 - :class:`CallbackSiteSource`: any function of yours (plain or async) that returns the placed
   brick ids, e.g. a vision node's latest estimate.
 - :class:`NoSiteSource`: nothing observes the site; :meth:`observe` raises
   :class:`SiteUnobservable` naming what is missing. The mission checks the sources before
-  take-off work starts (``mission.mavlink_backend``), so a missing one is a set-up error.
+  take-off work starts (``skymason.mission.mavlink_backend``), so a missing one is a set-up error.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import inspect
 from collections.abc import Awaitable, Callable, Iterable, Sequence
 from typing import Any, Protocol
 
-from vehicles.base import VehicleError, VehicleLost
-from vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler
+from skymason.vehicles.errors import VehicleError, VehicleLost
+from skymason.vehicles.site_protocol import SITE_REQUEST_PAYLOAD_TYPE, SITE_STATE_PAYLOAD_TYPE, SiteStateAssembler
 
 __all__ = ["SiteSource", "SiteUnobservable", "TunnelSiteSource", "TunnelTransport", "CallbackSiteSource", "NoSiteSource"]
 
@@ -42,7 +42,7 @@ class SiteSource(abc.ABC):
     @abc.abstractmethod
     async def observe(self) -> frozenset[int]:
         """The ids of the bricks seen placed. Raises :class:`SiteUnobservable` if there is no
-        answer, :class:`~vehicles.base.VehicleLost` if the vehicle carrying it is lost."""
+        answer, :class:`~skymason.vehicles.base.VehicleLost` if the vehicle carrying it is lost."""
 
 
 class NoSiteSource(SiteSource):
@@ -102,7 +102,7 @@ class TunnelTransport(Protocol):
 
 
 class TunnelSiteSource(SiteSource):
-    """The TUNNEL site protocol (:mod:`vehicles.site_protocol`) over a vehicle's link: a
+    """The TUNNEL site protocol (:mod:`skymason.vehicles.site_protocol`) over a vehicle's link: a
     request, then the site state in as many TUNNEL messages as the slots need; asked
     ``attempts`` times, ``transport.ack_timeout_s`` each, before :class:`SiteUnobservable`."""
 

@@ -6,7 +6,7 @@ fail: the estimator settles, home is not set, GPS has no fix yet. QGroundControl
 ask again until the vehicle is ready; so do the adapters, with :func:`retry_refused`. PX4
 climbs to MIS_TAKEOFF_ALT when that is higher than asked, and a take-off may stop short of
 the requested height on an autopilot with its own take-off height: :func:`wait_for_climb`
-accepts both. Times are mission seconds of the vehicle's :class:`~vehicles.clock.Clock`,
+accepts both. Times are mission seconds of the vehicle's :class:`~skymason.vehicles.clock.Clock`,
 heights metres above the site origin.
 """
 
@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Awaitable, Callable
 from typing import TypeVar
 
-from vehicles.base import VehicleError, VehicleLost
-from vehicles.clock import Clock
+from skymason.vehicles.base import VehicleError, VehicleLost
+from skymason.vehicles.clock import Clock
 
 __all__ = ["retry_refused", "wait_for_climb", "flavour_of", "BACKOFF_S", "BootClockWatch", "duplicate_id_message"]
 

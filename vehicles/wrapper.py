@@ -1,6 +1,6 @@
 """A vehicle that wraps another: what the deconfliction wrappers share.
 
-:class:`VehicleWrapper` is a :class:`~vehicles.base.Vehicle` around ``inner``: it passes on
+:class:`VehicleWrapper` is a :class:`~skymason.vehicles.base.Vehicle` around ``inner``: it passes on
 what it does not change (position, health, site observation, closing), and it keeps at most
 one *background flight*: a flight started as an action returns (the way out of a work zone
 after a place, whose outcome is then known), that the next action waits for
@@ -14,8 +14,8 @@ import asyncio
 from collections.abc import Coroutine
 from typing import Any
 
-from planner.geometry import Ned
-from vehicles.base import Health, Vehicle
+from skymason.planner.geometry import Ned
+from skymason.vehicles.base import Health, Vehicle
 
 __all__ = ["VehicleWrapper"]
 

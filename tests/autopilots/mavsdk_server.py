@@ -72,7 +72,7 @@ from mavsdk.plugins.mission_raw_server import MissionRawServer, MissionRawServer
 from mavsdk.plugins.param_server import ParamServer
 from mavsdk.plugins import telemetry_server as tsrv
 
-from mock_autopilot.udp import free_udp_ports  # where to listen only: none of the autopilot behaviour is the mock's
+from skymason.mock_autopilot.udp import free_udp_ports  # where to listen only: none of the autopilot behaviour is the mock's
 
 __all__ = [
     "ServerAutopilot",
@@ -458,7 +458,7 @@ class ServerAutopilot:
         while not self._stop.is_set():
             try:
                 data, _addr = sock.recvfrom(65535)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 if self._stop.is_set():
@@ -944,7 +944,6 @@ class ServerAutopilot:
         _try(t.publish_position, tsrv.Position(s.lat_deg, s.lon_deg, s.alt_m, -s.down_m), vel, tsrv.Heading(self._yaw_deg))
         _try(t.publish_position_velocity_ned, tsrv.PositionVelocityNed(tsrv.PositionNed(s.north_m, s.east_m, s.down_m), vel))
         if self._every("slow", 1.0):
-            h = self.home
             _try(t.publish_home, self._home_position())
             bat = tsrv.Battery(14.0 + 2.6 * s.battery_pct / 100.0, s.battery_pct / 100.0)
             _try(t.publish_battery, bat)

@@ -1,11 +1,12 @@
 """`python tests/tools/die_after_placements.py ARGS...` = `skymason ARGS...`, but the process
 dies at once (os._exit(137), like SIGKILL: no cleanup, no flush) after the $KILL_AFTER-th
 place_ok event: a mission killed mid-way, for the journal tests."""
-import os, sys
+import os
+import sys
 
 
 def _die_after_placements() -> None:
-    from mission import events
+    from skymason.mission import events
 
     orig = events.EventLog.emit
     n = [0]
@@ -22,6 +23,6 @@ def _die_after_placements() -> None:
 
 if __name__ == "__main__":
     _die_after_placements()
-    from mission.cli import main
+    from skymason.mission.cli import main
 
     sys.exit(main(sys.argv[1:]))
