@@ -8,6 +8,11 @@ mypy finds modules by their folders, and the repository keeps ``planner/``, ``ve
 ``skymason``). So the check runs on a tree of symbolic links under ``build/typecheck`` that
 has the installed package's shape: ``skymason/planner -> ../../planner`` and so on. Errors
 are reported against the repository's own files.
+
+pymavlink ships no type information. Its MAVLink dialect is generated Python, so stubs
+generated from it by mypy's ``stubgen`` (into ``build/typecheck/stubs``, again whenever the
+installed pymavlink changes) give its constants their real type (``int``) and its message
+classes their names, instead of ``Any`` everywhere.
 """
 
 from __future__ import annotations
@@ -38,11 +43,37 @@ def package_tree(root: Path = ROOT) -> Path:
     return top
 
 
+STUBBED = ("pymavlink.dialects.v20.common",)
+
+
+def pymavlink_stubs(top: Path) -> Path:
+    """Stubs of the pymavlink modules we import, generated for the installed version."""
+    from importlib.metadata import version
+
+    out = top / "stubs"
+    stamp = out / f".pymavlink-{version('pymavlink')}"
+    if not stamp.exists():
+        code = "import sys; from mypy.stubgen import main; sys.exit(main())"  # (compiled mypy: no -m mypy.stubgen)
+        subprocess.run([sys.executable, "-c", code, *(a for m in STUBBED for a in ("-m", m)), "-o", str(out)],
+                       check=True, capture_output=True, text=True)
+        for m in STUBBED:  # the packages above each stubbed module, so that `from a.b import c` resolves
+            parts = m.split(".")
+            for i in range(1, len(parts)):
+                init = out.joinpath(*parts[:i], "__init__.pyi")
+                if not init.exists():
+                    init.write_text("")
+        for old in out.glob(".pymavlink-*"):
+            old.unlink()
+        stamp.touch()
+    return out
+
+
 def run(extra: list[str] | None = None) -> subprocess.CompletedProcess[str]:
     top = package_tree()
+    env = {**os.environ, "MYPYPATH": str(pymavlink_stubs(top))}
     cmd = [sys.executable, "-m", "mypy", "--config-file", str(ROOT / "pyproject.toml"),
            "--cache-dir", str(ROOT / "build" / "mypy_cache"), "-p", "skymason", *(extra or [])]
-    p = subprocess.run(cmd, cwd=top, capture_output=True, text=True)
+    p = subprocess.run(cmd, cwd=top, capture_output=True, text=True, env=env)
     # report the repository's paths (skymason/planner/x.py -> planner/x.py)
     out = p.stdout
     for name in SUBPACKAGES:
