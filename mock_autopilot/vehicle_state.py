@@ -1,0 +1,208 @@
+"""The state of one mock vehicle (:class:`VehicleState`): configuration, kinematics, mode, gripper,
+parameters, mission, faults, signing; sans-IO like the rest of the mock."""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from skymason.mock_autopilot.errors import ConfigError
+from skymason.planner.separation import SeparationMonitor
+from skymason.vehicles.geo import GeoOrigin, LocalNed, ned_to_global
+from skymason.mock_autopilot.gripper import Gripper
+from skymason.mock_autopilot.mission_protocol import MissionServer
+from skymason.mock_autopilot.modes import FlightMode, mode_table
+from skymason.mock_autopilot.params import ParamStore, ardupilot_params, px4_params
+from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M, Kinematics
+from skymason.mock_autopilot.site import Site
+from skymason.vehicles.signing import MavlinkSigner, SignatureVerifier
+
+
+from skymason.mock_autopilot.vehicle_config import M, VehicleConfig
+
+__all__ = ['VehicleState']
+
+
+class VehicleState:
+    """The state of one mock vehicle, and the queries on it; the behaviour lives in the mixins
+    that :class:`~skymason.mock_autopilot.vehicle.MockVehicle` combines (telemetry, flight,
+    mission execution, commands). Each mixin may call the others' methods declared below."""
+
+    # set by the mixins' initialisers and parameter loading (see _apply_params, _init_messages)
+    takeoff_alt_m: float
+    acceptance_radius_m: float
+    rtl_alt_m: float
+    disarm_delay_s: float
+    _builders: dict[int, Callable[[], None]]
+
+    def __init__(self, config: VehicleConfig, site: Site | None = None, *, now_s: float = 0.0,
+                 wall_clock: Callable[[], float] = time.time):
+        self.config = c = config
+        self.system_id = c.system_id
+        self.site = site if site is not None else Site([], (0.0, 0.0, 0.0))
+        self.px4 = c.autopilot == "px4"
+        self.home = GeoOrigin(*c.home)
+        self.spawn = LocalNed(float(c.spawn[0]), float(c.spawn[1]), min(float(c.spawn[2]), 0.0))
+        self._mav = M.MAVLink(None, srcSystem=c.system_id, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
+        self._rx = M.MAVLink(None, srcSystem=c.system_id, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
+        self._rx.robust_parsing = True
+        self.kin = Kinematics(*self.spawn, horizontal_speed_m_s=c.horizontal_speed_m_s,
+                              climb_rate_m_s=c.climb_rate_m_s, descent_rate_m_s=c.descent_rate_m_s)
+        self.kin.max_speed_m_s = self.max_speed_m_s = max(c.max_speed_m_s, c.horizontal_speed_m_s)
+        self.kin.max_vertical_m_s = self.max_vertical_m_s = max(c.max_vertical_speed_m_s, c.climb_rate_m_s,
+                                                                c.descent_rate_m_s)
+        self.kin.max_range_m = c.max_range_m
+        self.kin.max_height_m = c.max_altitude_m
+        # MAVLink 2 signing (VehicleConfig.signing_key): sign everything sent, verify everything heard
+        self._signer: MavlinkSigner | None = None
+        self._verifier: SignatureVerifier | None = None
+        if c.signing_key is not None:
+            assert isinstance(c.signing_key, bytes)  # (VehicleConfig parses it into its 32 bytes)
+            self._signer = MavlinkSigner(self._mav, c.signing_key, link_id=c.signing_link_id, wall_clock=wall_clock)
+            self._verifier = SignatureVerifier(c.signing_key, wall_clock=wall_clock)
+        self.refused: dict[str, int] = {"INJECT_FAILURE": 0, "PARAM_SET": 0}
+        """Privileged requests refused for their source (unsigned / not from a configured link)."""
+        self.errors: dict[str, int] = {"handler": 0, "encode": 0, "build": 0}
+        """Malformed input or output survived: a handler that raised on a message's fields, a
+        message that did not pack (then clamped to its field ranges), a telemetry builder that raised."""
+        self.last_datagram_valid = 0  # MAVLink packets accepted from the last datagram (signature checked)
+        self.last_datagram_signed = 0  # ... of which validly signed
+        self._src_trusted = True  # the message being handled comes from an authorised source
+        self._src_signed = False
+        self._gripper_rng = random.Random(f"mock_autopilot:{c.seed}:{c.system_id}:gripper")
+        self._loss_rng = random.Random(f"mock_autopilot:{c.seed}:{c.system_id}:link")
+        self._loss = c.packet_loss_pct / 100.0
+        self.gripper = Gripper(self.site, c.system_id, fail_prob=c.fail_prob, rng=self._gripper_rng, tolerances=c.gripper)
+        make = px4_params if self.px4 else ardupilot_params
+        self.params = ParamStore(make(system_id=c.system_id, takeoff_alt_m=c.takeoff_alt_m,
+                                      horizontal_speed_m_s=c.horizontal_speed_m_s, climb_rate_m_s=c.climb_rate_m_s,
+                                      descent_rate_m_s=c.descent_rate_m_s), bytewise=self.px4)
+        self.modes = mode_table(c.autopilot)
+        self.mode: FlightMode = self.modes.initial
+        self.armed = False
+        self.crashed = False
+        self._link_off = False
+        self._silent_until = -math.inf
+        self._outages = sorted((float(s), float(s) + float(d)) for s, d in c.outages)
+        self._crash_at = math.inf if c.crash_at_s is None else float(c.crash_at_s)
+        self._t0 = now_s
+        self._t = now_s
+        self.airspace: SeparationMonitor | None = None  # the fleet's separation monitor, if it watches
+        self._air_t: float | None = None  # when the airspace last heard of this vehicle in the air
+        self._out: list[bytes] = []
+        self._pending: str | None = None  # fault to apply after the current output is flushed
+        self.mission = MissionServer(self._mav, timeout_s=c.protocol_timeout_wall_s * c.speedup)
+        self.mission_current = 0
+        self._gripper_commands = 0
+        self.mission_state = M.MISSION_STATE_NO_MISSION
+        self._item_phase: str | None = None
+        self._item_hold_until = math.inf
+        self._item_accept = 0.3
+        self._rtl_phase: str | None = None
+        self._taking_off = False
+        self._disarm_at = math.inf
+        self._setpoint: tuple[float, float, float, float | None] | None = None
+        self._cmd_cache: dict[tuple[tuple[int, int], int], tuple[tuple[float, ...], int, float]] = {}
+        self._cmd_cache_s = max(60.0, 10.0 * c.speedup)
+        self._flight_time_s = 0.0
+        self._apply_params()
+        self._reported = (self.armed, self.mode.custom_mode, self.landed_state)
+        self._site_cache: tuple[int, list[tuple[int, bytes]]] = (-1, [])
+        self._init_commands()
+        self._init_messages()
+        self._init_streams(now_s)
+
+    # ================================================================ public API ====
+    @property
+    def position(self) -> LocalNed:
+        """Current local NED position of the gripper/vehicle, metres."""
+        k = self.kin
+        return LocalNed(k.north, k.east, k.down)
+
+    @property
+    def holding_brick(self) -> bool:
+        return self.gripper.holding
+
+    @property
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE now."""
+        k = self.kin
+        target_above = k.td < -ON_GROUND_TOLERANCE_M
+        if k.on_ground:
+            return M.MAV_LANDED_STATE_TAKEOFF if (self.armed and target_above) else M.MAV_LANDED_STATE_ON_GROUND
+        if self._taking_off:
+            return M.MAV_LANDED_STATE_TAKEOFF
+        if self.armed and not target_above and k.vd > 0:
+            return M.MAV_LANDED_STATE_LANDING
+        return M.MAV_LANDED_STATE_IN_AIR
+
+    def is_silent(self, now_s: float) -> bool:
+        """True while the vehicle sends nothing and hears nothing (crash, outage, link failure)."""
+        return self.crashed or self._link_off or now_s < self._silent_until
+
+    def crash(self, now_s: float | None = None) -> None:
+        """Crash now: fall to the ground, lose any brick, stay silent for good."""
+        if self.crashed:
+            return
+        self.crashed = True
+        self.armed = False
+        self.kin.down = self.kin.td = 0.0
+        self.kin.hold()
+        self.gripper.lose_brick()
+
+    def start_outage(self, now_s: float, duration_s: float) -> None:
+        """Go silent (both directions) for ``duration_s`` sim seconds from ``now_s``; the vehicle keeps flying."""
+        if duration_s <= 0:
+            raise ConfigError(f"outage duration must be positive, got {duration_s!r}")
+        self._silent_until = max(self._silent_until, now_s + duration_s)
+
+    @property
+    def signing(self) -> bool:
+        """True if MAVLink 2 signing is on (``VehicleConfig.signing_key``)."""
+        return self._verifier is not None
+
+    @property
+    def signing_stats(self) -> dict[str, int]:
+        """Verdicts on the packets heard with signing on: ``ok``, and the rejected ``unsigned``,
+        ``bad_signature``, ``replayed`` and ``stale`` (all 0 with signing off)."""
+        if self._verifier is None:
+            return {k: 0 for k in ("ok", "unsigned", "bad_signature", "replayed", "stale")}
+        return dict(self._verifier.stats)
+
+    def _time_boot_ms(self) -> int:
+        return int((self._t - self._t0) * 1000.0) & 0xFFFFFFFF
+
+    def _battery_pct(self) -> float:
+        return max(0.0, 100.0 - 100.0 * self._flight_time_s / self.config.battery_endurance_s)
+
+    def _global(self) -> tuple[int, int, int]:
+        k = self.kin
+        g = ned_to_global(self.home, (k.north, k.east, k.down))
+        return round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), round(g.alt_m * 1000.0)
+
+    if TYPE_CHECKING:  # provided by the mixins (see MockVehicle)
+        def _apply_params(self) -> None: ...
+        def _arm(self) -> int: ...
+        def _build_autopilot_version(self) -> None: ...
+        def _build_grasp(self, lie: bool=False) -> None: ...
+        def _build_home(self) -> None: ...
+        def _build_lying_grasp(self) -> None: ...
+        def _build_mission_current(self) -> None: ...
+        def _build_site_state(self) -> None: ...
+        def _change_speed(self, kind: float, speed: float) -> bool: ...
+        def _disarm(self, *, auto: bool=False, force: bool=False) -> int: ...
+        def _emit(self, msg: Any) -> None: ...
+        def _gripper(self, action: float, now_s: float) -> int: ...
+        def _init_commands(self) -> None: ...
+        def _init_messages(self) -> None: ...
+        def _init_streams(self, now_s: float) -> None: ...
+        def _mission_logic(self, now_s: float) -> None: ...
+        def _prearm_ok(self) -> bool: ...
+        def _rtl_logic(self, now_s: float) -> bool: ...
+        def _set_mode(self, mode: FlightMode) -> int: ...
+        def _statustext(self, severity: int, text: str) -> None: ...
+        def _touchdown_check(self, now_s: float) -> bool: ...
+        def set_message_rate(self, msg_id: int, rate_hz: float | None) -> bool: ...
