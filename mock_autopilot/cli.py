@@ -24,6 +24,7 @@ import contextlib
 import signal
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from skymason.planner.limits import dashdash_value
 from skymason.mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError
@@ -98,7 +99,7 @@ def _prefix(prog: str) -> str:
 class _OneLineParser(argparse.ArgumentParser):
     """argparse, with a usage error on one line (and exit status 2)."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in f"{message} (see '{self.prog} --help')")
         self.exit(2, f"{_prefix(self.prog)}: error: {text}\n")
 

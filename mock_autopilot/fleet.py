@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from skymason.mock_autopilot.errors import ConfigError
-from skymason.planner.separation import DEFAULT_SEPARATION, Separation, SeparationMonitor
+from skymason.planner.separation import DEFAULT_SEPARATION, Separation, SeparationLoss, SeparationMonitor
 from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin
 from skymason.mock_autopilot.gripper import GripperTolerances
 from skymason.mock_autopilot.site import Site
@@ -196,7 +196,7 @@ class MockFleet:
         self.endpoints: list[VehicleEndpoint] = []
         self.client_ports: list[int] = []
         self.clock: SimClock | None = None
-        self._recent: dict[tuple[tuple, bytes], None] = {}  # shared-port bus: recently delivered packets
+        self._recent: dict[tuple[tuple[Any, ...], bytes], None] = {}  # shared-port bus: recently delivered packets
 
     # -- lifecycle ----------------------------------------------------------------------
     async def start(self) -> MockFleet:
@@ -229,7 +229,7 @@ class MockFleet:
             raise
         return self
 
-    def _bus(self, _ep: VehicleEndpoint, data: bytes, addr: tuple) -> None:
+    def _bus(self, _ep: VehicleEndpoint, data: bytes, addr: tuple[Any, ...]) -> None:
         # A client that sends each packet to every vehicle address it has heard from (MAVSDK
         # does) would otherwise have the bus deliver it N times. MAVLink sequence numbers make
         # two distinct packets differ, so identical bytes from the same sender seen recently
@@ -325,7 +325,7 @@ class MockFleet:
         return self.clock.now()
 
     @property
-    def separation_losses(self) -> list:
+    def separation_losses(self) -> list[SeparationLoss]:
         """Every separation loss seen so far (:class:`skymason.planner.separation.SeparationLoss`,
         system ids), the open ones included."""
         if self.airspace is None:

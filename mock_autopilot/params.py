@@ -108,7 +108,8 @@ class ParamStore:
         spec = self.specs[index]
         v = self._values[index]
         if spec.ptype in _INT_TYPES and self.bytewise:
-            return _F.unpack(_I.pack(int(v)))[0]
+            wire: float = _F.unpack(_I.pack(int(v)))[0]
+            return wire
         return v
 
     def items(self) -> list[tuple[str, float]]:

@@ -63,7 +63,7 @@ class VehicleHarness:
         self.received: list[Any] = []
 
     def encode(self, msg: Any) -> bytes:
-        buf = msg.pack(self.gcs)
+        buf: bytes = msg.pack(self.gcs)
         self.gcs.seq = (self.gcs.seq + 1) & 0xFF
         return buf
 
@@ -117,7 +117,7 @@ class _Proto(asyncio.DatagramProtocol):
     def __init__(self, client: MavlinkClient):
         self.client = client
 
-    def datagram_received(self, data: bytes, addr: tuple) -> None:
+    def datagram_received(self, data: bytes, addr: tuple[Any, ...]) -> None:
         self.client._received(data, addr)
 
     def error_received(self, exc: Exception) -> None:
@@ -137,13 +137,13 @@ class MavlinkClient:
         self.parser.robust_parsing = True
         self.addresses: dict[int, tuple[str, int]] = {}
         self.history: collections.deque[Any] = collections.deque(maxlen=history)
-        self._waiters: list[tuple[Callable[[Any], bool], asyncio.Future]] = []
+        self._waiters: list[tuple[Callable[[Any], bool], asyncio.Future[Any]]] = []
         self.transport: asyncio.DatagramTransport | None = None
 
     async def listen(self, host: str, port: int) -> MavlinkClient:
         """Bind ``host:port`` (the port the vehicles send to)."""
         loop = asyncio.get_running_loop()
-        self.transport, _ = await loop.create_datagram_endpoint(lambda: _Proto(self), local_addr=(host, port))  # type: ignore[assignment]
+        self.transport, _ = await loop.create_datagram_endpoint(lambda: _Proto(self), local_addr=(host, port))
         return self
 
     def close(self) -> None:
@@ -155,7 +155,7 @@ class MavlinkClient:
                 fut.cancel()
         self._waiters.clear()
 
-    def _received(self, data: bytes, addr: tuple) -> None:
+    def _received(self, data: bytes, addr: tuple[Any, ...]) -> None:
         for m in decode_datagrams(self.parser, [data]):
             self.addresses[m.get_srcSystem()] = (addr[0], addr[1])
             self.history.append(m)

@@ -27,6 +27,7 @@ import logging
 import math
 import socket
 from collections.abc import Callable
+from typing import Any
 
 from skymason.mock_autopilot.errors import ConfigError
 from skymason.mock_autopilot.vehicle import MockVehicle
@@ -59,10 +60,10 @@ class SimClock:
 
 
 class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, on_datagram: Callable[[bytes, tuple], None]):
+    def __init__(self, on_datagram: Callable[[bytes, tuple[Any, ...]], None]):
         self.on_datagram = on_datagram
 
-    def datagram_received(self, data: bytes, addr: tuple) -> None:
+    def datagram_received(self, data: bytes, addr: tuple[Any, ...]) -> None:
         self.on_datagram(data, addr)
 
     def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.: the client is not up yet
@@ -83,7 +84,7 @@ class VehicleEndpoint:
     """
 
     def __init__(self, vehicle: MockVehicle, clock: SimClock, *, bind: tuple[str, int], remote: tuple[str, int] | None,
-                 on_datagram: Callable[[VehicleEndpoint, bytes, tuple], None] | None = None,
+                 on_datagram: Callable[[VehicleEndpoint, bytes, tuple[Any, ...]], None] | None = None,
                  gcs: tuple[tuple[str, int], tuple[str, int]] | None = None):
         self.vehicle = vehicle
         self.clock = clock
@@ -99,6 +100,8 @@ class VehicleEndpoint:
         self._timer_when = math.inf
         self.datagrams_in = 0
         self.datagrams_out = 0
+        self.gcs_bind: tuple[str, int] | None
+        self.gcs_remote: tuple[str, int] | None
         self.gcs_bind, self.gcs_remote = gcs if gcs is not None else (None, None)
         self.gcs_transport: asyncio.DatagramTransport | None = None
 
@@ -108,14 +111,14 @@ class VehicleEndpoint:
             transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self._received), local_addr=self.bind)
         except OSError as exc:
             raise ConfigError(f"UAV {self.vehicle.system_id}: cannot bind UDP {self.bind[0]}:{self.bind[1]}: {exc.strerror or exc}") from None
-        self.transport = transport  # type: ignore[assignment]
+        self.transport = transport
         if self.gcs_bind is not None:
             try:
                 gt, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self._received_gcs), local_addr=self.gcs_bind)
             except OSError as exc:
                 raise ConfigError(f"UAV {self.vehicle.system_id}: cannot bind the ground-station UDP "
                                   f"{self.gcs_bind[0]}:{self.gcs_bind[1]}: {exc.strerror or exc}") from None
-            self.gcs_transport = gt  # type: ignore[assignment]
+            self.gcs_transport = gt
         self._reschedule()
 
     @property
@@ -126,7 +129,7 @@ class VehicleEndpoint:
         host, port = self.gcs_transport.get_extra_info("sockname")[:2]
         return host, port
 
-    def _received_gcs(self, data: bytes, addr: tuple) -> None:
+    def _received_gcs(self, data: bytes, addr: tuple[Any, ...]) -> None:
         self.datagrams_in += 1
         from_link = (addr[0], addr[1]) == self.gcs_remote
         if not from_link:
@@ -140,13 +143,13 @@ class VehicleEndpoint:
         host, port = self.transport.get_extra_info("sockname")[:2]
         return host, port
 
-    def _received(self, data: bytes, addr: tuple) -> None:
+    def _received(self, data: bytes, addr: tuple[Any, ...]) -> None:
         if self._on_datagram is not None:
             self._on_datagram(self, data, addr)
         else:
             self.feed(data, addr)
 
-    def feed(self, data: bytes, addr: tuple) -> None:
+    def feed(self, data: bytes, addr: tuple[Any, ...]) -> None:
         """Give the vehicle one datagram from ``addr`` (see the module docstring for who it answers)."""
         self.datagrams_in += 1
         addr = (addr[0], addr[1])

@@ -22,6 +22,7 @@ Contract of the pick-and-place actions (paper section III):
 from __future__ import annotations
 
 import abc
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -80,9 +81,11 @@ class Vehicle(abc.ABC):
     """Where this vehicle picks bricks, if it has a pad of its own at the stock (local NED
     metres; ``None``: the structure's stock point)."""
 
-    home_point: Ned | None = None
-    """Where the vehicle started on the ground, if it knows (local NED metres; ``None``: it
-    is airborne at start, above where it took off)."""
+    @property
+    def home_point(self) -> Ned | None:
+        """Where the vehicle started on the ground, if it knows (local NED metres; ``None``: it
+        is airborne at start, above where it took off)."""
+        return None
 
     def wait_point(self, brick: Brick) -> Ned | None:
         """Where this vehicle goes with ``brick`` to wait until it may place it, if it has a
@@ -90,8 +93,8 @@ class Vehicle(abc.ABC):
         every UAV working on that segment)."""
         return None
 
-    async def observe_site(self) -> frozenset[int]:
-        """The ids of the bricks the vehicle sees placed on the structure, from its
+    async def observe_site(self) -> AbstractSet[int]:
+        """The ids of the bricks the vehicle sees placed on the structure (a set), from its
         :attr:`site_source`; :class:`~skymason.vehicles.site_source.SiteUnobservable` if it has none."""
         if self.site_source is None:
             from skymason.vehicles.site_source import SiteUnobservable

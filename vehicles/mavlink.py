@@ -37,6 +37,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
+from typing import Any, TypedDict, Unpack
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -62,6 +63,21 @@ _ACCEPTED = M.MAV_RESULT_ACCEPTED
 
 
 _PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+
+
+class _CommandOptions(TypedDict, total=False):
+    """The keywords of :meth:`MavlinkLink.command` that :meth:`MavlinkVehicle._command` passes on."""
+
+    component: int
+    retries: int
+    use_int: bool
+    frame: int
+    x: int
+    y: int
+
+
+class _RequireOptions(_CommandOptions, total=False):
+    rounds: int
 
 
 def prearm_ok(s: SystemState) -> bool:
@@ -125,7 +141,8 @@ class MavlinkVehicle(MavlinkActions):
             if deadline - self.clock.now() <= 0:
                 raise VehicleError(self.uav_id, f"timed out after {timeout_s:g} s waiting for {what}")
 
-    async def _command(self, command: int, params: tuple[float, ...] = (), *, rounds: int = 4, **kw: object) -> int:
+    async def _command(self, command: int, params: tuple[float, ...] = (), *, rounds: int = 4,
+                       **kw: Unpack[_CommandOptions]) -> int:
         """Send a command and return its MAV_RESULT. Lost ACKs are resent (5 resends a round);
         while telemetry still flows, up to ``rounds`` rounds: a lossy link is not a lost
         vehicle. ``confirmation`` counts up across the rounds, so every resend is one to the
@@ -134,13 +151,14 @@ class MavlinkVehicle(MavlinkActions):
         never comes."""
         for r in range(rounds):
             ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s,
-                                          give_up=self._silent, first_confirmation=6 * r, **kw)  # type: ignore[arg-type]
+                                          give_up=self._silent, first_confirmation=6 * r, **kw)
             if ack is not None:
                 return int(ack.result)
             self._check_alive()
         raise VehicleError(self.uav_id, f"no COMMAND_ACK for command {command} although the vehicle is heard")
 
-    async def _require(self, command: int, params: tuple[float, ...] = (), what: str = "", **kw: object) -> None:
+    async def _require(self, command: int, params: tuple[float, ...] = (), what: str = "",
+                       **kw: Unpack[_RequireOptions]) -> None:
         r = await self._command(command, params, **kw)
         if r != _ACCEPTED:
             raise CommandRejected(self.uav_id, f"{what or command} rejected (MAV_RESULT {r})")
@@ -240,6 +258,7 @@ class MavlinkVehicle(MavlinkActions):
     async def _take_off(self) -> None:
         """NAV_TAKEOFF to ``flight_alt_m`` above the site origin (PX4: the AMSL altitude;
         ArduPilot: relative)."""
+        assert self.origin is not None  # start() has the site origin before it takes off
         alt = self.origin.alt_m + self.flight_alt_m
         params = ((0, 0, 0, 0, 0, 0, self.flight_alt_m) if self.flavour == "ardupilot"
                   else (-1, 0, 0, math.nan, math.nan, math.nan, alt))
@@ -254,6 +273,7 @@ class MavlinkVehicle(MavlinkActions):
 
     async def _send_goto(self, target: Ned, deadline_s: float) -> None:
         """DO_REPOSITION as COMMAND_INT in the global frame (lost ACKs are resent by ``_command``)."""
+        assert self.origin is not None  # fly_to() flies only once the site origin is known
         g = ned_to_global(self.origin, target)
         r = await self._command(
             M.MAV_CMD_DO_REPOSITION, (-1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, 0, 0, g.alt_m),
@@ -273,7 +293,7 @@ class MavlinkVehicle(MavlinkActions):
         self.link.send(self.link.mav.tunnel_encode(self.uav_id, 1, payload_type, len(payload), pad_payload(payload)),
                        self.uav_id)
 
-    def take_tunnel(self) -> list:
+    def take_tunnel(self) -> list[Any]:
         got = list(self._state.tunnel)
         self._state.tunnel.clear()
         return got

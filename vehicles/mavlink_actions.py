@@ -35,12 +35,15 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Awaitable, Callable, Sequence
+from typing import Any
 
 from skymason.planner.durations import slot_approach
 from skymason.planner.geometry import Ned
 from skymason.planner.structure import Brick
 from skymason.vehicles.base import Vehicle, VehicleError, VehicleLost
-from skymason.vehicles.flight_profile import grasp_point
+from skymason.vehicles.clock import Clock
+from skymason.vehicles.flight_profile import FlightProfile, grasp_point
+from skymason.vehicles.geo import GeoOrigin
 from skymason.vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
 from skymason.vehicles.site_source import SiteSource, TunnelSiteSource
 from skymason.vehicles.startup import BootClockWatch, duplicate_id_message, retry_refused, wait_for_climb
@@ -67,8 +70,32 @@ class MavlinkActions(Vehicle):
     Subclasses set ``clock``, ``uav_id``, ``origin`` and the :class:`~skymason.vehicles.flight_profile.FlightProfile`
     fields (``apply_profile``), call :meth:`_init_actions`, and implement the primitives."""
 
-    origin: object | None
+    clock: Clock
+    origin: GeoOrigin | None
+    flavour: str | None
+    warnings: list[str]
     _holding: bool
+
+    # the FlightProfile fields, set by apply_profile
+    profile: FlightProfile
+    flight_alt_m: float
+    arrival_tolerance_m: float
+    vertical_tolerance_m: float
+    precise_tolerance_m: float
+    precise_vertical_tolerance_m: float
+    gripper_offset_m: float
+    min_clearance_m: float
+    grasp_height_m: float
+    release_height_m: float
+    approach_m: float
+    link_timeout_s: float
+    ack_timeout_s: float
+    resend_s: float
+    expected_speed_m_s: float
+    connect_timeout_s: float
+    ready_timeout_s: float
+    grasp: str
+    grasp_timeout_s: float
 
     def _init_actions(self, site_bricks: Sequence[int], site_source: SiteSource | None) -> None:
         self.vehicle_speed_m_s: float | None = None  # the autopilot's cruise speed, where it says
@@ -105,7 +132,7 @@ class MavlinkActions(Vehicle):
         """Send a TUNNEL message to the vehicle (the site protocol)."""
 
     @abc.abstractmethod
-    def take_tunnel(self) -> list:
+    def take_tunnel(self) -> list[Any]:
         """TUNNEL messages received from the vehicle since the last call."""
 
     @abc.abstractmethod

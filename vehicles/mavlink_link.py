@@ -160,7 +160,7 @@ class MavlinkLink:
         self.readdress_after_s = 3.0
         self.systems: dict[int, SystemState] = {}
         self._transport: Any = None
-        self._write: Callable[[bytes, tuple[str, int] | None], None] | None = None
+        self._write: Callable[[bytes, tuple[str, int] | None], object] | None = None
         self._serial_fd: int | None = None
         self._closed = False
         self.bad_packets = 0
@@ -282,7 +282,7 @@ class MavlinkLink:
 
     def _feed(self, data: bytes, addr: tuple[str, int] | None) -> None:
         try:
-            msgs = self._rx.parse_buffer(data) or []
+            msgs: list[Any] = self._rx.parse_buffer(data) or []  # decoded messages: their fields depend on the type
         except Exception:  # pymavlink raises MAVError (and others) on garbage: skip the datagram
             self.bad_packets += 1
             self._rx.buf, self._rx.buf_index = bytearray(), 0
@@ -410,6 +410,7 @@ class MavlinkLink:
             if attempt and give_up is not None and give_up():
                 return None
             s.acks.pop(command, None)
+            msg: mavlink2.MAVLink_message
             if use_int:
                 msg = self.mav.command_int_encode(system_id, component, frame, command, 0, 0,
                                                   p[0], p[1], p[2], p[3], x, y, p[6])

@@ -113,7 +113,8 @@ class MavlinkSigner:
 
     @property
     def timestamp(self) -> int:
-        return self._mav.signing.timestamp
+        t: int = self._mav.signing.timestamp
+        return t
 
     def __repr__(self) -> str:
         return f"MavlinkSigner(link_id={self._mav.signing.link_id}, key=<hidden>)"

@@ -28,6 +28,7 @@ import math
 import random
 from collections.abc import Iterable, Iterator, Sequence, Set as AbstractSet
 from dataclasses import dataclass
+from typing import TypeVar
 
 from skymason.planner.assembly_graph import AssemblyGraph
 from skymason.planner.durations import slot_approach
@@ -38,6 +39,8 @@ from skymason.vehicles.base import Health, Vehicle, VehicleLost
 from skymason.vehicles.clock import Clock
 
 __all__ = ["SimulatedSite", "SiteSnapshot", "SimulatedVehicle", "Placement", "Outage"]
+
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,11 +74,11 @@ class SiteSnapshot(AbstractSet[int]):
 
     __slots__ = ("_site", "_n", "_epoch", "_cache")
 
-    def __init__(self, site: SimulatedSite, n: int, epoch: int, cache: dict) -> None:
+    def __init__(self, site: SimulatedSite, n: int, epoch: int, cache: dict[object, object]) -> None:
         self._site, self._n, self._epoch, self._cache = site, n, epoch, cache
 
     @property
-    def observer_cache(self) -> dict:
+    def observer_cache(self) -> dict[object, object]:
         return self._cache
 
     def __contains__(self, brick: object) -> bool:
@@ -91,7 +94,7 @@ class SiteSnapshot(AbstractSet[int]):
     __hash__ = AbstractSet._hash
 
     @classmethod
-    def _from_iterable(cls, it: Iterable[int]) -> frozenset[int]:  # s | t, s - t...: plain frozensets
+    def _from_iterable(cls, it: Iterable[_T]) -> frozenset[_T]:  # s | t, s - t...: plain frozensets
         return frozenset(it)
 
     def changes_since(self, earlier: object) -> list[int] | None:
@@ -122,7 +125,7 @@ class SimulatedSite:
         self._log: list[int] = []  # the bricks of ``placed`` in placement order
         self._seq: dict[int, int] = {}  # brick -> its index in _log
         self._epoch = 0  # bumped when _log is rebuilt from ``placed``
-        self._observer_cache: dict = {}  # what observers derive from _log (SiteSnapshot.observer_cache)
+        self._observer_cache: dict[object, object] = {}  # what observers derive from _log (SiteSnapshot.observer_cache)
 
     def try_place(self, brick: int, uav: int, t_s: float) -> bool:
         """Put ``brick`` in its slot; ``False`` if the slot is already filled."""

@@ -11,7 +11,7 @@ after a place, whose outcome is then known), that the next action waits for
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Coroutine
+from collections.abc import Coroutine, Set as AbstractSet
 from typing import Any
 
 from skymason.planner.geometry import Ned
@@ -33,7 +33,7 @@ class VehicleWrapper(Vehicle):
     def position(self) -> Ned:
         return self.inner.position
 
-    async def observe_site(self) -> frozenset[int]:
+    async def observe_site(self) -> AbstractSet[int]:
         return await self.inner.observe_site()
 
     async def health(self) -> Health:
