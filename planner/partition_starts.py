@@ -1,0 +1,207 @@
+"""The partition methods: the paper's baselines (``sparse``, ``layered``), vertical ``columns``,
+and ``metis`` (METIS, segment and Louvain starts, each improved by the local search)."""
+
+from __future__ import annotations
+
+import heapq
+import random
+from collections.abc import Callable
+
+import networkx as nx
+
+from skymason.planner.allocation import PartitionError
+from skymason.planner.interdependencies import digraph_of
+from skymason.planner.partition_search import LocalSearch, SearchContext
+
+__all__ = ['sparse', 'layered', 'columns', 'metis_method']
+
+
+def _slice_by_load(ctx: SearchContext, order: list[int]) -> list[int]:
+    """Cut a sequence of bricks into n contiguous runs of about equal expected time: a brick
+    goes to run floor((time before it + half its own) / mean)."""
+    part = [0] * ctx.N
+    acc = 0.0
+    for i in order:
+        p = int((acc + ctx.w[i] / 2.0) / ctx.mean) if ctx.mean > 0 else 0
+        part[i] = min(max(p, 0), ctx.n - 1)
+        acc += ctx.w[i]
+    return part
+
+
+def _placement_order(ctx: SearchContext) -> list[int]:
+    """A placement order, dependencies first, ties by brick id (as
+    :meth:`AssemblyGraph.topological_order`)."""
+    g = digraph_of(ctx.graph)
+    return [ctx.index[b] for b in nx.lexicographical_topological_sort(g.reverse(copy=False))]
+
+
+def _heights(ctx: SearchContext) -> list[int]:
+    """Longest path (in arcs) from each brick down to a brick with no dependency."""
+    h = [0] * ctx.N
+    for i in sorted(range(ctx.N), key=lambda i: -ctx.rank[i]):  # dependencies first
+        if ctx.succ[i]:
+            h[i] = 1 + max(h[j] for j in ctx.succ[i])
+    return h
+
+
+def sparse(ctx: SearchContext, seed: int) -> list[int]:
+    part = [0] * ctx.N
+    for k, i in enumerate(_placement_order(ctx)):
+        part[i] = k % ctx.n
+    return part
+
+
+def _layer_key(ctx: SearchContext) -> Callable[[int], tuple[float, ...]]:
+    s = ctx.structure
+    if s is not None:
+        def key(i: int) -> tuple[float, ...]:
+            b = s.brick(ctx.ids[i])
+            return (b.layer, b.segment, b.start_m, b.id)
+        return key
+    h = _heights(ctx)
+    return lambda i: (h[i], ctx.ids[i])
+
+
+def layered(ctx: SearchContext, seed: int) -> list[int]:
+    return _slice_by_load(ctx, sorted(range(ctx.N), key=_layer_key(ctx)))
+
+
+def _column_order(ctx: SearchContext) -> list[int]:
+    s = ctx.structure
+    if s is None:
+        raise PartitionError("method 'columns' needs an AssemblyGraph (brick positions), not a bare graph")
+
+    def key(i: int) -> tuple[float, ...]:
+        b = s.brick(ctx.ids[i])
+        return (b.segment, round(b.centre_m, 6), b.layer, b.id)
+
+    return sorted(range(ctx.N), key=key)
+
+
+def columns(ctx: SearchContext, seed: int) -> list[int]:
+    return _slice_by_load(ctx, _column_order(ctx))
+
+
+def _metis(ctx: SearchContext, nodes: list[int], k: int, seed: int, eweight: Callable[[int, int, set[int]], int] | None,
+           ufactor: int = 30) -> list[int]:
+    """pymetis k-way partition of the undirected subgraph on ``nodes``; returns the part of
+    each node (0..k-1), aligned with ``nodes``."""
+    import pymetis
+
+    if k <= 1 or len(nodes) <= 1:
+        return [0] * len(nodes)
+    if k >= len(nodes):
+        return list(range(len(nodes)))
+    local = {v: j for j, v in enumerate(nodes)}
+    nbrs: list[dict[int, int]] = [dict() for _ in nodes]
+    for (u, v), c in zip(ctx.edges, ctx.constraint):
+        if u in local and v in local:
+            ew = eweight(u, v, c) if eweight else 1
+            a, b = local[u], local[v]
+            nbrs[a][b] = nbrs[a].get(b, 0) + ew
+            nbrs[b][a] = nbrs[b].get(a, 0) + ew
+    xadj, adjncy, ew_list = [0], [], []
+    for d in nbrs:
+        for b in sorted(d):
+            adjncy.append(b)
+            ew_list.append(d[b])
+        xadj.append(len(adjncy))
+    vw = [max(1, int(round(ctx.w[v] * 10))) for v in nodes]  # deciseconds
+    opts = pymetis.Options(seed=int(seed) % (2**31 - 1), ufactor=ufactor)
+    ew_arg = ew_list if adjncy else None
+    csr = getattr(pymetis, "CSRAdjacency", None)  # pymetis >= 2025.2; xadj/adjncy before
+    if csr is not None:
+        res = pymetis.part_graph(k, adjacency=csr(xadj, adjncy), vweights=vw, eweights=ew_arg, options=opts)
+    else:  # pragma: no cover - older pymetis
+        res = pymetis.part_graph(k, xadj=xadj, adjncy=adjncy, vweights=vw, eweights=ew_arg, options=opts)
+    parts = list(res[1])
+    return [int(p) for p in parts]
+
+
+def _pack(ctx: SearchContext, groups: list[list[int]], seed: int) -> list[int]:
+    """Pack groups of bricks into n parts, longest expected time first, each to the least
+    loaded part; a group heavier than the mean load is first split by METIS into
+    ceil(load / mean) pieces."""
+    pieces: list[list[int]] = []
+    for g in groups:
+        load = sum(ctx.w[i] for i in g)
+        k = int(-(-load // ctx.mean)) if ctx.mean > 0 else 1
+        if k <= 1:
+            pieces.append(g)
+            continue
+        sub = _metis(ctx, g, min(k, len(g)), seed, None, ufactor=10)
+        split: dict[int, list[int]] = {}
+        for v, p in zip(g, sub):
+            split.setdefault(p, []).append(v)
+        pieces.extend(split[p] for p in sorted(split))
+    pieces.sort(key=lambda g: (-sum(ctx.w[i] for i in g), g[0]))
+    heap = [(0.0, p) for p in range(ctx.n)]
+    part = [0] * ctx.N
+    for g in pieces:
+        load, p = heapq.heappop(heap)
+        for i in g:
+            part[i] = p
+        heapq.heappush(heap, (load + sum(ctx.w[i] for i in g), p))
+    return part
+
+
+def _ew_columns(u: int, v: int, c: set[int]) -> int:
+    """Edge weight favouring vertical dependencies (support / height step) over row ones."""
+    return 4 if (1 in c or 3 in c) else 1
+
+
+def metis_method(ctx: SearchContext, seed: int) -> list[int]:
+    rng = random.Random(seed)
+    comps = ctx.components()
+    candidates: list[list[int]] = []
+    h = _heights(ctx)
+
+    def ew_height(u: int, v: int, c: set[int]) -> int:
+        return 1 + h[v]
+
+    # once the time budget is spent, the remaining METIS and Louvain starts are skipped (the
+    # first METIS start always runs); the seeds are drawn all the same, so without a budget
+    # the starts do not depend on the clock
+    allnodes = list(range(ctx.N))
+    for ew in (None, _ew_columns, ew_height):
+        seed_ew = rng.randrange(2**31)
+        if ew is None or not ctx.expired():
+            candidates.append(_metis(ctx, allnodes, ctx.n, seed_ew, ew))
+    if len(comps) > 1:
+        candidates.append(_pack(ctx, comps, rng.randrange(2**31)))
+    if ctx.structure is not None:
+        candidates.append(columns(ctx, 0))
+    candidates.append(layered(ctx, 0))
+    candidates.append(sparse(ctx, 0))
+    if ctx.N <= 3000:
+        seed_louvain = rng.randrange(2**31)
+        if not ctx.expired():
+            g: nx.Graph[int] = nx.Graph()
+            g.add_nodes_from(range(ctx.N))
+            g.add_edges_from(ctx.edges)
+            comms = nx.community.louvain_communities(g, seed=seed_louvain)
+            candidates.append(_pack(ctx, [sorted(c) for c in sorted(comms, key=min)], rng.randrange(2**31)))
+    # local search from every start on small graphs (from the best few on large ones), then
+    # iterated local search from the two best results while the graph is small enough; once
+    # the time budget is spent, the remaining starts are only repaired to balance
+    budget_total = max(200_000, 400 * ctx.N)
+    scored = sorted(range(len(candidates)), key=lambda k: (ctx.eq10(candidates[k]), k))
+    keep = scored if ctx.N <= 2000 else scored[:2]
+    results = []
+    for k in keep:
+        ls = LocalSearch(ctx, candidates[k], budget_total // (2 * len(keep)))
+        ls.repair(rng)
+        ls.run(rng, passes=20)
+        results.append(((max(ls.load) > ctx.cap + 1e-9, ls.value, max(ls.load), k), ls))
+    results.sort(key=lambda r: r[0])
+    best = results[0]
+    if ctx.N <= 2000:
+        for _, ls in results[:2]:
+            if ctx.expired():
+                break
+            ls.budget = budget_total // 4
+            ls.iterate(rng, rounds=max(20, min(150, 20_000 // ctx.N)), passes=10)
+            score = (max(ls.load) > ctx.cap + 1e-9, ls.value, max(ls.load), -1)
+            if score < best[0]:
+                best = (score, ls)
+    return best[1].part
