@@ -30,19 +30,18 @@ from skymason.planner.library import load_structure  # noqa: E402
 from skymason.vehicles.base import CommandRejected, VehicleError, VehicleLost  # noqa: E402
 from skymason.vehicles.clock import Clock  # noqa: E402
 from skymason.vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE  # noqa: E402
-from skymason.vehicles.mavsdk_vehicle import (  # noqa: E402
+from skymason.vehicles.grasp import gripper_outcome  # noqa: E402
+from skymason.vehicles.mavsdk_connection import (  # noqa: E402
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
     MAV_RESULT_UNSUPPORTED,
-    MavsdkVehicle,
-    connect_mavsdk_fleet,
     default_mavsdk_timeout,
-    gripper_outcome,
     gripper_result_to_mav_result,
     ned_to_goto,
     position_to_ned,
 )
+from skymason.vehicles.mavsdk_vehicle import MavsdkVehicle, connect_mavsdk_fleet  # noqa: E402
 
 SPEEDUP = 30.0
 S = load_structure("icuas2020")

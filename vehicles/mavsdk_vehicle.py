@@ -57,248 +57,30 @@ and are told apart by system id. :func:`connect_mavsdk_fleet` builds the vehicle
 ``Mavsdk`` instance, so nothing is left running at interpreter exit.
 """
 
+
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
-import ctypes
-import functools
 import json
-import logging
 import math
 import types
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from skymason.vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
+from skymason.vehicles.geo import GeoOrigin
 from skymason.planner.geometry import Ned
 from skymason.vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
 from skymason.vehicles.flight_profile import FlightProfile, apply_profile
 from skymason.vehicles.clock import Clock
-from skymason.vehicles.grasp import GRASP_SENSOR_NAME, gripper_outcome
+from skymason.vehicles.grasp import GRASP_SENSOR_NAME
 from skymason.vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
 from skymason.vehicles.site_source import SiteSource
 from skymason.vehicles.startup import BootClockWatch, flavour_of
+from skymason.vehicles.mavsdk_connection import (
+    log, SIGNING_UNSUPPORTED, MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS, MAV_CMD_DO_SET_MODE, MAV_CMD_DO_GRIPPER, MAV_CMD_REQUEST_MESSAGE, MAVLINK_MSG_ID_HOME_POSITION, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED, TUNNEL_PAYLOAD_LEN, LOST_RESULTS, REJECTED_RESULTS, ned_to_goto, position_to_ned, gripper_result_to_mav_result, command_long_fields, route_mavsdk_logs, MavsdkConnection, default_mavsdk_timeout,
+)
 
-__all__ = [
-    "SIGNING_UNSUPPORTED",
-    "MavsdkVehicle",
-    "MavsdkConnection",
-    "connect_mavsdk_fleet",
-    "gripper_outcome",
-    "gripper_result_to_mav_result",
-    "ned_to_goto",
-    "position_to_ned",
-    "route_mavsdk_logs",
-]
-
-log = logging.getLogger(__name__)
-
-SIGNING_UNSUPPORTED = ("--signing-key: the MAVSDK backend cannot sign: MAVSDK 4's Python binding has no MAVLink 2 "
-                       "signing; use --backend mavlink")
-"""The one-line refusal of a signing key by the MAVSDK backend."""
-
-# MAVLink constants (common.xml), kept local: this module does not need pymavlink
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_RESULT_IN_PROGRESS = 5
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_GRIPPER = 211
-MAV_CMD_REQUEST_MESSAGE = 512
-MAVLINK_MSG_ID_HOME_POSITION = 242
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-ARDUPILOT_GUIDED = 4
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-_TUNNEL_PAYLOAD_LEN = 128
-
-_LOST_RESULTS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR", "TIMEOUT"})
-_REJECTED_RESULTS = frozenset({"DENIED", "FAILED", "UNSUPPORTED", "COMMAND_DENIED", "COMMAND_DENIED_LANDED_STATE_UNKNOWN",
-                               "COMMAND_DENIED_NOT_LANDED"})
-
-
-def _mavsdk() -> Any:
-    """The ``mavsdk`` package, imported on first use (the module imports without it)."""
-    import mavsdk
-
-    return mavsdk
-
-
-# -- pure helpers (unit-tested) -----------------------------------------------------------------
-def ned_to_goto(origin: GeoOrigin, target: Ned) -> tuple[float, float, float]:
-    """``(lat_deg, lon_deg, alt_m AMSL)`` for ``Action.goto_location`` to the local NED ``target``."""
-    g = ned_to_global(origin, target)
-    return g.lat_deg, g.lon_deg, g.alt_m
-
-
-def position_to_ned(origin: GeoOrigin, lat_deg: float, lon_deg: float, alt_m: float) -> Ned:
-    """Local NED metres of a MAVSDK ``Position`` (degrees, metres AMSL) around ``origin``."""
-    n, e, d = global_to_ned(origin, lat_deg, lon_deg, alt_m)
-    return Ned(n, e, d)
-
-
-
-
-def gripper_result_to_mav_result(result: Any) -> int | None:
-    """The MAV_RESULT a ``mavsdk.plugins.gripper.GripperResult`` stands for, or ``None`` when no
-    ACK came (NO_SYSTEM, TIMEOUT, UNKNOWN: the vehicle may be lost).
-
-    MAVSDK reports both MAV_RESULT_FAILED and MAV_RESULT_DENIED as ``FAILED``: it is taken as
-    FAILED (the conservative reading: the brick is still held). BUSY (not executed) is FAILED too.
-    """
-    name = getattr(result, "name", str(result))
-    return {"SUCCESS": MAV_RESULT_ACCEPTED, "FAILED": MAV_RESULT_FAILED, "BUSY": MAV_RESULT_FAILED,
-            "UNSUPPORTED": MAV_RESULT_UNSUPPORTED}.get(name)
-
-
-def _command_long(target: int, command: int, params: Sequence[float], confirmation: int = 0) -> dict[str, Any]:
-    """The fields of a COMMAND_LONG for ``MavlinkDirect`` (JSON-able)."""
-    p = list(params) + [0.0] * (7 - len(params))
-    fields: dict[str, Any] = {"target_system": target, "target_component": 1, "command": command,
-                              "confirmation": confirmation}
-    fields.update({f"param{i + 1}": float(v) for i, v in enumerate(p)})
-    return fields
-
-
-_MAVSDK_LOG_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
-_logs_routed = False
-
-
-def route_mavsdk_logs(logger: logging.Logger | None = None) -> None:
-    """Send MAVSDK's log lines (printed to stdout by default) to ``logger`` (``mavsdk``).
-
-    Process-wide (MAVSDK has one log sink); idempotent.
-    """
-    global _logs_routed
-    if _logs_routed:
-        return
-    target = logger or logging.getLogger("mavsdk")
-
-    def sink(level: Any, message: str, file: str | None, line: int) -> bool:
-        try:
-            target.log(_MAVSDK_LOG_LEVELS.get(int(level), logging.INFO), "%s", message)
-        except Exception:  # never raise into MAVSDK's thread
-            pass
-        return True
-
-    _mavsdk().log_subscribe(sink)
-    _logs_routed = True
-
-
-# -- the connection -----------------------------------------------------------------------------
-class MavsdkConnection:
-    """One ``Mavsdk`` instance on one connection URL (``udpin://HOST:PORT``, ``tcpout://...``,
-    ``serial:///dev/ttyUSB0:57600``...), shared by the vehicles behind it, and the thread pool
-    every blocking MAVSDK call of those vehicles runs on.
-
-    ``timeout_s`` is MAVSDK's own command/parameter timeout in *wall* seconds (``None``: keep
-    MAVSDK's default). Reference-counted: :meth:`acquire` by each vehicle, the last
-    :meth:`release` closes.
-    """
-
-    def __init__(self, url: str, *, timeout_s: float | None = None, workers: int = 4, route_logs: bool = True) -> None:
-        self.url = url
-        self.timeout_s = timeout_s
-        self._workers = workers
-        self._route_logs = route_logs
-        self._mavsdk: Any = None
-        self._executor: concurrent.futures.ThreadPoolExecutor | None = None
-        self._users = 0
-        self._closed = False
-        self.system_id = 245  # MAVSDK's ground-station id, read from the configuration on open
-
-    @property
-    def is_open(self) -> bool:
-        return self._mavsdk is not None and not self._closed
-
-    async def open(self) -> MavsdkConnection:
-        if self._mavsdk is not None:
-            return self
-        if self._closed:
-            raise VehicleError(0, f"connection {self.url} is closed")
-        m = _mavsdk()
-        if self._route_logs:
-            route_mavsdk_logs()
-        self._executor = concurrent.futures.ThreadPoolExecutor(self._workers, thread_name_prefix="mavsdk")
-        try:
-            cfg = m.Configuration.create_with_component_type(m.ComponentType.GROUND_STATION)
-            self.system_id = cfg.system_id
-            self._mavsdk = m.Mavsdk(cfg)
-            if self.timeout_s is not None:
-                _set_mavsdk_timeout(self._mavsdk, self.timeout_s)
-            await self.run(self._mavsdk.add_any_connection_with_handle_and_forwarding, self.url, m.ForwardingOption.OFF)
-        except Exception as exc:
-            await self._teardown()
-            self._closed = False
-            raise VehicleError(0, f"cannot open MAVSDK connection {self.url}: {exc}") from None
-        return self
-
-    async def run(self, fn: Callable[..., Any], *args: Any) -> Any:
-        """Run the blocking ``fn(*args)`` on the pool; returns its result (exceptions as raised)."""
-        return await self.submit(fn, *args)
-
-    def submit(self, fn: Callable[..., Any], *args: Any) -> asyncio.Future:
-        """``fn(*args)`` on the pool, as an asyncio future whose exception is always retrieved
-        (a caller that stops waiting, e.g. on a lost vehicle, leaves no warning behind)."""
-        if self._executor is None or self._closed:
-            raise VehicleError(0, f"connection {self.url} is not open")
-        fut = asyncio.get_running_loop().run_in_executor(self._executor, functools.partial(fn, *args))
-        fut.add_done_callback(lambda f: f.cancelled() or f.exception())
-        return fut
-
-    def systems(self) -> list[Any]:
-        """The systems discovered so far (raw ``mavsdk.System`` objects); cheap, non-blocking."""
-        return self._mavsdk.get_systems() if self.is_open else []
-
-    def acquire(self) -> None:
-        self._users += 1
-
-    async def release(self) -> None:
-        self._users -= 1
-        if self._users <= 0:
-            await self.close()
-
-    async def close(self) -> None:
-        """Wait for calls in flight (bounded by MAVSDK's timeouts), then destroy the instance."""
-        if self._closed:
-            return
-        self._closed = True
-        await self._teardown()
-
-    async def _teardown(self) -> None:
-        ex, self._executor = self._executor, None
-        m, self._mavsdk = self._mavsdk, None
-        loop = asyncio.get_running_loop()
-
-        def stop() -> None:
-            if ex is not None:
-                ex.shutdown(wait=True, cancel_futures=True)
-            if m is not None:
-                m.destroy()  # unsubscribes, destroys plugins and systems, joins MAVSDK's threads
-
-        await loop.run_in_executor(None, stop)
-
-    async def __aenter__(self) -> MavsdkConnection:
-        return await self.open()
-
-    async def __aexit__(self, *exc: object) -> None:
-        await self.close()
-
-
-def _set_mavsdk_timeout(mavsdk_obj: Any, timeout_s: float) -> bool:
-    """``Mavsdk::set_timeout_s`` through the C symbol ``mavsdk_set_timeout_s(mavsdk_t, double)``:
-    the Python binding (``mavsdk/mavsdk.py``) does not wrap it. False if unavailable."""
-    try:
-        from mavsdk.cmavsdk_loader import _cmavsdk_lib
-
-        fn = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double)(("mavsdk_set_timeout_s", _cmavsdk_lib))
-        fn(mavsdk_obj._handle, float(timeout_s))
-        return True
-    except (AttributeError, ImportError, OSError, TypeError):
-        log.debug("mavsdk_set_timeout_s is not available: MAVSDK keeps its default timeouts")
-        return False
+__all__ = ["MavsdkVehicle", "connect_mavsdk_fleet", "MavsdkConnection", "SIGNING_UNSUPPORTED", "route_mavsdk_logs"]
 
 
 # -- the vehicle ------------------------------------------------------------------------------------
@@ -467,9 +249,9 @@ class MavsdkVehicle(MavlinkActions):
         """A MAVSDK exception as a skymason one (VehicleLost if no answer came)."""
         result = getattr(exc, "result", None)
         name = getattr(result, "name", "")
-        if name in _LOST_RESULTS:
+        if name in LOST_RESULTS:
             return VehicleLost(self.uav_id, f"{what}: no answer ({name})")
-        if name in _REJECTED_RESULTS:
+        if name in REJECTED_RESULTS:
             return CommandRejected(self.uav_id, f"{what} rejected ({name})")
         if isinstance(exc, RuntimeError) and self._closed:
             return VehicleError(self.uav_id, f"{what}: the vehicle is closed")
@@ -544,7 +326,7 @@ class MavsdkVehicle(MavlinkActions):
             self._acks.pop(command, None)
             msg = MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0, target_system_id=self.uav_id,
                                  target_component_id=1,
-                                 fields_json=json.dumps(_command_long(self.uav_id, command, params, min(255, attempt))))
+                                 fields_json=json.dumps(command_long_fields(self.uav_id, command, params, min(255, attempt))))
             await self._call(what, self._direct.send_message, msg)
             try:
                 await self._until(lambda: self._acks.get(command, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS,
@@ -630,6 +412,7 @@ class MavsdkVehicle(MavlinkActions):
         # the flavour from the autopilot's HEARTBEAT, as the pymavlink adapter (MAVSDK's
         # autopilot_type() says GENERIC until it has seen one)
         await self._until(lambda: self._hb_autopilot is not None, self.connect_timeout_s, "a heartbeat")
+        assert self._hb_autopilot is not None  # (just waited for)
         self.flavour = flavour_of(self._hb_autopilot)
         if self.flavour == "generic":
             self.warnings.append(f"HEARTBEAT says MAV_AUTOPILOT {self._hb_autopilot} (neither PX4 nor ArduPilot): "
@@ -685,6 +468,7 @@ class MavsdkVehicle(MavlinkActions):
         """``Action.takeoff``, after setting the take-off altitude (relative to home) to put the
         vehicle ``flight_alt_m`` above the site origin: a parameter write, best effort (the
         climb is accepted at the autopilot's own height too)."""
+        assert self.origin is not None  # (start() waits for the origin before flying)
         if not self._takeoff_alt_set:
             home_alt = self.home.alt_m if self.home is not None else self.origin.alt_m
             try:
@@ -706,6 +490,7 @@ class MavsdkVehicle(MavlinkActions):
     async def _send_goto(self, target: Ned, deadline_s: float) -> None:
         """``Action.goto_location`` (DO_REPOSITION); MAVSDK's own retries all unanswered while
         telemetry flows is a lossy link, not a lost vehicle: arrival tells, the goto is resent."""
+        assert self.origin is not None  # (fly_to refuses to fly before the origin is known)
         lat, lon, alt = ned_to_goto(self.origin, target)
         try:
             await self._call("goto", self._action.goto_location, lat, lon, alt, math.nan)
@@ -737,12 +522,12 @@ class MavsdkVehicle(MavlinkActions):
             raise VehicleError(self.uav_id, "not started")
         fields = {"target_system": self.uav_id, "target_component": 1, "payload_type": payload_type,
                   "payload_length": len(payload),
-                  "payload": list(payload) + [0] * (_TUNNEL_PAYLOAD_LEN - len(payload))}
+                  "payload": list(payload) + [0] * (TUNNEL_PAYLOAD_LEN - len(payload))}
         msg = MavlinkMessage(message_name="TUNNEL", system_id=0, component_id=0, target_system_id=self.uav_id,
                              target_component_id=1, fields_json=json.dumps(fields))
         await self._call("TUNNEL", self._direct.send_message, msg)
 
-    def take_tunnel(self) -> list:
+    def take_tunnel(self) -> list[Any]:
         got, self._tunnel = self._tunnel, []
         return got
 
@@ -797,19 +582,6 @@ class MavsdkVehicle(MavlinkActions):
 
     def __repr__(self) -> str:
         return f"MavsdkVehicle(uav_id={self.uav_id}, url={self.conn.url!r}, flavour={self.flavour})"
-
-
-def default_mavsdk_timeout(ack_timeout_s: float, clock: Clock) -> float:
-    """MAVSDK's wall-clock command timeout for an adapter whose ACK timeout is ``ack_timeout_s``
-    mission seconds: scaled by the clock's speed-up (so a lost ACK costs the same mission time
-    as with the pymavlink adapter), clamped to 0.05..0.5 s (0.5 s is MAVSDK's default).
-
-    >>> default_mavsdk_timeout(1.5, Clock(20))
-    0.075
-    >>> default_mavsdk_timeout(1.5, Clock(1))
-    0.5
-    """
-    return min(0.5, max(0.05, ack_timeout_s / clock.speedup))
 
 
 async def connect_mavsdk_fleet(urls: Sequence[str], clock: Clock, *, site_bricks: Sequence[int],
