@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
-from collections.abc import Awaitable, Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator, Set as AbstractSet
 
 from skymason.planner.structure import Brick, Structure
 from skymason.mission.events import EventLog
@@ -174,7 +174,7 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             return Delivery.BRICK_LOST
 
 
-async def _seen(vehicle: Vehicle) -> frozenset[int]:
+async def _seen(vehicle: Vehicle) -> AbstractSet[int]:
     """What the vehicle sees on the wall; nothing if it has no construction sensing."""
     try:
         return await vehicle.observe_site()
