@@ -74,3 +74,23 @@ def test_no_import_circles():
                 g.add_edge(name, m)
     cycles = sorted(sorted(c) for c in nx.simple_cycles(g))
     assert cycles == [], cycles
+
+
+def test_the_public_api_is_lazy_and_complete():
+    """``import skymason`` and ``skymason.planner`` do not pull in the runtime (asyncio, the
+    MAVLink stacks); every name listed in an ``__all__`` resolves, and says where it lives."""
+    import subprocess
+    import sys
+
+    probe = ("import sys, skymason, skymason.planner as p; p.CentralizedPlanner; p.load_structure; "
+             "print(sorted(m for m in ('asyncio', 'pymavlink', 'mavsdk', 'skymason.mission.runner') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120).stdout
+    assert out.strip() == "[]", out
+    import importlib
+
+    for package in ("skymason", *(f"skymason.{s}" for s in ("planner", "vehicles", "mission", "mock_autopilot"))):
+        mod = importlib.import_module(package)
+        for name in mod.__all__:
+            value = getattr(mod, name)
+            assert value is not None, (package, name)
+        assert set(mod.__all__) <= set(dir(mod))
