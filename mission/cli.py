@@ -18,7 +18,7 @@ import signal
 import sys
 import time
 from collections.abc import Awaitable, Callable, Sequence
-from typing import NoReturn, TypeVar
+from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 from skymason.mock_autopilot.errors import MockAutopilotError
 from skymason.planner.errors import SkymasonError
@@ -28,6 +28,9 @@ from skymason._version import __version__
 from skymason.mission.config import PRESETS, ConfigError, MissionConfig, parse_crash, parse_outage, preset
 from skymason.mission.metrics import MissionResult
 from skymason.vehicles.flight_profile import FlightProfile
+
+if TYPE_CHECKING:
+    from skymason.vehicles.geo import GeoOrigin
 
 __all__ = ["main", "build_parser"]
 
@@ -172,7 +175,7 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         partition=a.partition, partition_budget_s=a.partition_budget, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
     kw.update(over)
-    return MissionConfig(**kw)  # type: ignore[arg-type]
+    return MissionConfig(**kw)
 
 
 def _partition_names() -> list[str]:
@@ -332,8 +335,9 @@ def cmd_run(a: argparse.Namespace) -> int:
     origin = _origin(a.origin)
     if a.backend == "sim" and origin is not None:
         raise ConfigError("--origin needs --backend mavlink or mavsdk")
-    if _key_text(a) is not None:
-        key = _signing_key(_key_text(a), a.backend)
+    key_text = _key_text(a)
+    if key_text is not None:
+        key = _signing_key(key_text, a.backend)
     journal = getattr(a, "resume_journal", None)
     resumed = None
     if journal is not None:
@@ -442,7 +446,7 @@ def _profile(a: argparse.Namespace) -> FlightProfile:
     return FlightProfile(grasp=a.grasp, gripper_offset_m=a.gripper_offset, min_clearance_m=a.min_clearance)
 
 
-def _origin(text: str | None):  # -> GeoOrigin | None
+def _origin(text: str | None) -> GeoOrigin | None:
     if text is None:
         return None
     from skymason.vehicles.geo import GeoOrigin
@@ -464,7 +468,8 @@ def cmd_demo(a: argparse.Namespace) -> int:
     cfg = _config(a)
     cfg.validate()
     _load_structure(cfg)
-    key = None if _key_text(a) is None else _signing_key(_key_text(a), a.backend)
+    key_text = _key_text(a)
+    key = None if key_text is None else _signing_key(key_text, a.backend)
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
         result, _ = _run_stoppable(lambda stop: demo(

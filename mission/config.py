@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
+from typing import Any
 
 from skymason.planner.errors import SkymasonError
 from skymason.planner.limits import (MAX_ACTION_S, MAX_MISSION_S, MAX_SPEED_M_S, MAX_UAVS, MIN_SPEED_M_S, MIN_WAIT_S,
@@ -137,7 +138,7 @@ class MissionConfig:
     policy: str = "uniform"
     takeover: str = "threshold"
     liveness_s: float = 25.0
-    options: dict = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
         """Every field within :mod:`skymason.planner.limits` (ConfigError naming the option otherwise)."""

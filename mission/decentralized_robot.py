@@ -9,8 +9,8 @@ robot took the brick over), it drops its brick.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Coroutine, Sequence
+from typing import TYPE_CHECKING, Any
 
 from skymason.planner.decentralized import CommunicationlessAgent, Execute, Finished, Observe
 from skymason.planner.structure import Structure
@@ -98,7 +98,8 @@ async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure
 
 def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock,
                              log: EventLog, stats: dict[int, UavStats],
-                             mission_done: Callable[[], bool] = lambda: False) -> tuple[list, NoLink]:
+                             mission_done: Callable[[], bool] = lambda: False,
+                             ) -> tuple[list[Coroutine[Any, Any, UavStats]], NoLink]:
     """Partition offline, then one independent agent and robot per vehicle."""
     part = prep.partition(cfg.partition, len(vehicles), budget_s=cfg.partition_budget_s)
     agents = [

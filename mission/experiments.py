@@ -369,7 +369,8 @@ def _config_doc(cfg: MissionConfig, drop: Iterable[str]) -> dict[str, Any]:
     d = asdict(cfg)
     for k in ("seed", *drop):
         d.pop(k, None)
-    return json.loads(json.dumps(d, default=str))
+    doc: dict[str, Any] = json.loads(json.dumps(d, default=str))
+    return doc
 
 
 def _samples(res: Sequence[dict[str, Any]]) -> dict[str, list[Any]]:

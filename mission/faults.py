@@ -32,11 +32,16 @@ import random
 import traceback
 from collections import Counter
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from skymason.mission.config import CrashSpec, MissionConfig, OutageSpec
 from skymason.mission.events import EventLog
 from skymason.mission.journal import Journal
+
+if TYPE_CHECKING:
+    from skymason.mission.metrics import MissionResult
+    from skymason.vehicles.base import Vehicle
+    from skymason.vehicles.simulated import SimulatedSite
 
 __all__ = ["Scenario", "scenario", "run_scenario", "run_campaign", "format_campaign"]
 
@@ -88,7 +93,8 @@ class _Killed(Exception):
     """The simulated process death of a scenario."""
 
 
-def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[int | None, float]], log: Any = None):
+def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[int | None, float]], log: Any = None,
+           ) -> tuple[SimulatedSite, list[Vehicle]]:
     from skymason.mission.runner import simulated_fleet
     from skymason.vehicles.simulated import Placement
 
@@ -98,7 +104,8 @@ def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[in
     return site, vehicles
 
 
-async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, resumed: Any, kill_at: int | None):
+async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, resumed: Any, kill_at: int | None,
+               ) -> tuple[MissionResult | None, SimulatedSite]:
     """One process's part of the mission: returns (result or None if killed, its site)."""
     from skymason.mission.runner import run_mission
     from skymason.vehicles.clock import Clock
@@ -108,7 +115,7 @@ async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, r
     task = asyncio.current_task()
     count = [0]
 
-    def killer(rec: dict) -> None:
+    def killer(rec: dict[str, Any]) -> None:
         count[0] += 1
         if kill_at is not None and count[0] >= kill_at and not journal.frozen:
             journal.frozen = True  # the process is dead: nothing more reaches the disk
@@ -156,7 +163,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
     return out
 
 
-def _check(prep: Any, journal: Journal, result: Any, sites: list) -> dict[str, Any]:
+def _check(prep: Any, journal: Journal, result: Any, sites: list[SimulatedSite]) -> dict[str, Any]:
     recs = journal.records()
     order = [r["brick"] for r in recs if r["event"] == "place_ok"]
     violations = []
@@ -208,10 +215,11 @@ async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0)
         count = [0]
         task = asyncio.current_task()
 
-        def killer(rec: dict) -> None:
+        def killer(rec: dict[str, Any]) -> None:
             count[0] += 1
             if sc.kill_at_event is not None and count[0] >= sc.kill_at_event and not journal.frozen:
                 journal.frozen = True
+                assert task is not None  # (this coroutine runs in a task)
                 task.get_loop().call_soon(stop.set)
 
         stop = asyncio.Event()

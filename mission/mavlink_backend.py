@@ -14,9 +14,9 @@ structure's site and flies the mission on it: the whole MAVLink path with one co
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import asyncio
 import logging
@@ -34,6 +34,9 @@ from skymason.vehicles.flight_profile import FlightProfile
 from skymason.vehicles.geo import GeoOrigin
 from skymason.vehicles.site_source import SiteSource
 
+if TYPE_CHECKING:
+    from skymason.vehicles.mavlink_actions import MavlinkActions
+
 __all__ = ["fly", "demo", "mock_fleet_for", "mock_faults", "BACKENDS", "MissionSetupError"]
 
 
@@ -46,7 +49,8 @@ logger = logging.getLogger(__name__)
 
 
 async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site_bricks: list[int],
-                   signing_key: bytes | str | None, closers: list, profile: FlightProfile | None = None) -> list[Vehicle]:
+                   signing_key: bytes | str | None, closers: list[Callable[[], Awaitable[object]]],
+                   profile: FlightProfile | None = None) -> list[MavlinkActions]:
     if backend == "mavlink":
         from skymason.vehicles.mavlink import MavlinkVehicle
         from skymason.vehicles.mavlink_link import MavlinkLink
@@ -55,7 +59,7 @@ async def _connect(backend: str, urls: Sequence[str], n: int, clock: Clock, site
             link = await MavlinkLink(urls[0], clock, signing_key=signing_key).open()
             closers.append(link.close)
             return [MavlinkVehicle(link, k, site_bricks=site_bricks, profile=profile) for k in range(1, n + 1)]
-        vs: list[Vehicle] = []
+        vs: list[MavlinkActions] = []
         for k, url in enumerate(urls, start=1):
             link = await MavlinkLink(url, clock, signing_key=signing_key).open()
             closers.append(link.close)
@@ -154,7 +158,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
     clock = Clock(speedup)
     if resumed is not None:  # mission time goes on from the journal: no jump for the vehicles' timestamps
         clock.start(resumed.last_t_s)
-    closers: list = []
+    closers: list[Callable[[], Awaitable[object]]] = []
     try:
         vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key,
                                   closers, profile)
@@ -164,7 +168,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
         origin_from = "option"
         if origin is None and prep.structure.geo_origin is not None:
             origin, origin_from = GeoOrigin(*prep.structure.geo_origin), "structure"
-        first: list[Vehicle] = []
+        first: list[MavlinkActions] = []
         if origin is None:  # UAV 1 reads its home; that is everybody's site origin
             first = vehicles[:1]
             try:
@@ -172,6 +176,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
             except Exception as exc:
                 raise MissionSetupError(str(exc)) from None
             origin, origin_from = vehicles[0].origin, "UAV 1 home"
+            assert origin is not None  # start() read UAV 1's home position
             logger.warning("no site origin given (--origin, or origin: in the structure file): UAV 1's home %.7f,%.7f,%g "
                            "is the site frame, which is right only if UAV 1 was switched on at the site origin",
                            origin.lat_deg, origin.lon_deg, origin.alt_m)
@@ -241,7 +246,7 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
                log: EventLog | None = None, packet_loss_pct: float = 0.0,
                max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
                profile: FlightProfile | None = None, stop: asyncio.Event | None = None,
-               signing_key: bytes | str | None = None) -> tuple[MissionResult, dict]:
+               signing_key: bytes | str | None = None) -> tuple[MissionResult, dict[str, Any]]:
     """Start a mock fleet for ``cfg`` (its structure, UAV count, p, seed and faults) on free
     loopback ports and fly the mission on it. Returns the result and the mock's own counts.
 
@@ -262,7 +267,7 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
                            on_start=mock_faults(cfg, fleet), profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop,
                            signing_key=signing_key)
-        mock = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks,
+        mock: dict[str, Any] = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks,
                 "separation_losses": len(fleet.separation_losses),
                 "min_separation_m": None if fleet.min_separation_m == float("inf") else round(fleet.min_separation_m, 3)}
         if fleet.signing:

@@ -13,12 +13,15 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from skymason.planner.optimal import solve_optimal
 from skymason.planner.structure import Structure
 from skymason.mission.config import MissionConfig
 from skymason.mission.events import EventLog
+
+if TYPE_CHECKING:
+    from skymason.mission.virtual_time import VirtualTimeLoop
 
 __all__ = ["optimal_experiment", "format_optimal", "HEURISTICS", "H0_SEEDS"]
 
@@ -27,7 +30,7 @@ H0_SEEDS = 5
 """Seeds of the random heuristic h0 (its median is reported)."""
 
 
-def _simulate(cfg: MissionConfig, loop) -> tuple[float | None, list[list[int]]]:
+def _simulate(cfg: MissionConfig, loop: VirtualTimeLoop | None) -> tuple[float | None, list[list[int]]]:
     """The makespan of one run and each UAV's placed bricks in order."""
     from skymason.mission.runner import simulate
 

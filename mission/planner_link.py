@@ -13,6 +13,7 @@ grasp or release attempt, the arrival at the wall), after ``latency_s``: the rob
 from __future__ import annotations
 
 import asyncio
+from typing import Any
 
 from skymason.planner.centralized import CentralizedPlanner
 from skymason.mission.events import EventLog
@@ -51,7 +52,7 @@ class PlannerLink:
             await self.clock.sleep(self.latency_s)
         return reply
 
-    def on_event(self, rec: dict) -> None:
+    def on_event(self, rec: dict[str, Any]) -> None:
         """Report a robot's finished step to the planner (see the module docstring)."""
         if rec["event"] not in PROGRESS_EVENTS or rec["uav"] is None:
             return

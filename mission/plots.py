@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from skymason.mission.metrics import STATES, MissionResult, UavStats
 
 if TYPE_CHECKING:
+    from matplotlib.artist import Artist
     from matplotlib.figure import Figure
 
     from skymason.mission.experiment import Experiment
@@ -28,9 +29,9 @@ STATE_COLOURS = {"flying": "#4c8fd6", "picking": "#f0a23b", "placing": "#2e9e4f"
                  "waiting": "#c9c9c9", "lost": "#d62728"}
 """Bar colour of each UAV state (:data:`skymason.mission.metrics.STATES`) in the Gantt chart."""
 
-PAPER_MARK = dict(marker="D", color="#d62728", markersize=8, linestyle="none", markeredgecolor="black", zorder=5)
-MEAN_MARK = dict(marker="^", markerfacecolor="white", markeredgecolor="black", markersize=6)
-MEDIAN_LINE = dict(color="#d62728", linewidth=1.6)  # the paper's boxes: "the red line indicates the median value"
+PAPER_MARK: dict[str, Any] = dict(marker="D", color="#d62728", markersize=8, linestyle="none", markeredgecolor="black", zorder=5)
+MEAN_MARK: dict[str, Any] = dict(marker="^", markerfacecolor="white", markeredgecolor="black", markersize=6)
+MEDIAN_LINE: dict[str, Any] = dict(color="#d62728", linewidth=1.6)  # the paper's boxes: "the red line indicates the median value"
 
 
 def _figure(**kw: Any) -> Figure:
@@ -57,11 +58,11 @@ def _box(ax: Any, data: Sequence[Sequence[float]], positions: Sequence[float], w
                flierprops=dict(marker="o", markersize=3, markerfacecolor="none", markeredgecolor="#555555"))
 
 
-def _legend_handles(paper: bool) -> list[Any]:
+def _legend_handles(paper: bool) -> list[Artist]:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    h = [Patch(facecolor="#dbe7f5", edgecolor="#33415c", label="box: quartiles, whiskers: 1.5 IQR, circles: outliers"),
+    h: list[Artist] = [Patch(facecolor="#dbe7f5", edgecolor="#33415c", label="box: quartiles, whiskers: 1.5 IQR, circles: outliers"),
          Line2D([], [], **MEDIAN_LINE, label="median"), Line2D([], [], linestyle="none", **MEAN_MARK, label="mean")]
     if paper:
         h.append(Line2D([], [], **PAPER_MARK, label="paper, Table I"))
@@ -214,7 +215,7 @@ def plot_mission(result: MissionResult, structure: Structure, events: Iterable[M
     ax_g.set_ylim(len(result.per_uav) - 0.5, -0.5)
     ax_g.set_xlim(0, end * 1.02)
     ax_g.set_xlabel("mission time, s")
-    handles = [Patch(facecolor=STATE_COLOURS[s], label=s) for s in STATES]
+    handles: list[Artist] = [Patch(facecolor=STATE_COLOURS[s], label=s) for s in STATES]
     if result.makespan_s is not None:
         ax_g.axvline(result.makespan_s, color="black", linestyle="--", linewidth=1.2)
         handles.append(Line2D([], [], color="black", linestyle="--", linewidth=1.2,

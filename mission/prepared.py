@@ -24,8 +24,8 @@ class Prepared:
     structure: Structure
     graph: AssemblyGraph
     model: DurationModel
-    _partitions: dict = field(default_factory=dict)
-    _bounds: dict = field(default_factory=dict)
+    _partitions: dict[tuple[str, int, int, DurationModel, float | None], Partition] = field(default_factory=dict)
+    _bounds: dict[tuple[int, DurationModel], float] = field(default_factory=dict)
 
     def expected_lower_bound_s(self, n: int) -> float:
         """The bound on the expected makespan of ``n`` UAVs (computed once per UAV count)."""
@@ -49,7 +49,7 @@ class Prepared:
         return p
 
 
-_PREPARED: dict[tuple, Prepared] = {}
+_PREPARED: dict[tuple[str], Prepared] = {}
 _PREPARED_OBJECTS: list[Prepared] = []  # the last few structures given as objects (by identity)
 
 

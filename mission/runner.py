@@ -12,7 +12,8 @@ import asyncio
 import math
 import random
 from collections.abc import Callable, Sequence
-from typing import IO
+from collections.abc import Set as AbstractSet
+from typing import IO, TYPE_CHECKING, Any
 
 from skymason.planner.bounds import hindsight_lower_bound
 from skymason.planner.centralized import CentralizedPlanner
@@ -35,6 +36,9 @@ from skymason.mission.virtual_time import VirtualTimeLoop
 from skymason.vehicles.base import Vehicle, VehicleError
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.simulated import Outage, SimulatedSite, SimulatedVehicle
+
+if TYPE_CHECKING:
+    from skymason.mission.decentralized_robot import NoLink
 
 __all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point", "GRACE_S"]
 
@@ -228,7 +232,7 @@ async def run_mission(
 
     last_progress = [clock.now()]
 
-    def watch(rec: dict) -> None:  # the runtime, not a robot, notices that the wall is complete
+    def watch(rec: dict[str, Any]) -> None:  # the runtime, not a robot, notices that the wall is complete
         if rec["event"] not in QUIET_EVENTS:
             last_progress[0] = rec["t"]
         if rec["event"] in ("place_ok", "found_placed") and rec["brick"] not in placed_ids:
@@ -252,9 +256,10 @@ async def run_mission(
     def release_if_silent(u: int, since: float) -> None:
         pending.pop(u, None)
         if last_word.get(u, -math.inf) <= since:
+            assert reservations is not None  # (release_later, which schedules this, listens only if there are)
             reservations.release(u)
 
-    def release_later(rec: dict) -> None:
+    def release_later(rec: dict[str, Any]) -> None:
         """A UAV lost (its link silent, or presumed failed) keeps its airspace until the rejoin
         window has run out without a word from it: it may still be where it was granted."""
         u = rec["uav"]
@@ -269,6 +274,7 @@ async def run_mission(
     if reservations is not None:
         log.listeners.append(release_later)
 
+    link: PlannerLink | NoLink
     if cfg.strategy == "centralized":
         planner = CentralizedPlanner(
             prep.graph, prep.model, heuristic=cfg.heuristic, risky=cfg.risky, wait_s=cfg.wait_s,
@@ -317,8 +323,10 @@ async def run_mission(
     stall_wait = asyncio.ensure_future(stalled.wait())
     try:
         async with clock.fail_after(limit):
-            await asyncio.wait([robots, complete_wait, stall_wait] + ([stop_wait] if stop_wait else []),
-                               return_when=asyncio.FIRST_COMPLETED)
+            first: list[asyncio.Future[Any]] = [robots, complete_wait, stall_wait]
+            if stop_wait:
+                first.append(stop_wait)
+            await asyncio.wait(first, return_when=asyncio.FIRST_COMPLETED)
             if stop is not None and stop.is_set() and not wall_complete.is_set():
                 end_reason = "stopped (SIGINT/SIGTERM)"
                 log.emit(clock.now(), None, "stopped", reason=end_reason)
@@ -336,11 +344,11 @@ async def run_mission(
         end_reason = f"time limit {limit:.0f} s reached"
     finally:
         extra = [complete_wait, stall_wait] + ([stop_wait] if stop_wait else []) + ([stall_task] if stall_task else [])
-        for t in extra:
-            t.cancel()
+        for fut in extra:
+            fut.cancel()
         unfinished = [v for v, t in zip(vehicles, tasks) if not t.done()]
-        for t in tasks:
-            t.cancel()
+        for task in tasks:
+            task.cancel()
         await asyncio.gather(*tasks, *extra, return_exceptions=True)
         await asyncio.gather(*(v.cancel_pending() for v in vehicles), return_exceptions=True)
         if robots.done() and not robots.cancelled():
@@ -360,9 +368,10 @@ async def run_mission(
     log.listeners.remove(watch)
     if reservations is not None:
         log.listeners.remove(release_later)
-        for h in pending.values():
-            h.cancel()
+        for handle in pending.values():
+            handle.cancel()
     if cfg.strategy == "centralized" and cfg.progress_reports:
+        assert isinstance(link, PlannerLink)  # (the centralized strategy's)
         log.listeners.remove(link.on_event)
     done_at = [r["t"] for r in log.records if r["event"] == "done"]
     if resumed is not None and not done_at:
@@ -402,7 +411,7 @@ async def run_mission(
     return result
 
 
-async def _initial_state(vehicles: Sequence[Vehicle]) -> frozenset[int]:
+async def _initial_state(vehicles: Sequence[Vehicle]) -> AbstractSet[int]:
     """The bricks already on the wall, as the first vehicle that can see it reports them
     (empty if none can: vehicles without construction sensing)."""
     for v in vehicles:

@@ -84,7 +84,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         return self._now_ns / 1e9
 
     @property
-    def _clock_resolution(self) -> float:  # type: ignore[override]
+    def _clock_resolution(self) -> float:
         """asyncio runs the timers due before ``time() + _clock_resolution``: at least one
         float step of ``time()``, or past 2**24 s (194 days of mission time) ``time() + 1 ns``
         is ``time()`` and the loop spins on a due timer without ever running it (the same

@@ -38,7 +38,7 @@ constraint ``0``. A cycle is reported as a :class:`~skymason.planner.errors.Stru
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Iterable
-from typing import TypeVar
+from typing import Any, TypeVar, cast
 
 import networkx as nx
 
@@ -73,7 +73,7 @@ class AssemblyGraph:
 
     def __init__(self, structure: Structure, *, source: str | None = None) -> None:
         self.structure = structure
-        g = nx.DiGraph()
+        g: nx.DiGraph[int] = nx.DiGraph()
         g.add_nodes_from(b.id for b in structure.bricks)
 
         def edge(i: int, j: int, c: int) -> None:
@@ -173,7 +173,8 @@ class AssemblyGraph:
 
     def conn(self, brick: int) -> set[int]:
         """conn_G(b) (eq. 8): every brick reachable from ``brick``, i.e. all it depends on."""
-        return nx.descendants(self.graph, brick)
+        out: set[int] = nx.descendants(self.graph, brick)
+        return out
 
     def conn_set(self, bricks: Iterable[int]) -> set[int]:
         """conn_G(A) (eq. 9): the union of conn_G(b) over ``bricks``."""
@@ -203,7 +204,7 @@ class AssemblyGraph:
         """
         s = self.structure
         task = {b.id: model.task_s(s, b) for b in s.bricks}
-        h = nx.DiGraph()
+        h: nx.DiGraph[int] = nx.DiGraph()
         sink = -1
         for u, v in self.graph.edges:
             h.add_edge(u, v, w=model.expected_place_s)
@@ -241,7 +242,7 @@ class AssemblyGraph:
             done[b] = t
         return max(done.values(), default=0.0)
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         """``{"bricks": [...], "edges": [[i, j], ...]}`` as printed by ``skymason graph --json``."""
         bricks = [
             {
@@ -265,7 +266,7 @@ def _row_growth(structure: Structure, rows: dict[tuple[int, int], list[Brick]],
     out: list[tuple[int, int]] = []
     runs = [run for row in rows.values() for run in _runs(row)]
     run_of = {b.id: i for i, run in enumerate(runs) for b in run}
-    joined = nx.Graph()
+    joined: nx.Graph[int] = nx.Graph()
     joined.add_nodes_from(range(len(runs)))
     joined.add_edges_from((run_of[a], run_of[b]) for a, b in beside)
     groups = list(nx.connected_components(joined))
@@ -280,7 +281,7 @@ def _row_growth(structure: Structure, rows: dict[tuple[int, int], list[Brick]],
             out += [(run[i + 1].id, run[i].id) for i in range(c)]
             out += [(run[i - 1].id, run[i].id) for i in range(c + 1, len(run))]
             continue
-        row = nx.Graph()
+        row: nx.Graph[int] = nx.Graph()
         for i in group:
             run = runs[i]
             row.add_nodes_from(b.id for b in run)
@@ -295,10 +296,10 @@ EXACT_CENTRE_MAX_BRICKS = 300
 approximate centre for constraint 2, so that building the graph stays near linear."""
 
 
-def _grow_from_centre(structure: Structure, row: nx.Graph) -> list[tuple[int, int]]:
+def _grow_from_centre(structure: Structure, row: nx.Graph[int]) -> list[tuple[int, int]]:
     """Constraint 2 on a row that spans several segments (``row``: bricks, edges between
     touching neighbours)."""
-    def key(b: int) -> tuple:
+    def key(b: int) -> tuple[int, float, int]:
         x = structure.brick(b)
         return (x.segment, x.start_m, x.id)
 
@@ -325,7 +326,8 @@ def _grow_from_centre(structure: Structure, row: nx.Graph) -> list[tuple[int, in
             return max(d, key=lambda x: (round(d[x] + length[x] / 2.0, 6), tuple(-v for v in key(x))))
 
         u = far(nx.single_source_dijkstra_path_length(row, min(row, key=key), weight="w"))
-        du, paths_u = nx.single_source_dijkstra(row, u, weight="w")
+        # (no target: the distances and the paths; networkx's stubs do not overload on target)
+        du, paths_u = cast("tuple[dict[int, float], dict[int, list[int]]]", nx.single_source_dijkstra(row, u, weight="w"))
         path = paths_u[far(du)]
         half = du[path[-1]] / 2.0
         centre = min(path, key=lambda b: (round(abs(du[b] - half), 6), key(b)))

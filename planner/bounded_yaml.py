@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import re
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import yaml
@@ -45,6 +46,8 @@ _Resolver.add_implicit_resolver(_T_FLOAT := "tag:yaml.org,2002:float",
                                 re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
                                 list("-+0123456789"))
 _resolver = _Resolver()
+# (typed here: the resolver's methods have no annotations in types-PyYAML)
+_resolve_tag: Callable[[type[ScalarNode], str, tuple[bool, bool]], str] = _resolver.resolve
 _scalars = SafeConstructor()
 _T = "tag:yaml.org,2002:"
 _CONVERT = {
@@ -84,7 +87,7 @@ def _scalar(e: ev.ScalarEvent, source: str | None) -> Any:
 
 def _resolve(e: ev.ScalarEvent, source: str | None) -> Any:
     if e.tag is None or e.tag == "!":
-        tag = _resolver.resolve(ScalarNode, e.value, e.implicit)
+        tag = _resolve_tag(ScalarNode, e.value, e.implicit)
     else:
         tag = e.tag
     if tag in _STRINGS:

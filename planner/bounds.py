@@ -78,8 +78,8 @@ def hindsight_lower_bound(graph: AssemblyGraph, work: Mapping[int, tuple[float, 
             if released[d] + p > t:
                 t, best = released[d] + p, d
         earliest[b], via[b] = t, best
-        last = work[b][2] if len(work[b]) > 2 else p
-        released[b] = t if gated_on_reports else max(0.0, t - last)
+        last_attempt = work[b][2] if len(work[b]) > 2 else p
+        released[b] = t if gated_on_reports else max(0.0, t - last_attempt)
     last = max(earliest, key=lambda b: (earliest[b], -b), default=None)
     chain: list[int] = []
     while last is not None and last in work:

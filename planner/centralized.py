@@ -41,6 +41,7 @@ import math
 import random
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from skymason.planner.assembly_graph import AssemblyGraph
 from skymason.planner.durations import DurationModel, slot_approach, stock_hover
@@ -51,6 +52,9 @@ from skymason.planner.messages import (
     Abandon, Ack, Closed, Dropped, Go, GoHome, Hold, Lost, PlaceCheck, Placed, Progress, Reply, RobotMessage, Task,
     TaskRequest, Wait,
 )
+
+if TYPE_CHECKING:
+    from skymason.planner.structure import Structure
 
 __all__ = ["CentralizedPlanner", "Assignment", "Reallocation", "PlannerStats"]
 
@@ -500,7 +504,7 @@ class CentralizedPlanner:
         return out
 
 
-def _place_legs(structure, model: DurationModel) -> tuple[Ned, dict[int, tuple[float, float]]]:
+def _place_legs(structure: Structure, model: DurationModel) -> tuple[Ned, dict[int, tuple[float, float]]]:
     """The stock hover point, and per brick the flights stock hover -> safe point -> slot approach
     (seconds), as :meth:`DurationModel.until_place_s` adds them."""
     hover = stock_hover(structure, model.hover_m)

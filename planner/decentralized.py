@@ -410,6 +410,7 @@ class CommunicationlessAgent:
         if k <= k0:
             return
         log = self._log
+        assert log is not None  # (set by the first _sync, which every caller has run)
         entries, seq, ready_at = log.log, log.seq, log.ready_at
         ix = self._ix
         order, dependents = ix.order, ix.dependents
@@ -449,7 +450,9 @@ class CommunicationlessAgent:
         self._k = k
 
     def _stamp_progress(self, now: float) -> None:
-        progress, of, seq, k = self._last_progress, self._owners.of_pos, self._log.seq, self._k
+        log = self._log
+        assert log is not None  # (set by the first _sync, which every caller has run)
+        progress, of, seq, k = self._last_progress, self._owners.of_pos, log.seq, self._k
         for x in self._pending:
             if seq[x] < k:  # (still) on the wall
                 progress[of[x]] = now
@@ -471,11 +474,15 @@ class CommunicationlessAgent:
     # -- Algorithm 3, parts 1-2 -------------------------------------------------------------
     def _feasible(self, b: int) -> bool:
         """Every dependency of ``b`` in C(t) (the view's)."""
-        return self._log.ready_at[self._ix.pos[b]] <= self._k
+        log = self._log
+        assert log is not None  # (set by the first _sync, which every caller has run)
+        return log.ready_at[self._ix.pos[b]] <= self._k
 
     def _in_obs(self, b: int) -> bool:
         i = self._ix.pos.get(b)
-        return self._log.seq[i] < self._k if i is not None else b in self._unknown
+        log = self._log
+        assert log is not None  # (set by the first _sync, which every caller has run)
+        return log.seq[i] < self._k if i is not None else b in self._unknown
 
     def estimate(self, observed: Collection[int]) -> set[int]:
         """Ĉ_i(t) as Algorithm 3 computes it."""
@@ -552,7 +559,9 @@ class CommunicationlessAgent:
         return self._execute(b, "extension")
 
     def _extend(self, now: float) -> Execute | Observe:
-        frontier = self._log.frontier_at(self._k)
+        log = self._log
+        assert log is not None  # (set by the first _sync, which every caller has run)
+        frontier = log.frontier_at(self._k)
         cands = frontier if self.takeover == "threshold" else [b for b in frontier if self._may_take(b, now, extension=True)]
         if not cands:
             return Observe(target=None, since_s=now)
@@ -575,11 +584,13 @@ class CommunicationlessAgent:
         return self._reallocation(blocked, now)
 
     def _reallocation(self, blocked: int, now: float) -> int | None:
-        if self._log.first_hole < self._k:  # a wall seen with holes: open dependencies may lie behind placed ones
+        log = self._log
+        assert log is not None  # (set by the first _sync, which every caller has run)
+        if log.first_hole < self._k:  # a wall seen with holes: open dependencies may lie behind placed ones
             dist = nx.single_source_shortest_path_length(self.graph.graph, blocked)
         else:
             dist = self._open_distances(blocked, first_feasible=self.takeover == "threshold")
-        ready_at, pos, k = self._log.ready_at, self._ix.pos, self._k
+        ready_at, pos, k = log.ready_at, self._ix.pos, self._k
         cands = [b for b in dist if b != blocked and not self._in_obs(b) and ready_at[pos[b]] <= k
                  and self._may_take(b, now, extension=False)]
         if not cands:
@@ -597,7 +608,9 @@ class CommunicationlessAgent:
         with the first ring that holds a feasible brick (the nearest candidates)."""
         ix = self._ix
         pos, order, deps = ix.pos, ix.order, ix.deps
-        seq, ready_at, k = self._log.seq, self._log.ready_at, self._k
+        log = self._log
+        assert log is not None  # (set by the first _sync, which every caller has run)
+        seq, ready_at, k = log.seq, log.ready_at, self._k
         start = pos[blocked]
         dist = {blocked: 0}
         seen = {start}

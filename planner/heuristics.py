@@ -56,7 +56,7 @@ class ScoreHeuristic:
         return min(candidates, key=lambda b: (score[b], b))
 
 
-class ScoredSet(set):
+class ScoredSet(set[int]):
     """A set of brick ids that keeps its best element under a static score at hand: a planner
     that holds its candidates (the safe tasks, say) in one gets :meth:`ScoreHeuristic.choose`
     in O(log n) per change instead of a scan of them all (the same brick: lowest ``(score,

@@ -93,9 +93,9 @@ def mbzirc2020() -> Structure:
         pos = seg.point_at(4.0 + 0.5)  # 0.5 m gap between the supports
     small = [[R, R, G, B, G, R, R], [G, R, R, B, R, R, G]]
     rows = []
-    for seg in (1, 2, 3):
+    for seg_id in (1, 2, 3):
         for layer in (0, 1):
-            rows.append((seg, layer, 0.2, small[layer]))
+            rows.append((seg_id, layer, 0.2, small[layer]))
     for layer in (0, 1):
         rows.append((4, layer, 0.2, [O, O]))
     return Structure.build("mbzirc2020", segments, rows_to_bricks(rows), stock=Ned(-8.0, 7.0, 0.0))
@@ -117,17 +117,17 @@ def _parse_mix(mix: str | Mapping[str, float] | None) -> dict[BrickType, float]:
                                      rule="format") from None
         mix = items
     out = {}
-    for name, w in mix.items():
+    for name, weight in mix.items():
         try:
             t = BrickType.parse(str(name))
         except KeyError:
             raise StructureError(f"unknown brick type {limits.short(name)} in mix", rule="unknown-type") from None
         if t in out:
             raise StructureError(f"brick type {t.name.lower()} appears twice in mix", rule="format")
-        v = limits.check_number(w, 0.0, limits.MAX_MIX_WEIGHT)
+        v = limits.check_number(weight, 0.0, limits.MAX_MIX_WEIGHT)
         if v is None:
             raise StructureError(f"mix weight of {t.name.lower()} must be a number 0..{limits.MAX_MIX_WEIGHT:g}, "
-                                 f"got {limits.short(w)}", rule="format")
+                                 f"got {limits.short(weight)}", rule="format")
         out[t] = v
     if not out or all(w <= 0 for w in out.values()):
         raise StructureError("brick mix has no positive weight", rule="format")

@@ -41,9 +41,10 @@ Missions (``skymason run``/``demo``/``partition``/``experiment``, ``mock-autopil
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 
-def dashdash_value(argv) -> str | None:
+def dashdash_value(argv: Iterable[object]) -> str | None:
     """The first ``--option=--`` in ``argv``, if any: argparse turns that value into an empty
     list instead of the string ``--``, which no option takes.
 

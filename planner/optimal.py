@@ -52,7 +52,8 @@ import math
 import random
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from types import ModuleType
+from typing import Generic, NamedTuple, TypeVar
 
 from skymason.planner.assembly_graph import AssemblyGraph
 from skymason.planner.durations import DurationModel, slot_approach, stock_hover
@@ -96,6 +97,8 @@ class ScheduledTask(NamedTuple):
 Schedule = tuple[tuple[ScheduledTask, ...], ...]
 """Per UAV (index 0 = UAV 1), its tasks in the order it does them."""
 
+_T = TypeVar("_T", int, float)  # a leg duration: float seconds, or integer milliseconds
+
 
 @dataclass(frozen=True)
 class OptimalResult:
@@ -131,7 +134,7 @@ class OptimalResult:
 
 # -- the legs of the problem ---------------------------------------------------------------
 @dataclass(frozen=True)
-class _Legs:
+class _Legs(Generic[_T]):
     """Leg durations, either float seconds or integer milliseconds (rounded down).
 
     ``spawn[u]``: spawn point of UAV u to the hover; ``inbound[b]``: pick + hover to the safe
@@ -139,13 +142,17 @@ class _Legs:
     of b to the hover.
     """
 
-    spawn: tuple
-    inbound: Mapping[int, float]
-    gated: Mapping[int, float]
-    back: Mapping[int, float]
+    spawn: tuple[_T, ...]
+    inbound: Mapping[int, _T]
+    gated: Mapping[int, _T]
+    back: Mapping[int, _T]
 
 
-def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned]) -> tuple[_Legs, _Legs]:
+_Timing = tuple[int, _T, _T, _T, _T]
+"""A brick's earliest-start timing: (uav index, fetch_start, hover, place_start, place_end)."""
+
+
+def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned]) -> tuple[_Legs[float], _Legs[int]]:
     s = graph.structure
     hover = stock_hover(s, model.hover_m)
     fl: dict[str, dict[int, float]] = {"in": {}, "to_slot": {}, "back": {}}
@@ -175,7 +182,8 @@ def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned]) -> t
     return real, whole
 
 
-def _normalise_orders(graph: AssemblyGraph, n_uavs: int, orders: Iterable[Iterable]) -> list[list[int]]:
+def _normalise_orders(graph: AssemblyGraph, n_uavs: int,
+                      orders: Iterable[Iterable[int | tuple[int, float, float, float]]]) -> list[list[int]]:
     """Per-UAV brick ids from orders of ids or of tasks; checks each brick is there once."""
     out: list[list[int]] = []
     for seq in orders:
@@ -196,7 +204,7 @@ def _normalise_orders(graph: AssemblyGraph, n_uavs: int, orders: Iterable[Iterab
     return out
 
 
-def _earliest(graph: AssemblyGraph, legs: _Legs, orders: Sequence[Sequence[int]]) -> dict[int, tuple]:
+def _earliest(graph: AssemblyGraph, legs: _Legs[_T], orders: Sequence[Sequence[int]]) -> dict[int, _Timing[_T]]:
     """Earliest start timing of per-UAV orders: brick -> (uav, fetch_start, hover, place_start,
     place_end). Raises :class:`ScheduleError` if the orders contradict the dependencies."""
     prev: dict[int, int | None] = {}
@@ -210,10 +218,12 @@ def _earliest(graph: AssemblyGraph, legs: _Legs, orders: Sequence[Sequence[int]]
                 succ[seq[i - 1]].append(b)
     missing = {b: len(graph.deps[b]) + (prev[b] is not None) for b in graph.deps}
     stack = [b for b, k in missing.items() if k == 0]
-    out: dict[int, tuple] = {}
+    out: dict[int, _Timing[_T]] = {}
     while stack:
         b = stack.pop()
         p = prev[b]
+        fetch: _T
+        hover: _T
         if p is None:
             fetch, hover = 0, legs.spawn[uav_of[b]]
         else:
@@ -233,7 +243,7 @@ def _earliest(graph: AssemblyGraph, legs: _Legs, orders: Sequence[Sequence[int]]
     return out
 
 
-def _as_schedule(orders: Sequence[Sequence[int]], timing: Mapping[int, tuple]) -> Schedule:
+def _as_schedule(orders: Sequence[Sequence[int]], timing: Mapping[int, _Timing[float]]) -> Schedule:
     return tuple(
         tuple(ScheduledTask(b, float(timing[b][1]), float(timing[b][3]), float(timing[b][4])) for b in seq)
         for seq in orders
@@ -301,17 +311,17 @@ def check_schedule(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[N
 
 
 # -- heuristics: the solver's starting point ----------------------------------------------
-def _tails(graph: AssemblyGraph, legs: _Legs) -> dict[int, float]:
+def _tails(graph: AssemblyGraph, legs: _Legs[_T]) -> dict[int, _T]:
     """tail[b]: gated parts along the longest chain from b's gated start to the end."""
-    tail: dict[int, float] = {}
+    tail: dict[int, _T] = {}
     for b in reversed(_topological(graph)):
         tail[b] = legs.gated[b] + max((tail[c] for c in graph.dependents[b]), default=0)
     return tail
 
 
-def _heads(graph: AssemblyGraph, legs: _Legs) -> dict[int, float]:
+def _heads(graph: AssemblyGraph, legs: _Legs[_T]) -> dict[int, _T]:
     """head[b]: the earliest a gated part of b can start (any UAV, dependencies chained)."""
-    head: dict[int, float] = {}
+    head: dict[int, _T] = {}
     first = min(legs.spawn)
     for b in _topological(graph):
         head[b] = max([first + legs.inbound[b]] + [head[d] + legs.gated[d] for d in graph.deps[b]])
@@ -322,7 +332,7 @@ def _topological(graph: AssemblyGraph) -> list[int]:
     return graph.topological_order()
 
 
-def _list_schedule(graph: AssemblyGraph, legs: _Legs, key: Mapping[int, float], best_fit: bool) -> list[list[int]]:
+def _list_schedule(graph: AssemblyGraph, legs: _Legs[float], key: Mapping[int, float], best_fit: bool) -> list[list[int]]:
     """Greedy list scheduling: the ready brick with the highest ``key`` goes to the UAV that
     can start its place first (ties: the UAV free latest if ``best_fit``, else earliest)."""
     n = len(legs.spawn)
@@ -348,7 +358,7 @@ def _list_schedule(graph: AssemblyGraph, legs: _Legs, key: Mapping[int, float], 
     return orders
 
 
-def _heuristic_orders(graph: AssemblyGraph, real: _Legs, seed: int, restarts: int = 60) -> list[list[list[int]]]:
+def _heuristic_orders(graph: AssemblyGraph, real: _Legs[float], seed: int, restarts: int = 60) -> list[list[list[int]]]:
     tail = _tails(graph, real)
     rng = random.Random(f"optimal/{seed}")
     cands = []
@@ -360,11 +370,11 @@ def _heuristic_orders(graph: AssemblyGraph, real: _Legs, seed: int, restarts: in
     return cands
 
 
-def _makespan(timing: Mapping[int, tuple]) -> float:
+def _makespan(timing: Mapping[int, _Timing[_T]]) -> _T:
     return max(t[4] for t in timing.values())
 
 
-def _count_loads(whole: _Legs, head: Mapping[int, int], tail: Mapping[int, int]) -> list[list[int]]:
+def _count_loads(whole: _Legs[int], head: Mapping[int, int], tail: Mapping[int, int]) -> list[list[int]]:
     """``load[u][k]``: no schedule in which UAV u does k bricks ends sooner (integer ms).
 
     u starts its first brick no sooner than its spawn flight allows, then works through
@@ -398,7 +408,7 @@ def _count_bound(loads: Sequence[Sequence[int]], n_bricks: int) -> int:
     raise AssertionError("unreachable: one UAV can do every brick")
 
 
-def _fleet_bound(whole: _Legs, head: Mapping[int, int], tail: Mapping[int, int]) -> int:
+def _fleet_bound(whole: _Legs[int], head: Mapping[int, int], tail: Mapping[int, int]) -> int:
     """The per-UAV bound of :func:`_count_loads` summed over a fleet that uses every UAV:
     the n first bricks are distinct (sorted pairing of spawn flights and earliest starts is
     the cheapest), and so are the n last ones (at best the n largest credits)."""
@@ -410,7 +420,7 @@ def _fleet_bound(whole: _Legs, head: Mapping[int, int], tail: Mapping[int, int])
     return -(-total // n)  # ceil
 
 
-def _identical_groups(whole: _Legs) -> list[list[int]]:
+def _identical_groups(whole: _Legs[int]) -> list[list[int]]:
     """UAVs that the integer model cannot tell apart (same rounded spawn flight)."""
     groups: dict[int, list[int]] = {}
     for u, s in enumerate(whole.spawn):
@@ -430,7 +440,7 @@ def _canonical(orders: Sequence[Sequence[int]], groups: list[list[int]], rank: M
 
 
 # -- the CP-SAT models --------------------------------------------------------------------
-def _import_cp_model():
+def _import_cp_model() -> ModuleType:
     try:
         from ortools.sat.python import cp_model
     except ImportError as exc:
@@ -451,7 +461,7 @@ def _fill_every_uav(orders: Sequence[Sequence[int]]) -> list[list[int]]:
         out[idle[0]].append(out[donor].pop())
 
 
-def _all_used_dominates(whole: _Legs, n_bricks: int) -> bool:
+def _all_used_dominates(whole: _Legs[int], n_bricks: int) -> bool:
     """True if some optimal schedule of the integer model uses every UAV.
 
     Take an optimal schedule with an idle UAV v and a UAV u with two or more bricks, and give
@@ -517,10 +527,10 @@ def solve_optimal(
         cands.insert(0, _normalise_orders(graph, n_uavs, hint))
     best_orders: list[list[int]] = []
     best_real = math.inf
-    for c in cands:
-        v = _makespan(_earliest(graph, real, c))
+    for cand in cands:
+        v = _makespan(_earliest(graph, real, cand))
         if v < best_real:
-            best_orders, best_real = c, v
+            best_orders, best_real = cand, v
     # ...and in the form the model keeps: every UAV used, identical UAVs in canonical order
     start_orders = _canonical(_fill_every_uav(best_orders) if all_used else best_orders, groups, rank)
     start = _earliest(graph, whole, start_orders)
@@ -661,8 +671,8 @@ def solve_optimal(
     solver.parameters.max_time_in_seconds = max(0.01, time_limit_s)
     solver.parameters.num_workers = workers
     solver.parameters.random_seed = seed
-    for k, v in (solver_params or {}).items():  # e.g. {"linearization_level": 2}
-        setattr(solver.parameters, k, v)
+    for param, setting in (solver_params or {}).items():  # e.g. {"linearization_level": 2}
+        setattr(solver.parameters, param, setting)
     code = solver.Solve(m)
     if code in (cp_model.INFEASIBLE, cp_model.MODEL_INVALID):  # a bug: the hint is a solution
         raise RuntimeError(f"CP-SAT says the schedule model is {solver.StatusName(code)}")
@@ -678,7 +688,7 @@ def solve_optimal(
     return _result(graph, real, orders, value, lb, status, solver.WallTime(), best_real, formulation)
 
 
-def _result(graph: AssemblyGraph, real: _Legs, orders, makespan: float, lb_ms: int, status: str, solve_s: float,
+def _result(graph: AssemblyGraph, real: _Legs[float], orders: Sequence[Sequence[int]], makespan: float, lb_ms: int, status: str, solve_s: float,
             heuristic: float, formulation: str) -> OptimalResult:
     timing = _earliest(graph, real, orders)
     # the bound of the integer relaxation; it cannot exceed a feasible makespan but for the

@@ -22,7 +22,7 @@ from an overlap are roots of a quadratic.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 from skymason.planner.geometry import Ned
@@ -268,7 +268,8 @@ def _far_apart(ta: Track, tb: Track, lo: float, hi: float, vmax: float, hmin: fl
     return gap_n * gap_n + gap_e * gap_e >= hmin * hmin
 
 
-def overlaps(ta: Track, tb: Track, lo: float, hi: float, sep: Separation, seen: SeparationMonitor | None = None):
+def overlaps(ta: Track, tb: Track, lo: float, hi: float, sep: Separation,
+             seen: SeparationMonitor | None = None) -> Iterator[tuple[float, float, float, Ned]]:
     """The stretches of ``[lo, hi]`` in which two tracks' protected volumes overlap, as
     ``(start, end, closest horizontal distance, midpoint then)``; ``seen.min_distance_m``
     is lowered to the closest approach within ``height_m``."""
