@@ -77,9 +77,11 @@ class Vehicle(abc.ABC):
     site_source: SiteSource | None = None
     """Where this vehicle's view of the construction comes from (:mod:`skymason.vehicles.site_source`)."""
 
-    pick_pad: Ned | None = None
-    """Where this vehicle picks bricks, if it has a pad of its own at the stock (local NED
-    metres; ``None``: the structure's stock point)."""
+    @property
+    def pick_pad(self) -> Ned | None:
+        """Where this vehicle picks bricks, if it has a pad of its own at the stock (local NED
+        metres; ``None``: the structure's stock point)."""
+        return None
 
     @property
     def home_point(self) -> Ned | None:
