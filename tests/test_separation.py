@@ -231,4 +231,6 @@ def test_checking_only_the_moved_uavs_pairs_finds_what_checking_every_pair_finds
     exact(eager, lambda m: b.extend(m.close(t + 5.0)))
     assert [(x.a, x.b, round(x.start_s, 9), round(x.end_s, 9)) for x in a] == \
         [(x.a, x.b, round(x.start_s, 9), round(x.end_s, 9)) for x in b]
-    assert lazy.min_distance_m == pytest.approx(eager.min_distance_m)
+    # (to a micrometre: two UAVs through the same point give 0.0 one way and 1e-8 m the other,
+    # the closest approach found in a different order of float operations)
+    assert lazy.min_distance_m == pytest.approx(eager.min_distance_m, abs=1e-6)
