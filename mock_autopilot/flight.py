@@ -1,21 +1,48 @@
 """The mock vehicle's flight (:class:`FlightMixin`): kinematics steps, flight modes and their
-behaviours, arming, RTL and landing, position setpoints, speed changes and the gripper."""
+behaviours, arming, RTL and landing, setpoints and stick input, speed changes and the gripper.
+
+Setpoints (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT, SET_ATTITUDE_TARGET) and MANUAL_CONTROL
+become a :class:`~skymason.mock_autopilot.physics.Motion`: per axis group a position or a
+velocity, and a heading or a yaw rate, flown by the kinematics. A velocity-type command (a
+velocity, acceleration, attitude, yaw rate or stick input) lasts ``setpoint_timeout_s`` /
+``manual_timeout_s`` sim seconds unless renewed, then the vehicle holds. What is not flown is
+said in a STATUSTEXT (at most once per sim second per reason); see the package README."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 from skymason.vehicles.geo import global_to_ned
 from skymason.mock_autopilot.gripper import GripperOutcome
 from skymason.mock_autopilot.mission_protocol import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES
 from skymason.mock_autopilot.modes import Behavior, FlightMode
-from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M
+from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M, TILT_PER_M_S, Motion
 
 from skymason.mock_autopilot.vehicle_config import M
 from skymason.mock_autopilot.vehicle_state import VehicleState
 
-__all__ = ['FlightMixin']
+__all__ = ['FlightMixin', 'STICK_MODES', 'MANUAL_YAW_RATE_RAD_S', 'STICK_DEADZONE']
+
+STICK_MODES = frozenset({"POSCTL", "ALTCTL", "LOITER", "ALT_HOLD", "POSHOLD"})
+"""Modes that fly MANUAL_CONTROL sticks (PX4 Position / Altitude, ArduCopter LOITER / ALT_HOLD /
+POSHOLD); the mock flies them alike (velocities, no drift)."""
+_STICK_MODES = STICK_MODES
+MANUAL_YAW_RATE_RAD_S = math.radians(150.0)
+"""Yaw rate at full yaw stick (PX4 ``MPC_MAN_Y_MAX``), rad/s."""
+STICK_DEADZONE = 0.05
+"""Sticks within this fraction of full scale of centre count as centred."""
+_AXIS_UNUSED = 32767  # MANUAL_CONTROL: INT16_MAX marks an axis as not used
+_THRUST_BODY_SET = 32  # ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET (not in this pymavlink dialect)
+_LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                           M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD})
+_BODY_FRAMES = frozenset({M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD})
+"""Frames whose velocities and accelerations are along the vehicle's heading (rotated by its yaw
+when the setpoint arrives, as PX4 and ArduPilot do)."""
+_POS_BITS = (M.POSITION_TARGET_TYPEMASK_X_IGNORE, M.POSITION_TARGET_TYPEMASK_Y_IGNORE, M.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_VEL_BITS = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE, M.POSITION_TARGET_TYPEMASK_VY_IGNORE, M.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+_ACC_BITS = (M.POSITION_TARGET_TYPEMASK_AX_IGNORE, M.POSITION_TARGET_TYPEMASK_AY_IGNORE, M.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
 
 
 class FlightMixin(VehicleState):
@@ -43,6 +70,8 @@ class FlightMixin(VehicleState):
             step = remaining
             if self.armed and not self.kin.at_target():
                 step = min(step, max(self.kin.time_to_target(), 1e-6))
+            if self._control_until < self._t + step:  # a setpoint or stick timeout within the step
+                step = max(self._control_until - self._t, 0.0)
             self._step(step)
             self._t += step
             remaining -= step
@@ -64,6 +93,8 @@ class FlightMixin(VehicleState):
         if now_s >= self._disarm_at:
             self._disarm_at = math.inf
             self._disarm(auto=True)
+        if now_s >= self._control_until - 1e-9:
+            self._control_timeout()
         if not self.armed:
             return
         b = self.mode.behavior
@@ -115,6 +146,7 @@ class FlightMixin(VehicleState):
         self.mode = mode
         k = self.kin
         self._rtl_phase = None
+        control_until, self._control_until = self._control_until, math.inf
         if b is not Behavior.LAND and b is not Behavior.RTL:
             self._disarm_at = math.inf if self.armed else self._disarm_at
         if prev.behavior is Behavior.MISSION and b is not Behavior.MISSION and self.mission_state == M.MISSION_STATE_ACTIVE:
@@ -126,9 +158,8 @@ class FlightMixin(VehicleState):
                 k.hold()
             self._taking_off = False
         elif b is Behavior.SETPOINT:
-            if self.px4 and self._setpoint is not None and self.armed:
-                n, e, d, yaw = self._setpoint
-                k.set_target(n, e, d, yaw)
+            if self.px4 and self.armed and self._resume_setpoint():
+                pass
             elif self.armed and prev is not mode:
                 k.hold()
         elif b is Behavior.LAND:
@@ -147,6 +178,8 @@ class FlightMixin(VehicleState):
             self._build_mission_current()
             if self.armed:
                 self._mission_logic(self._t)
+        if self.kin.velocity_control and math.isinf(self._control_until):
+            self._control_until = control_until  # (the same mode again: the velocity still times out)
         if prev is not mode:
             self._statustext(M.MAV_SEVERITY_INFO, f"Mode {mode.name}")
         return M.MAV_RESULT_ACCEPTED
@@ -167,6 +200,8 @@ class FlightMixin(VehicleState):
         self._disarm_at = math.inf
         self.kin.hold()
         self._statustext(M.MAV_SEVERITY_INFO, "Armed")
+        if self.px4 and self.mode.behavior is Behavior.SETPOINT:
+            self._resume_setpoint()  # PX4 flies the Offboard setpoint streamed before arming
         if self.mode.behavior is Behavior.MISSION:
             self._mission_logic(self._t)
         return M.MAV_RESULT_ACCEPTED
@@ -190,49 +225,254 @@ class FlightMixin(VehicleState):
         return M.MAV_RESULT_ACCEPTED
 
     # --------------------------------------------------------------- setpoints ------
+    def _refuse(self, key: str, text: str) -> None:
+        """Say why a setpoint or stick input is not flown: a STATUSTEXT, at most once per sim
+        second for each reason ``key`` (clients stream at 10-50 Hz)."""
+        last = self._refusal_t.get(key)
+        if last is not None and 0.0 <= self._t - last < 1.0:
+            return
+        self._refusal_t[key] = self._t
+        self._statustext(M.MAV_SEVERITY_WARNING, text)
+
+    def _setpoint_flyable(self, what: str) -> bool:
+        """True if setpoints are flown now (Offboard / GUIDED, armed); else say why."""
+        if self.mode.behavior is not Behavior.SETPOINT:
+            if self.px4:
+                self._refuse("sp-mode", f"{what} held for OFFBOARD: mode {self.mode.name}")
+            else:
+                self._refuse("sp-mode", f"{what} ignored: mode {self.mode.name}, not GUIDED")
+            return False
+        if not self.armed:
+            self._refuse("sp-disarmed", f"{what} held until armed" if self.px4 else f"{what} ignored: disarmed")
+            return False
+        return True
+
     def _apply_setpoint(self, n: float, e: float, d: float, yaw: float | None) -> None:
         self._setpoint = (n, e, d, yaw)
-        if self.mode.behavior is Behavior.SETPOINT and self.armed:
+        self._sp_motion = None
+        if self._setpoint_flyable("Setpoint"):
             self.kin.speed_override_m_s = None
             self.kin.set_target(n, e, d, yaw)
             self._taking_off = False
+            self._control_until = math.inf
+
+    def _fly_motion(self, m: Motion, what: str) -> None:
+        """A setpoint converted to a :class:`Motion`: flown now, or kept for a switch to Offboard."""
+        k = self.kin
+        if m.is_position:
+            n, e = m.ne if m.ne is not None else (k.north, k.east)
+            self._apply_setpoint(n, e, m.down if m.down is not None else k.down, m.yaw)
+            return
+        self._sp_motion = (self._t, m)
+        if self._setpoint_flyable(what):
+            self._start_motion(m, self._t, "setpoint")
+
+    def _start_motion(self, m: Motion, since: float, source: str) -> None:
+        k = self.kin
+        k.speed_override_m_s = None
+        k.fly(m)
+        self._taking_off = False
+        timeout = self.setpoint_timeout_s if source == "setpoint" else self.manual_timeout_s
+        self._control_until = since + timeout if k.velocity_control else math.inf
+        self._control_source = source
+
+    def _resume_setpoint(self) -> bool:
+        """PX4 entering Offboard (or arming in it): fly the setpoint streamed before, if any
+        (a velocity-type one only while it has not timed out); True if one is flown."""
+        if self._sp_motion is not None:
+            t, m = self._sp_motion
+            if self._t - t < self.setpoint_timeout_s:
+                self._start_motion(m, t, "setpoint")
+                return True
+            return False
+        if self._setpoint is not None:
+            n, e, d, yaw = self._setpoint
+            self.kin.set_target(n, e, d, yaw)
+            return True
+        return False
+
+    def _control_timeout(self) -> None:
+        """No new velocity-type setpoint or stick input in time: hold (PX4 / ArduPilot stop too)."""
+        self._control_until = math.inf
+        if self.kin.velocity_control:
+            self.kin.stop_velocity()
+            if self._control_source == "manual":
+                self._refuse("manual-timeout", "Manual control lost: holding position")
+            else:
+                self._refuse("sp-timeout", "Setpoint timeout: holding position")
+
+    def _integration_dt(self, kind: str) -> float:
+        """Sim seconds since the previous setpoint of ``kind`` (acceleration, attitude rates), 0
+        for the first one of a stream (or after a timeout)."""
+        prev = self._sp_integrate
+        self._sp_integrate = (kind, self._t)
+        if prev is None or prev[0] != kind:
+            return 0.0
+        dt = self._t - prev[1]
+        return dt if 0.0 <= dt <= self.setpoint_timeout_s else 0.0
+
+    def _fly_target(self, ne: tuple[float, float] | None, d: float | None, vel_ne: tuple[float, float] | None,
+                    vel_d: float | None, acc_ne: tuple[float, float] | None, acc_d: float | None,
+                    yaw: float | None, yaw_rate: float | None) -> None:
+        """The fields of a SET_POSITION_TARGET_* that are used (NED, absolute positions), per axis
+        group: a position wins (velocity and acceleration are then feed-forward, not flown), then a
+        velocity, then an acceleration (integrated into the velocity setpoint by setpoint)."""
+        if ne is None and d is None and vel_ne is None and vel_d is None and acc_ne is None and acc_d is None \
+                and yaw is None and yaw_rate is None:
+            self._refuse("sp-empty", "Setpoint refused: all fields ignored")
+            return
+        k = self.kin
+        h_acc = ne is None and vel_ne is None and acc_ne is not None
+        v_acc = d is None and vel_d is None and acc_d is not None
+        if h_acc or v_acc:
+            dt = self._integration_dt("acceleration")
+            if h_acc and acc_ne is not None:
+                vel_ne = (k.vn + acc_ne[0] * dt, k.ve + acc_ne[1] * dt)
+            if v_acc and acc_d is not None:
+                vel_d = k.vd + acc_d * dt
+        self._fly_motion(Motion(ne=ne, vel_ne=None if ne is not None else vel_ne, down=d,
+                                vel_d=None if d is not None else vel_d, yaw=yaw,
+                                yaw_rate=None if yaw is not None else yaw_rate), "Setpoint")
 
     def _setpoint_local(self, msg: Any) -> None:
-        mask = msg.type_mask
-        if mask & 0b111 == 0b111:
-            return  # velocity/acceleration-only setpoints are not supported
-        k = self.kin
         f = msg.coordinate_frame
-        x = msg.x if not mask & 1 else 0.0
-        y = msg.y if not mask & 2 else 0.0
-        z = msg.z if not mask & 4 else 0.0
-        yaw = None if mask & 1024 else msg.yaw
-        if f == M.MAV_FRAME_LOCAL_NED:
-            n = k.north if mask & 1 else x
-            e = k.east if mask & 2 else y
-            d = k.down if mask & 4 else z
-        elif f in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED):
-            n, e, d = k.north + x, k.east + y, k.down + z
-        elif f in (M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD):
-            c, s = math.cos(k.yaw), math.sin(k.yaw)
-            n, e, d = k.north + c * x - s * y, k.east + s * x + c * y, k.down + z
-        else:
+        if f not in _LOCAL_FRAMES:
+            self._refuse("sp-frame", f"Setpoint refused: frame {f} not supported")
             return
-        self._apply_setpoint(n, e, d, yaw)
+        mask = msg.type_mask
+        if mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET and _used(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz)):
+            self._refuse("sp-force", "Setpoint refused: force setpoints not supported")
+            return
+        k = self.kin
+        body = f in _BODY_FRAMES
+        c, s = math.cos(k.yaw), math.sin(k.yaw)
+
+        def rot(x: float, y: float) -> tuple[float, float]:
+            return (c * x - s * y, s * x + c * y) if body else (x, y)
+
+        ux, uy, uz = _used(mask, _POS_BITS, (msg.x, msg.y, msg.z), each=True)
+        x, y, z = (v if u else 0.0 for v, u in ((msg.x, ux), (msg.y, uy), (msg.z, uz)))
+        ne: tuple[float, float] | None = None
+        d: float | None = None
+        if f == M.MAV_FRAME_LOCAL_NED:
+            if ux or uy:
+                ne = (x if ux else k.north, y if uy else k.east)
+            d = z if uz else None
+        else:  # offsets from where the vehicle is: NED (LOCAL_OFFSET_NED, BODY_NED) or rotated by its yaw
+            if ux or uy:
+                dn, de = (x, y) if f in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED) else rot(x, y)
+                ne = (k.north + dn, k.east + de)
+            d = k.down + z if uz else None
+        vel_ne, vel_d = _group(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz), rot if body else None)
+        acc_ne, acc_d = _group(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz), rot if body else None)
+        yaw, yaw_rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
+        if yaw is not None and body:
+            yaw += k.yaw  # relative to the heading in the body frames (as ArduPilot)
+        self._fly_target(ne, d, vel_ne, vel_d, acc_ne, acc_d, yaw, yaw_rate)
 
     def _setpoint_global(self, msg: Any) -> None:
-        mask = msg.type_mask
-        if mask & 0b111 == 0b111:
-            return
         f = msg.coordinate_frame
         if f not in GLOBAL_FRAMES and f not in RELATIVE_ALT_FRAMES:
+            self._refuse("sp-frame", f"Setpoint refused: frame {f} not supported")
+            return
+        mask = msg.type_mask
+        if mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET and _used(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz)):
+            self._refuse("sp-force", "Setpoint refused: force setpoints not supported")
             return
         k = self.kin
-        n, e, _ = global_to_ned(self.home, msg.lat_int / 1e7, msg.lon_int / 1e7, self.home.alt_m)
-        if mask & 1 or mask & 2:
-            n, e = k.north, k.east
-        d = k.down if mask & 4 else (-msg.alt if f in RELATIVE_ALT_FRAMES else self.home.alt_m - msg.alt)
-        self._apply_setpoint(n, e, d, None if mask & 1024 else msg.yaw)
+        ux, uy, uz = _used(mask, _POS_BITS, (float(msg.lat_int), float(msg.lon_int), msg.alt), each=True)
+        ne: tuple[float, float] | None = None
+        if ux or uy:
+            n, e, _ = global_to_ned(self.home, msg.lat_int / 1e7, msg.lon_int / 1e7, self.home.alt_m)
+            ne = (n if ux else k.north, e if uy else k.east)
+        d = (-msg.alt if f in RELATIVE_ALT_FRAMES else self.home.alt_m - msg.alt) if uz else None
+        vel_ne, vel_d = _group(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz), None)
+        acc_ne, acc_d = _group(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz), None)
+        yaw, yaw_rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
+        self._fly_target(ne, d, vel_ne, vel_d, acc_ne, acc_d, yaw, yaw_rate)
+
+    def _thrust_to_down_m_s(self, thrust: float) -> float:
+        """Collective thrust 0..1 as a vertical speed: 0.5 hovers (PX4 ``MPC_THR_HOVER``), 1 climbs
+        at the climb rate, 0 descends at the descent rate (m/s, down positive)."""
+        k = self.kin
+        th = min(max(thrust, 0.0), 1.0)
+        return -(th - 0.5) * 2.0 * k.climb_rate_m_s if th >= 0.5 else (0.5 - th) * 2.0 * k.descent_rate_m_s
+
+    def _attitude_target(self, msg: Any) -> None:
+        """SET_ATTITUDE_TARGET as a kinematic target: the tilt asks for a horizontal velocity
+        (:data:`TILT_PER_M_S`, the inverse of the reported attitude), the heading is flown at once,
+        body rates: the yaw rate turns, roll and pitch rates change the tilt; thrust climbs or
+        descends (0.5 = hover)."""
+        mask = msg.type_mask
+        if mask & _THRUST_BODY_SET:
+            self._refuse("att-thrust-body", "Attitude refused: thrust_body not supported")
+            return
+        k = self.kin
+        thrust_used = not mask & M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE and math.isfinite(msg.thrust)
+        vel_d = self._thrust_to_down_m_s(msg.thrust) if thrust_used else None
+        yaw: float | None = None
+        yaw_rate: float | None = None
+        if not mask & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+            q = [float(v) for v in msg.q]
+            norm = math.sqrt(sum(v * v for v in q)) if all(math.isfinite(v) for v in q) else 0.0
+            if not 0.5 < norm < 1.5:
+                self._refuse("att-q", "Attitude refused: invalid quaternion")
+                return
+            w, x, y, z = (v / norm for v in q)
+            roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+            pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+            yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            heading = yaw
+        else:
+            rates = [(bit, v) for bit, v in ((M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE, msg.body_roll_rate),
+                                             (M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE, msg.body_pitch_rate),
+                                             (M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, msg.body_yaw_rate))]
+            used = [not mask & bit and math.isfinite(v) for bit, v in rates]
+            if not any(used) and not thrust_used:
+                self._refuse("att-empty", "Attitude refused: all fields ignored")
+                return
+            roll, pitch = k.attitude()  # the tilt now, changed by the roll and pitch rates
+            dt = self._integration_dt("attitude rate")
+            if used[0]:
+                roll += rates[0][1] * dt
+            if used[1]:
+                pitch += rates[1][1] * dt
+            yaw_rate = rates[2][1] if used[2] else None
+            heading = k.yaw
+        fwd, right = -pitch / TILT_PER_M_S, roll / TILT_PER_M_S
+        c, s = math.cos(heading), math.sin(heading)
+        self._fly_motion(Motion(vel_ne=(c * fwd - s * right, s * fwd + c * right), vel_d=vel_d, yaw=yaw,
+                                yaw_rate=yaw_rate), "Attitude")
+
+    def _manual_control(self, msg: Any) -> None:
+        """MANUAL_CONTROL sticks (x forward, y right, r yaw: -1000..1000; z throttle 0..1000, 500
+        = hover) in the position and altitude modes: velocities at the configured speeds."""
+        sx, sy, sr = (_stick(v / 1000.0) if v != _AXIS_UNUSED else 0.0 for v in (msg.x, msg.y, msg.r))
+        sz = _stick((min(max(msg.z, 0), 1000) - 500) / 500.0) if msg.z != _AXIS_UNUSED else 0.0
+        k = self.kin
+        moves = bool(sx or sy or sr or sz > 0.0 or (sz < 0.0 and not k.on_ground))
+        if self.mode.name not in _STICK_MODES:
+            if moves:
+                self._refuse("manual-mode", f"Manual control ignored: mode {self.mode.name}")
+            return
+        if not self.armed:
+            if moves:
+                self._refuse("manual-disarmed", "Manual control ignored: disarmed")
+            return
+        if not moves:
+            if k.velocity_control:
+                k.stop_velocity()
+            self._control_until = math.inf
+            return
+        h = k.horizontal_speed_m_s
+        fwd, right = sx * h, sy * h
+        mag = math.hypot(fwd, right)
+        if mag > h:
+            fwd, right = fwd * h / mag, right * h / mag
+        c, s = math.cos(k.yaw), math.sin(k.yaw)
+        vel_d = -sz * k.climb_rate_m_s if sz > 0.0 else -sz * k.descent_rate_m_s
+        self._start_motion(Motion(vel_ne=(c * fwd - s * right, s * fwd + c * right), vel_d=vel_d,
+                                  yaw_rate=sr * MANUAL_YAW_RATE_RAD_S if sr else None), self._t, "manual")
 
     def _change_speed(self, kind: float, speed: float) -> bool:
         """DO_CHANGE_SPEED: speeds clamped to the vehicle's limits; False if refused (NaN, inf)."""
@@ -279,3 +519,36 @@ class FlightMixin(VehicleState):
         self.rtl_alt_m = get("rtl_alt_m", 5.0, 1.0, c.max_altitude_m)
         self.acceptance_radius_m = get("acceptance_radius_m", 0.3, 0.05, 1000.0)
         self.disarm_delay_s = get("disarm_delay_s", 0.0, 0.0, 3600.0)
+
+
+# ------------------------------------------------------------------ setpoint fields ----
+def _used(mask: int, bits: tuple[int, int, int], values: tuple[float, float, float], *, each: bool = False) -> Any:
+    """Which of three type_mask fields are used: the bit clear and the value finite (a NaN or
+    infinite field counts as ignored, as a NaN position always did). ``each``: a tuple of three
+    booleans; else True if any is used."""
+    u = tuple(not mask & b and math.isfinite(v) for b, v in zip(bits, values))
+    return u if each else any(u)
+
+
+def _group(mask: int, bits: tuple[int, int, int], values: tuple[float, float, float],
+           rot: Callable[[float, float], tuple[float, float]] | None) -> tuple[tuple[float, float] | None, float | None]:
+    """A velocity or acceleration triple as (horizontal NED pair or None, down or None); an
+    ignored horizontal component of a used pair is 0; ``rot`` turns body axes into NED."""
+    ux, uy, uz = _used(mask, bits, values, each=True)
+    ne: tuple[float, float] | None = None
+    if ux or uy:
+        x, y = (values[0] if ux else 0.0), (values[1] if uy else 0.0)
+        ne = rot(x, y) if rot is not None else (x, y)
+    return ne, (values[2] if uz else None)
+
+
+def _yaw_fields(mask: int, yaw: float, yaw_rate: float) -> tuple[float | None, float | None]:
+    y = yaw if not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE and math.isfinite(yaw) else None
+    r = yaw_rate if not mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE and math.isfinite(yaw_rate) else None
+    return y, r
+
+
+def _stick(v: float) -> float:
+    """A stick deflection (-1..1), 0 within the dead zone."""
+    v = max(-1.0, min(1.0, v))
+    return 0.0 if abs(v) < STICK_DEADZONE else v

@@ -40,10 +40,23 @@ executed again, as what they ask for may have been lost too). COMMAND_INT has no
 confirmation counter and is executed every time; the supported commands are safe to repeat
 (GRAB while holding is a no-op).
 
+Setpoints (flown in PX4 Offboard / ArduPilot GUIDED, see :mod:`~skymason.mock_autopilot.flight`):
+SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED,
+BODY_FRD; body-frame velocities rotated by the yaw) and SET_POSITION_TARGET_GLOBAL_INT: per axis
+group a position, a velocity (flown at exactly that speed) or an acceleration (integrated into
+the velocity from one setpoint to the next); position + velocity flies to the position (the
+velocity is feed-forward, not flown); yaw or yaw rate. SET_ATTITUDE_TARGET is a kinematic target:
+tilt -> horizontal velocity, thrust -> climb or descent (0.5 hovers), body yaw rate -> yaw rate.
+MANUAL_CONTROL moves the vehicle in PX4 POSCTL/ALTCTL and ArduPilot LOITER/ALT_HOLD/POSHOLD at
+the configured speeds. Velocity-type setpoints and sticks time out (``setpoint_timeout_s``,
+``manual_timeout_s``: PX4 0.5 s, ArduPilot 3 s, at least 0.5 s wall) and the vehicle holds.
+What is not flown (another mode, disarmed, an unknown frame, every field ignored, a force or
+actuator setpoint, RC_CHANNELS_OVERRIDE) is said in a STATUSTEXT, at most once per sim second
+per reason; a PX4 setpoint sent before Offboard is flown on switching to it, if still fresh.
+
 Simplifications (documented on purpose): no pre-flight auto-disarm and no offboard-loss
-failsafe (both would fire at high speed-ups with clients streaming in wall time); arming is
-allowed in every mode but LAND/RTL; setpoints are positions only (velocity-only
-SET_POSITION_TARGET messages are ignored)."""
+failsafe other than holding (both would fire at high speed-ups with clients streaming in wall
+time); arming is allowed in every mode but LAND/RTL."""
 
 from __future__ import annotations
 
@@ -132,7 +145,7 @@ class MockVehicle(CommandsMixin, MissionMixin, FlightMixin, TelemetryMixin):
         if self.crashed:
             return math.inf
         d = min(s.due for s in self._streams)
-        d = min(d, self._disarm_at, self._crash_at, self.mission.deadline(), self._item_hold_until)
+        d = min(d, self._disarm_at, self._crash_at, self.mission.deadline(), self._item_hold_until, self._control_until)
         if self._outages:
             d = min(d, self._outages[0][0])
         if self.armed and not self.kin.at_target():
@@ -197,6 +210,16 @@ class MockVehicle(CommandsMixin, MissionMixin, FlightMixin, TelemetryMixin):
             self._setpoint_local(msg)
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
             self._setpoint_global(msg)
+        elif t == "SET_ATTITUDE_TARGET":
+            self._attitude_target(msg)
+        elif t == "MANUAL_CONTROL":
+            if msg.target in (0, self.system_id):
+                self._manual_control(msg)
+        elif t == "SET_ACTUATOR_CONTROL_TARGET":
+            self._refuse("actuator", "Actuator control not supported")
+        elif t == "RC_CHANNELS_OVERRIDE":
+            if any(0 < getattr(msg, f"chan{i}_raw", 0) < 65534 for i in range(1, 19)):
+                self._refuse("rc-override", "RC override not flown: use MANUAL_CONTROL")
         elif t.startswith("MISSION_"):
             if t == "MISSION_SET_CURRENT":
                 self._set_mission_current(msg.seq)

@@ -114,6 +114,19 @@ class VehicleState:
         self._init_commands()
         self._init_messages()
         self._init_streams(now_s)
+        # setpoints and manual control (issue 13)
+        from skymason.mock_autopilot.physics import Motion  # (here to keep this block in one place)
+        stream_floor_s = 0.5 * c.speedup  # 0.5 s wall: clients stream in wall time, whatever the speed-up
+        self.setpoint_timeout_s = max(0.5 if self.px4 else 3.0, stream_floor_s)
+        """Sim seconds a velocity-type setpoint is flown without a newer one (PX4 offboard loss
+        0.5 s, ArduPilot ``GUID_TIMEOUT`` 3 s; at least 0.5 s wall), then the vehicle holds."""
+        self.manual_timeout_s = max(0.5 if self.px4 else 3.0, stream_floor_s)
+        """The same for MANUAL_CONTROL (PX4 ``COM_RC_LOSS_T`` 0.5 s, ArduPilot ``RC_OVERRIDE_TIME`` 3 s)."""
+        self._control_until = math.inf  # sim time the current velocity-type command times out
+        self._control_source = "setpoint"  # ... and what gave it: "setpoint" or "manual"
+        self._sp_motion: tuple[float, Motion] | None = None  # (sim time, last velocity-type setpoint), for Offboard
+        self._sp_integrate: tuple[str, float] | None = None  # (kind, sim time) of the last acceleration / rate setpoint
+        self._refusal_t: dict[str, float] = {}  # sim time each refusal STATUSTEXT was last sent
 
     # ================================================================ public API ====
     @property
