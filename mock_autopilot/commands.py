@@ -1,5 +1,8 @@
 """The mock vehicle's command handling (:class:`CommandsMixin`): COMMAND_LONG / COMMAND_INT, one
-handler per supported command, each answered by one COMMAND_ACK."""
+handler per supported command, each answered by one COMMAND_ACK. It sits on the safety room
+(:class:`~skymason.mock_autopilot.safety.SafetyMixin`), whose refusals it applies: a mode that
+needs a position estimate while there is none, a goto outside an enforced geofence, arming
+with the fence breached, the gripper disabled by its parameter."""
 
 from __future__ import annotations
 
@@ -8,10 +11,10 @@ from collections.abc import Callable
 
 from skymason.vehicles.geo import global_to_ned
 from skymason.mock_autopilot.mission_protocol import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES
-from skymason.mock_autopilot.modes import Behavior
+from skymason.mock_autopilot.modes import Behavior, FlightMode
+from skymason.mock_autopilot.safety import SafetyMixin
 
 from skymason.mock_autopilot.vehicle_config import M, FORCE_DISARM_MAGIC, _INT32_MAX
-from skymason.mock_autopilot.vehicle_state import VehicleState
 
 __all__ = ['CommandsMixin', 'CommandHandler', 'Params']
 
@@ -22,18 +25,34 @@ CommandHandler = Callable[[Params, int, bool, float, list[Callable[[], None]]], 
 once the ACK is sent (e.g. a GRASP report)."""
 
 
-class CommandsMixin(VehicleState):
+class CommandsMixin(SafetyMixin):
     """The command handlers (``_cmd_*``) and their dispatch table."""
+
+    def _switch(self, mode: FlightMode) -> int:
+        """Switch to ``mode`` unless the safety room refuses it now (no position estimate)."""
+        refused = self._mode_refusal(mode)
+        return refused if refused is not None else self._set_mode(mode)
 
     def _cmd_arm(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         if p[0] >= 0.5:
-            return self._arm()
+            if self.armed:
+                return M.MAV_RESULT_ACCEPTED
+            refused = self._arm_refusal()
+            if refused is not None:
+                return refused
+            result = self._arm()
+            if result == M.MAV_RESULT_ACCEPTED:
+                self._on_armed()
+            return result
         return self._disarm(force=int(p[1]) == FORCE_DISARM_MAGIC)
 
     def _cmd_takeoff(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         if not self.armed:
             self._statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
             return M.MAV_RESULT_DENIED
+        refused = self._mode_refusal(self.modes.takeoff if self.px4 else self.mode)
+        if refused is not None:
+            return refused
         k = self.kin
         alt = p[6]
         if self.px4:
@@ -54,12 +73,12 @@ class CommandsMixin(VehicleState):
         return M.MAV_RESULT_ACCEPTED
 
     def _cmd_land(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
-        return self._set_mode(self.modes.land)
+        return self._switch(self.modes.land)
 
     def _cmd_rtl(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         if not self.armed:
             return M.MAV_RESULT_DENIED
-        return self._set_mode(self.modes.rtl)
+        return self._switch(self.modes.rtl)
 
     def _cmd_set_mode(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         if not (int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
@@ -70,7 +89,7 @@ class CommandsMixin(VehicleState):
         if self.config.modes_need_arming and not self.armed and mode is not self.mode:
             self._statustext(M.MAV_SEVERITY_CRITICAL, f"Mode {mode.name} denied: disarmed")
             return M.MAV_RESULT_DENIED
-        return self._set_mode(mode)
+        return self._switch(mode)
 
     def _cmd_reposition(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         if not self.armed:
@@ -80,6 +99,11 @@ class CommandsMixin(VehicleState):
         n, e, d = self._global_point(p, frame, is_int)
         if not (math.isfinite(n) and math.isfinite(e) and math.isfinite(d)):
             return M.MAV_RESULT_DENIED
+        refused = self._mode_refusal(self.modes.reposition)
+        if refused is None:
+            refused = self._fence_refusal(n, e, d)
+        if refused is not None:
+            return refused
         self._set_mode(self.modes.reposition)
         self.kin.speed_override_m_s = min(p[0], self.max_speed_m_s) if (math.isfinite(p[0]) and p[0] > 0) else None
         self.kin.set_target(n, e, d, p[3] if math.isfinite(p[3]) else None)
@@ -90,6 +114,9 @@ class CommandsMixin(VehicleState):
         items = self.mission.items
         if not items:
             return M.MAV_RESULT_DENIED
+        refused = self._mode_refusal(self.modes.mission)
+        if refused is not None:
+            return refused
         first = p[0]
         if math.isfinite(first) and 0 <= first < len(items):
             self.mission_current = int(first)
@@ -104,13 +131,17 @@ class CommandsMixin(VehicleState):
 
     def _cmd_pause_continue(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         if int(p[0]) == 0:
-            return self._set_mode(self.modes.hold)
-        return self._set_mode(self.modes.mission)
+            return self._switch(self.modes.hold)
+        return self._switch(self.modes.mission)
 
     def _cmd_change_speed(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         return M.MAV_RESULT_ACCEPTED if self._change_speed(p[0], p[1]) else M.MAV_RESULT_DENIED
 
     def _cmd_gripper(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
+        if not self._gripper_enabled():  # PD_GRIPPER_EN / GRIP_ENABLE = 0: no gripper configured
+            self._statustext(M.MAV_SEVERITY_WARNING, "Gripper disabled: PD_GRIPPER_EN = 0" if self.px4
+                             else "Gripper disabled: GRIP_ENABLE = 0")
+            return M.MAV_RESULT_UNSUPPORTED if self.px4 else M.MAV_RESULT_FAILED
         self._gripper_commands += 1
         lie = self._gripper_commands == self.config.grasp_sensor_lies_at
         after.append(self._build_lying_grasp if lie else self._build_grasp)  # the sensor reports right after the ACK
@@ -151,15 +182,8 @@ class CommandsMixin(VehicleState):
             return M.MAV_RESULT_DENIED
         if not self.params.semantic("failure_injection_enabled") and "SYS_FAILURE_EN" in self.params:
             return M.MAV_RESULT_DENIED
-        unit, ftype = int(p[0]), int(p[1])
-        if unit not in (M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_UNIT_SYSTEM_MOTOR):
-            return M.MAV_RESULT_UNSUPPORTED
-        if ftype == M.FAILURE_TYPE_OK:
-            return M.MAV_RESULT_ACCEPTED
-        if ftype != M.FAILURE_TYPE_OFF:
-            return M.MAV_RESULT_UNSUPPORTED
-        self._pending = "link_off" if unit == M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL else "crash"
-        return M.MAV_RESULT_ACCEPTED
+        # (a MAVLINK_SIGNAL or MOTOR failure takes effect once the ACK is out: _pending)
+        return self.inject_failure(int(p[0]), int(p[1]), now_s)
 
     def _command(self, cmd: int, p: Params, frame: int, is_int: bool, src: tuple[int, int], now_s: float) -> int:
         """Execute one command and send its ACK; returns the MAV_RESULT.

@@ -95,6 +95,7 @@ class FlightMixin(VehicleState):
             self._disarm(auto=True)
         if now_s >= self._control_until - 1e-9:
             self._control_timeout()
+        self._safety_logic(now_s)  # geofence, injected failures and failsafes (safety.py, issue 13)
         if not self.armed:
             return
         b = self.mode.behavior
@@ -127,10 +128,10 @@ class FlightMixin(VehicleState):
             k.set_target(k.north, k.east, min(k.down, -self.rtl_alt_m))
         if self._rtl_phase == "climb" and k.at_target(0.01):
             self._rtl_phase = "transit"
-            k.set_target(self.spawn.north_m, self.spawn.east_m, k.down)
+            k.set_target(*self._rtl_point(), k.down)  # home or the closest rally point (safety.py)
         if self._rtl_phase == "transit" and k.at_target(0.01):
             self._rtl_phase = "descend"
-            k.set_target(self.spawn.north_m, self.spawn.east_m, 0.0)
+            k.set_target(*self._rtl_point(), 0.0)
         if self._rtl_phase == "descend":
             return self._touchdown_check(now_s)
         return False

@@ -2,8 +2,13 @@
 
 Handles upload (MISSION_COUNT -> MISSION_REQUEST_INT ... MISSION_ITEM_INT -> MISSION_ACK),
 download (MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT/MISSION_REQUEST ->
-MISSION_ITEM_INT/MISSION_ITEM, final MISSION_ACK) and MISSION_CLEAR_ALL, for every mission type
-(mission, fence, rally are stored alike; only the mission is flown). Legacy float MISSION_ITEM
+MISSION_ITEM_INT/MISSION_ITEM, final MISSION_ACK) and MISSION_CLEAR_ALL, for the mission, fence
+and rally lists. A fence or rally upload is checked when complete
+(:func:`~skymason.mock_autopilot.geofence.validate_fence_items`): one the vehicle could not
+enforce is answered with the MISSION_ACK error that says why (MAV_MISSION_UNSUPPORTED for a
+command that is not a fence/rally command, MAV_MISSION_UNSUPPORTED_FRAME for a local frame,
+MAV_MISSION_INVALID_PARAM1 for a bad vertex count or radius) and a STATUSTEXT, and the stored
+list is kept. ``versions`` counts the changes of each list. Legacy float MISSION_ITEM
 uploads are accepted too. Messages go in decoded (pymavlink objects) and come out as message
 objects built with the vehicle's :class:`pymavlink` ``MAVLink`` encoder; no I/O, no clock:
 ``now_s`` is the vehicle's sim time, and the item re-request timeout is given in sim seconds.
@@ -19,6 +24,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from skymason.mock_autopilot.geofence import validate_fence_items, validate_rally_items
 
 __all__ = ["MissionItem", "MissionServer", "GLOBAL_FRAMES", "RELATIVE_ALT_FRAMES", "LOCAL_FRAMES"]
 
@@ -94,6 +101,8 @@ class MissionServer:
         self.timeout_s = timeout_s
         self.max_retries = max_retries
         self.lists: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self.versions: dict[int, int] = {0: 0, 1: 0, 2: 0}
+        """How many times each list (mission, fence, rally) was replaced or cleared."""
         self._upload: _Upload | None = None
         self.changed = False
 
@@ -138,8 +147,14 @@ class MissionServer:
                 if len(up.items) == up.count:
                     for i, item in enumerate(up.items):
                         item.seq = i
-                    self._store(mtype, up.items)
                     self._upload = None
+                    check = {mavlink2.MAV_MISSION_TYPE_FENCE: validate_fence_items,
+                             mavlink2.MAV_MISSION_TYPE_RALLY: validate_rally_items}.get(mtype)
+                    error = check(up.items) if check is not None else None
+                    if error is not None:  # a list the vehicle could not enforce: refused, the old one kept
+                        return [mav.statustext_encode(mavlink2.MAV_SEVERITY_WARNING, str(error)[:50].encode()),
+                                mav.mission_ack_encode(src[0], src[1], error.result, mtype)]
+                    self._store(mtype, up.items)
                     return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
             return [mav.mission_request_int_encode(src[0], src[1], len(up.items), mtype)]
         if t == "MISSION_REQUEST_LIST":
@@ -179,5 +194,6 @@ class MissionServer:
 
     def _store(self, mtype: int, items: list[MissionItem]) -> None:
         self.lists[mtype] = items
+        self.versions[mtype] += 1
         if mtype == 0:
             self.changed = True

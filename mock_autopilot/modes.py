@@ -41,38 +41,42 @@ def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
 
 @dataclass(frozen=True, slots=True)
 class FlightMode:
-    """A flight mode: display name, HEARTBEAT custom_mode value, behaviour in the mock."""
+    """A flight mode: display name, HEARTBEAT custom_mode value, behaviour in the mock, and
+    whether it needs a position estimate (GPS) to run: without one the autopilot refuses to
+    switch to it and leaves it for a mode that can run (PX4's mode fallback, ArduCopter's EKF
+    failsafe)."""
 
     name: str
     custom_mode: int
     behavior: Behavior
+    needs_position: bool = True
 
 
 # PX4 main modes: 1 MANUAL, 2 ALTCTL, 3 POSCTL, 4 AUTO, 5 ACRO, 6 OFFBOARD, 7 STABILIZED;
 # AUTO sub modes: 1 READY, 2 TAKEOFF, 3 LOITER, 4 MISSION, 5 RTL, 6 LAND.
 PX4_MODES: tuple[FlightMode, ...] = (
-    FlightMode("MANUAL", px4_custom_mode(1), Behavior.HOLD),
-    FlightMode("ALTCTL", px4_custom_mode(2), Behavior.HOLD),
+    FlightMode("MANUAL", px4_custom_mode(1), Behavior.HOLD, needs_position=False),
+    FlightMode("ALTCTL", px4_custom_mode(2), Behavior.HOLD, needs_position=False),
     FlightMode("POSCTL", px4_custom_mode(3), Behavior.HOLD),
     FlightMode("AUTO_READY", px4_custom_mode(4, 1), Behavior.HOLD),
     FlightMode("TAKEOFF", px4_custom_mode(4, 2), Behavior.TAKEOFF),
     FlightMode("HOLD", px4_custom_mode(4, 3), Behavior.HOLD),
     FlightMode("MISSION", px4_custom_mode(4, 4), Behavior.MISSION),
     FlightMode("RTL", px4_custom_mode(4, 5), Behavior.RTL),
-    FlightMode("LAND", px4_custom_mode(4, 6), Behavior.LAND),
-    FlightMode("ACRO", px4_custom_mode(5), Behavior.HOLD),
+    FlightMode("LAND", px4_custom_mode(4, 6), Behavior.LAND, needs_position=False),  # (also PX4's Descend)
+    FlightMode("ACRO", px4_custom_mode(5), Behavior.HOLD, needs_position=False),
     FlightMode("OFFBOARD", px4_custom_mode(6), Behavior.SETPOINT),
-    FlightMode("STABILIZED", px4_custom_mode(7), Behavior.HOLD),
+    FlightMode("STABILIZED", px4_custom_mode(7), Behavior.HOLD, needs_position=False),
 )
 
 ARDUPILOT_MODES: tuple[FlightMode, ...] = (
-    FlightMode("STABILIZE", 0, Behavior.HOLD),
-    FlightMode("ALT_HOLD", 2, Behavior.HOLD),
+    FlightMode("STABILIZE", 0, Behavior.HOLD, needs_position=False),
+    FlightMode("ALT_HOLD", 2, Behavior.HOLD, needs_position=False),
     FlightMode("AUTO", 3, Behavior.MISSION),
     FlightMode("GUIDED", 4, Behavior.SETPOINT),
     FlightMode("LOITER", 5, Behavior.HOLD),
     FlightMode("RTL", 6, Behavior.RTL),
-    FlightMode("LAND", 9, Behavior.LAND),
+    FlightMode("LAND", 9, Behavior.LAND, needs_position=False),
     FlightMode("POSHOLD", 16, Behavior.HOLD),
     FlightMode("BRAKE", 17, Behavior.HOLD),
 )

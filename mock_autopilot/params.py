@@ -51,6 +51,12 @@ class ParamStore:
         self.specs: tuple[ParamSpec, ...] = tuple(specs)
         self.bytewise = bytewise
         self._index = {s.name: i for i, s in enumerate(self.specs)}
+        self._by_key: dict[str, int] = {}
+        for i, s in enumerate(self.specs):
+            if s.key is not None:
+                self._by_key.setdefault(s.key, i)
+        self.version = 0
+        """Counts the changes of any value (:meth:`set`): a reader may cache what it derives."""
         self._values: list[float] = []
         for s in self.specs:
             if len(s.name) > 16:
@@ -72,10 +78,8 @@ class ParamStore:
 
     def semantic(self, key: str) -> float | None:
         """Value (SI units) of the first parameter tied to ``key``, or ``None``."""
-        for i, s in enumerate(self.specs):
-            if s.key == key:
-                return self._values[i] * s.scale
-        return None
+        i = self._by_key.get(key)
+        return None if i is None else self._values[i] * self.specs[i].scale
 
     @staticmethod
     def _coerce(spec: ParamSpec, value: float) -> float:
@@ -91,6 +95,7 @@ class ParamStore:
         i = self._index[name]
         v = self._coerce(self.specs[i], value)
         self._values[i] = v
+        self.version += 1
         return v
 
     def set_from_wire(self, name: str, wire_value: float, wire_type: int) -> float:
@@ -135,6 +140,23 @@ def px4_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m_s: fl
         ParamSpec("SYS_FAILURE_EN", I, 1, "failure_injection_enabled"),
         ParamSpec("SYS_AUTOSTART", I, 10015),
         ParamSpec("BAT1_N_CELLS", I, 4),
+        # geofence, failsafes, gripper (issue 13); real PX4 names, types and defaults (v1.14+)
+        ParamSpec("GF_ACTION", I, 2, "geofence_action"),  # 0 none, 1 warning, 2 Hold, 3 Return, 4 Terminate, 5 Land
+        ParamSpec("GF_MAX_HOR_DIST", R, 0.0, "geofence_max_distance_m"),  # from home; 0 = off
+        ParamSpec("GF_MAX_VER_DIST", R, 0.0, "geofence_max_height_m"),  # above home; 0 = off
+        ParamSpec("NAV_DLL_ACT", I, 0, "datalink_loss_action"),  # 0 off, 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm
+        ParamSpec("COM_DL_LOSS_T", I, 10, "datalink_loss_timeout_s"),
+        ParamSpec("COM_DLL_EXCEPT", I, 0, "datalink_loss_exceptions"),  # bits: 0 Mission, 1 auto modes, 2 Offboard
+        ParamSpec("NAV_RCL_ACT", I, 2, "rc_loss_action"),  # 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm, 7 Hold (no failsafe)
+        ParamSpec("COM_RC_LOSS_T", R, 0.5, "rc_loss_timeout_s"),
+        ParamSpec("COM_RCL_EXCEPT", I, 0, "rc_loss_exceptions"),
+        ParamSpec("COM_LOW_BAT_ACT", I, 0, "battery_action"),  # 0 warning, 2 Land, 3 Return at critical / Land at emergency
+        ParamSpec("BAT_LOW_THR", R, 0.15, "battery_low_fraction"),
+        ParamSpec("BAT_CRIT_THR", R, 0.07, "battery_critical_fraction"),
+        ParamSpec("BAT_EMERGEN_THR", R, 0.05, "battery_emergency_fraction"),
+        ParamSpec("EKF2_NOAID_TOUT", I, 5_000_000, "position_loss_timeout_s", 1e-6),  # microseconds of dead reckoning
+        ParamSpec("COM_POS_FS_EPH", R, 5.0, "position_max_error_m"),  # -1 = off
+        ParamSpec("PD_GRIPPER_EN", I, 1, "gripper_enabled"),  # real default 0: the mock's vehicle has its gripper set up
     ]
 
 
@@ -153,6 +175,28 @@ def ardupilot_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m
         ParamSpec("RTL_ALT", I16, 500, "rtl_alt_m", 0.01),
         ParamSpec("DISARM_DELAY", I8, 2, "disarm_delay_s"),
         ParamSpec("SIM_SPEEDUP", R, 1.0),
-        ParamSpec("FS_GCS_ENABLE", I8, 0),
+        ParamSpec("FS_GCS_ENABLE", I8, 0, "datalink_loss_action"),  # 0 off, 1 RTL, 3 SmartRTL/RTL, 4 SmartRTL/Land, 5 Land, 7 Brake/Land
         ParamSpec("ARMING_CHECK", I16, 1),
+        # geofence, failsafes, rally points, gripper (issue 13); real ArduCopter names, types and defaults (4.5+)
+        ParamSpec("FENCE_ENABLE", I8, 0, "geofence_enabled"),
+        ParamSpec("FENCE_TYPE", I8, 7, "geofence_types"),  # bits: 1 max altitude, 2 circle around home, 4 polygons/circles
+        ParamSpec("FENCE_ACTION", I8, 1, "geofence_action"),  # 0 report, 1 RTL or Land, 2 Land, 3 SmartRTL/RTL/Land, 4 Brake/Land, 5 SmartRTL/Land
+        ParamSpec("FENCE_ALT_MAX", R, 100.0, "geofence_max_height_m"),
+        ParamSpec("FENCE_RADIUS", R, 300.0, "geofence_max_distance_m"),
+        ParamSpec("FENCE_OPTIONS", I16, 0, "geofence_options"),  # bit 1: the union of the inclusion zones
+        ParamSpec("FS_GCS_TIMEOUT", R, 5.0, "datalink_loss_timeout_s"),
+        ParamSpec("FS_THR_ENABLE", I8, 1, "rc_loss_action"),  # 0 off, 1 RTL, 3 Land, 4 SmartRTL/RTL, 5 SmartRTL/Land, 7 Brake/Land
+        ParamSpec("RC_FS_TIMEOUT", R, 1.0, "rc_loss_timeout_s"),
+        ParamSpec("BATT_FS_LOW_ACT", I8, 0, "battery_low_action"),  # 0 none, 1 Land, 2 RTL, 3/4 SmartRTL.., 5 Terminate, 7 Brake/Land
+        ParamSpec("BATT_FS_CRT_ACT", I8, 0, "battery_critical_action"),
+        ParamSpec("BATT_LOW_VOLT", R, 10.5, "battery_low_volt"),
+        ParamSpec("BATT_CRT_VOLT", R, 0.0, "battery_critical_volt"),
+        ParamSpec("BATT_LOW_MAH", R, 0.0, "battery_low_mah"),
+        ParamSpec("BATT_CRT_MAH", R, 0.0, "battery_critical_mah"),
+        ParamSpec("BATT_LOW_TIMER", I8, 10, "battery_timer_s"),
+        ParamSpec("BATT_CAPACITY", MAV_PARAM_TYPE_INT32, 3300, "battery_capacity_mah"),
+        ParamSpec("FS_EKF_ACTION", I8, 1, "position_loss_action"),  # 1 Land, 2 AltHold, 3 Land even in STABILIZE
+        ParamSpec("RALLY_LIMIT_KM", R, 0.3, "rally_limit_m", 1000.0),
+        ParamSpec("RALLY_INCL_HOME", I8, 1, "rally_include_home"),
+        ParamSpec("GRIP_ENABLE", I8, 1, "gripper_enabled"),  # real default 0: the mock's vehicle has its gripper set up
     ]

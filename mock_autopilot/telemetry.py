@@ -45,12 +45,15 @@ class TelemetryMixin(VehicleState):
         hb.base_mode = base
         hb.custom_mode = self.mode.custom_mode
         hb.system_status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+        if self._failsafe_active():  # both autopilots say CRITICAL while a failsafe holds the vehicle
+            hb.system_status = M.MAV_STATE_CRITICAL
         self._emit(hb)
 
     def _build_sys_status(self) -> None:
         s = self._sys
-        s.onboard_control_sensors_health = _SENSORS if self._prearm_ok() else _SENSORS & ~M.MAV_SYS_STATUS_PREARM_CHECK
-        pct = self._battery_pct()
+        health = _SENSORS | M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+        s.onboard_control_sensors_health = self._sensor_health(health if self._prearm_ok() else health & ~M.MAV_SYS_STATUS_PREARM_CHECK)
+        pct = self._reported_battery_pct()
         s.voltage_battery = int(14000 + 28 * pct)
         s.current_battery = 1500 if self.armed else 50
         s.battery_remaining = int(pct)
@@ -60,30 +63,50 @@ class TelemetryMixin(VehicleState):
         self._ess.landed_state = self.landed_state
         self._emit(self._ess)
 
+    def _global_of(self, ned: tuple[float, float, float]) -> tuple[int, int, int]:
+        g = ned_to_global(self.home, ned)
+        return round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), round(g.alt_m * 1000.0)
+
     def _build_gps(self) -> None:
+        """GPS_RAW_INT: the receiver's fix (an injected GPS failure: none, or degraded and noisy)."""
         m = self._gps
         k = self.kin
         m.time_usec = int((self._t - self._t0) * 1e6)
-        m.lat, m.lon, m.alt = self._global()
+        m.fix_type, m.satellites_visible, m.eph, m.epv, m.h_acc, m.v_acc = self._gps_fix()
+        if m.fix_type == M.GPS_FIX_TYPE_NO_GPS:
+            m.lat = m.lon = m.alt = 0
+            m.vel = m.cog = 65535  # unknown
+            self._emit(m)
+            return
+        n, e, d = self._estimate_ned() if self.failures else (k.north, k.east, k.down)
+        m.lat, m.lon, m.alt = self._global_of((n, e, d))
         m.vel = int(math.hypot(k.vn, k.ve) * 100)
         m.cog = int(math.degrees(math.atan2(k.ve, k.vn)) % 360 * 100) if m.vel else 0
         self._emit(m)
 
     def _build_gpi(self) -> None:
+        """GLOBAL_POSITION_INT: the autopilot's estimate (frozen horizontally without GPS)."""
         m = self._gpi
         k = self.kin
         m.time_boot_ms = self._time_boot_ms()
-        m.lat, m.lon, m.alt = self._global()
+        frozen = self._frozen_ne is not None
+        m.lat, m.lon, m.alt = self._global_of(self._estimate_ned()) if self.failures or frozen else self._global()
         m.relative_alt = int(round(-k.down * 1000.0))
-        m.vx, m.vy, m.vz = int(k.vn * 100), int(k.ve * 100), int(k.vd * 100)
+        m.vx, m.vy, m.vz = (0, 0, int(k.vd * 100)) if frozen else (int(k.vn * 100), int(k.ve * 100), int(k.vd * 100))
         m.hdg = int(math.degrees(k.yaw) % 360.0 * 100) % 36000
         self._emit(m)
 
     def _build_lpn(self) -> None:
+        """LOCAL_POSITION_NED: the estimate, as GLOBAL_POSITION_INT."""
         m = self._lpn
         k = self.kin
         m.time_boot_ms = self._time_boot_ms()
-        m.x, m.y, m.z, m.vx, m.vy, m.vz = k.north, k.east, k.down, k.vn, k.ve, k.vd
+        if self.failures or self._frozen_ne is not None:
+            n, e, d = self._estimate_ned()
+            vn, ve = (0.0, 0.0) if self._frozen_ne is not None else (k.vn, k.ve)
+            m.x, m.y, m.z, m.vx, m.vy, m.vz = n, e, d, vn, ve, k.vd
+        else:
+            m.x, m.y, m.z, m.vx, m.vy, m.vz = k.north, k.east, k.down, k.vn, k.ve, k.vd
         self._emit(m)
 
     def _build_attitude(self) -> None:
@@ -113,14 +136,17 @@ class TelemetryMixin(VehicleState):
         self._emit(self._origin)
 
     def _build_battery(self) -> None:
+        """BATTERY_STATUS: what the battery reads (an injected failure reads low), its charge state
+        by the flavour's thresholds (PX4 BAT_*_THR, ArduPilot BATT_LOW/CRT_*)."""
         m = self._bat
-        pct = self._battery_pct()
+        pct = self._reported_battery_pct()
         cell = int(3500 + 7 * pct)
         m.voltages = [cell] * 4 + [65535] * 6
         m.current_battery = 1500 if self.armed else 50
-        m.current_consumed = int(5000 * (100.0 - pct) / 100.0)
+        m.current_consumed = int(self._battery_capacity_mah() * (100.0 - pct) / 100.0)
         m.battery_remaining = int(pct)
         m.time_remaining = int(self.config.battery_endurance_s * pct / 100.0)
+        m.charge_state = self._battery_charge_state()
         self._emit(m)
 
     def _build_mission_current(self) -> None:
@@ -152,7 +178,8 @@ class TelemetryMixin(VehicleState):
         self._home_lat = round(home.lat_deg * 1e7)
         self._home_lon = round(home.lon_deg * 1e7)
         self._hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4 if self.px4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, M.MAV_STATE_STANDBY, 3)
-        self._sys = M.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 200, 16800, 0, 100, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        rc = _SENSORS | M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER  # (the RC receiver: RC_SIGNAL failures show here)
+        self._sys = M.MAVLink_sys_status_message(rc, rc, rc, 200, 16800, 0, 100, 0, 0, 0, 0, 0, 0, 0, 0, 0)
         self._ess = M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_MC, M.MAV_LANDED_STATE_ON_GROUND)
         self._gps = M.MAVLink_gps_raw_int_message(0, M.GPS_FIX_TYPE_3D_FIX, 0, 0, 0, 70, 110, 0, 0, 14, 0, 400, 600, 100, 0, 0)
         self._gpi = M.MAVLink_global_position_int_message(0, 0, 0, 0, 0, 0, 0, 0, 0)
@@ -196,6 +223,7 @@ class TelemetryMixin(VehicleState):
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._build_autopilot_version,
             M.MAVLINK_MSG_ID_TUNNEL: self._build_site_state,
             M.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._build_grasp,
+            M.MAVLINK_MSG_ID_FENCE_STATUS: self._build_fence_status,
         }
 
     def _init_streams(self, now_s: float) -> None:

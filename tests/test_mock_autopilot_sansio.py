@@ -568,7 +568,7 @@ def test_inject_failure():
     assert not h0.vehicle.crashed and h0.vehicle.refused["INJECT_FAILURE"] == 1
     h = make(allow_fault_injection=True)
     airborne(h)
-    assert acked(h.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF)) == M.MAV_RESULT_UNSUPPORTED
+    assert acked(h.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_TYPE_OFF)) == M.MAV_RESULT_UNSUPPORTED  # (GPS: tests/test_mock_failures.py)
     assert acked(h.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_TYPE_SLOW)) == M.MAV_RESULT_UNSUPPORTED
     assert acked(h.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, M.FAILURE_TYPE_OFF)) == M.MAV_RESULT_ACCEPTED
     assert h.run(10.0) == [] and h.vehicle.armed and not h.vehicle.crashed  # silent but flying
