@@ -1,5 +1,11 @@
 """The mock vehicle's mission execution (:class:`MissionMixin`): flying the uploaded mission item
-by item (waypoints, take-off, land, RTL, speed and gripper items), MISSION_CURRENT/ITEM_REACHED."""
+by item (waypoints, take-off, land, RTL, speed and gripper items), MISSION_CURRENT/ITEM_REACHED.
+
+Modes through a mission, as the autopilots report them: PX4 flies take-off, waypoints and a
+NAV_LAND item in Mission mode (AUTO.MISSION, also while landing); a NAV_RETURN_TO_LAUNCH item
+ends the mission (reached, MISSION_STATE_COMPLETE) and switches to Return (AUTO.RTL), which
+lands at home or the closest rally point (the navigator hands the RTL item to the RTL mode).
+ArduCopter flies every item in AUTO, the RTL item included (ModeAuto's RTL sub-mode)."""
 
 from __future__ import annotations
 
@@ -96,6 +102,14 @@ class MissionMixin(VehicleState):
                     k.set_target(n, e, k.down)
                     self._item_accept = 0.01
                     self._item_phase = "transit"
+                elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH and self.px4:
+                    # PX4: the RTL item hands over to Return mode; the mission is done
+                    self._mission_reached(cur)
+                    self.mission_state = M.MISSION_STATE_COMPLETE
+                    self._item_phase = None
+                    self._build_mission_current()
+                    self._set_mode(self.modes.rtl)
+                    return
                 elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                     self._rtl_phase = None
                     self._item_phase = "rtl"
@@ -142,6 +156,9 @@ class MissionMixin(VehicleState):
 
     def _do_item(self, item: MissionItem, now_s: float) -> None:
         if item.command == M.MAV_CMD_DO_GRIPPER:
-            self._gripper(item.param2, now_s)
+            if self._gripper_enabled():
+                self._gripper(item.param2, now_s)
+            else:
+                self._statustext(M.MAV_SEVERITY_WARNING, "Mission gripper item skipped: gripper disabled")
         elif item.command == M.MAV_CMD_DO_CHANGE_SPEED:
             self._change_speed(item.param1, item.param2)
