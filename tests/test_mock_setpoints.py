@@ -222,7 +222,7 @@ async def test_mavsdk_offboard_setpoint_is_flown(mock_fleet, case: Case):
                 v1 = (p1.velocity.north_m_s, p1.velocity.east_m_s, p1.velocity.down_m_s)
                 rate = tuple((b - a) / dt for a, b in zip(v0, v1))
                 assert rate == pytest.approx(case.accel, abs=0.12), f"acceleration {rate}"
-                assert v1[0] == pytest.approx(case.accel[0] * (t1 - t_set), abs=0.35)  # from rest at the setpoint
+                assert v1[0] == pytest.approx(case.accel[0] * (t1 - t_set), abs=0.6)  # from rest at the setpoint (2 Hz sim)
                 assert moved[0] > 0 and abs(moved[1]) < 0.05 and abs(moved[2]) < 0.05
             if case.yaw_rate_deg_s is not None:
                 yaws = _unwrap_deg([a.yaw_deg for a in att])
