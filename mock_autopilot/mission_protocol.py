@@ -178,6 +178,8 @@ class MissionServer:
                 self._store(k, [])
             self._upload = None
             return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
+        if t in ("MISSION_WRITE_PARTIAL_LIST", "MISSION_REQUEST_PARTIAL_LIST"):  # partial transfers: not supported
+            return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_UNSUPPORTED, mtype)]
         return []  # MISSION_ACK closing a download: nothing to do
 
     def poll(self, now_s: float) -> list[Any]:

@@ -14,7 +14,12 @@ Each mode maps to a :class:`Behavior` of the mock:
 - ``TAKEOFF``: PX4 Takeoff: climb to the takeoff altitude, then switch to Hold.
 - ``MISSION``: fly the uploaded mission (PX4 Mission, ArduPilot AUTO).
 - ``LAND``: descend where you are, disarm after touchdown.
-- ``RTL``: climb to the return altitude, fly over the spawn point, land.
+- ``RTL``: climb to the return altitude, fly over home (the spawn point) or the closest rally
+  point, land there.
+
+``FlightMode.needs_position``: the mode needs a position estimate (GPS); without one the
+vehicle refuses it and its failsafe leaves it (see :mod:`~skymason.mock_autopilot.safety`).
+PX4 reports its Descend (a landing without a position) as AUTO.LAND, the ``LAND`` mode here.
 """
 
 from __future__ import annotations

@@ -3,6 +3,12 @@
 Parameters that the mock uses are tied to a *semantic key* (``takeoff_alt_m``,
 ``horizontal_speed_m_s``, ...); setting one with PARAM_SET changes the vehicle's behaviour.
 The others are there so that clients find what they look for (``MAV_SYS_ID``, ...).
+Names, types and defaults are the autopilots' own (PX4 v1.14+, ArduCopter 4.5+), except
+where the mock's vehicle is set up differently (its speeds and heights come from
+:class:`~skymason.mock_autopilot.vehicle_config.VehicleConfig`; the gripper is configured and
+failure injection enabled); the package README's *Parameters* table lists each one, its real
+and mock default and its effect. The geofence, failsafe and rally parameters are read by
+:mod:`~skymason.mock_autopilot.safety` through their semantic keys.
 
 Units: PX4 parameters are SI (metres, m/s, seconds). ArduPilot ones keep ArduPilot's units
 (``WPNAV_SPEED`` in cm/s, ``RTL_ALT`` in cm, ...); ``scale`` converts to SI.

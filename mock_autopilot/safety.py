@@ -230,10 +230,17 @@ class SafetyMixin(VehicleState):
     def _estimate_ned(self, noisy: bool = True) -> tuple[float, float, float]:
         """The reported position (local NED): the estimate, with a degraded GPS's noise."""
         n, e = self._estimate_ne()
-        if noisy and self._frozen_ne is None and self.failures.get(M.FAILURE_UNIT_SENSOR_GPS) == M.FAILURE_TYPE_WRONG:
-            s = GPS_DEGRADED_H_ACC_M / 3.0
-            n, e = n + self._gps_rng.gauss(0.0, s), e + self._gps_rng.gauss(0.0, s)
+        if noisy and self._frozen_ne is None:
+            dn, de = self._gps_noise()
+            n, e = n + dn, e + de
         return n, e, self.kin.down
+
+    def _gps_noise(self) -> tuple[float, float]:
+        """A degraded GPS's horizontal error now (1 m sigma, seeded), else none."""
+        if self.failures.get(M.FAILURE_UNIT_SENSOR_GPS) != M.FAILURE_TYPE_WRONG:
+            return 0.0, 0.0
+        s = GPS_DEGRADED_H_ACC_M / 3.0
+        return self._gps_rng.gauss(0.0, s), self._gps_rng.gauss(0.0, s)
 
     def _gps_fix(self) -> tuple[int, int, int, int, int, int]:
         """GPS_RAW_INT's ``(fix_type, satellites, eph, epv, h_acc mm, v_acc mm)`` now."""
@@ -399,7 +406,8 @@ class SafetyMixin(VehicleState):
 
     # ---------------------------------------------------------------- the failsafes --
     def _safety_logic(self, now_s: float) -> None:
-        """One step of the failsafes (armed only; see the module docstring)."""
+        """One step of the estimate, the fence and the failsafes (at every step of sim time;
+        they act only in the air; see the module docstring)."""
         cfg = self._safety_cfg()
         k = self.kin
         airborne = not k.on_ground
@@ -521,8 +529,8 @@ class SafetyMixin(VehicleState):
             if mode is None or not self._mode_can_run(mode):
                 continue
             self._fs_latched.add(cause)
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"{why}: {mode.name}")
             if self.mode is not mode:
-                self._statustext(M.MAV_SEVERITY_CRITICAL, f"{why}: {mode.name}")
                 self._set_mode(mode)
             self._failsafe_mode = mode
             return

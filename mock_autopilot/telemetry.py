@@ -78,8 +78,8 @@ class TelemetryMixin(VehicleState):
             m.vel = m.cog = 65535  # unknown
             self._emit(m)
             return
-        n, e, d = self._estimate_ned() if self.failures else (k.north, k.east, k.down)
-        m.lat, m.lon, m.alt = self._global_of((n, e, d))
+        dn, de = self._gps_noise() if self.failures else (0.0, 0.0)  # the receiver's own fix, not the estimate
+        m.lat, m.lon, m.alt = self._global_of((k.north + dn, k.east + de, k.down))
         m.vel = int(math.hypot(k.vn, k.ve) * 100)
         m.cog = int(math.degrees(math.atan2(k.ve, k.vn)) % 360 * 100) if m.vel else 0
         self._emit(m)

@@ -76,6 +76,9 @@ def test_an_unusable_fence_upload_is_refused_and_the_old_one_kept(autopilot):
     assert len(h.vehicle.mission.lists[M.MAV_MISSION_TYPE_FENCE]) == 4
     wp = [item(h, 0, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 5, mission_type=M.MAV_MISSION_TYPE_RALLY)]
     assert upload(h, M.MAV_MISSION_TYPE_RALLY, wp).type == M.MAV_MISSION_UNSUPPORTED
+    for partial in (h.gcs.mission_write_partial_list_encode(1, 1, 0, 1, 1), h.gcs.mission_request_partial_list_encode(1, 1, 0, 1, 1)):
+        [ack] = [m for m in h.send(partial) if m.get_type() == "MISSION_ACK"]
+        assert ack.type == M.MAV_MISSION_UNSUPPORTED  # partial transfers: refused, not ignored
 
 
 # ---------------------------------------------------------------------- enforcement ---
