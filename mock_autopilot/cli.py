@@ -144,7 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy's 'signing setup'); "
                         "every packet sent is signed, unsigned / badly signed / replayed packets are dropped and counted")
     p.add_argument("--allow-fault-injection", action="store_true",
-                   help="without signing, accept INJECT_FAILURE (motor off, link off) from the configured link addresses "
+                   help="without signing, accept INJECT_FAILURE (GPS, battery, RC and datalink loss, motor off; see the "
+                        "mock's README) from the configured link addresses "
                         "(default: DENIED; with --signing-key it is accepted from signed packets)")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
     return p

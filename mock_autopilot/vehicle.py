@@ -29,10 +29,12 @@ of a fleet, also sent as GPS_GLOBAL_ORIGIN); global positions via :mod:`skymason
 Commands (COMMAND_LONG and COMMAND_INT alike, each answered by one COMMAND_ACK):
 ARM_DISARM (disarm in the air only with param2 = 21196), NAV_TAKEOFF (PX4: param7 AMSL or NaN
 -> MIS_TAKEOFF_ALT; ArduPilot: param7 metres above home, GUIDED mode required), NAV_LAND,
-NAV_RETURN_TO_LAUNCH (back to the *spawn point*, not the shared home), DO_SET_MODE,
+NAV_RETURN_TO_LAUNCH (to the closest of the vehicle's spawn point and the uploaded rally
+points), DO_SET_MODE,
 DO_REPOSITION, MISSION_START, DO_SET_MISSION_CURRENT, DO_PAUSE_CONTINUE, DO_CHANGE_SPEED,
 DO_GRIPPER (see :mod:`skymason.mock_autopilot.gripper`), REQUEST_MESSAGE, SET_MESSAGE_INTERVAL,
-REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION, INJECT_FAILURE. Anything else gets
+REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION, INJECT_FAILURE (GPS, battery, RC and
+datalink loss, motor: see :mod:`~skymason.mock_autopilot.safety`). Anything else gets
 MAV_RESULT_UNSUPPORTED. A COMMAND_LONG with ``confirmation > 0`` identical (sender, command,
 params) to the last executed one is a client resend: it gets the same ACK again and is not
 executed twice (the answer is cached per (sender, command); requests for messages are
@@ -56,7 +58,10 @@ per reason; a PX4 setpoint sent before Offboard is flown on switching to it, if 
 
 Simplifications (documented on purpose): no pre-flight auto-disarm and no offboard-loss
 failsafe other than holding (both would fire at high speed-ups with clients streaming in wall
-time); arming is allowed in every mode but LAND/RTL."""
+time); arming is allowed in every mode but LAND/RTL. The geofence, rally points, injected
+failures and the failsafes they trigger are :mod:`~skymason.mock_autopilot.safety` and
+:mod:`~skymason.mock_autopilot.geofence`; ``mock_autopilot/README.md`` has a table of every
+command and message, what it does and what it refuses."""
 
 from __future__ import annotations
 
