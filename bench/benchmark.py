@@ -352,8 +352,12 @@ from skymason.mission.config import MissionConfig
 from skymason.mission.runner import simulate
 r = simulate(MissionConfig(structure=sys.argv[1], uavs=int(sys.argv[2]), strategy=sys.argv[3], seed=int(sys.argv[4]),
                            watch_separation=False))
-print(json.dumps({"wall_s": time.perf_counter() - t, "bricks": r.bricks, "complete": r.complete,
-                  "makespan_s": r.makespan_s}))
+wall = time.perf_counter() - t
+# the peak resident memory of this process image (VmHWM: counted from exec, unlike ru_maxrss,
+# which also holds the pages of the parent it was forked from)
+hwm = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print(json.dumps({"wall_s": wall, "bricks": r.bricks, "complete": r.complete, "makespan_s": r.makespan_s,
+                  "peak_kb": hwm}))
 """
 
 
@@ -366,12 +370,12 @@ def _scale_run(spec: str, uavs: int, strategy: str, seed: int) -> dict:
     p = subprocess.Popen([sys.executable, "-c", _SCALE_RUN, spec, str(uavs), strategy, str(seed)],
                          stdout=subprocess.PIPE, cwd=Path(__file__).resolve().parents[1], text=True)
     out = p.stdout.read() if p.stdout else ""
-    _, status, usage = os.wait4(p.pid, 0)
+    _, status, _usage = os.wait4(p.pid, 0)
     p.returncode = os.waitstatus_to_exitcode(status)
     if p.returncode:
         raise RuntimeError(f"scale run {spec} {uavs} {strategy} failed ({p.returncode})")
     r = json.loads(out.strip().splitlines()[-1])
-    r["peak_mb"] = usage.ru_maxrss / 1024.0  # kilobytes on Linux
+    r["peak_mb"] = r["peak_kb"] / 1024.0
     return r
 
 
