@@ -16,6 +16,7 @@ import contextlib
 import enum
 from collections.abc import Awaitable, Callable, Iterator, Set as AbstractSet
 
+from skymason.planner.geometry import Ned
 from skymason.planner.structure import Brick, Structure
 from skymason.mission.events import EventLog
 from skymason.mission.metrics import UavStats, Work
@@ -97,7 +98,7 @@ async def fetch(vehicle: Vehicle, structure: Structure, brick: Brick, clock: Clo
 
 async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log: EventLog, stats: UavStats,
                   *, give_up: Callable[[float], bool] | None = None, fetch_s: float = 0.0,
-                  max_attempts: int = 0, confirm: bool = False) -> Delivery:
+                  max_attempts: int = 0, confirm: bool = False, away: Ned | None = None) -> Delivery:
     """At the wall with ``brick``: ask ``gate`` before each place attempt.
 
     ``GO`` places (retrying failed releases, asking the gate again before each retry),
@@ -109,15 +110,27 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
     :class:`GripperGaveUp`. With ``confirm``, a release is a placement only once the site
     observation shows the brick on the wall; else the brick counts as lost and another is
     fetched.
+
+    ``away`` (local NED metres) is where a brick with nowhere to go is let go of: off the wall,
+    e.g. the point where the vehicle waited. A release over the wall would let it fall into a
+    neighbouring empty slot (the mock's gripper places a released brick in the nearest slot
+    under it, as a real brick would fall). Without ``away``, the brick is let go of where the
+    vehicle is.
     """
     uav = vehicle.uav_id
     attempt = 1
+
+    async def let_go() -> None:
+        if away is not None and vehicle.position != away:
+            await vehicle.fly_to(away)
+        await vehicle.drop()
+
     held_since: float | None = None
     placing_s = 0.0
     while True:
         answer, hold_s = await gate()
         if answer is GateAnswer.CLOSED or answer is GateAnswer.ABANDON:
-            await vehicle.drop()
+            await let_go()
             stats.dropped += 1
             if answer is GateAnswer.CLOSED:
                 log.emit(clock.now(), uav, "dropped", brick.id)
@@ -158,7 +171,7 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
         log.emit(clock.now(), uav, "place_fail", brick.id, attempt=attempt)
         holding = (await vehicle.health()).holding_brick
         if max_attempts and attempt >= max_attempts and holding:
-            await vehicle.drop()
+            await let_go()
             stats.dropped += 1
             log.emit(clock.now(), uav, "dropped", brick.id, reason="gripper gave up")
             _give_up(log, clock, uav, brick, f"{attempt} release attempts in a row failed")
@@ -198,7 +211,7 @@ async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, g
     while True:
         fetch_s = await fetch(vehicle, structure, brick, clock, log, stats, hover_m, max_attempts)
         outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s, max_attempts=max_attempts,
-                                confirm=confirm)
+                                confirm=confirm, away=vehicle.wait_point(brick) or structure.safe_point(brick))
         if outcome is not Delivery.BRICK_LOST:
             return outcome
 
