@@ -335,15 +335,22 @@ class FlightMixin(VehicleState):
                                 vel_d=None if d is not None else vel_d, yaw=yaw,
                                 yaw_rate=None if yaw is not None else yaw_rate), "Setpoint")
 
+    def _setpoint_refused(self, msg: Any, frame_ok: bool) -> bool:
+        """Say why a SET_POSITION_TARGET_* cannot be flown (its frame, a force setpoint); True if so."""
+        if not frame_ok:
+            self._refuse("sp-frame", f"Setpoint refused: frame {msg.coordinate_frame} not supported")
+            return True
+        if msg.type_mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET and _used(msg.type_mask, _ACC_BITS,
+                                                                         (msg.afx, msg.afy, msg.afz)):
+            self._refuse("sp-force", "Setpoint refused: force setpoints not supported")
+            return True
+        return False
+
     def _setpoint_local(self, msg: Any) -> None:
         f = msg.coordinate_frame
-        if f not in _LOCAL_FRAMES:
-            self._refuse("sp-frame", f"Setpoint refused: frame {f} not supported")
+        if self._setpoint_refused(msg, f in _LOCAL_FRAMES):
             return
         mask = msg.type_mask
-        if mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET and _used(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz)):
-            self._refuse("sp-force", "Setpoint refused: force setpoints not supported")
-            return
         k = self.kin
         body = f in _BODY_FRAMES
         c, s = math.cos(k.yaw), math.sin(k.yaw)
@@ -373,13 +380,9 @@ class FlightMixin(VehicleState):
 
     def _setpoint_global(self, msg: Any) -> None:
         f = msg.coordinate_frame
-        if f not in GLOBAL_FRAMES and f not in RELATIVE_ALT_FRAMES:
-            self._refuse("sp-frame", f"Setpoint refused: frame {f} not supported")
+        if self._setpoint_refused(msg, f in GLOBAL_FRAMES or f in RELATIVE_ALT_FRAMES):
             return
         mask = msg.type_mask
-        if mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET and _used(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz)):
-            self._refuse("sp-force", "Setpoint refused: force setpoints not supported")
-            return
         k = self.kin
         ux, uy, uz = _used(mask, _POS_BITS, (float(msg.lat_int), float(msg.lon_int), msg.alt), each=True)
         ne: tuple[float, float] | None = None
