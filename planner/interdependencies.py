@@ -133,6 +133,7 @@ def indirect_interdependencies(graph: GraphLike, partition: Partition | Mapping[
     a = assignment_of(partition)
     check_covers(g, a)
     total = 0
+    succ = successors_of(g)
     for comp in nx.weakly_connected_components(g):
         sub = g.subgraph(comp)
         order = list(nx.topological_sort(sub))  # u before v for every arc u -> v
@@ -143,14 +144,14 @@ def indirect_interdependencies(graph: GraphLike, partition: Partition | Mapping[
             owner_mask[a[b]] = owner_mask.get(a[b], 0) | (1 << pos[b])
         for b in reversed(order):
             m = 0
-            for w in successors_of(g)[b]:
+            for w in succ[b]:
                 m |= desc[w] | (1 << pos[w])
             desc[b] = m
         for b in order:
             foreign = desc[b] & ~owner_mask[a[b]]
             if not foreign:
                 continue
-            arcs = sum(1 for w in successors_of(g)[b] if a[w] != a[b])
+            arcs = sum(1 for w in succ[b] if a[w] != a[b])
             total += foreign.bit_count() - arcs
     return total
 

@@ -9,6 +9,7 @@ imports of each ``__init__``.
 from __future__ import annotations
 
 import importlib
+import sys
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -33,6 +34,4 @@ def lazy_exports(package: str, exports: Mapping[str, str]) -> tuple[Callable[[st
 
 def globals_of(package: str) -> dict[str, Any]:
     """The namespace of the (already imported) module ``package``."""
-    import sys
-
     return vars(sys.modules[package])
