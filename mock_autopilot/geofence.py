@@ -351,22 +351,22 @@ def _identity(lat: float, lon: float) -> tuple[float, float]:
     return lat, lon
 
 
-def validate_fence_items(items: Sequence[FenceItem]) -> FenceError | None:
-    """The reason a fence upload is refused, or ``None`` (see :func:`parse_fence`)."""
+def _refusal(parse: Callable[[Sequence[FenceItem], ToLocal], object], items: Sequence[FenceItem]) -> FenceError | None:
     try:
-        parse_fence(items, _identity)
+        parse(items, _identity)
     except FenceError as exc:
         return exc
     return None
+
+
+def validate_fence_items(items: Sequence[FenceItem]) -> FenceError | None:
+    """The reason a fence upload is refused, or ``None`` (see :func:`parse_fence`)."""
+    return _refusal(parse_fence, items)
 
 
 def validate_rally_items(items: Sequence[FenceItem]) -> FenceError | None:
     """The reason a rally upload is refused, or ``None`` (see :func:`parse_rally`)."""
-    try:
-        parse_rally(items, _identity)
-    except FenceError as exc:
-        return exc
-    return None
+    return _refusal(parse_rally, items)
 
 
 def return_point(position: tuple[float, float], home: tuple[float, float], rally: Sequence[tuple[float, float]], *,
