@@ -46,23 +46,30 @@ class Recorder(Vehicle):
         return self.at
 
 
-def test_a_brick_closed_after_a_failed_release_is_dropped_where_the_uav_waited():
+def deliver_with(answers: list[GateAnswer], brick_index: int):
+    """Deliver brick ``brick_index`` of icuas2020 from its waiting point with these gate
+    answers; the outcome, the vehicle's calls and the waiting point."""
     s = icuas2020()
-    brick = s.bricks[6]
+    brick = s.bricks[brick_index]
     wait = s.safe_point(brick)
 
     async def main():
         clock = Clock()
         v = Recorder(clock, wait)
-        answers = iter([GateAnswer.GO, GateAnswer.CLOSED])
+        given = iter(answers)
 
         async def gate():
-            return next(answers), 0.0
+            return next(given), 0.0
 
         out = await deliver(v, brick, gate, clock, EventLog(), UavStats(1), away=wait)
         return out, v.calls
 
     out, calls = asyncio.run(main())
+    return out, calls, wait
+
+
+def test_a_brick_closed_after_a_failed_release_is_dropped_where_the_uav_waited():
+    out, calls, wait = deliver_with([GateAnswer.GO, GateAnswer.CLOSED], 6)
     assert out is Delivery.DROPPED
     kinds = [k for k, _ in calls]
     assert kinds == ["place", "fly_to", "drop"], calls
@@ -71,18 +78,6 @@ def test_a_brick_closed_after_a_failed_release_is_dropped_where_the_uav_waited()
 
 
 def test_at_the_waiting_point_already_it_drops_at_once():
-    s = icuas2020()
-    brick = s.bricks[3]
-    wait = s.safe_point(brick)
-
-    async def main():
-        clock = Clock()
-        v = Recorder(clock, wait)
-
-        async def gate():
-            return GateAnswer.CLOSED, 0.0
-
-        await deliver(v, brick, gate, clock, EventLog(), UavStats(1), away=wait)
-        return v.calls
-
-    assert asyncio.run(main()) == [("drop", wait)]
+    out, calls, wait = deliver_with([GateAnswer.CLOSED], 3)
+    assert out is Delivery.DROPPED
+    assert calls == [("drop", wait)]

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -121,6 +122,19 @@ async def airborne(mock_fleet: Any, m: Mavsdk) -> Flight:
     return Flight(fleet, system, action, OffboardAsync(system), rec)
 
 
+
+@asynccontextmanager
+async def flying(mock_fleet: Any) -> AsyncIterator[Flight]:
+    """A ground station connected to a mock in the air (:func:`airborne`); its telemetry
+    recorder is stopped afterwards."""
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as m:
+        f = await airborne(mock_fleet, m)
+        try:
+            yield f
+        finally:
+            await f.rec.stop()
+
 @dataclass(frozen=True)
 class Case:
     """One Offboard setpoint type: ``send`` sets it (MAVSDK then streams it at 20 Hz); the
@@ -183,106 +197,89 @@ def _unwrap_deg(values: list[float]) -> list[float]:
 @pytest.mark.asyncio
 @pytest.mark.parametrize("case", SUPPORTED, ids=lambda c: c.name)
 async def test_mavsdk_offboard_setpoint_is_flown(mock_fleet, case: Case):
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as m:
-        f = await airborne(mock_fleet, m)
+    async with flying(mock_fleet) as f:
         rec, off, v = f.rec, f.offboard, f.fleet.vehicle(1)
-        try:
-            await off.set_position_ned(PositionNedYaw(0.0, 0.0, -ALT, case.yaw0_deg))  # MAVSDK: a setpoint before start
-            await off.start()
-            assert await off.is_active() and v.mode.name == "OFFBOARD"
-            await rec.wait(lambda: bool(rec.att) and abs((rec.att[-1][1].yaw_deg - case.yaw0_deg + 180) % 360 - 180) < 0.5,
-                           5.0, "the initial heading")
-            start = rec.ned()
-            await case.send(off)
-            if case.target is not None:
-                await rec.wait(lambda: math.dist(rec.ned(), case.target) < 0.03, 10.0, f"{case.target}")
-                if case.yaw_deg is not None:
-                    await rec.wait(lambda: abs(rec.att[-1][1].yaw_deg - case.yaw_deg) < 0.5, 3.0, "the heading")
-                return
-            t_set = f.fleet.now_s()
-            await asyncio.sleep(1.0 / SPEEDUP)  # 1 s sim: the setpoint is flown
-            t_a = f.fleet.now_s()
-            await asyncio.sleep(4.0 / SPEEDUP)  # a 4 s sim window
-            win = rec.window(t_a)
-            att = [a for t, a in rec.att if t >= t_a]
-            assert len(win) >= 8, "LOCAL_POSITION_NED stream"
-            (t0, p0), (t1, p1) = win[0], win[-1]
-            dt = t1 - t0
-            moved = tuple(b - a for a, b in zip((p0.position.north_m, p0.position.east_m, p0.position.down_m),
-                                                (p1.position.north_m, p1.position.east_m, p1.position.down_m)))
-            if case.velocity is not None:
-                for pv in (pv for _, pv in win):  # the reported velocity is the commanded one
-                    got = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
-                    assert got == pytest.approx(case.velocity, abs=0.02), f"velocity {got}"
-                want = tuple(c * dt for c in case.velocity)
-                assert math.dist(moved, want) <= 0.1 * math.hypot(*want) + 0.1, f"moved {moved} in {dt:.2f} s, wanted {want}"
-            if case.accel is not None:
-                v0 = (p0.velocity.north_m_s, p0.velocity.east_m_s, p0.velocity.down_m_s)
-                v1 = (p1.velocity.north_m_s, p1.velocity.east_m_s, p1.velocity.down_m_s)
-                rate = tuple((b - a) / dt for a, b in zip(v0, v1))
-                assert rate == pytest.approx(case.accel, abs=0.12), f"acceleration {rate}"
-                assert v1[0] == pytest.approx(case.accel[0] * (t1 - t_set), abs=0.6)  # from rest at the setpoint (2 Hz sim)
-                assert moved[0] > 0 and abs(moved[1]) < 0.05 and abs(moved[2]) < 0.05
-            if case.yaw_rate_deg_s is not None:
-                yaws = _unwrap_deg([a.yaw_deg for a in att])
-                span_s = (att[-1].timestamp_us - att[0].timestamp_us) / 1e6
-                assert span_s > 2.0
-                assert (yaws[-1] - yaws[0]) / span_s == pytest.approx(case.yaw_rate_deg_s, rel=0.05)
+        await off.set_position_ned(PositionNedYaw(0.0, 0.0, -ALT, case.yaw0_deg))  # MAVSDK: a setpoint before start
+        await off.start()
+        assert await off.is_active() and v.mode.name == "OFFBOARD"
+        await rec.wait(lambda: bool(rec.att) and abs((rec.att[-1][1].yaw_deg - case.yaw0_deg + 180) % 360 - 180) < 0.5,
+                       5.0, "the initial heading")
+        start = rec.ned()
+        await case.send(off)
+        if case.target is not None:
+            await rec.wait(lambda: math.dist(rec.ned(), case.target) < 0.03, 10.0, f"{case.target}")
             if case.yaw_deg is not None:
-                assert att[-1].yaw_deg == pytest.approx(case.yaw_deg, abs=0.5)
-            if case.attitude_deg is not None:
-                assert (att[-1].roll_deg, att[-1].pitch_deg) == pytest.approx(case.attitude_deg, abs=0.1)
-            assert math.dist(start, rec.ned()) > 0.5 or case.velocity == (0.0, 0.0, 0.0)
-        finally:
-            await rec.stop()
+                await rec.wait(lambda: abs(rec.att[-1][1].yaw_deg - case.yaw_deg) < 0.5, 3.0, "the heading")
+            return
+        t_set = f.fleet.now_s()
+        await asyncio.sleep(1.0 / SPEEDUP)  # 1 s sim: the setpoint is flown
+        t_a = f.fleet.now_s()
+        await asyncio.sleep(4.0 / SPEEDUP)  # a 4 s sim window
+        win = rec.window(t_a)
+        att = [a for t, a in rec.att if t >= t_a]
+        assert len(win) >= 8, "LOCAL_POSITION_NED stream"
+        (t0, p0), (t1, p1) = win[0], win[-1]
+        dt = t1 - t0
+        moved = tuple(b - a for a, b in zip((p0.position.north_m, p0.position.east_m, p0.position.down_m),
+                                            (p1.position.north_m, p1.position.east_m, p1.position.down_m)))
+        if case.velocity is not None:
+            for pv in (pv for _, pv in win):  # the reported velocity is the commanded one
+                got = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
+                assert got == pytest.approx(case.velocity, abs=0.02), f"velocity {got}"
+            want = tuple(c * dt for c in case.velocity)
+            assert math.dist(moved, want) <= 0.1 * math.hypot(*want) + 0.1, f"moved {moved} in {dt:.2f} s, wanted {want}"
+        if case.accel is not None:
+            v0 = (p0.velocity.north_m_s, p0.velocity.east_m_s, p0.velocity.down_m_s)
+            v1 = (p1.velocity.north_m_s, p1.velocity.east_m_s, p1.velocity.down_m_s)
+            rate = tuple((b - a) / dt for a, b in zip(v0, v1))
+            assert rate == pytest.approx(case.accel, abs=0.12), f"acceleration {rate}"
+            assert v1[0] == pytest.approx(case.accel[0] * (t1 - t_set), abs=0.6)  # from rest at the setpoint (2 Hz sim)
+            assert moved[0] > 0 and abs(moved[1]) < 0.05 and abs(moved[2]) < 0.05
+        if case.yaw_rate_deg_s is not None:
+            yaws = _unwrap_deg([a.yaw_deg for a in att])
+            span_s = (att[-1].timestamp_us - att[0].timestamp_us) / 1e6
+            assert span_s > 2.0
+            assert (yaws[-1] - yaws[0]) / span_s == pytest.approx(case.yaw_rate_deg_s, rel=0.05)
+        if case.yaw_deg is not None:
+            assert att[-1].yaw_deg == pytest.approx(case.yaw_deg, abs=0.5)
+        if case.attitude_deg is not None:
+            assert (att[-1].roll_deg, att[-1].pitch_deg) == pytest.approx(case.attitude_deg, abs=0.1)
+        assert math.dist(start, rec.ned()) > 0.5 or case.velocity == (0.0, 0.0, 0.0)
 
 
 @pytest.mark.asyncio
 async def test_mavsdk_actuator_control_is_refused_with_a_statustext(mock_fleet):
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as m:
-        f = await airborne(mock_fleet, m)
+    async with flying(mock_fleet) as f:
         rec, off = f.rec, f.offboard
-        try:
-            await off.set_position_ned(PositionNedYaw(0.0, 0.0, -ALT, 0.0))
-            await off.start()
-            start = rec.ned()
-            await off.set_actuator_control(ActuatorControl([ActuatorControlGroup([0.2] * 8)]))
-            await rec.wait(lambda: "Actuator control not supported" in rec.texts, 5.0, "the refusal")
-            await asyncio.sleep(3.0 / SPEEDUP)
-            assert math.dist(start[:2], rec.ned()[:2]) < 0.01  # (horizontally: the take-off may still be climbing)
-            n = rec.texts.count("Actuator control not supported")
-            assert 1 <= n <= 5  # streamed at 20 Hz wall (2 Hz sim) for ~4 s sim: once per sim second, not per message
-        finally:
-            await rec.stop()
+        await off.set_position_ned(PositionNedYaw(0.0, 0.0, -ALT, 0.0))
+        await off.start()
+        start = rec.ned()
+        await off.set_actuator_control(ActuatorControl([ActuatorControlGroup([0.2] * 8)]))
+        await rec.wait(lambda: "Actuator control not supported" in rec.texts, 5.0, "the refusal")
+        await asyncio.sleep(3.0 / SPEEDUP)
+        assert math.dist(start[:2], rec.ned()[:2]) < 0.01  # (horizontally: the take-off may still be climbing)
+        n = rec.texts.count("Actuator control not supported")
+        assert 1 <= n <= 5  # streamed at 20 Hz wall (2 Hz sim) for ~4 s sim: once per sim second, not per message
 
 
 @pytest.mark.asyncio
 async def test_mavsdk_setpoint_before_offboard_is_held_and_said(mock_fleet):
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as m:
-        f = await airborne(mock_fleet, m)
+    async with flying(mock_fleet) as f:
         rec, off = f.rec, f.offboard
-        try:
-            start = rec.ned()
-            await off.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0))
-            await rec.wait(lambda: "Setpoint held for OFFBOARD: mode HOLD" in rec.texts, 5.0, "the STATUSTEXT")
-            await asyncio.sleep(2.0 / SPEEDUP)
-            # Hold does not fly setpoints (horizontally: the take-off's last centimetres of climb may
-            # still be under way when start is read)
-            assert math.dist(start[:2], rec.ned()[:2]) < 0.01
-            await off.start()  # then Offboard flies the streamed one
-            await rec.wait(lambda: rec.ned()[1] > start[1] + 1.0, 5.0, "motion east")
-        finally:
-            await rec.stop()
+        start = rec.ned()
+        await off.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0))
+        await rec.wait(lambda: "Setpoint held for OFFBOARD: mode HOLD" in rec.texts, 5.0, "the STATUSTEXT")
+        await asyncio.sleep(2.0 / SPEEDUP)
+        # Hold does not fly setpoints (horizontally: the take-off's last centimetres of climb may
+        # still be under way when start is read)
+        assert math.dist(start[:2], rec.ned()[:2]) < 0.01
+        await off.start()  # then Offboard flies the streamed one
+        await rec.wait(lambda: rec.ned()[1] > start[1] + 1.0, 5.0, "motion east")
 
 
 @pytest.mark.asyncio
 async def test_mavsdk_manual_control_in_position_mode_moves_the_vehicle(mock_fleet):
-    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as m:
-        f = await airborne(mock_fleet, m)
+    async with flying(mock_fleet) as f:
         rec, v = f.rec, f.fleet.vehicle(1)
         manual = ManualControlAsync(f.system)
         sticks = [0.0, 0.0, 0.5, 0.0]  # x forward, y right, z throttle (0.5 holds), r yaw
@@ -314,7 +311,6 @@ async def test_mavsdk_manual_control_in_position_mode_moves_the_vehicle(mock_fle
         finally:
             task.cancel()
             await asyncio.gather(task, return_exceptions=True)
-            await rec.stop()
 
 
 # ===================================================================== sans-IO ======
