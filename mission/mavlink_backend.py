@@ -15,13 +15,15 @@ structure's site and flies the mission on it: the whole MAVLink path with one co
 from __future__ import annotations
 
 from collections.abc import Awaitable, Callable, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import asyncio
 import logging
 
+from skymason.planner.airspace import AirspacePlan
 from skymason.planner.errors import SkymasonError
+from skymason.planner.lanes import LanePlan
 from skymason.planner.separation import Separation
 from skymason.mission.config import ConfigError, MissionConfig
 from skymason.mission.events import EventLog
@@ -35,9 +37,11 @@ from skymason.vehicles.geo import GeoOrigin
 from skymason.vehicles.site_source import SiteSource
 
 if TYPE_CHECKING:
+    from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+    from skymason.mock_autopilot.site import Site
     from skymason.vehicles.mavlink_actions import MavlinkActions
 
-__all__ = ["fly", "demo", "mock_fleet_for", "mock_faults", "BACKENDS", "MissionSetupError"]
+__all__ = ["fly", "demo", "mock_fleet_for", "mock_layout", "MockLayout", "mock_faults", "BACKENDS", "MissionSetupError"]
 
 
 class MissionSetupError(SkymasonError):
@@ -120,6 +124,30 @@ async def _require_site_observation(vehicles: Sequence[Vehicle]) -> None:
             "(vehicles/site_source.py, fly(site_source=...)), or use --strategy centralized")
 
 
+LAYOUT_TOLERANCE_M = 1.0
+"""How far (metres, horizontally) a deconflicted vehicle may take off from its plan's spawn point unremarked."""
+
+
+def _check_layout(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle]) -> list[int]:
+    """The UAVs that took off away from where the deconfliction plan starts them, warned
+    about: the plan keeps each UAV's climbs and its pick pad clear of the others', so a fleet
+    laid out otherwise (a mock started with ``--no-deconflict``, vehicles placed by hand) is
+    not flying the plan, and its pick pads may be nowhere (every grasp then fails)."""
+    plan = deconfliction_plan(cfg, prep, cfg.uavs, vehicle_margin_m(cfg), MAVLINK_SLOT_S)
+    off = []
+    for v in vehicles:
+        want, at = plan.spawn(v.uav_id), v.position
+        d = want.horizontal_distance_to(at)
+        if d > LAYOUT_TOLERANCE_M:
+            off.append(v.uav_id)
+            logger.warning("UAV %d took off at N %.2f E %.2f, %.1f m from where the deconfliction plan starts it "
+                           "(N %.2f E %.2f): the vehicles are not laid out by the plan, and its pick pads may not be "
+                           "there (skymason mock-autopilot lays its vehicles and pads out by the plan unless given "
+                           "--no-deconflict; with its --strategy, --separation-m, --airspace-margin-m as the mission's)",
+                           v.uav_id, at.north_m, at.east_m, d, want.north_m, want.east_m)
+    return off
+
+
 async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlink", speedup: float = 1.0,
               log: EventLog | None = None, signing_key: bytes | str | None = None,
               on_start: Callable[[Clock], object] | None = None,
@@ -191,6 +219,8 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
             raise MissionSetupError("; ".join(f"{r}" for _, r in failed))
         for k, r in failed:  # a resumed mission goes on without the UAVs lost meanwhile (their robots find them lost)
             logger.warning("UAV %d does not answer on resuming: %s", k, r)
+        if cfg.deconflict and resumed is None:
+            _check_layout(cfg, prep, [v for v in vehicles if v.uav_id not in {k for k, _ in failed}])
         if cfg.strategy == "decentralized":
             dead = {k for k, _ in failed}
             await _require_site_observation([v for v in vehicles if v.uav_id not in dead])
@@ -206,26 +236,62 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
             await close()
 
 
-def mock_fleet_for(cfg: MissionConfig, prep: Prepared, *, speedup: float, autopilot: str = "px4",
-                   packet_loss_pct: float = 0.0, max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
-                   signing_key: bytes | str | None = None) -> Any:
-    """The (unstarted) mock fleet of ``cfg``: its structure's site, UAV count, p and seed, the
-    vehicles spawned behind the stock on free loopback ports; deconflicted (``cfg.deconflict``),
-    the site has the airspace plan's pick pads and each vehicle spawns behind its own pad."""
-    from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
+@dataclass(frozen=True)
+class MockLayout:
+    """Where a mock fleet's vehicles start and what its site holds, for one mission (:func:`mock_layout`)."""
+
+    site: Site
+    """The structure's site; deconflicted, with the plan's pick pads."""
+    spawn: SpawnLayout
+    """UAV k's spawn point (1..N): the plan's ``spawn(k)``, else a line behind the stock."""
+    plan: AirspacePlan | LanePlan | None
+    """The deconfliction plan the mission flies by (``None``: not deconflicted)."""
+
+    def describe(self) -> str:
+        """One line: which layout this is (the plan's kind, its margin), for a start-up banner."""
+        if self.plan is None:
+            return "not deconflicted: spawn points on a line behind the stock, picks at the stock point"
+        kind = "lanes and turns (communication-less)" if isinstance(self.plan, LanePlan) else "airspace plan (centralized)"
+        sep = self.plan.separation
+        return (f"deconflicted, {kind} for {self.plan.n} UAVs: separation {sep.radius_m:g} m x {sep.height_m:g} m, "
+                f"margin {self.plan.margin_m:g} m")
+
+
+def mock_layout(cfg: MissionConfig, prep: Prepared) -> MockLayout:
+    """The site and spawn points of a mock fleet that ``cfg``'s mission flies over MAVLink:
+    deconflicted (``cfg.deconflict``), the pick pads and spawn points of the very plan
+    :func:`~skymason.mission.runner.run_mission` flies MAVLink vehicles by
+    (:func:`~skymason.mission.runner.deconfliction_plan` with :func:`~skymason.mission.runner.vehicle_margin_m`
+    and :data:`~skymason.mission.runner.MAVLINK_SLOT_S`: the airspace plan, or the
+    communication-less strategy's lanes); else the structure's site as it is and the UAVs on a
+    line behind the stock (:func:`~skymason.mission.runner.spawn_point`'s rule). Shared by the
+    in-process mock (:func:`mock_fleet_for`, ``skymason demo``) and the standalone one
+    (``skymason mock-autopilot``)."""
+    from skymason.mock_autopilot.fleet import SpawnLayout
     from skymason.mock_autopilot.site import site_from_structure
 
-    st = prep.structure.stock
-    spawn = SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs)
-    pads = None
-    if cfg.deconflict:
-        plan = deconfliction_plan(cfg, prep, cfg.uavs, vehicle_margin_m(cfg), MAVLINK_SLOT_S)
-        pads = plan.pads
-        spawn = SpawnLayout.at([plan.spawn(k).as_tuple() for k in range(1, cfg.uavs + 1)])
-    return MockFleet(n=cfg.uavs, site=site_from_structure(prep.structure, pads), autopilot=autopilot, speedup=speedup,
+    if not cfg.deconflict:
+        st = prep.structure.stock
+        return MockLayout(site_from_structure(prep.structure),
+                          SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), cfg.uavs), None)
+    plan = deconfliction_plan(cfg, prep, cfg.uavs, vehicle_margin_m(cfg), MAVLINK_SLOT_S)
+    return MockLayout(site_from_structure(prep.structure, plan.pads),
+                      SpawnLayout.at([plan.spawn(k).as_tuple() for k in range(1, cfg.uavs + 1)]), plan)
+
+
+def mock_fleet_for(cfg: MissionConfig, prep: Prepared, *, speedup: float, autopilot: str = "px4",
+                   packet_loss_pct: float = 0.0, max_wall_rate_hz: float = 200.0, mock_profile: str = "default",
+                   signing_key: bytes | str | None = None) -> MockFleet:
+    """The (unstarted) mock fleet of ``cfg``: its structure's site, UAV count, p, seed and
+    separation volume, on free loopback ports, laid out by :func:`mock_layout` (deconflicted:
+    the plan's pick pads, each vehicle spawned where the plan starts it)."""
+    from skymason.mock_autopilot.fleet import MockFleet
+
+    layout = mock_layout(cfg, prep)
+    return MockFleet(n=cfg.uavs, site=layout.site, autopilot=autopilot, speedup=speedup,
                      fail_prob=cfg.fail_prob, seed=cfg.seed,
                      separation=Separation(cfg.separation_m, cfg.separation_height_m),
-                     spawn=spawn,
+                     spawn=layout.spawn,
                      packet_loss_pct=packet_loss_pct, horizontal_speed_m_s=cfg.cruise_speed_m_s,
                      max_wall_rate_hz=max_wall_rate_hz, profile=mock_profile, signing_key=signing_key)
 
@@ -261,15 +327,14 @@ async def demo(cfg: MissionConfig, *, backend: str = "mavlink", speedup: float =
     async with mock_fleet_for(cfg, prep, speedup=speedup, autopilot=autopilot, packet_loss_pct=packet_loss_pct,
                               max_wall_rate_hz=max_wall_rate_hz, mock_profile=mock_profile,
                               signing_key=signing_key) as fleet:
-        site = fleet.site
         urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
         # the faults are the mock's; the mission itself flies without simulated ones
         result = await fly(replace(cfg, crashes=(), outages=()), urls, backend=backend, speedup=speedup, log=log,
                            on_start=mock_faults(cfg, fleet), profile=profile, origin=GeoOrigin(*fleet.configs[0].home), stop=stop,
                            signing_key=signing_key)
-        mock: dict[str, Any] = {"site_placed": len(site.placed_brick_ids()), "site_dropped": site.dropped_bricks,
-                "separation_losses": len(fleet.separation_losses),
-                "min_separation_m": None if fleet.min_separation_m == float("inf") else round(fleet.min_separation_m, 3)}
+        counts = fleet.summary()
+        mock: dict[str, Any] = {k: counts[k] for k in ("site_placed", "site_dropped", "separation_losses",
+                                                       "min_separation_m")}
         if fleet.signing:
             mock["signing_rejected"] = sum(c for k, c in fleet.signing_stats().items() if k != "ok")
         result.extra.update({"backend": backend, "speedup": speedup, "autopilot": autopilot, **{f"mock_{k}": v for k, v in mock.items()}})

@@ -8,6 +8,17 @@ Starts a fleet like N PX4 SITL instances: UAV k is system k, listens on
 Faults: ``--crash K@T`` (UAV K crashes at sim second T), ``--outage K@T:D`` (UAV K is silent
 from sim second T for D sim seconds), both repeatable; ``--packet-loss PCT``, ``--fail-prob P``.
 
+Layout: by default the vehicles start, and the site has its pick pads, where the deconfliction
+plan of the skymason mission that flies them says (the same plan code: centralized, the airspace
+plan; ``--strategy decentralized``, the communication-less lanes; for ``--mission-uavs`` UAVs,
+``--separation-m``/``--separation-height-m``/``--airspace-margin-m`` as the mission's), printed at
+start-up: a line per pick pad, a line per vehicle (system id, ports, spawn point).
+``--no-deconflict``: the old layout (a line behind the stock, picks at the stock point).
+
+On exit the mock prints its own counts (bricks placed and dropped, separation losses as it saw
+them from its vehicles' physics, the closest approach, collisions); ``--summary-json PATH``
+writes them as JSON. Each separation loss is also printed when it starts.
+
 Security: a vehicle answers only its configured client address (``--target-port``; 0 = none,
 it answers the first client that connects to it, ``udpout:``) and ground-station address.
 ``--signing-key KEY`` (64 hex digits or a passphrase, as MAVProxy's ``signing setup``) turns
@@ -18,13 +29,14 @@ without signing only with ``--allow-fault-injection``.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import asyncio
 import contextlib
 import signal
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from skymason.planner.limits import dashdash_value
 from skymason.mock_autopilot.errors import ConfigError, FaultSpecError, MockAutopilotError, SiteError
@@ -33,8 +45,12 @@ from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin
 from skymason.mock_autopilot.gripper import GripperTolerances
 from skymason.mock_autopilot.site import Site, site_from_structure
 from skymason.planner.limits import MAX_COORD_M, MAX_MISSION_S, MAX_UAVS, check_geo, short
+from skymason.planner.separation import Separation, SeparationLoss
 
-__all__ = ["main", "build_parser", "parse_crash", "parse_outage", "load_site", "fleet_from_args"]
+if TYPE_CHECKING:
+    from skymason.mission.mavlink_backend import MockLayout
+
+__all__ = ["main", "build_parser", "parse_crash", "parse_outage", "load_site", "fleet_from_args", "layout_from_args"]
 
 
 def parse_crash(spec: str) -> tuple[int, float]:
@@ -147,14 +163,78 @@ def build_parser() -> argparse.ArgumentParser:
                    help="without signing, accept INJECT_FAILURE (GPS, battery, RC and datalink loss, motor off; see the "
                         "mock's README) from the configured link addresses "
                         "(default: DENIED; with --signing-key it is accepted from signed packets)")
+    d = p.add_argument_group("layout: where the vehicles start and the pick pads are (as the mission that flies them)")
+    d.add_argument("--deconflict", action=argparse.BooleanOptionalAction, default=True,
+                   help="lay the spawn points and pick pads out as the deconfliction plan of the skymason mission "
+                        "that flies this fleet (skymason run's --deconflict, with the --strategy, --separation-m, "
+                        "--separation-height-m and --airspace-margin-m given here, which must be the mission's); "
+                        "--no-deconflict: the old layout, a line behind the stock and picks at the stock point "
+                        "(default: on)")
+    d.add_argument("--strategy", choices=("centralized", "decentralized"), default="centralized",
+                   help="the mission's strategy: centralized = the airspace plan's pads, decentralized = the "
+                        "communication-less lanes' (default: centralized)")
+    d.add_argument("--separation-m", type=float, default=1.5, metavar="M",
+                   help="radius of each vehicle's protected cylinder, metres: the volume the mock watches for "
+                        "separation losses, and the plan's (default: 1.5, as skymason run)")
+    d.add_argument("--separation-height-m", type=float, default=2.0, metavar="M",
+                   help="height of the protected cylinder, metres (default: 2.0, as skymason run)")
+    d.add_argument("--airspace-margin-m", type=float, default=None, metavar="M",
+                   help="the deconfliction plan's margin over the protected volumes, metres (default: the "
+                        "mission's for MAVLink vehicles, 1.0)")
+    d.add_argument("--mission-uavs", type=int, default=None, metavar="N",
+                   help="UAVs of the mission the layout is for, when several mock processes (--first-sysid) fly one "
+                        "mission (default: first-sysid + vehicles - 1)")
+    p.add_argument("--summary-json", default=None, metavar="PATH",
+                   help="on exit, write the mock's own counts there as JSON: bricks placed and dropped, separation "
+                        "losses (each one), the closest approach, collisions")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
     return p
 
 
-def fleet_from_args(args: argparse.Namespace) -> MockFleet:
-    """The (unstarted) fleet the parsed command line describes."""
+def layout_from_args(args: argparse.Namespace) -> MockLayout | None:
+    """The deconfliction layout of the mission the parsed command line's fleet is for
+    (:func:`skymason.mission.mavlink_backend.mock_layout`, the in-process mock's too), or
+    ``None``: ``--no-deconflict``, or no structure (``--structure none``)."""
+    if not args.deconflict or args.structure.lower() == "none":
+        return None
+    uavs = args.mission_uavs if args.mission_uavs is not None else args.first_sysid + args.vehicles - 1
+    if not 1 <= uavs <= MAX_UAVS or args.first_sysid + args.vehicles - 1 > uavs:
+        raise ConfigError(f"--mission-uavs {uavs}: the mission's UAVs must include this fleet's, system ids "
+                          f"{args.first_sysid}..{args.first_sysid + args.vehicles - 1} (and be at most {MAX_UAVS})")
+    try:  # lazy: the mock needs the mission's plan code only for this
+        from skymason.mission.config import MissionConfig
+        from skymason.mission.mavlink_backend import mock_layout
+        from skymason.mission.runner import prepare
+    except ImportError as exc:
+        raise SiteError(f"cannot lay out the deconfliction plan: skymason.mission is not available ({exc}); "
+                        "use --no-deconflict") from None
+    cfg = MissionConfig(structure=args.structure, uavs=uavs, strategy=args.strategy, deconflict=True,
+                        separation_m=args.separation_m, separation_height_m=args.separation_height_m,
+                        airspace_margin_m=args.airspace_margin_m)
+    try:
+        cfg.validate()
+    except ValueError as exc:  # the mission's option names are the mock's
+        raise ConfigError(str(exc)) from None
+    try:
+        prep = prepare(cfg)
+    except Exception as exc:  # planner errors carry their own clear message
+        raise SiteError(f"cannot load structure {args.structure!r}: {exc}") from None
+    try:
+        return mock_layout(cfg, prep)
+    except MockAutopilotError:
+        raise
+    except Exception as exc:  # the plan's errors (too few pick pads, ...) too
+        raise SiteError(f"cannot lay out structure {args.structure!r} for {uavs} UAVs ({args.strategy} deconfliction; "
+                        f"--no-deconflict for the old layout): {exc}") from None
+
+
+def fleet_from_args(args: argparse.Namespace, layout: MockLayout | None = None) -> MockFleet:
+    """The (unstarted) fleet the parsed command line describes, laid out by ``layout``
+    (default: :func:`layout_from_args`)."""
     n = args.vehicles
-    site = load_site(args.structure)
+    if layout is None:
+        layout = layout_from_args(args)
+    site = layout.site if layout is not None else load_site(args.structure)
     crashes: dict[int, float] = {}
     for c in args.crash:
         uav, at = parse_crash(c)
@@ -175,6 +255,8 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
         if not (abs(north) <= MAX_COORD_M and abs(east) <= MAX_COORD_M):
             raise ConfigError(f"--spawn {short(args.spawn)}: north and east must be within {MAX_COORD_M:,.0f} m")
         spawn = SpawnLayout(north, east, 3.0 if args.spawn_spacing is None else args.spawn_spacing)
+    elif layout is not None and args.spawn_spacing is None:  # UAV k (system id first_sysid + k - 1): the plan's
+        spawn = SpawnLayout.at(layout.spawn.position(args.first_sysid + k - 1) for k in range(1, n + 1))
     elif site.slots:
         spawn = SpawnLayout.behind_stock(site.stock, n, spacing_m=2.0 if args.spawn_spacing is None else args.spawn_spacing)
     else:
@@ -191,10 +273,63 @@ def fleet_from_args(args: argparse.Namespace) -> MockFleet:
         first_sysid=args.first_sysid, client_link="udpout" if args.target_port == 0 else "udpin",
         signing_key=args.signing_key if args.signing_key is not None else (os.environ.get("SKYMASON_SIGNING_KEY") or None),
         allow_fault_injection=args.allow_fault_injection,
+        separation=Separation(args.separation_m, args.separation_height_m),
     )
 
 
-async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
+def _ned(p: tuple[float, float, float]) -> str:
+    return f"NED ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})"
+
+
+def _layout_line(fleet: MockFleet, layout: MockLayout | None, args: argparse.Namespace | None) -> str:
+    if layout is not None:
+        text = layout.describe()
+        if args is not None and (args.spawn is not None or args.spawn_spacing is not None):
+            text += "; spawn points from --spawn/--spawn-spacing, not the plan's"
+        return text
+    if args is not None and not args.deconflict:
+        return "not deconflicted (--no-deconflict): spawn points from the options, picks at the stock point"
+    return "no deconfliction layout" + (" (no structure)" if not fleet.site.slots else "")
+
+
+def _print_banner(fleet: MockFleet, layout: MockLayout | None, args: argparse.Namespace | None) -> None:
+    print(f"mock-autopilot: {fleet.n} x {fleet.configs[0].autopilot}, speedup {fleet.speedup:g}, {fleet.site!r}", flush=True)
+    o = fleet.site_origin
+    print(f"  site origin {o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g}: fly with --origin "
+          f"{o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g} (each vehicle's home is its spawn point)", flush=True)
+    if fleet.signing:
+        print("  MAVLink 2 signing on (key not shown): unsigned, badly signed and replayed packets are dropped",
+              flush=True)
+    print(f"  layout: {_layout_line(fleet, layout, args)}", flush=True)
+    for i, pad in enumerate(fleet.site.pads, start=1):
+        print(f"  pick pad {i}: {_ned(pad)}", flush=True)
+    for i, (v, (host, port)) in enumerate(zip(fleet.vehicles, fleet.vehicle_addresses)):
+        p = v.position
+        g = fleet.endpoints[i].gcs_address
+        gcs = f"; ground station {g[0]}:{g[1]} -> {fleet.host}:{fleet.gcs_port}" if g else ""
+        to = (f"sends to {fleet.host}:{fleet.client_ports[i]}" if fleet.client_ports
+              else f"answers the first client that connects (udpout:{host}:{port})")
+        print(f"  UAV {v.system_id}: listens {host}:{port}, {to}{gcs}, "
+              f"spawn {_ned((p.north_m, p.east_m, p.down_m))}", flush=True)
+
+
+def _print_loss(loss: SeparationLoss) -> None:
+    w = loss.where
+    print(f"  separation loss: UAV {loss.a} and UAV {loss.b} from sim {loss.start_s:.2f} s, "
+          f"{loss.distance_m:.2f} m apart at {_ned((w.north_m, w.east_m, w.down_m))}", flush=True)
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    closest = "-" if s["min_separation_m"] is None else f"{s['min_separation_m']:.2f} m"
+    watched = "" if s["separation_watched"] else " (not watched)"
+    print(f"mock-autopilot: end at sim {s['sim_s']:.1f} s: {s['site_placed']}/{s['bricks']} bricks placed, "
+          f"{s['site_dropped']} dropped; separation losses {s['separation_losses']}{watched} (closest {closest}); "
+          f"collisions {s['collisions']}", flush=True)
+
+
+async def _run(fleet: MockFleet, duration: float | None, quiet: bool, layout: MockLayout | None = None,
+               args: argparse.Namespace | None = None) -> dict[str, Any]:
+    """Run ``fleet`` until ``duration`` wall seconds or SIGINT/SIGTERM; returns its :meth:`MockFleet.summary`."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     installed = []
@@ -203,30 +338,28 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool) -> None:
             loop.add_signal_handler(sig, stop.set)
             installed.append(sig)
     try:
+        if not quiet:
+            fleet.on_separation_loss = _print_loss
         async with fleet:
             if not quiet:
-                print(f"mock-autopilot: {fleet.n} x {fleet.configs[0].autopilot}, speedup {fleet.speedup:g}, {fleet.site!r}", flush=True)
-                o = fleet.site_origin
-                print(f"  site origin {o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g}: fly with --origin "
-                      f"{o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:g} (each vehicle's home is its spawn point)", flush=True)
-                if fleet.signing:
-                    print("  MAVLink 2 signing on (key not shown): unsigned, badly signed and replayed packets are dropped",
-                          flush=True)
-                for i, (v, (host, port)) in enumerate(zip(fleet.vehicles, fleet.vehicle_addresses)):
-                    p = v.position
-                    g = fleet.endpoints[i].gcs_address
-                    gcs = f"; ground station {g[0]}:{g[1]} -> {fleet.host}:{fleet.gcs_port}" if g else ""
-                    to = (f"sends to {fleet.host}:{fleet.client_ports[i]}" if fleet.client_ports
-                          else f"answers the first client that connects (udpout:{host}:{port})")
-                    print(f"  UAV {v.system_id}: listens {host}:{port}, {to}{gcs}, "
-                          f"spawn NED ({p.north_m:.2f}, {p.east_m:.2f}, {p.down_m:.2f})", flush=True)
+                _print_banner(fleet, layout, args)
             try:
                 await asyncio.wait_for(stop.wait(), timeout=duration)
             except TimeoutError:
                 pass
+            summary = fleet.summary()
+            if not quiet:
+                _print_summary(summary)
+            return summary
     finally:
         for sig in installed:
             loop.remove_signal_handler(sig)
+
+
+def _write_summary(path: str, summary: dict[str, Any]) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(summary, f)
+        f.write("\n")
 
 
 def _ranges(a: argparse.Namespace) -> list[tuple[str, float, float, float]]:
@@ -234,10 +367,12 @@ def _ranges(a: argparse.Namespace) -> list[tuple[str, float, float, float]]:
     return [("--speedup", a.speedup, 0.0, 1e6), ("--fail-prob", a.fail_prob, 0.0, 1.0),
             ("--packet-loss", a.packet_loss, 0.0, 100.0), ("--speed", a.speed, 0.0, 100.0),
             ("--climb-rate", a.climb_rate, 0.0, 100.0), ("--stock-radius", a.stock_radius, 0.0, 100.0),
-            ("--max-wall-rate", a.max_wall_rate, 0.0, 10_000.0)]
+            ("--max-wall-rate", a.max_wall_rate, 0.0, 10_000.0), ("--separation-m", a.separation_m, 0.0, 100.0),
+            ("--separation-height-m", a.separation_height_m, 0.0, 100.0),
+            *([("--airspace-margin-m", a.airspace_margin_m, 0.0, 20.0)] if a.airspace_margin_m is not None else [])]
 
 
-_POSITIVE = {"--speedup", "--speed", "--climb-rate", "--max-wall-rate"}
+_POSITIVE = {"--speedup", "--speed", "--climb-rate", "--max-wall-rate", "--separation-m", "--separation-height-m"}
 
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
@@ -259,8 +394,11 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
             if not (lo <= v <= hi) or (lo == 0 and v == 0 and option in _POSITIVE):  # NaN fails too
                 rule = f"0 < x <= {hi:g}" if option in _POSITIVE else f"{lo:g} <= x <= {hi:g}"
                 raise ConfigError(f"{option} must be a number {rule}, got {v}")
-        fleet = fleet_from_args(args)
-        asyncio.run(_run(fleet, args.duration, args.quiet))
+        layout = layout_from_args(args)
+        fleet = fleet_from_args(args, layout)
+        summary = asyncio.run(_run(fleet, args.duration, args.quiet, layout, args))
+        if args.summary_json:
+            _write_summary(args.summary_json, summary)
     except (MockAutopilotError, OSError) as exc:  # OSError: a port in use, a host that does not resolve...
         text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(exc))
         print(f"{_prefix(parser.prog)}: error: {text}", file=sys.stderr)

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -162,7 +162,10 @@ class MockFleet:
         self.first_sysid = first_sysid
         # the mock watches its vehicles' protected volumes, as an outside observer: what the
         # mission believes does not enter into it
-        self.airspace = SeparationMonitor(separation, on_closer=self._on_separation_loss) if separation else None
+        self.airspace = (SeparationMonitor(separation, on_loss=self._on_loss_start, on_closer=self._on_separation_loss)
+                         if separation else None)
+        self.on_separation_loss: Callable[[SeparationLoss], None] | None = None
+        """Called when a separation loss starts (system ids; ``end_s`` still ``inf``), e.g. to print it."""
         if collision_radius_m is not None and not (math.isfinite(collision_radius_m) and collision_radius_m > 0):
             raise ConfigError(f"collision radius must be a positive number of metres, got {collision_radius_m!r}")
         self.collision_radius_m = collision_radius_m
@@ -336,6 +339,33 @@ class MockFleet:
     def min_separation_m(self) -> float:
         """The closest two vehicles came horizontally at one height (``inf``: never)."""
         return math.inf if self.airspace is None else self.airspace.min_distance_m
+
+    def summary(self) -> dict[str, Any]:
+        """The fleet's own counts, as an outside observer saw them (JSON-ready): bricks placed
+        and dropped on the site, separation losses (and each one: system ids, sim seconds,
+        closest horizontal distance in metres), the closest approach (``None``: never within
+        the protected height), collisions. Every pair is checked whenever one of its vehicles
+        reports a tick, so this covers the flights up to the vehicles' last ticks."""
+        losses = self.separation_losses
+        closest = self.min_separation_m
+        return {
+            "vehicles": self.n, "sim_s": round(self.now_s(), 3) if self.clock is not None else 0.0,
+            "bricks": len(self.site), "site_placed": len(self.site.placed_brick_ids()),
+            "site_dropped": self.site.dropped_bricks,
+            "separation_watched": self.airspace is not None,
+            "separation_losses": len(losses),
+            "min_separation_m": None if math.isinf(closest) else round(closest, 3),
+            "losses": [{"a": x.a, "b": x.b, "start_s": round(x.start_s, 3),
+                        "end_s": None if math.isinf(x.end_s) else round(x.end_s, 3),
+                        "distance_m": round(x.distance_m, 3),
+                        "where": [round(x.where.north_m, 2), round(x.where.east_m, 2), round(x.where.down_m, 2)]}
+                       for x in losses],
+            "collisions": len(self.collisions),
+        }
+
+    def _on_loss_start(self, loss: SeparationLoss) -> None:
+        if self.on_separation_loss is not None:
+            self.on_separation_loss(loss)
 
     def _on_separation_loss(self, loss: Any) -> None:
         r = self.collision_radius_m
