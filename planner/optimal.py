@@ -48,6 +48,7 @@ OR-Tools is an optional dependency (``pip install 'skymason[opt]'``), imported l
 
 from __future__ import annotations
 
+import heapq
 import math
 import random
 from collections.abc import Iterable, Mapping, Sequence
@@ -56,16 +57,28 @@ from types import ModuleType
 from typing import Generic, NamedTuple, TypeVar
 
 from skymason.planner.assembly_graph import AssemblyGraph
+from skymason.planner.bounds import conflict_cliques, slot_conflicts
 from skymason.planner.durations import DurationModel, slot_approach, stock_hover
 from skymason.planner.errors import SkymasonError
 from skymason.planner.geometry import Ned
+from skymason.planner.separation import Separation
 
 __all__ = [
     "OptimalResult", "ScheduledTask", "ScheduleError", "SolverUnavailableError",
-    "solve_optimal", "check_schedule", "earliest_schedule", "FORMULATIONS",
+    "solve_optimal", "check_schedule", "earliest_schedule", "FORMULATIONS", "EXCLUSIVE",
 ]
 
 FORMULATIONS = ("intervals", "circuit")
+EXCLUSIVE = ("gated", "place")
+"""What of a task is exclusive at conflicting slots (with a separation): ``"gated"``, the
+flight from the safe point to the slot approach point and the place; ``"place"``, the place
+only."""
+CLEARANCES = ("none", "least", "full")
+"""What separates two exclusive stretches at conflicting slots a then b (with a separation):
+``"none"``, nothing; ``"least"``, :func:`transition_s` (the least flight out of b's
+protected volume, horizontally or vertically); ``"full"``, ``horizontal_m`` at cruise speed
+whatever the slots (the UAV done at a flies a whole separation distance out of the work
+zone before anyone else goes in)."""
 TOLERANCE_S = 1e-6
 """Slack allowed by :func:`check_schedule` for float rounding, seconds."""
 
@@ -120,6 +133,11 @@ class OptimalResult:
     wall_time_s: float
     heuristic_makespan_s: float
     formulation: str = "intervals"
+    separation: Separation | None = None
+    exclusive: str = "gated"
+    clearance: str = "none"
+    cliques: int = 0
+    """With a separation: how many cliques of conflicting slots the model keeps apart."""
 
     @property
     def gap(self) -> float:
@@ -139,20 +157,42 @@ class _Legs(Generic[_T]):
 
     ``spawn[u]``: spawn point of UAV u to the hover; ``inbound[b]``: pick + hover to the safe
     point of b; ``gated[b]``: safe point to slot approach + place; ``back[b]``: slot approach
-    of b to the hover.
+    of b to the hover; ``offset[b]``: where in the gated part the stretch exclusive at
+    conflicting slots starts (0, or the flight to the slot for ``exclusive="place"``; in
+    milliseconds rounded *up*, so that the integer model stays a relaxation); ``gap[a][b]``
+    (with a separation): b's slot conflicts with a's, and b's exclusive stretch starts at
+    least this long after a's ends if it comes after it (0, or the transition).
     """
 
     spawn: tuple[_T, ...]
     inbound: Mapping[int, _T]
     gated: Mapping[int, _T]
     back: Mapping[int, _T]
+    offset: Mapping[int, _T]
+    gap: Mapping[int, Mapping[int, _T]]
 
 
 _Timing = tuple[int, _T, _T, _T, _T]
 """A brick's earliest-start timing: (uav index, fetch_start, hover, place_start, place_end)."""
 
 
-def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned]) -> tuple[_Legs[float], _Legs[int]]:
+def transition_s(a: Ned, b: Ned, separation: Separation, cruise_speed_m_s: float) -> float:
+    """The least time from a UAV's release at approach point ``a`` until another can be at
+    ``b`` (0 if they do not conflict): the first must be out of the second's protected volume,
+    ``min(horizontal_m - horizontal |a - b|, height_m - vertical |a - b|)`` away from ``a``,
+    flying at most ``cruise_speed_m_s``."""
+    d = min(separation.horizontal_m - a.horizontal_distance_to(b), separation.height_m - abs(a.down_m - b.down_m))
+    return max(0.0, d) / cruise_speed_m_s
+
+
+def _gap_s(a: Ned, b: Ned, separation: Separation, cruise_speed_m_s: float, clearance: str) -> float:
+    if clearance == "full":
+        return separation.horizontal_m / cruise_speed_m_s
+    return transition_s(a, b, separation, cruise_speed_m_s) if clearance == "least" else 0.0
+
+
+def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned], place_only: bool = False,
+          separation: Separation | None = None, clearance: str = "none") -> tuple[_Legs[float], _Legs[int]]:
     s = graph.structure
     hover = stock_hover(s, model.hover_m)
     fl: dict[str, dict[int, float]] = {"in": {}, "to_slot": {}, "back": {}}
@@ -162,11 +202,18 @@ def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned]) -> t
         fl["to_slot"][b.id] = model.flight_s(safe, approach)
         fl["back"][b.id] = model.flight_s(approach, hover)
     sp = [model.flight_s(p, hover) for p in spawn]
+    gap: dict[int, dict[int, float]] = {}
+    if separation is not None:
+        at = {b.id: slot_approach(b, model.approach_m) for b in s.bricks}
+        for a, others in slot_conflicts(s, separation, model.approach_m).items():
+            gap[a] = {b: _gap_s(at[a], at[b], separation, model.cruise_speed_m_s, clearance) for b in others}
     real = _Legs(
         tuple(sp),
         {b: model.pick_s + f for b, f in fl["in"].items()},
         {b: f + model.place_s for b, f in fl["to_slot"].items()},
         dict(fl["back"]),
+        {b: f if place_only else 0.0 for b, f in fl["to_slot"].items()},
+        gap,
     )
 
     def ms(x: float) -> int:  # round down: the integer model must be a relaxation
@@ -178,6 +225,9 @@ def _legs(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned]) -> t
         {b: pick + ms(f) for b, f in fl["in"].items()},
         {b: ms(f) + place for b, f in fl["to_slot"].items()},
         {b: ms(f) for b, f in fl["back"].items()},
+        # rounded up: exclusive stretches [g + offset, g + gated] shrink, never grow
+        {b: min(math.ceil(f * _MS), ms(f) + place) if place_only else 0 for b, f in fl["to_slot"].items()},
+        {a: {b: ms(t) for b, t in others.items()} for a, others in gap.items()},
     )
     return real, whole
 
@@ -204,9 +254,17 @@ def _normalise_orders(graph: AssemblyGraph, n_uavs: int,
     return out
 
 
-def _earliest(graph: AssemblyGraph, legs: _Legs[_T], orders: Sequence[Sequence[int]]) -> dict[int, _Timing[_T]]:
+def _earliest(graph: AssemblyGraph, legs: _Legs[_T], orders: Sequence[Sequence[int]],
+              rank: Mapping[int, int] | None = None) -> dict[int, _Timing[_T]]:
     """Earliest start timing of per-UAV orders: brick -> (uav, fetch_start, hover, place_start,
-    place_end). Raises :class:`ScheduleError` if the orders contradict the dependencies."""
+    place_end), in the order the bricks were timed. Raises :class:`ScheduleError` if the
+    orders contradict the dependencies.
+
+    With conflicting slots (``legs.gap``), the exclusive stretch of each brick (from
+    ``place_start + offset`` to ``place_end``) starts after those of the conflicting bricks
+    timed before it: the bricks are timed in the order of ``rank`` (e.g. a solver's), or,
+    without one, the brick that could start soonest first (a serial list schedule). The
+    dict's order is that order, which as a ``rank`` gives the same timing again."""
     prev: dict[int, int | None] = {}
     uav_of: dict[int, int] = {}
     succ: dict[int, list[int]] = {b: list(graph.dependents[b]) for b in graph.deps}
@@ -217,10 +275,10 @@ def _earliest(graph: AssemblyGraph, legs: _Legs[_T], orders: Sequence[Sequence[i
             if i:
                 succ[seq[i - 1]].append(b)
     missing = {b: len(graph.deps[b]) + (prev[b] is not None) for b in graph.deps}
-    stack = [b for b, k in missing.items() if k == 0]
+    topo = {b: i for i, b in enumerate(graph.order)}
     out: dict[int, _Timing[_T]] = {}
-    while stack:
-        b = stack.pop()
+
+    def ready(b: int) -> tuple[float, int, int, _T, _T]:
         p = prev[b]
         fetch: _T
         hover: _T
@@ -232,15 +290,32 @@ def _earliest(graph: AssemblyGraph, legs: _Legs[_T], orders: Sequence[Sequence[i
         start = hover + legs.inbound[b]
         for d in graph.deps[b]:
             start = max(start, out[d][4])
+        return (rank[b] if rank is not None else start, topo[b], b, fetch, hover)
+
+    heap = [ready(b) for b, k in missing.items() if k == 0]
+    heapq.heapify(heap)
+    while heap:
+        _, _, b, fetch, hover = heapq.heappop(heap)
+        start = hover + legs.inbound[b]
+        for d in graph.deps[b]:
+            start = max(start, out[d][4])
+        for a, gap in legs.gap.get(b, {}).items():
+            if a in out:
+                start = max(start, out[a][4] + gap - legs.offset[b])
         out[b] = (uav_of[b], fetch, hover, start, start + legs.gated[b])
         for c in succ[b]:
             missing[c] -= 1
             if missing[c] == 0:
-                stack.append(c)
+                heapq.heappush(heap, ready(c))
     if len(out) != len(graph.deps):
         stuck = sorted(set(graph.deps) - set(out))
         raise ScheduleError(f"the UAV orders contradict the dependencies (bricks {stuck[:10]} can never start)")
     return out
+
+
+def _rank(timing: Mapping[int, _Timing[_T]]) -> dict[int, int]:
+    """The order in which :func:`_earliest` timed the bricks, as a rank."""
+    return {b: i for i, b in enumerate(timing)}
 
 
 def _as_schedule(orders: Sequence[Sequence[int]], timing: Mapping[int, _Timing[float]]) -> Schedule:
@@ -251,21 +326,34 @@ def _as_schedule(orders: Sequence[Sequence[int]], timing: Mapping[int, _Timing[f
 
 
 def earliest_schedule(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned],
-                      orders: Iterable[Iterable[int]]) -> Schedule:
+                      orders: Iterable[Iterable[int]], *, separation: Separation | None = None,
+                      exclusive: str = "gated", clearance: str = "none") -> Schedule:
     """The earliest-start schedule of given per-UAV brick orders (UAV k at ``spawn[k-1]``).
 
     Each UAV leaves for the stock as soon as its previous place ends, and starts a gated part
     as soon as it is at the safe point and the dependencies are placed; for fixed orders no
-    schedule ends sooner. Raises :class:`ScheduleError` on orders that miss or repeat a
-    brick, or that contradict the dependencies.
+    schedule ends sooner. With a ``separation``, a gated part (or its place, ``exclusive=
+    "place"``) also waits for those at conflicting slots already timed, the brick that could
+    start soonest first (a list schedule: another order of the conflicting parts may end
+    sooner; ``clearance``: see :data:`CLEARANCES`). Raises :class:`ScheduleError` on
+    orders that miss or repeat a brick, or that contradict the dependencies.
     """
     seqs = _normalise_orders(graph, len(spawn), orders)
-    real, _ = _legs(graph, model, spawn)
+    _check_exclusive(exclusive, clearance)
+    real, _ = _legs(graph, model, spawn, exclusive == "place", separation, clearance)
     return _as_schedule(seqs, _earliest(graph, real, seqs))
 
 
+def _check_exclusive(exclusive: str, clearance: str) -> None:
+    if exclusive not in EXCLUSIVE:
+        raise ValueError(f"unknown exclusive stretch {exclusive!r}: one of {', '.join(EXCLUSIVE)}")
+    if clearance not in CLEARANCES:
+        raise ValueError(f"unknown clearance {clearance!r}: one of {', '.join(CLEARANCES)}")
+
+
 def check_schedule(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[Ned],
-                   schedule: Iterable[Iterable[tuple[int, float, float, float]]]) -> float:
+                   schedule: Iterable[Iterable[tuple[int, float, float, float]]], *,
+                   separation: Separation | None = None, exclusive: str = "gated", clearance: str = "none") -> float:
     """Check a schedule independently of the solver and return its makespan (seconds).
 
     ``schedule`` has one list per UAV (UAV k starts at ``spawn[k-1]``) of tasks ``(brick,
@@ -273,6 +361,16 @@ def check_schedule(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[N
     :class:`ScheduleError` if a brick is missing or done twice, a UAV starts a task before
     its previous one ended, a leg is shorter than its flight (plus pick or place), or a gated
     part starts before a dependency's place ends. Tolerance: :data:`TOLERANCE_S`.
+
+    With a ``separation``, also if two bricks whose slot approach points are closer than
+    ``separation.horizontal_m`` horizontally and ``separation.height_m`` vertically overlap
+    in time: their whole gated parts (``exclusive="gated"``: the UAV leaves the safe point
+    at ``place_start_s`` and is at the slot until ``place_end_s``), or their stretches at
+    the slot (``"place"``: from ``place_start_s`` plus the flight from the safe point to the
+    approach point, to ``place_end_s``); with a ``clearance`` (:data:`CLEARANCES`), also if the
+    later one starts sooner than that after the earlier one ends. The pick pads are not
+    checked: the model's UAVs fetch from the stock hover point, and a deconflicted mission
+    gives each UAV its own pad.
     """
     sched = [[ScheduledTask(*t) for t in tasks] for tasks in schedule]
     _normalise_orders(graph, len(spawn), [[t.brick for t in tasks] for tasks in sched])
@@ -307,7 +405,32 @@ def check_schedule(graph: AssemblyGraph, model: DurationModel, spawn: Sequence[N
                 if t.place_start_s < end[d] - tol:
                     raise ScheduleError(f"brick {t.brick} starts its place at {t.place_start_s:.3f} s, before its "
                                         f"dependency {d} is placed ({end[d]:.3f} s)")
+    if separation is not None:
+        _check_exclusive(exclusive, clearance)
+        _check_separated(graph, model, sched, separation, exclusive, clearance)
     return max(end.values())
+
+
+def _check_separated(graph: AssemblyGraph, model: DurationModel, sched: Sequence[Sequence[ScheduledTask]],
+                     separation: Separation, exclusive: str, clearance: str) -> None:
+    s = graph.structure
+    span: dict[int, tuple[float, float, int]] = {}
+    for u, tasks in enumerate(sched, start=1):
+        for t in tasks:
+            b = s.brick(t.brick)
+            lead = model.flight_s(s.safe_point(b), slot_approach(b, model.approach_m)) if exclusive == "place" else 0.0
+            span[t.brick] = (t.place_start_s + lead, t.place_end_s, u)
+    for a, others in sorted(slot_conflicts(s, separation, model.approach_m).items()):
+        for b in sorted(others):
+            if a < b:
+                (s0, e0, u0), (s1, e1, u1) = span[a], span[b]
+                t = _gap_s(slot_approach(s.brick(a), model.approach_m), slot_approach(s.brick(b), model.approach_m),
+                           separation, model.cruise_speed_m_s, clearance)
+                if max(s0, s1) < min(e0, e1) + t - TOLERANCE_S:
+                    what = "gated parts" if exclusive == "gated" else "places"
+                    apart = f" are less than the {t:.3f} s clearance apart" if t else " overlap"
+                    raise ScheduleError(f"the {what} of bricks {a} (UAV {u0}, {s0:.3f}-{e0:.3f} s) and {b} (UAV {u1}, "
+                                        f"{s1:.3f}-{e1:.3f} s){apart}, at slots closer than the separation")
 
 
 # -- heuristics: the solver's starting point ----------------------------------------------
@@ -332,9 +455,15 @@ def _topological(graph: AssemblyGraph) -> list[int]:
     return graph.topological_order()
 
 
-def _list_schedule(graph: AssemblyGraph, legs: _Legs[float], key: Mapping[int, float], best_fit: bool) -> list[list[int]]:
+_Candidate = tuple[list[list[int]], dict[int, int] | None]
+"""Per-UAV orders, and the order in which conflicting gated parts go (``None``: the
+serial list schedule of :func:`_earliest`)."""
+
+
+def _list_schedule(graph: AssemblyGraph, legs: _Legs[float], key: Mapping[int, float], best_fit: bool) -> _Candidate:
     """Greedy list scheduling: the ready brick with the highest ``key`` goes to the UAV that
-    can start its place first (ties: the UAV free latest if ``best_fit``, else earliest)."""
+    can start its place first (ties: the UAV free latest if ``best_fit``, else earliest),
+    after the exclusive stretches of the conflicting bricks scheduled before it."""
     n = len(legs.spawn)
     missing = {b: len(d) for b, d in graph.deps.items()}
     ready = [b for b, k in missing.items() if k == 0]
@@ -345,6 +474,9 @@ def _list_schedule(graph: AssemblyGraph, legs: _Legs[float], key: Mapping[int, f
         b = max(ready, key=lambda x: (key[x], -x))
         ready.remove(b)
         dep_end = max((end[d] for d in graph.deps[b]), default=0)
+        for a, gap in legs.gap.get(b, {}).items():
+            if a in end:
+                dep_end = max(dep_end, end[a] + gap - legs.offset[b])
         sign = -1 if best_fit else 1
         u = min(range(n), key=lambda k: (max(at_hover[k] + legs.inbound[b], dep_end), sign * at_hover[k], k))
         start = max(at_hover[u] + legs.inbound[b], dep_end)
@@ -355,10 +487,10 @@ def _list_schedule(graph: AssemblyGraph, legs: _Legs[float], key: Mapping[int, f
             missing[c] -= 1
             if missing[c] == 0:
                 ready.append(c)
-    return orders
+    return orders, ({b: i for i, b in enumerate(end)} if legs.gap else None)
 
 
-def _heuristic_orders(graph: AssemblyGraph, real: _Legs[float], seed: int, restarts: int = 60) -> list[list[list[int]]]:
+def _heuristic_orders(graph: AssemblyGraph, real: _Legs[float], seed: int, restarts: int = 60) -> list[_Candidate]:
     tail = _tails(graph, real)
     rng = random.Random(f"optimal/{seed}")
     cands = []
@@ -486,6 +618,9 @@ def solve_optimal(
     formulation: str = "intervals",
     greedy: bool = True,
     solver_params: Mapping[str, object] | None = None,
+    separation: Separation | None = None,
+    exclusive: str = "gated",
+    clearance: str = "none",
 ) -> OptimalResult:
     """Minimise the makespan of the deterministic problem (see the module docstring).
 
@@ -500,6 +635,23 @@ def solve_optimal(
     brick (to test the model itself). ``solver_params`` sets further CP-SAT parameters by
     name, e.g. ``{"log_search_progress": True}``.
 
+    ``separation`` (default ``None``: the model above, unchanged) keeps the UAVs' protected
+    volumes apart at the wall: two bricks whose slot approach points are closer than
+    ``separation.horizontal_m`` horizontally and ``separation.height_m`` vertically
+    *conflict*, and their exclusive stretches may not overlap in time: with ``exclusive=
+    "gated"`` (default) the whole gated part, the flight from the safe point to the approach
+    point and the place; with ``"place"`` the place only. One ``NoOverlap`` per maximal
+    clique of the conflict graph (:func:`~skymason.planner.bounds.conflict_cliques`; pairs
+    if the cliques are too many), and each clique's sum, between its earliest start and its
+    shortest tail, is a bound. ``clearance`` (:data:`CLEARANCES`) keeps two exclusive
+    stretches at conflicting slots apart in time, whichever comes first: ``"least"`` by
+    :func:`transition_s` (one pairwise disjunction per conflicting pair), ``"full"`` by the
+    flight across a whole separation distance (the cliques' intervals lengthened by it).
+    The pick pads need nothing: a deconflicted mission gives each
+    UAV its own (:func:`~skymason.planner.airspace.stock_pads`, 3.5 m apart), and the
+    flights between stock and wall are not constrained either (the model's UAVs all fetch
+    from the stock hover point, with the same durations as without a separation).
+
     Raises :class:`SolverUnavailableError` without OR-Tools, :class:`ScheduleError` on a
     bad hint, ``ValueError`` on bad arguments.
     """
@@ -511,41 +663,48 @@ def solve_optimal(
         raise ValueError(f"unknown formulation {formulation!r}: one of {', '.join(FORMULATIONS)}")
     if not (time_limit_s > 0 and workers >= 1):
         raise ValueError("time_limit_s must be positive and workers >= 1")
+    _check_exclusive(exclusive, clearance)
     cp_model = _import_cp_model()
-    real, whole = _legs(graph, model, spawn)
+    real, whole = _legs(graph, model, spawn, exclusive == "place", separation, clearance)
     bricks = _topological(graph)
     rank = {b: i for i, b in enumerate(bricks)}
     groups = _identical_groups(whole)
     all_used = _all_used_dominates(whole, len(bricks))
+    cliques = conflict_cliques(graph, separation, model.approach_m) if separation is not None else ()
 
     # starting point: the best (in float seconds) of the greedy schedules and the hint
+    cands: list[_Candidate]
     if greedy:
         cands = _heuristic_orders(graph, real, seed)
     else:
-        cands = [[bricks] + [[] for _ in range(n_uavs - 1)]]
+        cands = [([bricks] + [[] for _ in range(n_uavs - 1)], None)]
     if hint is not None:
-        cands.insert(0, _normalise_orders(graph, n_uavs, hint))
+        cands.insert(0, (_normalise_orders(graph, n_uavs, hint), None))
     best_orders: list[list[int]] = []
+    best_order: dict[int, int] | None = None  # the order of the conflicting gated parts
     best_real = math.inf
-    for cand in cands:
-        v = _makespan(_earliest(graph, real, cand))
+    for cand, order in cands:
+        timing = _earliest(graph, real, cand, order)
+        v = _makespan(timing)
         if v < best_real:
-            best_orders, best_real = cand, v
+            best_orders, best_real, best_order = cand, v, (_rank(timing) if real.gap else None)
     # ...and in the form the model keeps: every UAV used, identical UAVs in canonical order
     start_orders = _canonical(_fill_every_uav(best_orders) if all_used else best_orders, groups, rank)
-    start = _earliest(graph, whole, start_orders)
+    start = _earliest(graph, whole, start_orders, best_order)
     ub = int(_makespan(start))
-    v = _makespan(_earliest(graph, real, start_orders))
+    v = _makespan(_earliest(graph, real, start_orders, best_order))
     if v < best_real:
         best_orders, best_real = start_orders, v
 
     head, tail = _heads(graph, whole), _tails(graph, whole)
     loads = _count_loads(whole, head, tail)
-    # the critical chain and the counts: true bounds, whatever the solver does
+    # the critical chain, the counts and the cliques: true bounds, whatever the solver does
     lb_cp = max(int(max(head[b] + tail[b] for b in bricks)), _count_bound(loads, len(bricks)),
-                _fleet_bound(whole, head, tail) if all_used else 0)
+                _fleet_bound(whole, head, tail) if all_used else 0, _clique_bound(whole, head, tail, cliques))
     if lb_cp >= ub:  # the starting schedule is optimal already
-        return _result(graph, real, best_orders, best_real, lb_cp, "optimal", 0.0, best_real, formulation)
+        return _result(graph, real, best_orders, best_real, lb_cp, "optimal", 0.0, best_real, formulation,
+                       best_order, separation=separation, exclusive=exclusive,
+                       clearance=clearance, cliques=len(cliques))
 
     m = cp_model.CpModel()
     n = n_uavs
@@ -646,6 +805,25 @@ def solve_optimal(
               + sum(work[b] * x[u, b] for b in bricks)
               - sum(int(whole.back[b] + whole.gated[b] - tail[b]) * y[b] for b in bricks))
 
+    # separation: the exclusive stretches at conflicting slots, one at a time per clique
+    if cliques:
+        clear = math.floor(separation.horizontal_m / model.cruise_speed_m_s * _MS) if separation and clearance == "full" else 0
+        excl = {b: m.NewFixedSizeIntervalVar(g[b] + int(whole.offset[b]), int(whole.gated[b] - whole.offset[b]) + clear,
+                                             f"excl{b}")
+                for b in bricks if whole.gated[b] > whole.offset[b]}
+        for c in cliques:
+            ivs = [excl[b] for b in c if b in excl]
+            if len(ivs) >= 2:
+                m.AddNoOverlap(ivs)
+        if clearance == "least":  # and a transition between two of them, whichever goes first
+            for a, others in whole.gap.items():
+                for b, t in others.items():
+                    if a < b and t > 0:
+                        first = m.NewBoolVar(f"before{a}_{b}")
+                        m.AddHint(first, start[a][3] < start[b][3])
+                        m.Add(g[b] + int(whole.offset[b]) >= g[a] + int(whole.gated[a] + t)).OnlyEnforceIf(first)
+                        m.Add(g[a] + int(whole.offset[a]) >= g[b] + int(whole.gated[b] + t)).OnlyEnforceIf(first.Not())
+
     # identical UAVs: the one with the lower index has the lower-ranked first brick
     for grp in groups:
         seen: dict[tuple[int, int], object] = {}
@@ -677,22 +855,41 @@ def solve_optimal(
     if code in (cp_model.INFEASIBLE, cp_model.MODEL_INVALID):  # a bug: the hint is a solution
         raise RuntimeError(f"CP-SAT says the schedule model is {solver.StatusName(code)}")
     lb = max(lb_cp, math.ceil(solver.BestObjectiveBound() - 1e-6))
-    orders, value = best_orders, best_real
+    orders, value, order = best_orders, best_real, best_order
     if code in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        found = [sorted((b for b in bricks if solver.BooleanValue(x[u, b])), key=lambda b: (solver.Value(g[b]), b))
-                 for u in range(n)]
-        fv = _makespan(_earliest(graph, real, found))
+        when = {b: (solver.Value(g[b]), rank[b]) for b in bricks}
+        found = [sorted((b for b in bricks if solver.BooleanValue(x[u, b])), key=lambda b: when[b]) for u in range(n)]
+        found_order = {b: i for i, b in enumerate(sorted(bricks, key=lambda b: when[b]))} if real.gap else None
+        fv = _makespan(_earliest(graph, real, found, found_order))
         if fv <= best_real:
-            orders, value = found, fv
+            orders, value, order = found, fv, found_order
     status = "optimal" if code == cp_model.OPTIMAL else "feasible"
-    return _result(graph, real, orders, value, lb, status, solver.WallTime(), best_real, formulation)
+    return _result(graph, real, orders, value, lb, status, solver.WallTime(), best_real, formulation, order,
+                   separation=separation, exclusive=exclusive, clearance=clearance, cliques=len(cliques))
 
 
-def _result(graph: AssemblyGraph, real: _Legs[float], orders: Sequence[Sequence[int]], makespan: float, lb_ms: int, status: str, solve_s: float,
-            heuristic: float, formulation: str) -> OptimalResult:
-    timing = _earliest(graph, real, orders)
+def _clique_bound(whole: _Legs[int], head: Mapping[int, int], tail: Mapping[int, int],
+                  cliques: Iterable[Sequence[int]]) -> int:
+    """A clique's exclusive stretches one after the other, from the earliest any of them can
+    start to the shortest rest of a chain after one of them ends, each but the first after
+    the least transition into it from another (integer ms)."""
+    best = 0
+    for c in cliques:
+        cs = [b for b in c if whole.gated[b] > whole.offset[b]]
+        if len(cs) >= 2:
+            into = [min(whole.gap[a][b] for a in cs if a != b) for b in cs]
+            best = max(best, min(head[b] + whole.offset[b] for b in cs) + sum(whole.gated[b] - whole.offset[b] for b in cs)
+                       + sum(into) - max(into) + min(tail[b] - whole.gated[b] for b in cs))
+    return best
+
+
+def _result(graph: AssemblyGraph, real: _Legs[float], orders: Sequence[Sequence[int]], makespan: float, lb_ms: int,
+            status: str, solve_s: float, heuristic: float, formulation: str, order: Mapping[int, int] | None = None, *,
+            separation: Separation | None = None, exclusive: str = "gated", clearance: str = "none",
+            cliques: int = 0) -> OptimalResult:
+    timing = _earliest(graph, real, orders, order)
     # the bound of the integer relaxation; it cannot exceed a feasible makespan but for the
     # last float digit, which min() settles
     bound = min(lb_ms / _MS, makespan)
     return OptimalResult(makespan, bound, status, _as_schedule(orders, timing), solve_s,
-                         heuristic, formulation)
+                         heuristic, formulation, separation, exclusive, clearance, cliques)
