@@ -366,7 +366,7 @@ def _cmd_optimal(a: argparse.Namespace) -> int:
         raise ConfigError(f"--time-limit must be a positive number of seconds, got {a.time_limit}")
     structures = (a.structure,) if a.structure else ("icuas2020", "mbzirc2020")
     uavs = (a.uavs,) if a.uavs else (2, 3, 5)
-    rows = optimal_experiment(structures, uavs, time_limit_s=a.time_limit, progress=not a.json)
+    rows = optimal_experiment(structures, uavs, time_limit_s=a.time_limit, progress=not a.json, deconflict=a.deconflict)
     print(json.dumps(rows) if a.json else format_optimal(rows), end="" if not a.json else "\n")
     if a.out:
         from pathlib import Path

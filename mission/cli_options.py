@@ -252,6 +252,13 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     exp.add_argument("--uavs", type=int, default=None, help="default: 3 (optimal: 2, 3 and 5)")
     exp.add_argument("--time-limit", type=float, default=30.0, metavar="S",
                      help="optimal: CP-SAT time limit per structure and UAV count, s (default: 30)")
+    exp.add_argument("--deconflict", nargs="?", const="gated", default=None, metavar="MODEL",
+                     choices=["off", "gated", "gated+least", "gated+full", "place", "place+least", "place+full"],
+                     help="optimal: every strategy flies deconflicted, and CP-SAT keeps the exclusive stretches at "
+                          "slots closer than the separation apart: gated (the default MODEL: the flight from the safe "
+                          "point and the place), place (the place only), +least / +full (and a clearance between "
+                          "them: the least flight out of the other's volume / a whole separation distance); off: "
+                          "neither (default: as missions are, deconflicted or not)")
     exp.add_argument("--runs", type=int, default=100, help="missions per row, seeds 0..RUNS-1 (default: 100)")
     exp.add_argument("--fail-prob", type=float, default=0.25)
     exp.add_argument("--preset", choices=sorted(PRESETS), default=None,
