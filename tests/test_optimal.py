@@ -13,6 +13,7 @@ from skymason.planner.geometry import Ned
 from skymason.planner.optimal import (
     ScheduledTask, ScheduleError, SolverUnavailableError, check_schedule, earliest_schedule, solve_optimal,
 )
+from skymason.planner.separation import Separation
 from skymason.mission.config import MissionConfig
 from skymason.mission.events import EventLog
 from skymason.mission.optimal_experiment import format_optimal, optimal_experiment
@@ -213,7 +214,7 @@ def test_simulated_runs_replay_within_their_makespan():
 
 
 def test_no_strategy_beats_the_solver_bound():
-    rows = optimal_experiment(structures=(TWO_LAYERS,), uav_counts=(2, 3), time_limit_s=5.0)
+    rows = optimal_experiment(structures=(TWO_LAYERS,), uav_counts=(2, 3), time_limit_s=5.0, deconflict=False)
     strategies = [r for r in rows if r["strategy"] != "cp-sat"]
     assert len(strategies) == 2 * 11  # h0..h4 safe and risky, and the communication-less one
     for r in strategies:
@@ -225,3 +226,189 @@ def test_no_strategy_beats_the_solver_bound():
         assert r["vs_best"] >= 1.0 - 1e-6 and r["vs_bound"] >= r["vs_best"] - 1e-12
     text = format_optimal(rows)
     assert "communication-less" in text and "h3 risky" in text and "bound" in text
+
+
+# -- with a separation (deconfliction's protected volumes) ---------------------------------
+SEP = Separation()  # 1.5 m radius, 2 m height: 3 m apart horizontally or 2 m vertically
+
+
+def brute_force_separated(structure, model, spawn, sep, exclusive, clearance):
+    """The optimal makespan with a separation, by enumerating every assignment and every
+    total order of the bricks (any schedule, its bricks sorted by when their exclusive
+    stretches start, is no better than the earliest timing of that order), timed from first
+    principles: the exclusive stretch of b (the gated part, or the place) starts after those
+    of the earlier bricks at conflicting slots, plus the clearance."""
+    graph = AssemblyGraph(structure)
+    hover = stock_hover(structure, model.hover_m)
+    bricks = {b.id: b for b in structure.bricks}
+    ids = sorted(bricks)
+    at = {b: slot_approach(bricks[b], model.approach_m) for b in ids}
+    safe = {b: structure.safe_point(bricks[b]) for b in ids}
+    lead = {b: model.flight_s(safe[b], at[b]) if exclusive == "place" else 0.0 for b in ids}
+
+    def gap(a, b):
+        if clearance == "full":
+            return sep.horizontal_m / model.cruise_speed_m_s
+        if clearance == "least":
+            p, q = at[a], at[b]
+            d = min(sep.horizontal_m - math.hypot(p.north_m - q.north_m, p.east_m - q.east_m),
+                    sep.height_m - abs(p.down_m - q.down_m))
+            return d / model.cruise_speed_m_s
+        return 0.0
+
+    best = math.inf
+    n = len(spawn)
+    for order in itertools.permutations(ids):
+        pos = {b: i for i, b in enumerate(order)}
+        if any(pos[d] > pos[b] for b in ids for d in graph.deps[b]):
+            continue
+        for assign in itertools.product(range(n), repeat=len(ids)):
+            free, here, end = [0.0] * n, list(spawn), {}
+            for b in order:
+                u = assign[ids.index(b)]
+                ready = free[u] + model.flight_s(here[u], hover) + model.pick_s + model.flight_s(hover, safe[b])
+                start = max([ready] + [end[d] for d in graph.deps[b]]
+                            + [end[a] + gap(a, b) - lead[b] for a in end if sep.overlap(at[a], at[b])])
+                end[b] = start + model.flight_s(safe[b], at[b]) + model.place_s
+                free[u], here[u] = end[b], at[b]
+            best = min(best, max(end.values()))
+    return best
+
+
+def exclusive_stretches_apart(structure, model, schedule, sep, exclusive="gated", clearance="none"):
+    """This test's own check of a schedule: no two exclusive stretches at slots whose approach
+    points are within the separation overlap (or come closer than the clearance)."""
+    span = {}
+    for tasks in schedule:
+        for t in tasks:
+            b = structure.brick(t.brick)
+            lead = model.flight_s(structure.safe_point(b), slot_approach(b, model.approach_m)) if exclusive == "place" else 0
+            span[t.brick] = (t.place_start_s + lead, t.place_end_s, slot_approach(b, model.approach_m))
+    worst = math.inf
+    for a, b in itertools.combinations(sorted(span), 2):
+        (s0, e0, p), (s1, e1, q) = span[a], span[b]
+        if sep.overlap(p, q):
+            c = {"none": 0.0, "full": sep.horizontal_m / model.cruise_speed_m_s}.get(clearance)
+            if c is None:
+                c = min(sep.horizontal_m - math.hypot(p.north_m - q.north_m, p.east_m - q.east_m),
+                        sep.height_m - abs(p.down_m - q.down_m)) / model.cruise_speed_m_s
+            worst = min(worst, max(s1 - e0, s0 - e1) - c)  # >= 0: one ends (and clears) before the other starts
+    return worst
+
+
+SEPARATED = [
+    (ROW, MODEL, 2, SEP, "gated", "none"), (TWO_LAYERS, MODEL, 2, SEP, "gated", "none"),
+    (TWO_LAYERS, ODD, 3, SEP, "place", "least"), (MIXED, MODEL, 2, Separation(0.4, 0.25), "gated", "least"),
+    (TWO_LAYERS, MODEL, 2, Separation(0.35, 0.5), "place", "full"), (MIXED, MODEL, 2, SEP, "gated", "full"),
+    (MIXED, ODD, 2, Separation(0.4, 0.25), "place", "none"),
+]
+
+
+@pytest.mark.parametrize("structure, model, n, sep, exclusive, clearance", SEPARATED)
+def test_cp_sat_with_a_separation_finds_the_brute_force_optimum(structure, model, n, sep, exclusive, clearance):
+    spawn = spawns(structure, n)
+    graph = AssemblyGraph(structure)
+    kw = dict(separation=sep, exclusive=exclusive, clearance=clearance)
+    r = solve_optimal(graph, model, n, spawn=spawn, time_limit_s=10.0, **kw)
+    assert r.status == "optimal" and r.separation == sep and r.cliques >= 1
+    assert r.makespan_s == pytest.approx(brute_force_separated(structure, model, spawn, sep, exclusive, clearance), abs=1e-3)
+    assert r.bound_s <= r.makespan_s and r.makespan_s - r.bound_s < 0.05
+    assert check_schedule(graph, model, spawn, r.schedule, **kw) == pytest.approx(r.makespan_s, abs=1e-9)
+    assert exclusive_stretches_apart(structure, model, r.schedule, sep, exclusive, clearance) >= -1e-9
+    # never better than without the separation
+    free = solve_optimal(graph, model, n, spawn=spawn, time_limit_s=10.0)
+    assert r.makespan_s >= free.makespan_s - 1e-9
+
+
+def test_a_separation_nobody_comes_close_to_changes_nothing():
+    graph = AssemblyGraph(MIXED)
+    spawn = spawns(MIXED, 2)
+    tiny = Separation(0.01, 0.01)
+    a = solve_optimal(graph, MODEL, 2, spawn=spawn, time_limit_s=10.0)
+    b = solve_optimal(graph, MODEL, 2, spawn=spawn, time_limit_s=10.0, separation=tiny, clearance="full")
+    assert b.cliques == 0 and a.makespan_s == pytest.approx(b.makespan_s, abs=1e-9)
+
+
+def test_deconflicted_icuas2020_reference_figures():
+    """The figures of an independent CP-SAT model (3 and 5 UAVs, p = 0, the runner's spawn
+    points): 162.9 s, proven optimal, with approach flight and place exclusive and a whole
+    separation distance flown out between them; without that clearance the clique of the 23
+    slots (every pair of the L's approach points is within 3 m and 2 m) still bounds it."""
+    prep = prepare(MissionConfig(structure="icuas2020", fail_prob=0.0))
+    for n in (3, 5):
+        spawn = spawns(prep.structure, n)
+        r = solve_optimal(prep.graph, prep.model, n, spawn=spawn, time_limit_s=20.0, separation=SEP, clearance="full")
+        assert r.status == "optimal" and r.cliques == 1
+        assert r.makespan_s == pytest.approx(162.9, abs=0.05) and r.bound_s == pytest.approx(162.9, abs=0.05)
+        assert check_schedule(prep.graph, prep.model, spawn, r.schedule, separation=SEP, clearance="full") == \
+            pytest.approx(r.makespan_s)
+        assert exclusive_stretches_apart(prep.structure, prep.model, r.schedule, SEP, "gated", "full") >= -1e-9
+    # 5 UAVs, no clearance: the 23 gated parts one after the other, from the first that can start
+    r = solve_optimal(prep.graph, prep.model, 5, spawn=spawns(prep.structure, 5), time_limit_s=20.0, separation=SEP)
+    gated = sum(prep.model.flight_s(prep.structure.safe_point(b), slot_approach(b)) + prep.model.place_s
+                for b in prep.structure.bricks)
+    assert r.status == "optimal" and gated + 5.0 < r.makespan_s < gated + 10.0  # 120.9 s of gated parts, 129.9 s
+    assert exclusive_stretches_apart(prep.structure, prep.model, r.schedule, SEP) >= -1e-9
+
+
+def test_check_schedule_rejects_conflicting_places():
+    graph = AssemblyGraph(ROW)
+    spawn = spawns(ROW, 3)
+    free = solve_optimal(graph, MODEL, 3, spawn=spawn, time_limit_s=5.0)  # both sides at once, after the middle
+    assert exclusive_stretches_apart(ROW, MODEL, free.schedule, SEP) < 0
+    with pytest.raises(ScheduleError, match="overlap"):
+        check_schedule(graph, MODEL, spawn, free.schedule, separation=SEP)
+    sep = solve_optimal(graph, MODEL, 3, spawn=spawn, time_limit_s=5.0, separation=SEP)
+    check_schedule(graph, MODEL, spawn, sep.schedule, separation=SEP)
+    assert sep.makespan_s > free.makespan_s + 4.0  # a side waits for the other's gated part
+    # back to back is not enough with a clearance
+    tight = [list(t) for t in sep.schedule]
+    assert exclusive_stretches_apart(ROW, MODEL, tight, SEP) < 1e-6
+    with pytest.raises(ScheduleError, match="clearance"):
+        check_schedule(graph, MODEL, spawn, tight, separation=SEP, clearance="full")
+    with pytest.raises(ValueError, match="clearance"):
+        check_schedule(graph, MODEL, spawn, tight, separation=SEP, clearance="some")
+    with pytest.raises(ValueError, match="exclusive"):
+        solve_optimal(graph, MODEL, 3, spawn=spawn, separation=SEP, exclusive="pick")
+    # the earliest schedule of the same orders with a separation respects it
+    early = earliest_schedule(graph, MODEL, spawn, free.orders, separation=SEP, clearance="least")
+    check_schedule(graph, MODEL, spawn, early, separation=SEP, clearance="least")
+
+
+def test_deconflicted_experiment_rows():
+    rows = optimal_experiment(structures=(TWO_LAYERS,), uav_counts=(2,), time_limit_s=5.0, deconflict="gated")
+    solver = [r for r in rows if r["strategy"] == "cp-sat"]
+    assert len(solver) == 1 and solver[0]["deconflict"] == "gated" and solver[0]["cliques"] >= 1
+    assert solver[0]["bound_s"] <= solver[0]["best_s"]
+    free = optimal_experiment(structures=(TWO_LAYERS,), uav_counts=(2,), time_limit_s=5.0, deconflict=False)
+    assert free[0]["deconflict"] is None and free[0]["best_s"] <= solver[0]["best_s"] + 1e-9
+    for r in rows:
+        if r["strategy"] != "cp-sat":
+            assert r["makespan_s"] is not None and r["separation_losses"] == 0, r
+            assert r["consistent"] and r["vs_bound"] >= 1.0
+    assert "deconflicted (separation model: gated)" in format_optimal(rows)
+    with pytest.raises(ValueError, match="deconfliction model"):
+        optimal_experiment(structures=(TWO_LAYERS,), uav_counts=(2,), deconflict="both")
+
+
+def test_the_circuit_formulation_agrees_with_a_separation():
+    graph = AssemblyGraph(MIXED)
+    spawn = spawns(MIXED, 2)
+    kw = dict(separation=Separation(0.4, 0.25), clearance="least", time_limit_s=10.0, greedy=False)
+    a = solve_optimal(graph, MODEL, 2, spawn=spawn, formulation="intervals", **kw)
+    b = solve_optimal(graph, MODEL, 2, spawn=spawn, formulation="circuit", **kw)
+    assert a.status == b.status == "optimal"
+    assert a.makespan_s == pytest.approx(b.makespan_s, abs=1e-3)
+
+
+def test_mbzirc2020_cliques_are_kept_apart():
+    """46 slots in 19 maximal cliques (up to 12 slots: a 3 m stretch of wall, both layers):
+    the schedule found in a few seconds keeps every clique's gated parts apart, and is no
+    better than 284.9 s, the bound a 30 s search proves (3 UAVs, the runner's spawn points)."""
+    prep = prepare(MissionConfig(structure="mbzirc2020", fail_prob=0.0))
+    spawn = spawns(prep.structure, 3)
+    r = solve_optimal(prep.graph, prep.model, 3, spawn=spawn, time_limit_s=3.0, separation=SEP)
+    assert r.cliques == 19 and r.status in ("optimal", "feasible")
+    assert 280.0 < r.bound_s <= r.makespan_s and r.makespan_s > 284.9
+    assert check_schedule(prep.graph, prep.model, spawn, r.schedule, separation=SEP) == pytest.approx(r.makespan_s)
+    assert exclusive_stretches_apart(prep.structure, prep.model, r.schedule, SEP) >= -1e-9
