@@ -416,10 +416,10 @@ def _check_separated(graph: AssemblyGraph, model: DurationModel, sched: Sequence
     s = graph.structure
     span: dict[int, tuple[float, float, int]] = {}
     for u, tasks in enumerate(sched, start=1):
-        for t in tasks:
-            b = s.brick(t.brick)
-            lead = model.flight_s(s.safe_point(b), slot_approach(b, model.approach_m)) if exclusive == "place" else 0.0
-            span[t.brick] = (t.place_start_s + lead, t.place_end_s, u)
+        for task in tasks:
+            br = s.brick(task.brick)
+            lead = model.flight_s(s.safe_point(br), slot_approach(br, model.approach_m)) if exclusive == "place" else 0.0
+            span[task.brick] = (task.place_start_s + lead, task.place_end_s, u)
     for a, others in sorted(slot_conflicts(s, separation, model.approach_m).items()):
         for b in sorted(others):
             if a < b:
@@ -811,13 +811,13 @@ def solve_optimal(
         excl = {b: m.NewFixedSizeIntervalVar(g[b] + int(whole.offset[b]), int(whole.gated[b] - whole.offset[b]) + clear,
                                              f"excl{b}")
                 for b in bricks if whole.gated[b] > whole.offset[b]}
-        for c in cliques:
-            ivs = [excl[b] for b in c if b in excl]
+        for clique in cliques:
+            ivs = [excl[b] for b in clique if b in excl]
             if len(ivs) >= 2:
                 m.AddNoOverlap(ivs)
         if clearance == "least":  # and a transition between two of them, whichever goes first
-            for a, others in whole.gap.items():
-                for b, t in others.items():
+            for a, gaps in whole.gap.items():
+                for b, t in gaps.items():
                     if a < b and t > 0:
                         first = m.NewBoolVar(f"before{a}_{b}")
                         m.AddHint(first, start[a][3] < start[b][3])
