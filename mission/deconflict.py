@@ -63,6 +63,10 @@ class DeconflictedVehicle(VehicleWrapper):
         self._carrying: Brick | None = None
         self._home: tuple[Ned, Ned] | None = None  # (the hover above home, home on the ground)
         self._leg_to: Ned | None = None  # the end of the leg being flown
+        self._at_slot: int | None = None  # the brick whose slot the UAV is visiting
+        self._way_out: list[Ned] | None = None  # the visit's reserved way back to the holding point
+        self._wake = asyncio.Event()  # set whenever airspace is given back
+        reservations.listeners.append(self._wake.set)
 
     @property
     def pick_pad(self) -> Ned:
@@ -84,6 +88,7 @@ class DeconflictedVehicle(VehicleWrapper):
             here = self.inner.position
             self.reservations.progress(self.uav_id, [here] + ([self._leg_to] if self._leg_to is not None else []))
             self._leg_to = None
+            self._at_slot = self._way_out = None  # a visit cut short: nothing after the leg is held
             # and back above its own pad: a UAV left where it was cut short (above a slot, in a
             # corridor) and then given nothing to do would be in everybody's way for good
             if here.distance_to(self.pad_hover) >= self.there_m:
@@ -100,46 +105,78 @@ class DeconflictedVehicle(VehicleWrapper):
             await self.clock.sleep(self.retry_s)
             waited += self.retry_s
 
+    async def _grant(self, options: list[list[Ned]], *, patience_s: float | None = None,
+                     kinds: list[str] | None = None, ticket: float | None = None,
+                     way_outs: list[int | None] | None = None, leave: bool = False) -> int | None:
+        """The index of the first of ``options`` (whole reservations from where the vehicle
+        is: ``[here, ...]`` is prepended) granted, asked for again whenever airspace is given
+        back (a reservation shrinks or ends: no polling), and at least every ``retry_s``;
+        ``None`` after ``patience_s`` of refusals (default ``park_after_s``; ``inf``: until
+        granted). With ``ticket`` the request queues in ticket order
+        (:meth:`~skymason.planner.airspace.AirspaceReservations.request`); ``way_outs`` are
+        where each option's way out starts (an index into it), and ``leave`` asks for a way
+        out now (:meth:`~skymason.planner.airspace.AirspaceReservations.leave`)."""
+        patience_s = self.park_after_s if patience_s is None else patience_s
+        t0 = next_report = self.clock.now()
+        try:
+            while True:
+                self._wake.clear()
+                here = self.inner.position
+                for i, route in enumerate(options):
+                    w = way_outs[i] if way_outs is not None else None
+                    if (self.reservations.leave(self.uav_id, [here, *route]) if leave else
+                            self.reservations.request(self.uav_id, [here, *route], ticket,
+                                                      None if w is None else w + 1)):
+                        self.reservations.withdraw(self.uav_id)
+                        if self.log is not None:  # also a sign of life: a detour takes longer than believed
+                            end = route[-1]
+                            length = sum(a.distance_to(b) for a, b in zip([here, *route], route))
+                            self.log.emit(self.clock.now(), self.uav_id, "airspace_grant",
+                                          self._carrying.id if self._carrying is not None else None,
+                                          to=[round(end.north_m, 2), round(end.east_m, 2), round(end.down_m, 2)],
+                                          route=kinds[i] if kinds else None, legs=len(route),
+                                          length_m=round(length, 2))
+                        self.waited_s += self.clock.now() - t0
+                        return i
+                now = self.clock.now()
+                if now - t0 >= patience_s - 1e-9:
+                    self.waited_s += now - t0
+                    return None
+                if self.log is not None and now >= next_report:  # alive, waiting for airspace
+                    b = self._carrying
+                    end = options[0][-1]
+                    self.log.emit(now, self.uav_id, "airspace_wait", b.id if b is not None else None,
+                                  to=[round(end.north_m, 2), round(end.east_m, 2), round(end.down_m, 2)])
+                    next_report = now + self.report_every_s
+                await self.inner.check_alive()
+                timeout = min(self.retry_s if ticket is None else self.report_every_s, t0 + patience_s - now)
+                waiter = asyncio.ensure_future(self._wake.wait())
+                try:
+                    await asyncio.wait({waiter}, timeout=max(timeout, 1e-3) / self.clock.speedup)
+                finally:
+                    waiter.cancel()
+        finally:
+            self.reservations.withdraw(self.uav_id)
+
     async def _route(self, routes: list[list[Ned]], patience_s: float | None = None,
                      column: Ned | None = None, kinds: list[str] | None = None) -> int | None:
-        """Fly the first of ``routes`` that is granted whole (every leg, or none), asking for
-        each in turn every ``retry_s``; returns the index of the route flown, ``None`` after
+        """Fly the first of ``routes`` that is granted whole (every leg, or none)
+        (:meth:`_grant`); returns the index of the route flown, ``None`` after
         ``patience_s`` (default ``park_after_s``) of refusals. ``column`` (the work point
         below a route's end: a pad, a slot, home on the ground) is asked for with each route,
         not flown: what the vehicle does there (a grasp, a release, a landing) stays in it."""
-        patience_s = self.park_after_s if patience_s is None else patience_s
         n_full = sum(1 for r in routes if r and r[-1] == routes[0][-1])  # routes to the target, not to a stage
-        waited = 0.0
-        while True:
-            here = self.inner.position
-            for i, waypoints in enumerate(routes):
-                below = [column] if column is not None and i < n_full else []
-                if self.reservations.request(self.uav_id, [here, *waypoints, *below]):
-                    if self.log is not None:  # also a sign of life for the planner: a detour takes longer than believed
-                        end = waypoints[-1]
-                        length = sum(a.distance_to(b) for a, b in zip([here, *waypoints], waypoints))
-                        self.log.emit(self.clock.now(), self.uav_id, "airspace_grant",
-                                      self._carrying.id if self._carrying is not None else None,
-                                      to=[round(end.north_m, 2), round(end.east_m, 2), round(end.down_m, 2)],
-                                      route=kinds[i] if kinds else None, legs=len(waypoints), length_m=round(length, 2))
-                    await self._fly(waypoints, below)
-                    return i
-            if waited >= patience_s:
-                return None
-            if self.log is not None and waited % self.report_every_s < 1e-9:  # alive, waiting for airspace
-                b = self._carrying
-                end = routes[0][-1]
-                self.log.emit(self.clock.now(), self.uav_id, "airspace_wait", b.id if b is not None else None,
-                              to=[round(end.north_m, 2), round(end.east_m, 2), round(end.down_m, 2)])
-            await self.inner.check_alive()
-            await self.clock.sleep(self.retry_s)
-            waited += self.retry_s
-            self.waited_s += self.retry_s
+        belows = [[column] if column is not None and i < n_full else [] for i in range(len(routes))]
+        got = await self._grant([r + b for r, b in zip(routes, belows)], patience_s=patience_s, kinds=kinds)
+        if got is not None:
+            await self._fly(routes[got], belows[got])
+        return got
 
     async def _fly(self, waypoints: list[Ned], below: list[Ned]) -> None:
         """Fly the granted legs one after the other, giving back what is behind: every
         ``progress_every_s`` the reservation shrinks to where the vehicle is and what is left
-        (``below``: the work column at the end, kept)."""
+        (``below``: what is reserved after the legs, kept: the work column at the end, a
+        visit's way out)."""
         for k, wp in enumerate(waypoints):
             rest = waypoints[k + 1:] + below
             self._leg_to = wp
@@ -158,11 +195,13 @@ class DeconflictedVehicle(VehicleWrapper):
             self.reservations.progress(self.uav_id, [wp, *rest])
 
     def wait_point(self, brick: Brick) -> Ned:
-        """Not the segment's safe point, shared by every UAV working on that segment: with its
-        brick the UAV stays above its own pad (separated from everyone, out of everyone's way)
-        until the place sends it to the slot; elsewhere, its own holding point."""
-        if self.inner.position.horizontal_distance_to(self.pick_pad) < 0.5:
-            return self.pad_hover
+        """Not the segment's safe point, shared by every UAV working on that segment: the
+        UAV's own holding point near the wall, out of everyone's way, where it waits with its
+        brick until its visit to the slot is granted."""
+        return self.hold
+
+    @property
+    def hold(self) -> Ned:
         return self.plan.holds[self.uav_id - 1]
 
     @property
@@ -172,8 +211,11 @@ class DeconflictedVehicle(VehicleWrapper):
         return self.pick_pad.above(self.hover_m)
 
     async def fly_to(self, target: Ned, *, stage: bool = False, column: Ned | None = None) -> None:
-        """Fly to ``target`` the deconflicted way (:meth:`_fly_to`), once out of the work zone."""
+        """Fly to ``target`` the deconflicted way (:meth:`_fly_to`), once out of the work zone
+        (a UAV still at a slot leaves by the way out its visit reserved)."""
         await self._settle()
+        if self._way_out is not None:
+            await self._leave_slot()
         await self._fly_to(target, stage=stage, column=column)
 
     async def _fly_to(self, target: Ned, *, stage: bool = False, column: Ned | None = None) -> None:
@@ -213,19 +255,74 @@ class DeconflictedVehicle(VehicleWrapper):
         return ok
 
     async def place(self, brick: Brick) -> bool:
-        await self.fly_to(slot_approach(brick, self.approach_m), stage=True, column=brick.pose.position)
+        """One release of ``brick``: the first place of a brick is a *visit*, from the
+        holding point to the slot's approach point and back, granted whole (way in, the
+        column down to the slot, way out: a UAV at the slot can always leave), queued in the
+        order the UAVs asked (:meth:`_grant`'s ticket) and flown as soon as the air is
+        given back; a failed release that keeps the brick stays there for the next one; a
+        placed or fallen brick sends the UAV out the way it has reserved."""
+        if self._at_slot != brick.id:
+            await self._settle()
+            await self._visit(brick)
         ok = await self.inner.place(brick)
         if ok or not (await self.inner.health()).holding_brick:
             self._carrying = None
             self._clear_the_wall()
         return ok
 
+    async def _visit(self, brick: Brick) -> None:
+        """Into ``brick``'s slot (:meth:`place`) from the holding point, by the first granted
+        of: over, to :meth:`~skymason.planner.airspace.AirspacePlan.above` the slot (the rest,
+        down, the column and the way out, granted from there), or the whole ``under`` visit.
+        Each visit is granted with its way out, whose check skips UAVs already leaving (it
+        is asked for again before it is flown, :meth:`_leave_slot`)."""
+        above = self.plan.above(brick)
+        if min(self.inner.position.distance_to(p) for p in (self.hold, above)) >= self.there_m:
+            await self._fly_to(self.hold)
+        slot = brick.pose.position
+        visits = {kind: (inbound, outbound) for kind, inbound, outbound in self.plan.visits(self.uav_id, brick)}
+        ticket = self.clock.now()
+
+        def whole(inbound: list[Ned], outbound: list[Ned]) -> tuple[list[Ned], int]:
+            return inbound + [slot, inbound[-1]] + outbound, len(inbound) + 1
+
+        kind = next(iter(visits))
+        if "over" in visits and self.inner.position.distance_to(above) >= self.there_m:
+            under, under_out = whole(*visits["under"])
+            ways = self.plan.to_above(self.uav_id, self.inner.position, brick)
+            got = await self._grant([*ways, under], patience_s=float("inf"), kinds=["above", "above, over", "under"],
+                                    ticket=ticket, way_outs=[None] * len(ways) + [under_out])
+            assert got is not None  # (no patience limit)
+            if got == len(ways):
+                kind = "under"
+            else:  # above the slot: wait there for the rest
+                await self._fly(ways[got], [])
+        if kind == "over" and self.inner.position.distance_to(above) < self.there_m:
+            inbound, outbound = visits["over"]
+            visits["over"] = inbound[1:], outbound
+            route, out_at = whole(*visits["over"])
+            await self._grant([route], patience_s=float("inf"), kinds=["down"], ticket=ticket, way_outs=[out_at])
+        elif kind != "under":
+            route, out_at = whole(*visits[kind])
+            await self._grant([route], patience_s=float("inf"), kinds=[kind], ticket=ticket, way_outs=[out_at])
+        inbound, outbound = visits[kind]
+        self._at_slot, self._way_out = brick.id, outbound
+        await self._fly(inbound, [slot, inbound[-1]] + outbound)
+
     def _clear_the_wall(self) -> None:
-        """Done at the slot (placed, or the brick fell): out of the work zone, back above its
-        own pad, where its next fetch starts, so that a UAV waiting for work never sits where
-        another must place. The flight starts now, in the background, and the place returns at
-        once: the planner hears of the placement when it happens."""
-        self._in_background(self._fly_to(self.pad_hover))
+        """Done at the slot (placed, or the brick fell): out of the work zone by the way out
+        reserved with the visit, to the holding point, so that a UAV waiting for work never
+        sits where another must place. The flight starts now, in the background, and the
+        place returns at once: the planner hears of the placement when it happens."""
+        self._in_background(self._leave_slot())
+
+    async def _leave_slot(self) -> None:
+        """The way out, asked for again (it may have been granted over the air of a UAV then
+        leaving, which is gone by now or soon) and flown."""
+        way_out, self._way_out, self._at_slot = self._way_out, None, None
+        if way_out:
+            await self._grant([way_out], patience_s=float("inf"), kinds=["out"], leave=True)
+            await self._fly(way_out, [])
 
     async def drop(self) -> None:
         await self._settle()

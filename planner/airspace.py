@@ -28,13 +28,14 @@ may still be in the air on what it was granted. Positions are local NED metres.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from skymason.planner.geometry import Ned
 from skymason.planner.separation import DEFAULT_SEPARATION, Separation
 from skymason.planner.errors import StructureError
-from skymason.planner.structure import Structure
+from skymason.planner.durations import slot_approach
+from skymason.planner.structure import Brick, Structure
 
 __all__ = ["AirspaceReservations", "AirspacePlan", "stock_pads", "segments_conflict", "routes_conflict"]
 
@@ -139,29 +140,88 @@ class AirspaceReservations:
         self.margin_m = margin_m
         self._check = Separation(separation.radius_m + margin_m / 2, separation.height_m + margin_m)
         self._routes: dict[int, tuple[Ned, ...]] = {}
+        self._waiting: dict[int, tuple[float, tuple[Ned, ...]]] = {}  # uav -> (ticket, the route it waits for)
+        self._leaving: set[int] = set()  # UAVs flying a way out (:meth:`leave`)
         self.granted = 0
         self.refused = 0
+        self.version = 0
+        """Bumped whenever airspace is given back (a reservation shrinks or ends) or a waiter
+        leaves the queue: the only changes after which a refused request can be granted."""
+        self.listeners: list[Callable[[], None]] = []
+        """Called after every bump of :attr:`version` (a runtime wakes its waiting UAVs)."""
 
-    def request(self, uav: int, route: Sequence[Ned]) -> bool:
+    def request(self, uav: int, route: Sequence[Ned], ticket: float | None = None,
+                way_out: int | None = None) -> bool:
         """May ``uav`` fly ``route`` (``route[0]`` is where it is) and then stay at its end?
         All its legs are granted together, or none: a UAV never stops half-way, above a
-        column others must use."""
+        column others must use.
+
+        With ``ticket`` (e.g. the mission time the UAV first asked), the request queues: it is
+        also refused while an older ticket of another UAV waits for a route that conflicts
+        with it, and on refusal it waits in the queue (its oldest ticket kept) until granted
+        or :meth:`withdraw`. Granting in ticket order among conflicting requests is
+        prioritized planning: nobody is overtaken for ever by later requests for the same air,
+        and a request never waits for a younger one.
+
+        With ``way_out`` (an index into ``route``), the points from there on are the UAV's
+        way out of where it will work: they are checked against every other reservation but
+        those of UAVs :meth:`leave`-ing (whose routes only shrink, and will be gone by the
+        time this way out is flown: it is asked for again then, with :meth:`leave`)."""
         r = tuple(route)
         if not r:
             raise ValueError("a route has at least the point where the UAV is")
+        main, tail = (r, ()) if way_out is None else (r[:way_out + 1], r[way_out:])
         for other, held in self._routes.items():
-            if other != uav and routes_conflict(r, held, self._check):
-                self.refused += 1
-                return False
+            if other != uav and (routes_conflict(main, held, self._check) or (
+                    tail and other not in self._leaving and routes_conflict(tail, held, self._check))):
+                return self._refuse(uav, r, ticket)
+        if ticket is not None:
+            mine = self._waiting.get(uav, (ticket, r))[0]
+            for other, (t, wanted) in self._waiting.items():
+                if other != uav and (t, other) < (mine, uav) and routes_conflict(r, wanted, self._check):
+                    return self._refuse(uav, r, ticket)
         self._routes[uav] = r
+        self._leaving.discard(uav)
         self.granted += 1
+        if self._waiting.pop(uav, None) is not None:
+            self._changed()
         return True
+
+    def leave(self, uav: int, route: Sequence[Ned]) -> bool:
+        """``uav`` asks to fly its *way out* ``route`` (from where it is) now: granted as
+        :meth:`request` grants, and then it is *leaving*: a way out asked for later (the tail
+        of another UAV's visit, ``way_out``) is not held up by its route, which only shrinks
+        from now on and is flown without a stop. A way out may so be granted over the air
+        another UAV is leaving; it is asked for again, whole, before it is flown (this
+        method), and granted once the other has flown out of it."""
+        if not self.request(uav, route):
+            return False
+        self._leaving.add(uav)
+        return True
+
+    def _refuse(self, uav: int, route: tuple[Ned, ...], ticket: float | None) -> bool:
+        self.refused += 1
+        if ticket is not None:
+            old = self._waiting.get(uav)
+            # the first refusal's route is what it waits for (its preferred one), the ticket its oldest
+            self._waiting[uav] = (ticket, route) if old is None else (min(old[0], ticket), old[1])
+        return False
+
+    def withdraw(self, uav: int) -> None:
+        """``uav`` no longer waits (it was granted another route, gave up, or is lost)."""
+        if self._waiting.pop(uav, None) is not None:
+            self._changed()
+
+    def waiting(self) -> dict[int, float]:
+        """The UAVs waiting in the queue, with their tickets."""
+        return {u: t for u, (t, _) in self._waiting.items()}
 
     def progress(self, uav: int, rest: Sequence[Ned]) -> None:
         """``uav`` has flown part of its route: its reservation becomes ``rest`` (where it is,
         then what is left). It only shrinks: ``rest`` is part of what was granted."""
         if uav in self._routes and rest:
             self._routes[uav] = tuple(rest)
+            self._changed()
 
     def held(self, uav: int) -> tuple[Ned, ...] | None:
         """What ``uav`` holds now (``None``: nothing, it is not in the air)."""
@@ -169,7 +229,15 @@ class AirspaceReservations:
 
     def release(self, uav: int) -> None:
         """``uav`` is out of the air (landed, or certainly lost): its reservation ends."""
-        self._routes.pop(uav, None)
+        gone = self._routes.pop(uav, None) is not None
+        self._leaving.discard(uav)
+        if (self._waiting.pop(uav, None) is not None) or gone:
+            self._changed()
+
+    def _changed(self) -> None:
+        self.version += 1
+        for listener in self.listeners:
+            listener()
 
 
 @dataclass
@@ -203,6 +271,10 @@ class AirspacePlan:
         self.step_m = self.separation.height_m + self.margin_m + 0.5
         self.layers = max(1, min(self.n, self.max_layers))
         self.top_down_m = highest - self.step_m - self.clearance_m
+        # the holding points clear every approach point by a protected height (a UAV there is
+        # apart from any UAV at work below it), and no more: a visit's climb and descent are short
+        work = min([b.pose.position.down_m - self.approach_m for b in s.bricks] + [s.stock.down_m - self.hover_m])
+        self.hold_down_m = work - self.separation.height_m - self.margin_m - self.clearance_m
         self.holds = self._holding_points()
         self._slot_cells: dict[tuple[int, int], list[Ned]] = {}
         for b in s.bricks:
@@ -213,8 +285,10 @@ class AirspacePlan:
         """The structure's own pick pads (the first ``n``), else a row through the stock
         point (:func:`stock_pads`). Pads closer than the separation cannot both be worked."""
         s = self.structure
-        if not s.pads:
-            return stock_pads(s.stock, self.n, self.separation, self.margin_m + 0.5)
+        if not s.pads:  # the row through the stock point, the middle pads to the lowest UAV numbers
+            row = stock_pads(s.stock, self.n, self.separation, self.margin_m + 0.5)
+            mid = (self.n - 1) / 2.0
+            return [row[k] for k in sorted(range(self.n), key=lambda k: (abs(k - mid), -k))]
         if len(s.pads) < self.n:
             raise StructureError(f"{self.n} UAVs need {self.n} pick pads; the structure has {len(s.pads)} "
                                  "(add pads, or leave them out for a row laid out through the stock point)",
@@ -230,23 +304,62 @@ class AirspacePlan:
         return pads
 
     def _holding_points(self) -> list[Ned]:
-        """Where each UAV waits near the wall (at its layer): a row of points parallel to the
-        pads, clear of every column a UAV climbs or descends in (pads, spawn points, approach
-        points) by the separation plus a margin, so a UAV waiting there (for a dependency,
-        for airspace) is in nobody's way."""
+        """Where each UAV waits near the wall, with its brick, for its visit: a row of points
+        parallel to the pads (each behind its own pad, toward the wall), as close to the wall
+        as it can be while clear of every column a UAV climbs or descends in (pads, spawn
+        points, slots) by the separation plus a margin, at :attr:`hold_down_m`, a protected
+        height above every approach point and pad hover point (so a holding point may be
+        closer to a pad than the separation). A UAV waiting there is in nobody's way: visits
+        pass under it, at work height, or beside it."""
         gap = self.gap_m
-        columns = list(self.pads) + [self.spawn(k) for k in range(1, self.n + 1)] + [
-            b.pose.position for b in self.structure.bricks]
+        # a protected height above every pad hover and approach point, the row need only be
+        # clear of the columns UAVs fly up and down in to its altitude: the slots' (a visit
+        # comes down from above a slot) and the take-off columns
+        columns = [self.spawn(k) for k in range(1, self.n + 1)] + [b.pose.position for b in self.structure.bricks]
         stock = self.structure.stock
         wall = self.structure.base_middle
         toward = 1.0 if wall.north_m >= stock.north_m else -1.0
-        for k in range(1, 200):  # rows from the pads toward the wall, then away from it
-            for side in (toward, -toward):
-                north = stock.north_m + side * gap * k
-                row = [Ned(north, p.east_m, p.down_m) for p in self.pads]
-                if all(min(h.horizontal_distance_to(c) for c in columns) >= gap for h in row):
-                    return [Ned(h.north_m, h.east_m, self.layer_down_m(self._own_layer(i + 1))) for i, h in enumerate(row)]
+        nearest = min(toward * (b.pose.position.north_m - stock.north_m) for b in self.structure.bricks)
+        steps = [nearest - gap - 0.25 * k for k in range(0, int(max(nearest - gap, 0.0) / 0.25) + 1)]
+        steps += [-gap * k for k in range(1, 200)]  # else rows away from the wall, behind the pads
+        for along in steps:
+            north = stock.north_m + toward * along
+            row = [Ned(north, p.east_m, p.down_m) for p in self.pads]
+            if all(min(h.horizontal_distance_to(c) for c in columns) >= gap for h in row):
+                return [Ned(h.north_m, h.east_m, self.hold_down_m) for h in row]
         raise ValueError("no room for the UAVs' holding points around this site")
+
+    def above(self, brick: Brick) -> Ned:
+        """The point above ``brick``'s approach point at the holding altitude: where a UAV
+        waits for the slot's zone while another works in it (a protected height above it)."""
+        a = slot_approach(brick, self.approach_m)
+        return Ned(a.north_m, a.east_m, self.hold_down_m)
+
+    def to_above(self, uav: int, start: Ned, brick: Brick) -> list[list[Ned]]:
+        """The ways from ``start`` (a holding point) to :meth:`above` ``brick``'s slot: level
+        at the holding altitude, or up a protected height, level there (over the other
+        holding points), and down."""
+        a = self.above(brick)
+        up = Ned(start.north_m, start.east_m, start.down_m - self.step_m)
+        return [[a], [up, Ned(a.north_m, a.east_m, up.down_m), a]]
+
+    def visits(self, uav: int, brick: Brick) -> list[tuple[str, list[Ned], list[Ned]]]:
+        """The ways to visit ``brick``'s slot from UAV ``uav``'s holding point:
+        ``(kind, inbound, outbound)``, ``inbound`` ending at the slot's approach point (the
+        release is made there, its column down to the slot reserved with it), ``outbound``
+        back to the holding point. In: ``over`` (level at the holding altitude to
+        :meth:`above` the slot, then straight down: the first leg may be flown, and waited
+        at the end of, while another UAV works below) or ``under`` (straight down at the
+        holding point, then level at the approach height). Out: always under (level at the
+        approach height, then up at the holding point), so that a UAV leaving never climbs
+        into one waiting above the wall. Every leg is level or vertical."""
+        h = self.holds[uav - 1]
+        a = slot_approach(brick, self.approach_m)
+        under_out = [Ned(h.north_m, h.east_m, a.down_m), h]
+        if a.horizontal_distance_to(h) < 0.05:
+            return [("straight", [a], [h])]
+        return [("over", [self.above(brick), a], under_out),
+                ("under", [Ned(h.north_m, h.east_m, a.down_m), a], under_out)]
 
     def layer_down_m(self, layer: int) -> float:
         """The altitude of transit layer ``layer`` (1..:attr:`layers`, from the lowest)."""

@@ -170,6 +170,8 @@ class CentralizedPlanner:
         # assigned brick it waits on (``_beliefs_changed``) makes it stale
         self._belief: dict[int, float] = {}
         self._held: dict[int, set[int]] = {}  # uav -> its assigned bricks
+        self._idle: dict[int, tuple[Ned, float]] = {}  # uav told to wait -> (where it was, when)
+        self._deferred_at = -math.inf  # when a task was last kept for a closer idle robot
 
     def resume(self, closed: Iterable[int], assigned: Mapping[int, tuple[int, float]] = {}, now: float = 0.0) -> None:
         """Start from a known state: ``closed`` bricks are on the wall, ``assigned`` maps a
@@ -290,6 +292,33 @@ class CentralizedPlanner:
         raise PlannerError(f"unknown message {msg!r}")
 
     def _request(self, msg: TaskRequest, now: float) -> Reply:
+        """Algorithm 1 (:meth:`_allocate`); with ``spacing_m``, a task goes to the idle robot
+        that would place it soonest (:meth:`_closer_idle`)."""
+        reply = self._allocate(msg, now)
+        if isinstance(reply, Wait):
+            self._idle[msg.uav] = (msg.position, now)
+        else:
+            self._idle.pop(msg.uav, None)
+        return reply
+
+    def _closer_idle(self, uav: int, brick: int, position: Ned, now: float) -> bool:
+        """With ``spacing_m`` (deconfliction: a zone takes one UAV at a time, so it matters
+        who): is another robot idle (told to wait within ``idle_s``, not failed) that would be
+        ready to place ``brick`` more than 2 s sooner than ``uav`` at ``position``? Then
+        ``uav`` is told to wait and the idle robots are woken (:attr:`openings`): the closer
+        one asks, and gets it."""
+        if self.spacing_m is None or self._deferred_at == now:  # once an instant: the woken robots ask now
+            return False
+        mine = self._until_place(brick, position)
+        for w, (pos, t) in self._idle.items():
+            if w != uav and w not in self.failed and now - t <= self._idle_s + 1e-9 \
+                    and self._until_place(brick, pos) < mine - 2.0:
+                self.openings += 1
+                self._deferred_at = now
+                return True
+        return False
+
+    def _allocate(self, msg: TaskRequest, now: float) -> Reply:
         """Algorithm 1."""
         self.stats.requests += 1
         uav = msg.uav
@@ -298,23 +327,29 @@ class CentralizedPlanner:
             self._release(self.task_of[uav])
         if self.complete:
             return GoHome()
-        spread = self._spread(self._safe) if self._safe else set()
-        if spread:
+        if self._safe:
+            spread = self._spread(self._safe, msg.position, now)
+            if not spread:  # every safe brick's air is queued for (spacing_m): wait for a zone to free
+                self.stats.waits += 1
+                return Wait(retry_after_s=max(self.wait_s, self._idle_s))
             b = self.heuristic.choose(spread)
             risky = False
-        elif self._safe:  # every safe brick's airspace is taken (spacing_m): wait for it
-            self.stats.waits += 1
-            return Wait(retry_after_s=self._idle_s)
         elif self.risky_enabled and self._near:
-            r = self._spread(self.risky_set(uav, msg.position, now))
+            risky_now = self.risky_set(uav, msg.position, now)
+            r = self._spread(risky_now, msg.position, now)
             if not r:
                 self.stats.waits += 1
-                return Wait(retry_after_s=self._until_risky(msg.position, now) if self.idle_s else self.wait_s)
+                if risky_now or not self.idle_s:  # risky bricks there, their air queued for: no 1 ms re-asks
+                    return Wait(retry_after_s=max(self.wait_s, self._idle_s) if risky_now else self.wait_s)
+                return Wait(retry_after_s=self._until_risky(msg.position, now))
             b = self.heuristic.choose(r)
             risky = True
         else:
             self.stats.waits += 1
             return Wait(retry_after_s=self._idle_s)
+        if self._closer_idle(uav, b, msg.position, now):
+            self.stats.waits += 1
+            return Wait(retry_after_s=max(self.wait_s, self._idle_s))
         ready = now + self._until_place(b, msg.position)
         self._assign(b, Assignment(b, uav, risky, now, ready))
         if risky:
@@ -323,22 +358,52 @@ class CentralizedPlanner:
             self.stats.safe_tasks += 1
         return Task(brick=b, risky=risky, expected_done_s=self.done_belief(b))
 
-    def _spread(self, candidates: set[int]) -> set[int]:
-        """With ``spacing_m``: the candidates near the fewest slots being worked on (none,
-        ideally; at most ``queue_depth``, their UAVs waiting their turn, fetching meanwhile);
-        none if every candidate is near more (the UAV is told to wait: another UAV queueing
-        for the same air only gets in the others' way). Without ``spacing_m``, all of them."""
-        if self.spacing_m is None or not self.assigned:
+    def _spread(self, candidates: set[int], position: Ned, now: float) -> set[int]:
+        """With ``spacing_m`` (deconfliction), the airspace is part of the allocation: a
+        candidate's *zone* is every slot closer than ``spacing_m`` to its own (horizontally),
+        where two UAVs cannot work at once. Candidates whose zone already has more than
+        ``queue_depth`` bricks assigned are left out (another UAV queueing for the same air
+        only gets in the others' way); of the rest, those whose place can start soonest:
+        the later of when this robot could be there and when the zone frees (the last
+        completion belief of the bricks assigned in it), within a second of the best. The
+        heuristic chooses among them. Without ``spacing_m``, all the candidates."""
+        if self.spacing_m is None or not self.assigned or not candidates:
             return candidates
-        at = self.structure.brick
-        busy = [at(b).pose.position for b in self.assigned]
-        by_conflicts: dict[int, set[int]] = {}
+        zones = self._zones()
+        memo = self._belief
+        scored: list[tuple[float, int]] = []
         for c in candidates:
-            p = at(c).pose.position
-            n = sum(p.horizontal_distance_to(q) < self.spacing_m for q in busy)
-            if n <= self.queue_depth:
-                by_conflicts.setdefault(n, set()).add(c)
-        return next((by_conflicts[k] for k in sorted(by_conflicts)), set())
+            busy = [a for a in zones[c] if a in self.assigned]
+            if len(busy) > self.queue_depth:
+                continue
+            free = max((self._done(a, memo) for a in busy), default=-math.inf)
+            scored.append((max(now + self._until_place(c, position), free), c))
+        if not scored:
+            return set()
+        best = min(t for t, _ in scored)
+        return {c for t, c in scored if t <= best + 1.0}
+
+    def _zones(self) -> dict[int, tuple[int, ...]]:
+        """Each brick's zone (``_spread``): the bricks whose slots are closer than
+        ``spacing_m`` to its own horizontally, itself included; from a grid of ``spacing_m``
+        cells, once per graph and spacing."""
+        spacing = self.spacing_m
+        assert spacing is not None
+        structure = self.structure
+
+        def build() -> dict[int, tuple[int, ...]]:
+            cells: dict[tuple[int, int], list[tuple[int, Ned]]] = {}
+            for br in structure.bricks:
+                q = br.pose.position
+                cells.setdefault((math.floor(q.north_m / spacing), math.floor(q.east_m / spacing)), []).append((br.id, q))
+            out: dict[int, tuple[int, ...]] = {}
+            for (cn, ce), members in cells.items():
+                near = [m for dn in (-1, 0, 1) for de in (-1, 0, 1) for m in cells.get((cn + dn, ce + de), ())]
+                for b, q in members:
+                    out[b] = tuple(o for o, p in near if q.horizontal_distance_to(p) < spacing)
+            return out
+
+        return self.graph.derived(("zones", spacing), build)
 
     def _place_check(self, msg: PlaceCheck, now: float) -> Reply:
         b = msg.brick
@@ -435,6 +500,7 @@ class CentralizedPlanner:
 
     def _mark_failed(self, uav: int, now: float, reason: str) -> None:
         self.failed.add(uav)
+        self._idle.pop(uav, None)
         b = self.task_of.get(uav)
         if b is not None:
             self._release(b)
