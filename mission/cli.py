@@ -211,15 +211,16 @@ def format_summary(result: MissionResult) -> str:
     lines = [
         f"skymason: {s['structure']} with {s['uavs']} UAVs, {s['strategy']} (seed {s['seed']})",
         f"  global execution time  {mk}   ({s['end_reason']})",
+        *([f"  separation losses      {s['separation_losses']}   (closest: "
+           f"{'-' if s.get('min_separation_m') is None else format(s['min_separation_m'], '.2f') + ' m'}"
+           f"{'' if s.get('deconflicted', True) else '; not deconflicted: --no-deconflict or --preset paper'})"]
+          if s.get("separation_losses") is not None else []),
         f"  lower bound            {s['lower_bound_s']:.1f} s   (this run's, in hindsight; efficiency {eff})",
         f"  expected lower bound   {s['expected_lower_bound_s']:.1f} s   (from the duration model)",
         f"  average active ratio   {100 * s['active_ratio']:.1f}%",
         f"  bricks placed          {s['placed']}/{s['bricks']}",
         f"  dropped bricks         {s['dropped_bricks']}",
         f"  re-allocations         {s['reallocations']}",
-        *([f"  separation losses      {s['separation_losses']}   (closest: "
-           f"{'-' if s.get('min_separation_m') is None else format(s['min_separation_m'], '.2f') + ' m'})"]
-          if s.get("separation_losses") is not None else []),
         "",
         "  UAV  active s  waiting s  ratio  picks(fail)  places(fail)  dropped  state",
     ]

@@ -54,7 +54,7 @@ def _check_file_options(a: argparse.Namespace) -> None:
 
 _PRESET_OPTIONS = {"heuristic": "heuristic", "risky": "risky", "fault_margin_s": "fault_margin",
                    "link_timeout_s": "link_timeout", "threshold_s": "threshold", "policy": "policy", "takeover": "takeover",
-                   "progress_reports": "progress_reports", "wake_on_change": "wake_on_change"}
+                   "progress_reports": "progress_reports", "wake_on_change": "wake_on_change", "deconflict": "deconflict"}
 """MissionConfig field -> command-line option (dest) that a preset sets."""
 
 
@@ -71,7 +71,8 @@ def _preset_defaults(name: str | None) -> dict[str, object]:
 def _add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="named settings, overridden by the options given: paper = Umili et al.'s (h3 + risky, "
-                        "no fault margin, failures noticed only through completion beliefs, uniform policy)")
+                        "no fault margin, failures noticed only through completion beliefs, uniform policy, no "
+                        "deconfliction: the paper's experiments ignore collisions)")
     p.add_argument("--structure", default="icuas2020",
                    help="built-in name (icuas2020, mbzirc2020), 'gen:segments=S,layers=L,length=M,seed=K' or a .yaml/.toml file (default: icuas2020)")
     p.add_argument("--uavs", type=int, default=3, help="number of UAVs, numbered 1..N (default: 3)")
@@ -102,10 +103,12 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="centralized: a UAV with nothing to do waits for the planner's next change that can give it "
                         "work (a placement, a release), asking again only every 10 x --wait seconds as a fallback; "
                         "--no-wake-on-change: ask again every --wait seconds, as in the paper (default: on)")
-    p.add_argument("--deconflict", action="store_true",
-                   help="keep the UAVs apart: a pick pad per UAV, and every flight a route (straight, square to the "
-                        "wall, or over a transit layer) granted only clear of the airspace every other UAV holds; "
-                        "simulated and MAVLink vehicles alike")
+    p.add_argument("--deconflict", action=argparse.BooleanOptionalAction, default=True,
+                   help="keep the UAVs apart (default: on; --preset paper: off): a pick pad and a holding point per "
+                        "UAV, and every flight a route granted only clear of the airspace every other UAV holds "
+                        "(centralized: wall visits queued in turn; communication-less: lanes and turns); "
+                        "simulated and MAVLink vehicles alike. --no-deconflict: UAVs fly straight through each "
+                        "other's air, as in the paper's experiments (the summary counts the separation losses)")
     p.add_argument("--airspace-margin-m", type=float, default=None, metavar="M",
                    help="deconfliction's margin over the protected volumes, metres: a vehicle's tracking error and "
                         "arrival tolerance (default: 0.05 simulated, 1.0 MAVLink)")

@@ -76,6 +76,7 @@ PRESETS: dict[str, dict[str, object]] = {
     "paper": {
         "heuristic": "h3", "risky": True, "fault_margin_s": 0.0, "link_timeout_s": None, "progress_reports": False,
         "threshold_s": 5.0, "policy": "uniform", "takeover": "threshold", "wake_on_change": False,
+        "deconflict": False,
     },
 }
 """Named settings. ``paper``: Umili et al.'s setting, where it differs from skymason's
@@ -84,7 +85,9 @@ presumed failed at once (no fault margin), and failures are noticed only through
 beliefs (no link-level detection, no progress reports: robots speak only to ask and to report
 a placement); a robot told to wait asks again after a fixed time (section IV-B: no waking at
 the planner's next change); the communication-less strategy with the uniform policy,
-the threshold takeover and a 5 s threshold."""
+the threshold takeover and a 5 s threshold; no deconfliction (the paper's experiments
+ignore collisions: its UAVs fly through each other, and the summary counts every such
+separation loss)."""
 
 
 def preset(name: str) -> dict[str, object]:
@@ -125,7 +128,7 @@ class MissionConfig:
     stall_timeout_s: float = 240.0
     progress_reports: bool = True
     wake_on_change: bool = True  # centralized: idle robots woken by the planner's changes (False: re-ask every wait_s, as in the paper)
-    deconflict: bool = False  # keep UAVs apart: pads, transit layers, granted flights (mission.deconflict)
+    deconflict: bool = True  # keep UAVs apart (the default; False: --no-deconflict, --preset paper): own pads, granted visits (mission.deconflict)
     watch_separation: bool = True  # simulated runs: watch the protected volumes (costs ~40 % of a run's time)
     separation_m: float = 1.5  # radius of each UAV's protected cylinder, metres
     separation_height_m: float = 2.0  # its height, metres

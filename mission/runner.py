@@ -45,9 +45,10 @@ __all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point", "GRA
 GRACE_S = 30.0
 """Mission seconds the robots still out get, once the wall is complete, before being stopped."""
 
-QUIET_EVENTS = frozenset({"wait", "hold", "mission_start"})
+QUIET_EVENTS = frozenset({"wait", "hold", "mission_start", "airspace_wait"})
 """Events that are no sign of progress: a robot told to wait, or holding at the wall, asks
-again every second forever if nothing else happens."""
+again every second forever if nothing else happens; a deconflicted UAV waiting for airspace
+says so every 10 s (a UAV that was given airspace, ``airspace_grant``, made progress)."""
 
 
 def longest_leg_m(prep: Prepared) -> float:
@@ -398,6 +399,7 @@ async def run_mission(
         seed=cfg.seed,
         end_reason=end_reason,
     )
+    result.extra["deconflicted"] = cfg.deconflict
     if monitor is not None:
         monitor.close(clock.now())
         result.separation_losses = len(monitor.losses)
