@@ -136,6 +136,26 @@ def test_the_in_process_mock_has_the_same_layout(strategy):
     assert mock_layout(cfg, prep).plan is not None and mock_layout(MissionConfig(uavs=3), prep).plan is None
 
 
+def test_a_fleet_not_laid_out_by_the_plan_is_warned_about(caplog):
+    """A deconflicted ``fly()`` says which UAVs took off away from their plan's spawn point
+    (a mock started with ``--no-deconflict``: its pads are not there either)."""
+    from types import SimpleNamespace
+
+    from skymason.mission.mavlink_backend import _check_layout
+    from skymason.planner.geometry import Ned
+
+    cfg = MissionConfig(uavs=3, deconflict=True)
+    plan = the_plan(3)
+    s2, s3 = plan.spawn(2), plan.spawn(3)
+    vehicles = [SimpleNamespace(uav_id=1, position=plan.spawn(1).above(2.5)),
+                SimpleNamespace(uav_id=2, position=Ned(s2.north_m + 3.0, s2.east_m, -2.5)),
+                SimpleNamespace(uav_id=3, position=Ned(s3.north_m, s3.east_m - 1.5, -2.0))]
+    with caplog.at_level("WARNING", logger="skymason.mission.mavlink_backend"):
+        off = _check_layout(cfg, prepare(cfg), vehicles)  # type: ignore[arg-type]
+    assert off == [2, 3]
+    assert "UAV 2 took off" in caplog.text and "UAV 3 took off" in caplog.text and "UAV 1 " not in caplog.text
+
+
 # -- flying it ---------------------------------------------------------------------------
 
 @dataclass
