@@ -2,9 +2,10 @@
 
 Scenario ``k`` of campaign seed ``s`` is drawn from ``random.Random(f"{s}/faults/{k}")``: the
 strategy, the structure (the paper's wall, its split variant, generated walls of 1-3 segments
-and 1-4 layers), 1-5 UAVs, the failure probability p (0-0.9), crashes and outages of random
-UAVs at random times, the link time-out (3 s, or none: failures seen only by the planner's
-beliefs, the paper's setting), and, in a quarter of them, a *kill*: the process dies at a
+and 1-4 layers), 1-10 UAVs (2-10 in nine of ten), the failure probability p (0-0.9), crashes
+and outages of random UAVs at random times, the link time-out (3 s, or none: failures seen
+only by the planner's beliefs, the paper's setting), deconfliction on (the default) or off
+(one in four), and, in a quarter of them, a *kill*: the process dies at a
 random event (its journal stops there, :attr:`~skymason.mission.journal.Journal.frozen`) and the
 mission is resumed from the journal on a fresh fleet, as ``skymason run --resume`` does.
 
@@ -15,12 +16,14 @@ robots said:
   accepted as a placement);
 - never before its dependencies (the wall's own record of premature placements, and the
   order of the journal's placements on the assembly graph);
-- the journal equal to the site: the bricks it says placed are the bricks on the wall.
+- the journal equal to the site: the bricks it says placed are the bricks on the wall;
+- deconflicted, no separation loss (the site's own watch of the protected volumes).
 
 Outcomes: *completed*; *completed given a survivor* (a UAV that neither crashed, stayed out
 after an outage, nor retired its gripper is left at the end: the wall must then be complete);
 *violations* (an invariant broken); *stalls* (a survivor left and the wall incomplete: the
-mission stopped at its time limit or its stall time-out); *crashes of our code* (an exception
+mission stopped at its time limit or its stall time-out); *hangs* (missions that ran into
+their time limit instead of ending by themselves); *crashes of our code* (an exception
 out of the mission). ``--mock N`` adds N scenarios flown over MAVLink against the mock
 autopilot, with packet loss.
 """
@@ -62,8 +65,9 @@ class Scenario:
                           + [f"--outage {o.uav}@{o.at_s:g}:{o.duration_s:g}" for o in c.outages])
         lt = "0" if c.link_timeout_s is None else f"{c.link_timeout_s:g}"
         kill = f" (killed at event {self.kill_at_event}, resumed)" if self.kill_at_event is not None else ""
+        dc = "" if c.deconflict else " --no-deconflict"
         return (f"skymason run --strategy {c.strategy} --structure {c.structure} --uavs {c.uavs} "
-                f"--fail-prob {c.fail_prob:g} --seed {c.seed} --link-timeout {lt} {faults}".rstrip() + kill)
+                f"--fail-prob {c.fail_prob:g} --seed {c.seed} --link-timeout {lt}{dc} {faults}".rstrip() + kill)
 
 
 def scenario(seed: int, k: int) -> Scenario:
@@ -74,7 +78,7 @@ def scenario(seed: int, k: int) -> Scenario:
     else:
         structure = (f"gen:segments={rng.randint(1, 3)},layers={rng.randint(1, 4)},"
                      f"length={rng.choice([1.8, 2.4, 3.0, 4.2])},seed={rng.randint(0, 999)}")
-    uavs = rng.randint(1, 5)
+    uavs = rng.randint(2, 10) if rng.random() < 0.9 else 1
     p = rng.choice([0.0, 0.1, 0.25, 0.25, 0.5, 0.75, 0.9])
     crashes = tuple(CrashSpec(u, round(rng.uniform(0.0, 400.0), 1)) for u in range(1, uavs + 1) if rng.random() < 0.2)
     crashed = {c.uav for c in crashes}
@@ -86,6 +90,7 @@ def scenario(seed: int, k: int) -> Scenario:
         link_timeout_s=None if rng.random() < 0.2 else 3.0,
     )
     kill = rng.randint(3, 200) if rng.random() < 0.25 else None
+    cfg = replace(cfg, deconflict=rng.random() >= 0.25)
     return Scenario(k, cfg, kill)
 
 
@@ -178,9 +183,12 @@ def _check(prep: Any, journal: Journal, result: Any, sites: list[SimulatedSite])
     if journaled != on_wall:
         violations.append(f"journal and wall differ: journal only {sorted(journaled - on_wall)[:5]}, "
                           f"wall only {sorted(on_wall - journaled)[:5]}")
+    if result.extra.get("deconflicted") and result.separation_losses:
+        violations.append(f"{result.separation_losses} separation losses though deconflicted "
+                          f"(closest {result.min_separation_m:.2f} m)")
     survivors = [u.uav for u in result.per_uav if not u.lost]
     return {"complete": result.complete, "survivor": bool(survivors), "violations": violations,
-            "end_reason": result.end_reason,
+            "end_reason": result.end_reason, "hang": result.end_reason.startswith("time limit"),
             "stall": bool(survivors) and not result.complete}
 
 
@@ -251,7 +259,8 @@ def run_mock_scenario(sc: Scenario, packet_loss_pct: float) -> dict[str, Any]:
             violations.append(f"placements the mock's wall does not hold: {sorted(set(order) - on_wall)[:5]}")
         survivors = [u.uav for u in result.per_uav if not u.lost]
         out.update(complete=result.complete, survivor=bool(survivors), violations=violations,
-                   end_reason=result.end_reason, stall=bool(survivors) and not result.complete)
+                   end_reason=result.end_reason, hang=result.end_reason.startswith("time limit"),
+                   stall=bool(survivors) and not result.complete)
     except Exception as exc:
         out.update(crash=f"{type(exc).__name__}: {exc}", where=traceback.format_exc(limit=-3))
     return out
@@ -298,10 +307,12 @@ def run_campaign(runs: int, *, seed: int = 0, jobs: int | None = None, mock: int
         "completed_given_a_survivor": sum(r["complete"] for r in with_survivor),
         "violations": sum(bool(r["violations"]) for r in ok),
         "stalls": sum(r["stall"] for r in ok),
+        "hangs": sum(r.get("hang", False) for r in ok),
+        "deconflicted": sum(s.cfg.deconflict for s in scs),
         "crashes_of_our_code": len(crashed),
         "examples": [],
     }
-    for r in [r for r in ok if r["violations"] or r["stall"]][:5] + crashed[:5]:
+    for r in [r for r in ok if r["violations"] or r["stall"] or r.get("hang")][:5] + crashed[:5]:
         what = r.get("crash") or "; ".join(r["violations"]) or f"stall: {r['end_reason']}"
         tally["examples"].append({"scenario": r["index"], "what": what, "repro": by_index[r["index"]].describe(),
                                   **({"where": r["where"]} if "where" in r else {})})
@@ -314,12 +325,14 @@ def format_campaign(t: dict[str, Any]) -> str:
 
     lines = [
         f"skymason faults: seed {t['seed']}, {t['scenarios']} scenarios ({t['simulated']} simulated, {t['mock']} on the "
-        f"mock over MAVLink; {t['killed_and_resumed']} killed and resumed from their journal)",
+        f"mock over MAVLink; {t['killed_and_resumed']} killed and resumed from their journal; "
+        f"{t.get('deconflicted', 0)} of the simulated ones deconflicted)",
         f"  completed                    {t['completed']:>7}  ({pct(t['completed'], t['scenarios'])})",
         f"  completed given a survivor   {t['completed_given_a_survivor']:>7} of {t['with_a_survivor']}  "
         f"({pct(t['completed_given_a_survivor'], t['with_a_survivor'])})",
         f"  violations                   {t['violations']:>7}",
         f"  stalls                       {t['stalls']:>7}",
+        f"  hangs (time limit reached)   {t.get('hangs', 0):>7}",
         f"  crashes of our code          {t['crashes_of_our_code']:>7}",
     ]
     for e in t["examples"]:
