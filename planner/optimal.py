@@ -43,6 +43,15 @@ makespan. "optimal" means CP-SAT proved the integer model optimal: the real opti
 in ``[bound_s, makespan_s]``, which differ by the rounding only (at most 1 ms per rounded
 duration along the critical chain).
 
+With a ``separation`` (the protected volumes of deconfliction, :mod:`skymason.planner.separation`),
+two bricks whose slot approach points are closer than ``horizontal_m`` horizontally and
+``height_m`` vertically *conflict*, and their exclusive stretches (the gated parts, or only
+the places) go one at a time: a ``NoOverlap`` per maximal clique of the conflict graph,
+optionally with a clearance between them. The durations are the same; the pick pads are not
+constrained (a deconflicted mission gives each UAV its own pad, a separation apart), and
+neither are the flights between stock and wall. The schedule is re-timed in floats in the
+solver's order of the conflicting stretches; the greedy starts schedule them in list order.
+
 OR-Tools is an optional dependency (``pip install 'skymason[opt]'``), imported lazily.
 """
 
