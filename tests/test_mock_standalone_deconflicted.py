@@ -133,7 +133,7 @@ def test_the_in_process_mock_has_the_same_layout(strategy):
     assert [tuple(p) for p in fleet.site.pads] == [p.as_tuple() for p in plan.pads]
     assert [c.spawn for c in fleet.configs] == [plan.spawn(k).as_tuple() for k in (1, 2, 3)]
     assert fleet.airspace is not None and fleet.airspace.separation.radius_m == 1.2
-    assert mock_layout(cfg, prep).plan is not None and mock_layout(MissionConfig(uavs=3), prep).plan is None
+    assert mock_layout(cfg, prep).plan is not None and mock_layout(MissionConfig(uavs=3, deconflict=False), prep).plan is None
 
 
 def test_a_fleet_not_laid_out_by_the_plan_is_warned_about(caplog):
