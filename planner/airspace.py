@@ -111,11 +111,27 @@ def segments_conflict(a0: Ned, a1: Ned, b0: Ned, b1: Ned, sep: Separation) -> bo
     return best < limit
 
 
+def _box(a: Ned, b: Ned) -> tuple[float, float, float, float, float, float]:
+    return (min(a.north_m, b.north_m), max(a.north_m, b.north_m), min(a.east_m, b.east_m), max(a.east_m, b.east_m),
+            min(a.down_m, b.down_m), max(a.down_m, b.down_m))
+
+
 def routes_conflict(ra: Sequence[Ned], rb: Sequence[Ned], sep: Separation) -> bool:
-    """Do the volumes swept along two routes (polylines, one point: a hover) overlap?"""
+    """Do the volumes swept along two routes (polylines, one point: a hover) overlap? Pairs
+    of legs whose bounding boxes are further apart than the protected volume are skipped
+    before the exact test (:func:`segments_conflict`)."""
     la = list(zip(ra, ra[1:])) or [(ra[0], ra[0])]
     lb = list(zip(rb, rb[1:])) or [(rb[0], rb[0])]
-    return any(segments_conflict(a0, a1, b0, b1, sep) for a0, a1 in la for b0, b1 in lb)
+    h, v = sep.horizontal_m, sep.height_m
+    boxes_b = [_box(b0, b1) for b0, b1 in lb]
+    for a0, a1 in la:
+        n0, n1, e0, e1, d0, d1 = _box(a0, a1)
+        for (b0, b1), (m0, m1, f0, f1, g0, g1) in zip(lb, boxes_b):
+            if m0 - n1 >= h or n0 - m1 >= h or f0 - e1 >= h or e0 - f1 >= h or g0 - d1 > v or d0 - g1 > v:
+                continue
+            if segments_conflict(a0, a1, b0, b1, sep):
+                return True
+    return False
 
 
 def stock_pads(stock: Ned, n: int, separation: Separation = DEFAULT_SEPARATION, margin_m: float = 0.5) -> list[Ned]:
