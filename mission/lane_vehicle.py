@@ -1,26 +1,30 @@
-"""A vehicle that keeps to its lane and enters the wall zone only on its turn (issue 10).
+"""A vehicle that keeps to its lane and goes into the wall zone only when nobody it sees may
+come in the way of its visit (issue 10; issue 19: in parallel).
 
 :class:`LaneVehicle` wraps any :class:`~skymason.vehicles.base.Vehicle` and is one itself: the
 communication-less robots' life cycle is unchanged. It follows :class:`skymason.planner.lanes.LanePlan`
-and nothing else: no message to or from anyone. Its only input besides its own vehicle is
-``observe()``, the positions of the UAVs in the air as the site sees them (a camera over the
-site: the same observation channel as the wall's), used for one question: is anybody in the
-wall zone?
+and nothing else: no message to or from anyone. Its inputs besides its own vehicle are what
+the site shows: ``observe()``, the positions of the UAVs in the air as the site sees them (a
+camera over the site: the same observation channel as the wall's), and the wall itself.
 
 - Every flight outside the zone is in the UAV's own lane: up to the holding altitude, along
   the lane, down (its pad, its holding point, its spawn point are all in it).
 - A segment's safe point (where a robot waits with its brick) is the UAV's holding point.
-- A place waits at the holding point for a turn of the UAV's on which nobody is seen in the
-  zone; then it goes down to its flag point and, if it was there in time and alone, in to the
-  slot, and releases until the brick is placed (or falls), then out and up again. Waits are
-  ``airspace_wait`` events (alive).
+- :meth:`LaneVehicle.enter` waits at the holding point for a slot in which nobody seen in
+  the zone may come in the way of the visit (:meth:`~skymason.planner.lanes.LanePlan.blocks`),
+  goes down to the flag point, looks again at the slot's end and goes in (or back up, and
+  another slot), as the plan's module docstring says; it gives up (``False``) if it sees the
+  brick on the wall. The communication-less robot's gate calls it before its first release,
+  so a brick placed by another meanwhile is let go of at the holding point, not released over
+  a filled slot; :meth:`place` calls it too if nobody did. Waits are ``airspace_wait`` events.
 - A UAV found in the zone when it was not placing (an outage or a lost link stopped it there)
-  leaves it before anything else: out at its altitude to under its holding point, and up.
+  leaves it before anything else, the way its visit came in.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Set as AbstractSet
 
 from skymason.mission.events import EventLog
 from skymason.planner.durations import slot_approach
@@ -35,7 +39,7 @@ __all__ = ["LaneVehicle"]
 
 
 class LaneVehicle(VehicleWrapper):
-    """``inner`` in its lane, in the wall zone only on its turn (module docstring)."""
+    """``inner`` in its lane, in the wall zone only when nobody may be in its way (module docstring)."""
 
     def __init__(self, inner: Vehicle, plan: LanePlan, clock: Clock, observe: Callable[[], dict[int, Ned]], *,
                  log: EventLog | None = None, retry_s: float = 0.5, report_every_s: float = 10.0) -> None:
@@ -47,10 +51,13 @@ class LaneVehicle(VehicleWrapper):
         self.retry_s = retry_s
         self.report_every_s = report_every_s
         self.visits = 0
-        self.zone_busy = 0  # turns passed because somebody was seen in the zone
-        self.late_flags = 0  # turns given up at the flag point (too late there, or not alone)
+        self.zone_busy = 0  # slots passed because somebody seen in the zone might come in the way
+        self.late_flags = 0  # slots given up at the flag point: got there too late
+        self.yielded = 0  # slots given up at the flag point: somebody in the way, or first in priority
+        self.filled = 0  # waits ended because the brick was seen on the wall
         self._home: Ned | None = None
         self._at_slot: int | None = None  # the brick whose approach point the UAV is at, in the zone
+        self._visiting: Brick | None = None  # the brick of the visit under way (in the zone)
 
     @property
     def pick_pad(self) -> Ned:
@@ -68,18 +75,16 @@ class LaneVehicle(VehicleWrapper):
 
     # -- moving ----------------------------------------------------------------------------------
     async def _leave_zone(self) -> None:
-        """Out of the wall zone if the UAV is in it (always allowed): at its altitude to under
-        its holding point, then up to it."""
+        """Out of the wall zone if the UAV is in it (always allowed): back the way its visit
+        came in (:meth:`~skymason.planner.lanes.LanePlan.way_out`), up to its holding point."""
         await self._settle()
         here = self.inner.position
         if not self.plan.in_zone(here):
+            self._visiting = None
             return
         self._at_slot = None
-        h = self.hold
-        under = Ned(h.north_m, h.east_m, here.down_m)
-        if here.horizontal_distance_to(under) > 0.05:
-            await self.inner.fly_to(under)
-        await self.inner.fly_to(h)
+        await self._fly(self.plan.way_out(self.uav_id, here, self._visiting))
+        self._visiting = None
 
     async def _lane(self, target: Ned) -> None:
         await self._fly(self.plan.lane_route(self.uav_id, self.inner.position, target))
@@ -99,58 +104,105 @@ class LaneVehicle(VehicleWrapper):
         return await self.inner.pick(brick, self.pick_pad)
 
     async def place(self, brick: Brick) -> bool:
-        """One release of ``brick``, in the zone on the UAV's turn (module docstring). A failed
-        release leaves the UAV at the slot for the next one (the robot tries again); a placed
-        or fallen brick sends it out and up."""
-        if self._at_slot != brick.id:
-            await self._leave_zone()
-            if self.inner.position.distance_to(self.hold) > 1e-6:
-                await self._lane(self.hold)
-            await self._enter(brick)
+        """One release of ``brick``, in the zone (module docstring). A failed release leaves the
+        UAV at the slot for the next one (the robot tries again); a placed or fallen brick sends
+        it out and up. Seen on the wall while waiting to go in: no release, ``False``, the
+        brick still held (the robot's gate then lets it go)."""
+        if self._at_slot != brick.id and not await self.enter(brick):
+            return False
         ok = await self.inner.place(brick)
         if ok or not (await self.inner.health()).holding_brick:
             self._at_slot = None
             # out and up as the place returns: its outcome is known, and a link lost on the way
             # out must not hide it (the next action waits for the flight, and meets the loss)
-            self._in_background(self._fly(self.plan.visit(self.uav_id, brick)[1]))
+            self._in_background(self._out(brick))
         return ok
+
+    async def _out(self, brick: Brick) -> None:
+        await self._fly(self.plan.visit(self.uav_id, brick)[1])
+        self._visiting = None
 
     async def _fly(self, waypoints: list[Ned]) -> None:
         for wp in waypoints:
             await self.inner.fly_to(wp)
 
-    async def _enter(self, brick: Brick) -> None:
-        """Wait at the holding point for a turn on which nobody is seen in the zone, go down to
-        the flag point, and on (in to the slot's approach point) only if it got there in time
-        and still nobody else is in the zone; else back up, and another turn."""
-        next_report = self.clock.now()
+    async def enter(self, brick: Brick, feasible: Callable[[AbstractSet[int]], bool] | None = None,
+                    feasible_seen_s: float | None = None) -> bool:
+        """Go in to ``brick``'s approach point, when nobody seen in the zone may come in the way
+        (module docstring); ``True`` once there. ``False`` (back at the holding point, the brick
+        held) as soon as the brick is seen on the wall. ``feasible(wall)`` says whether every
+        dependency is on the wall (the robot's gate knows); ``feasible_seen_s``, when the robot
+        saw it so: the UAV goes in only for a brick seen feasible a quarter of a slot before it
+        decides (without ``feasible``, any brick is taken for feasible since ever)."""
+        if self._at_slot == brick.id:
+            return True
+        await self._leave_zone()
+        if self.inner.position.distance_to(self.hold) > 1e-6:
+            await self._lane(self.hold)
+        plan, clock, me = self.plan, self.clock, self.uav_id
+        s = plan.slot_s
+        ready_s = -math.inf if feasible is None else (math.inf if feasible_seen_s is None else feasible_seen_s)
+        next_report = clock.now()
         while True:
-            now = self.clock.now()
-            turn = self.plan.turn(self.uav_id, now)
-            if turn == now:
-                if not self._zone_taken():
-                    await self.inner.fly_to(self.plan.flag(self.uav_id))
-                    if self.plan.decided_in_time(self.uav_id, turn, self.clock.now()) and not self._zone_taken():
-                        break
-                    self.late_flags += 1
-                    await self.inner.fly_to(self.hold)  # not seen in time, or not alone: give the turn up
-                else:
+            now = clock.now()
+            k = plan.slot(now)
+            start = k * s
+            if now - start <= s / 4 + 1e-9:  # early enough in the slot to decide in it
+                wall = await self.inner.observe_site()
+                if brick.id in wall:
+                    self.filled += 1
+                    return False
+                if feasible is not None and feasible(wall):
+                    ready_s = min(ready_s, clock.now())
+                if ready_s > start - s / 4 + 1e-9:
+                    pass  # not seen feasible long enough ago: look again next slot
+                elif (first := self._in_the_way(brick, wall, None)) is None:
                     self.zone_busy += 1
-                turn = self.plan.turn(self.uav_id, self.clock.now() + self.plan.slot_s)
-                now = self.clock.now()
-            if self.log is not None and now >= next_report:  # alive, waiting for its turn
-                self.log.emit(now, self.uav_id, "airspace_wait", brick.id,
-                              to=[round(v, 2) for v in slot_approach(brick, self.plan.approach_m).as_tuple()])
+                else:
+                    await self.inner.fly_to(plan.flag(me))
+                    if not plan.decided_in_time(me, start, clock.now()):
+                        self.late_flags += 1
+                    else:
+                        await clock.sleep_until(start + s)  # everyone deciding in this slot is at its flag by now
+                        wall = await self.inner.observe_site()
+                        if brick.id in wall:
+                            await self.inner.fly_to(self.hold)
+                            self.filled += 1
+                            return False
+                        if self._in_the_way(brick, wall, (first, k)) is not None:
+                            break
+                        self.yielded += 1
+                    await self.inner.fly_to(self.hold)  # not there in time, or somebody in the way: another slot
+            now = clock.now()
+            if self.log is not None and now >= next_report:  # alive, waiting for the way in
+                self.log.emit(now, me, "airspace_wait", brick.id,
+                              to=[round(v, 2) for v in slot_approach(brick, plan.approach_m).as_tuple()])
                 next_report = now + self.report_every_s
             await self.inner.check_alive()
-            await self.clock.sleep_until(turn)
+            await clock.sleep_until((plan.slot(clock.now()) + 1) * s)
         self.visits += 1
         self._at_slot = brick.id
-        for wp in self.plan.visit(self.uav_id, brick)[0]:
-            await self.inner.fly_to(wp)
+        self._visiting = brick
+        await self._fly(plan.visit(me, brick)[0])
+        return True
 
-    def _zone_taken(self) -> bool:
-        return any(self.plan.in_zone(p) for u, p in self.observe().items() if u != self.uav_id)
+    def _in_the_way(self, brick: Brick, wall: AbstractSet[int],
+                    then: tuple[frozenset[int], int] | None) -> frozenset[int] | None:
+        """``None`` if a UAV seen in the zone now may come in the way of the visit to ``brick``;
+        else the UAVs seen in the zone. At the first look (``then`` is ``None``) every one of them
+        counts; at the second (``then``: those seen at the first, and the slot), one that was not
+        in the zone at the first decided in the same slot, and counts only if it has the
+        priority in it."""
+        plan, me = self.plan, self.uav_id
+        seen = {u: p for u, p in self.observe().items() if u != me and plan.in_zone(p)}
+        if seen:
+            cands = plan.open_feasible(wall)
+            for u, p in seen.items():
+                if then is not None and u not in then[0] and plan.rank(me, then[1]) < plan.rank(u, then[1]):
+                    continue  # decided in this slot too, after me in priority: it gives way
+                if plan.blocks(u, p, me, brick, cands):
+                    return None
+        return frozenset(seen)
 
     # -- the rest ----------------------------------------------------------------------------------
     async def drop(self) -> None:

@@ -1,37 +1,59 @@
-"""Lanes and turns at the wall: deconfliction without messages, for the communication-less strategy.
+"""Lanes, holding points and visit volumes at the wall: deconfliction without messages, for the
+communication-less strategy.
 
-Sans-IO: a fixed plan, made offline from the structure and the fleet size (like the offline
-partition), and the time. No UAV tells another anything; each follows the plan and looks at
-the site (the same observation channel as the wall's).
+Sans-IO: a fixed plan, made offline from the structure, the fleet size and the offline
+partition, and the time. No UAV tells another anything; each follows the plan and looks at
+the site (the same observation channel as the wall's: where the bricks are, and where the
+UAVs in the air are).
 
 - **Lanes.** UAV k has a lane of its own: a straight line from its spawn point through its
-  pick pad to its holding point near the wall, all on one line pointing from the stock to the
-  wall. Lanes are parallel and at least the separation (and a margin) apart, so a UAV in its
-  lane (its pad, its climbs and descents there, its transit at the holding altitude, its
-  holding point) is clear of every other UAV in its own.
-- **The wall zone** is everything past the row of holding points (a separation past the
-  pads, toward the wall: every slot is beyond it), below the holding altitude.
-  The holding altitude is a protected height (and the margin) above every approach point, so a
-  UAV working in the zone passes under the holding points clear of whoever waits there.
-- **Turns.** Only one UAV works in the zone at a time. Each UAV may start a visit only at
-  instants of its own: time is cut into slots of ``slot_s``, given in turn (UAV 1, 2, ..., n,
-  1, ...; mission time, which every UAV keeps alike: GPS time). Early in one of its slots (its
-  first quarter), if it sees nobody in the zone, a UAV goes down half a metre at its holding
-  point, to its *flag point*: in the zone, so seen by all, and still a protected height above
-  every approach point, so in nobody's way. Only if it got there within three quarters of its
-  slot, and still sees nobody else in the zone, does it go on (else it goes back up and waits
-  for another turn): the next UAV to decide does so a slot after it, and sees it, as long as a
-  quarter of a slot outlasts what the observation lags behind. A UAV stopped on its way to
-  the flag point (an outage) is thus never in anybody's way, and one stopped past it is seen
-  and waited out. A visit (in to the slot at the slot's approach altitude, releases until one
-  succeeds, out, up) takes as long as it takes.
+  pick pad to its holding point, all on one line pointing from the stock to the wall. Lanes
+  are parallel and at least the separation (and a margin) apart, so a UAV in its lane (its
+  pad, its climbs and descents there, its transit at the holding altitude, its holding point)
+  is clear of every other UAV in its own.
+- **Holding points** are on the lanes, at the *holding altitude* (a protected height, the
+  margin and the flag's half metre above every approach point), each as far along its lane as
+  the UAV's own bricks are (:meth:`LanePlan.place_holds`, from the offline partition; a
+  separation past the pads at least): over its work zone where the wall is in front of its
+  lane, so that its way in is short.
+- **The wall zone** is everything past the pads (half a separation), below the holding
+  altitude (0.3 m). A UAV works in it only on a *visit*: from its holding point down its own
+  *column* (the vertical under the holding point) to the slot's approach altitude, level to
+  the approach point, the releases (down to the slot and back up), and the same way out.
+  The visit's volume is known from the plan and the brick alone (:meth:`LanePlan.visit_pieces`).
+  Columns are on the lanes, so apart; levels are a protected height under every holding
+  point and lane.
+- **Who may be in the way.** A UAV seen in the zone is on one of its visits: seen in its
+  column, it may be going to any open brick whose dependencies are on the wall (lower than
+  where it is), or coming up; seen on a level leg or over a slot, to one of the few bricks
+  whose leg passes there, or coming back. :meth:`LanePlan.blocks` says whether any of those
+  could come within the separation of another UAV's visit; a UAV seen anywhere else in the
+  zone is in everybody's way.
+- **Decisions in slots.** Time is cut into slots of ``slot_s`` (mission time, which every UAV
+  keeps alike: GPS time). A UAV with a brick to place decides early in a slot (its first
+  quarter): if nobody it sees in the zone may come in the way of its visit, it goes down half
+  a metre at its holding point, to its *flag point* (in the zone, so seen by all; still a
+  protected height above every approach point, so in nobody's way). It must be there within
+  three quarters of the slot (else back up). At the slot's end it looks again: every UAV
+  that decided in the same slot and went on is at its flag point by then, and seen, as long
+  as a quarter of a slot outlasts what the observation lags behind. It goes on unless one
+  seen in the way was in the zone already when it decided, or decided in the same slot and
+  has the priority (:meth:`LanePlan.rank`: the UAV whose turn the slot is first, UAV 1, 2,
+  ..., n in turn); else back up, and another slot. A UAV stopped on its way to the flag point
+  (an outage) is thus never in anybody's way, and one stopped past it is seen and waited out
+  (or worked around, far enough from it).
+- A UAV goes in only for a brick it saw open and with every dependency on the wall a quarter
+  of a slot before it decided, and not if it sees the brick placed when it looks: so every
+  UAV that later sees it in its column counts the brick among those it may be going to.
 
+UAVs whose visits may meet take turns; UAVs at work far apart on a long wall work at once.
 Positions are local NED metres, times mission seconds.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 
 from skymason.planner.durations import slot_approach
@@ -40,18 +62,88 @@ from skymason.planner.geometry import Ned
 from skymason.planner.separation import DEFAULT_SEPARATION, Separation
 from skymason.planner.structure import Brick, Structure
 
-__all__ = ["LanePlan", "FLAG_M"]
+__all__ = ["LanePlan", "FLAG_M", "Piece", "lane_axes", "lane_pads", "pieces_conflict"]
 
 FLAG_M = 0.5
 """How far below its holding point a UAV's flag point is (metres): in the zone (which starts
 0.3 m below the holding altitude), a protected height above every approach point."""
 
+Piece = tuple[float, float, float, float, float, float]
+"""Part of a swept volume: the horizontal segment ``(north1, east1, north2, east2)`` (a point
+for a vertical climb or descent) swept over the altitudes ``(down_lo, down_hi)`` (one, for a
+level leg): every route a lane plan flies is level legs and vertical ones."""
+
+
+def lane_axes(structure: Structure) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The unit vectors (north, east) along the lanes (from the stock toward the wall) and
+    across them."""
+    s = structure
+    dn, de = s.base_middle.north_m - s.stock.north_m, s.base_middle.east_m - s.stock.east_m
+    norm = math.hypot(dn, de)
+    if norm < 1e-6:
+        raise StructureError("the stock is on the wall: no room for lanes", rule="lanes", source=s.name)
+    u = (dn / norm, de / norm)
+    return u, (-u[1], u[0])
+
+
+def lane_pads(structure: Structure, n: int, gap_m: float) -> list[Ned]:
+    """The pick pads of ``n`` lanes ``gap_m`` apart: the structure's own (the first ``n``), or a
+    row across the lanes through the stock point, UAV 1 leftmost."""
+    s = structure
+    if s.pads:
+        if len(s.pads) < n:
+            raise StructureError(f"{n} UAVs need {n} pick pads; the structure has {len(s.pads)}",
+                                 rule="pads", source=s.name)
+        return list(s.pads[:n])
+    _, v = lane_axes(s)
+    return [Ned(s.stock.north_m + gap_m * (k - (n - 1) / 2.0) * v[0], s.stock.east_m + gap_m * (k - (n - 1) / 2.0) * v[1],
+                s.stock.down_m) for k in range(n)]
+
+
+def _seg_dist2(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+    """Squared distance between two horizontal segments (points: segments of length 0)."""
+    def point_seg(px: float, py: float, x1: float, y1: float, x2: float, y2: float) -> float:
+        dx, dy = x2 - x1, y2 - y1
+        ll = dx * dx + dy * dy
+        t = 0.0 if ll < 1e-18 else min(1.0, max(0.0, ((px - x1) * dx + (py - y1) * dy) / ll))
+        ex, ey = x1 + t * dx - px, y1 + t * dy - py
+        return ex * ex + ey * ey
+
+    ax1, ay1, ax2, ay2 = a
+    bx1, by1, bx2, by2 = b
+    # proper crossing: the distance is 0
+    d1x, d1y, d2x, d2y = ax2 - ax1, ay2 - ay1, bx2 - bx1, by2 - by1
+    den = d1x * d2y - d1y * d2x
+    if abs(den) > 1e-12:
+        s = ((bx1 - ax1) * d2y - (by1 - ay1) * d2x) / den
+        t = ((bx1 - ax1) * d1y - (by1 - ay1) * d1x) / den
+        if 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0:
+            return 0.0
+    return min(point_seg(ax1, ay1, bx1, by1, bx2, by2), point_seg(ax2, ay2, bx1, by1, bx2, by2),
+               point_seg(bx1, by1, ax1, ay1, ax2, ay2), point_seg(bx2, by2, ax1, ay1, ax2, ay2))
+
+
+def pieces_conflict(p: Piece, q: Piece, horizontal_m: float, height_m: float) -> bool:
+    """Could a UAV somewhere on ``p`` and one somewhere on ``q`` be closer than
+    ``horizontal_m`` horizontally and ``height_m`` vertically? (Exact for pieces: the
+    horizontal and vertical extents are independent.)
+
+    >>> pieces_conflict((0, 0, 0, 10, -3, -3), (2, 5, 2, 5, -6, -3.5), 3.0, 2.0)
+    True
+    >>> pieces_conflict((0, 0, 0, 10, -3, -3), (2, 5, 2, 5, -8, -5.5), 3.0, 2.0)
+    False
+    """
+    if p[4] - q[5] >= height_m or q[4] - p[5] >= height_m:
+        return False
+    return _seg_dist2(p[:4], q[:4]) < horizontal_m * horizontal_m
+
 
 @dataclass
 class LanePlan:
-    """The lanes, holding points and turns of ``n`` UAVs on ``structure`` (module docstring).
-    A quarter of ``slot_s`` must outlast the observation's lag; ``margin_m`` widens every
-    distance the plan keeps."""
+    """The lanes, holding points, visit volumes and decision slots of ``n`` UAVs on
+    ``structure`` (module docstring). A quarter of ``slot_s`` must outlast the observation's
+    lag; ``margin_m`` widens every distance the plan keeps (and is how far off its route a
+    UAV may be seen: its tracking error)."""
 
     structure: Structure
     n: int
@@ -67,24 +159,13 @@ class LanePlan:
         s = self.structure
         gap = self.separation.horizontal_m + self.margin_m + 0.5
         self.gap_m = gap
-        dn, de = s.base_middle.north_m - s.stock.north_m, s.base_middle.east_m - s.stock.east_m
-        norm = math.hypot(dn, de)
-        if norm < 1e-6:
-            raise StructureError("the stock is on the wall: no room for lanes", rule="lanes", source=s.name)
-        self._u = (dn / norm, de / norm)  # along the lanes, toward the wall
-        self._v = (-self._u[1], self._u[0])  # across them
-        if s.pads:
-            if len(s.pads) < self.n:
-                raise StructureError(f"{self.n} UAVs need {self.n} pick pads; the structure has {len(s.pads)}",
-                                     rule="pads", source=s.name)
-            self.pads = list(s.pads[:self.n])
-        else:
-            self.pads = [self._at(s.stock, 0.0, gap * (k - (self.n - 1) / 2.0)) for k in range(self.n)]
+        self._u, self._v = lane_axes(s)
+        self.pads = lane_pads(s, self.n, gap)
         across = sorted(self._across(p) for p in self.pads)
         if any(b - a < gap - 1e-9 for a, b in zip(across, across[1:])):
             raise StructureError(f"pick pads less than {gap:g} m apart across the lanes (toward the wall): their "
                                  "lanes would meet", rule="lanes", source=s.name)
-        # the holding row: a separation past the pads, toward the wall; every slot beyond it
+        # holding points a separation past the pads at least, toward the wall; every slot beyond
         self._hold_along = max(self._along(p) for p in self.pads) + gap
         nearest = min(self._along(b.pose.position) for b in s.bricks)
         if nearest < self._hold_along:
@@ -94,10 +175,20 @@ class LanePlan:
         highest = min(slot_approach(b, self.approach_m).down_m for b in s.bricks)
         self.hold_down_m = min(highest - self.separation.height_m - self.margin_m - FLAG_M,
                                min(p.down_m for p in self.pads) - self.hover_m - 0.5)
-        self.holds = [Ned(h.north_m, h.east_m, self.hold_down_m)
-                      for h in (self._at(p, self._hold_along - self._along(p), 0.0) for p in self.pads)]
         if not (math.isfinite(self.slot_s) and self.slot_s > 0):
             raise ValueError(f"a turn slot must be a positive number of seconds, got {self.slot_s!r}")
+        # the bricks' geometry, by index: approach point (north, east, down) and slot altitude
+        self._index = {b.id: i for i, b in enumerate(s.bricks)}
+        self._ax = [slot_approach(b, self.approach_m) for b in s.bricks]
+        self._slot_down = [b.pose.position.down_m for b in s.bricks]
+        self._deepest = max(a.down_m for a in self._ax)
+        self._reach = self.separation.horizontal_m + self.margin_m
+        self._height = self.separation.height_m + self.margin_m
+        self.tolerance_m = max(self.margin_m, 0.05)
+        self.deps: Mapping[int, Collection[int]] | None = None
+        self._memo: dict[tuple[int, int, int, int], bool] = {}
+        self._seen_memo: dict[tuple[int, float, float, float], tuple[int, ...] | None] = {}
+        self.place_holds(None)
 
     # -- geometry ------------------------------------------------------------------------------
     def _along(self, p: Ned) -> float:
@@ -109,6 +200,34 @@ class LanePlan:
     def _at(self, p: Ned, along: float, across: float) -> Ned:
         return Ned(p.north_m + along * self._u[0] + across * self._v[0],
                    p.east_m + along * self._u[1] + across * self._v[1], p.down_m)
+
+    def place_holds(self, assignment: Mapping[int, int] | None,
+                    deps: Mapping[int, Collection[int]] | None = None) -> None:
+        """Put each UAV's holding point as far along its lane as the median of its bricks
+        (``assignment``: brick id -> UAV 1..n, the offline partition; without one, the bricks
+        nearest its lane across), a separation past the pads at least. ``deps`` (brick id ->
+        the ids it depends on) lets :meth:`blocks` leave out of a UAV's possible ways in the
+        bricks whose dependencies are not on the wall yet. Call it before the UAVs fly."""
+        s = self.structure
+        lanes = [self._across(p) for p in self.pads]
+        mine: dict[int, list[float]] = {k: [] for k in range(1, self.n + 1)}
+        for b in s.bricks:
+            p = b.pose.position
+            k = assignment.get(b.id) if assignment is not None else None
+            if k is None or not 1 <= k <= self.n:
+                k = 1 + min(range(self.n), key=lambda i: (abs(lanes[i] - self._across(p)), i))
+            mine[k].append(self._along(p))
+        self.holds = []
+        for k in range(1, self.n + 1):
+            al = sorted(mine[k])
+            along = al[len(al) // 2] if al else self._hold_along
+            pad = self.pads[k - 1]
+            h = self._at(pad, max(along, self._hold_along) - self._along(pad), 0.0)
+            self.holds.append(Ned(h.north_m, h.east_m, self.hold_down_m))
+        if deps is not None:
+            self.deps = deps
+        self._memo.clear()
+        self._seen_memo.clear()
 
     def spawn(self, uav: int) -> Ned:
         """Where UAV ``uav`` boots: in its lane, a separation behind its pad."""
@@ -124,11 +243,11 @@ class LanePlan:
 
     def decided_in_time(self, uav: int, turn: float, t: float) -> bool:
         """Did UAV ``uav``, deciding at ``turn``, reach its flag point at ``t`` early enough (three
-        quarters into the slot) for the next UAV to decide to see it?"""
+        quarters into the slot) for those deciding at the slot's end to see it?"""
         return t <= math.floor(turn / self.slot_s + 1e-9) * self.slot_s + 0.75 * self.slot_s
 
     def in_zone(self, p: Ned) -> bool:
-        """Is ``p`` in the wall zone (past the holding row, under the holding altitude)?"""
+        """Is ``p`` in the wall zone (past the pads, under the holding altitude)?"""
         return self._along(p) > self._hold_along - self.gap_m / 2 and p.down_m > self.hold_down_m + 0.3
 
     def lane_route(self, uav: int, start: Ned, target: Ned) -> list[Ned]:
@@ -141,19 +260,136 @@ class LanePlan:
                 target]
 
     def visit(self, uav: int, brick: Brick) -> tuple[list[Ned], list[Ned]]:
-        """The way in (from the UAV's holding point to the slot's approach point) and out
-        (back up to the holding point), each a list of waypoints."""
+        """The way in (from the UAV's holding point down its column to the slot's approach
+        altitude, and level to the approach point) and out (back, and up to the holding
+        point), each a list of waypoints."""
         hold = self.holds[uav - 1]
         a = slot_approach(brick, self.approach_m)
         under = Ned(hold.north_m, hold.east_m, a.down_m)
         return [under, a], [under, hold]
 
+    def way_out(self, uav: int, here: Ned, brick: Brick | None = None) -> list[Ned]:
+        """From ``here`` in the zone (on one of the UAV's visits, stopped there by an outage, say)
+        back up to its holding point the way the visit came: up from over a slot to its approach
+        point, level to the column, up it (``brick``: the visit's, if known)."""
+        h = self.holds[uav - 1]
+        tol = self.tolerance_m
+        if math.hypot(here.north_m - h.north_m, here.east_m - h.east_m) <= tol:
+            return [h]
+        i = self._index.get(brick.id) if brick is not None else None
+        cands = ([i] if i is not None and self._on_visit(uav, i, here) else []) or list(self._on_visits(uav, here))
+        if cands:
+            a = self._ax[cands[0]]
+            out = []
+            if abs(here.down_m - a.down_m) > tol:
+                out.append(a)
+            return out + [Ned(h.north_m, h.east_m, a.down_m), h]
+        return [Ned(h.north_m, h.east_m, here.down_m), h]
+
+    # -- visit volumes -----------------------------------------------------------------------------
+    def _column(self, uav: int, down_hi: float) -> Piece:
+        h = self.holds[uav - 1]
+        return (h.north_m, h.east_m, h.north_m, h.east_m, self.hold_down_m, down_hi)
+
+    def _level(self, uav: int, i: int) -> tuple[Piece, Piece]:
+        """The level leg of UAV ``uav``'s visit to brick index ``i`` and the releases over it."""
+        h, a = self.holds[uav - 1], self._ax[i]
+        return ((h.north_m, h.east_m, a.north_m, a.east_m, a.down_m, a.down_m),
+                (a.north_m, a.east_m, a.north_m, a.east_m, a.down_m, max(a.down_m, self._slot_down[i])))
+
+    def visit_pieces(self, uav: int, brick: Brick) -> list[Piece]:
+        """The volume UAV ``uav``'s visit to ``brick`` sweeps: its column from the holding point
+        to the approach altitude, the level leg, the releases."""
+        i = self._index[brick.id]
+        return [self._column(uav, self._ax[i].down_m), *self._level(uav, i)]
+
+    def _conflict(self, uav: int, i: int, other: int, j: int) -> bool:
+        """Does ``uav``'s visit to brick index ``i`` meet ``other``'s column (``j`` = -1) or its
+        leg and releases for brick index ``j``? (Memoized: the plan is fixed.)"""
+        key = (uav, i, other, j)
+        got = self._memo.get(key)
+        if got is None:
+            mine = [self._column(uav, self._ax[i].down_m), *self._level(uav, i)]
+            theirs = [self._column(other, self._deepest)] if j < 0 else list(self._level(other, j))
+            got = any(pieces_conflict(p, q, self._reach, self._height) for p in mine for q in theirs)
+            if len(self._memo) > 2_000_000:
+                self._memo.clear()
+            self._memo[key] = got
+        return got
+
+    def _on_visit(self, uav: int, i: int, p: Ned) -> bool:
+        """Is ``p`` (within the tolerance) on UAV ``uav``'s level leg to brick index ``i``, or over
+        that slot between its approach point and the slot?"""
+        tol = self.tolerance_m
+        h, a = self.holds[uav - 1], self._ax[i]
+        if a.down_m - tol <= p.down_m <= max(a.down_m, self._slot_down[i]) + tol and \
+                math.hypot(p.north_m - a.north_m, p.east_m - a.east_m) <= tol:
+            return True
+        if abs(p.down_m - a.down_m) > tol:
+            return False
+        return _seg_dist2((p.north_m, p.east_m, p.north_m, p.east_m), (h.north_m, h.east_m, a.north_m, a.east_m)) <= tol * tol
+
+    def _on_visits(self, uav: int, p: Ned) -> tuple[int, ...]:
+        key = (uav, round(p.north_m, 3), round(p.east_m, 3), round(p.down_m, 3))
+        got = self._seen_memo.get(key)
+        if got is None:
+            got = tuple(i for i in range(len(self._ax)) if self._on_visit(uav, i, p))
+            if len(self._seen_memo) > 100_000:
+                self._seen_memo.clear()
+            self._seen_memo[key] = got
+        return got
+
+    def open_feasible(self, placed: Collection[int]) -> list[int]:
+        """The ids of the bricks not in ``placed`` whose dependencies all are (every brick not
+        in ``placed`` if the plan was given no dependencies)."""
+        deps = self.deps
+        if deps is None:
+            return [b.id for b in self.structure.bricks if b.id not in placed]
+        return [b.id for b in self.structure.bricks
+                if b.id not in placed and all(d in placed for d in deps.get(b.id, ()))]
+
+    def blocks(self, other: int, seen_at: Ned, uav: int, brick: Brick, candidates: Collection[int]) -> bool:
+        """Could UAV ``other``, seen at ``seen_at`` in the zone, come within the separation (and
+        the margin) of UAV ``uav``'s visit to ``brick``? ``candidates``: the bricks ``other`` may
+        be going to if it is seen in its column (:meth:`open_feasible` of what ``uav`` sees on the
+        wall). Seen on a level leg or over a slot, it is on one of the visits that pass there
+        (or coming back from it); seen anywhere else in the zone, it may be in anybody's way."""
+        i = self._index[brick.id]
+        h = self.holds[other - 1]
+        tol = self.tolerance_m
+        if math.hypot(seen_at.north_m - h.north_m, seen_at.east_m - h.east_m) <= tol:  # in its column
+            if self._conflict(uav, i, other, -1):
+                return True
+            index, ax = self._index, self._ax
+            for b in candidates:
+                j = index.get(b)
+                if j is not None and ax[j].down_m >= seen_at.down_m - tol and self._conflict(uav, i, other, j):
+                    return True
+            return False
+        cands = self._on_visits(other, seen_at)
+        if not cands:
+            return True
+        return self._conflict(uav, i, other, -1) or any(self._conflict(uav, i, other, j) for j in cands)
+
     # -- time ----------------------------------------------------------------------------------
+    def slot(self, t: float) -> int:
+        """The number of the slot ``t`` is in."""
+        return math.floor(t / self.slot_s + 1e-9)
+
+    def rank(self, uav: int, slot: int) -> int:
+        """UAV ``uav``'s priority in slot ``slot`` among UAVs deciding in it (0 first): the UAV
+        whose turn the slot is (:meth:`turn`) first, then the next ones in turn.
+
+        >>> plan_rank = LanePlan.__new__(LanePlan); plan_rank.n = 3
+        >>> [plan_rank.rank(k, 4) for k in (1, 2, 3)]
+        [2, 0, 1]
+        """
+        return (uav - 1 - slot) % self.n
+
     def turn(self, uav: int, t: float) -> float:
-        """The first instant at or after ``t`` at which UAV ``uav`` may start a visit (the
-        start of one of its slots), or ``t`` itself if ``t`` is early enough in one (the first
-        quarter: a clock that wakes a little late does not miss its turn, and two UAVs decide
-        at least three quarters of a slot apart).
+        """The first instant at or after ``t`` that starts a slot where UAV ``uav`` has the first
+        priority (its turn), or ``t`` itself if ``t`` is early enough in one (the first quarter:
+        a clock that wakes a little late does not miss its turn).
 
         >>> plan_turns = LanePlan.__new__(LanePlan); plan_turns.n, plan_turns.slot_s = 3, 1.0
         >>> [plan_turns.turn(2, t) for t in (0.0, 1.0, 1.2, 1.3, 4.1)]

@@ -36,6 +36,13 @@ Methods (:func:`partition_methods`, chosen by name in :func:`make_partition`):
 ``columns``
     A geometric baseline: vertical strips along the wall (segment by segment, ordered along
     each segment), cut by expected time.
+``zones``
+    Work zones for the communication-less strategy's lanes (:mod:`~skymason.planner.lanes`):
+    the bricks in order across the lanes, cut into contiguous runs, one per lane, each
+    brick costing a UAV its expected time and the way across from its lane; the largest
+    cost as small as it can be, then (within a few per cent of it) as few dependencies
+    crossing the cuts as can be. Compact zones, apart but at their borders: UAVs in lanes
+    work at once where their zones are far enough apart.
 
 The rooms: :mod:`~skymason.planner.allocation` (:class:`Partition`),
 :mod:`~skymason.planner.interdependencies` (eq. 9-10 and the report),
@@ -82,7 +89,7 @@ from skymason.planner.interdependencies import (
     indirect_interdependencies, interdependencies,
 )
 from skymason.planner.partition_search import SearchContext
-from skymason.planner.partition_starts import columns, layered, metis_method, sparse
+from skymason.planner.partition_starts import columns, layered, metis_method, sparse, zones
 
 __all__ = [
     "DEFAULT_METHOD",
@@ -116,6 +123,7 @@ _METHODS: dict[str, _Method] = {
     "sparse": sparse,
     "layered": layered,
     "columns": columns,
+    "zones": zones,
 }
 
 
@@ -124,6 +132,7 @@ _DOCS = {
     "sparse": "round-robin in placement order (Fig. 7 case A)",
     "layered": "bands of layers cut by expected time, bottom to UAV 1 (Fig. 7 case B)",
     "columns": "vertical strips along the wall cut by expected time",
+    "zones": "work zones along the wall, one per lane, smallest largest cost, then fewest crossings",
 }
 
 
@@ -131,7 +140,7 @@ def partition_methods() -> dict[str, str]:
     """The registered methods: ``{name: one-line description}``, default first.
 
     >>> list(partition_methods())
-    ['metis', 'sparse', 'layered', 'columns']
+    ['metis', 'sparse', 'layered', 'columns', 'zones']
     """
     return dict(_DOCS)
 
@@ -165,7 +174,7 @@ def make_partition(
     ...     make_partition("nope", g, None, 2)
     ... except PartitionError as e:
     ...     print(e)
-    unknown partition method 'nope'; known: metis, sparse, layered, columns
+    unknown partition method 'nope'; known: metis, sparse, layered, columns, zones
     """
     fn = _METHODS.get(method)
     if fn is None:

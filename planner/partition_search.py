@@ -33,6 +33,7 @@ class SearchContext:
         self.deadline = None if clock is None or time_budget_s is None else clock() + time_budget_s
         self.spent = False
         self.graph = graph
+        self.model = model
         self.structure: Structure | None = graph.structure if isinstance(graph, AssemblyGraph) else None
         self.ids: list[int] = sorted(g)
         self.index = {b: i for i, b in enumerate(self.ids)}

@@ -1,5 +1,6 @@
 """The partition methods: the paper's baselines (``sparse``, ``layered``), vertical ``columns``,
-and ``metis`` (METIS, segment and Louvain starts, each improved by the local search)."""
+``metis`` (METIS, segment and Louvain starts, each improved by the local search) and ``zones``
+(work zones along the wall, one per lane of the communication-less deconfliction)."""
 
 from __future__ import annotations
 
@@ -10,10 +11,13 @@ from collections.abc import Callable
 import networkx as nx
 
 from skymason.planner.allocation import PartitionError
+from skymason.planner.durations import DurationModel
 from skymason.planner.interdependencies import digraph_of
+from skymason.planner.lanes import lane_axes, lane_pads
+from skymason.planner.separation import DEFAULT_SEPARATION
 from skymason.planner.partition_search import LocalSearch, SearchContext
 
-__all__ = ['sparse', 'layered', 'columns', 'metis_method']
+__all__ = ['sparse', 'layered', 'columns', 'metis_method', 'zones', 'ZONE_SLACK']
 
 
 def _slice_by_load(ctx: SearchContext, order: list[int]) -> list[int]:
@@ -205,3 +209,124 @@ def metis_method(ctx: SearchContext, seed: int) -> list[int]:
             if score < best[0]:
                 best = (score, ls)
     return best[1].part
+
+
+ZONE_SLACK = 0.05
+"""How much over the least achievable largest load (a fraction of it) ``zones`` may let a UAV's
+load grow to cut the wall where fewer dependencies cross."""
+
+
+def zones(ctx: SearchContext, seed: int) -> list[int]:
+    """Work zones along the wall, one per lane (:mod:`skymason.planner.lanes`: lanes parallel,
+    from the stock toward the wall, UAV by UAV across): the bricks in order across the lanes,
+    cut into ``n`` contiguous runs, run k to the UAV of the k-th lane from the left. A brick
+    costs a UAV its expected task time plus the way across from its lane and back (its level
+    leg, at cruise speed): the cuts first make the largest cost as small as it can be (a UAV
+    whose lane is off the wall gets little or nothing), then, within :data:`ZONE_SLACK` of it,
+    cross as few dependencies as they can (the second criterion, eq. 10's direct part)."""
+    s = ctx.structure
+    if s is None:
+        raise PartitionError("method 'zones' needs an AssemblyGraph (brick positions), not a bare graph")
+    n, N = ctx.n, ctx.N
+    u, v = lane_axes(s)
+    pads = lane_pads(s, n, DEFAULT_SEPARATION.horizontal_m + 0.55)  # as the simulated lanes lay them out
+    speed = (ctx.model or DurationModel()).cruise_speed_m_s
+    lane_x = [p.north_m * v[0] + p.east_m * v[1] for p in pads]
+    lanes = sorted(range(n), key=lambda k: (lane_x[k], k))  # parts, left to right
+    pos = [s.brick(b).pose.position for b in ctx.ids]
+    x = [p.north_m * v[0] + p.east_m * v[1] for p in pos]
+    y = [p.north_m * u[0] + p.east_m * u[1] for p in pos]
+    order = sorted(range(N), key=lambda i: (round(x[i], 6), round(y[i], 6), s.brick(ctx.ids[i]).layer, ctx.ids[i]))
+    # prefix sums of each lane's costs, in that order
+    pre: list[list[float]] = []
+    for k in lanes:
+        acc, row = 0.0, [0.0]
+        for i in order:
+            acc += ctx.w[i] + 2.0 * abs(x[i] - lane_x[k]) / speed
+            row.append(acc)
+        pre.append(row)
+
+    def greedy(cap: float) -> list[int] | None:
+        """Cut points (run r is order[cuts[r]:cuts[r + 1]]) taking as much as fits each lane."""
+        cuts, j = [0], 0
+        for r in range(n):
+            row = pre[r]
+            lo, hi = j, N
+            while lo < hi:  # the furthest end with row[end] - row[j] <= cap
+                mid = (lo + hi + 1) // 2
+                if row[mid] - row[j] <= cap + 1e-9:
+                    lo = mid
+                else:
+                    hi = mid - 1
+            j = lo
+            cuts.append(j)
+        return cuts if j == N else None
+
+    lo, hi = 0.0, max(row[-1] for row in pre)
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        if greedy(mid) is None:
+            lo = mid
+        else:
+            hi = mid
+    cuts = greedy(hi)
+    assert cuts is not None  # (hi is always feasible: every brick in one run fits it)
+    if N <= 5000:
+        cuts = _fewest_crossings(ctx, order, pre, hi * (1.0 + ZONE_SLACK)) or cuts
+    part = [0] * N
+    for r in range(n):
+        for i in order[cuts[r]:cuts[r + 1]]:
+            part[i] = lanes[r]
+    return part
+
+
+def _fewest_crossings(ctx: SearchContext, order: list[int], pre: list[list[float]], cap: float) -> list[int] | None:
+    """Cut points into ``len(pre)`` runs, each run's cost (``pre``: prefix sums per run) within
+    ``cap``, crossed by as few dependency arcs as can be (an arc counts once per cut it spans),
+    ties to the earliest cuts; ``None`` if none fits."""
+    N, n = len(order), len(pre)
+    at = [0] * N
+    for r, i in enumerate(order):
+        at[i] = r
+    span = [0] * (N + 2)
+    for a, b in ctx.edges:
+        p, q = sorted((at[a], at[b]))
+        if p != q:  # cutting at c (between positions c - 1 and c) separates them for p < c <= q
+            span[p + 1] += 1
+            span[q + 1] -= 1
+    cut_cost = [0] * (N + 1)
+    run = 0
+    for c in range(N + 1):
+        run += span[c]
+        cut_cost[c] = run if 0 < c < N else 0
+    INF = float("inf")
+    best = [0.0] + [INF] * N  # best[j]: fewest crossings with the runs so far ending at j
+    back: list[list[int]] = []
+    for r in range(n):
+        row = pre[r]
+        new = [INF] * (N + 1)
+        arg = [0] * (N + 1)
+        dq: list[int] = []  # candidate starts j, increasing best[j] + cut_cost[j] (a monotone deque)
+        head = 0
+        j = 0
+        for i in range(N + 1):
+            while j <= i:  # starts up to i may begin the run ending at i
+                val = best[j] + cut_cost[j]
+                while len(dq) > head and best[dq[-1]] + cut_cost[dq[-1]] > val:
+                    dq.pop()
+                dq.append(j)
+                j += 1
+            while head < len(dq) and row[i] - row[dq[head]] > cap + 1e-9:
+                head += 1
+            if head < len(dq):
+                k = dq[head]
+                if best[k] < INF:
+                    new[i], arg[i] = best[k] + cut_cost[k], k
+        back.append(arg)
+        best = new
+    if best[N] == INF:
+        return None
+    cuts = [N]
+    for r in range(n - 1, -1, -1):
+        cuts.append(back[r][cuts[-1]])
+    return cuts[::-1]
