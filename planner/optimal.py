@@ -74,7 +74,7 @@ from skymason.planner.separation import Separation
 
 __all__ = [
     "OptimalResult", "ScheduledTask", "ScheduleError", "SolverUnavailableError",
-    "solve_optimal", "check_schedule", "earliest_schedule", "FORMULATIONS", "EXCLUSIVE",
+    "solve_optimal", "check_schedule", "earliest_schedule", "transition_s", "FORMULATIONS", "EXCLUSIVE", "CLEARANCES",
 ]
 
 FORMULATIONS = ("intervals", "circuit")
