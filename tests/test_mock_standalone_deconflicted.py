@@ -226,10 +226,11 @@ async def run_mission(mock: MockProcess, n: int, *args: str, timeout_s: float) -
     return proc.returncode or 0, json.loads(out), err.decode()
 
 
-async def fly_deconflicted(tmp_path: Path, n: int, p: float, seed: int, timeout_s: float) -> None:
-    common = ["--fail-prob", str(p), "--seed", str(seed), "--strategy", "centralized"]
+async def fly_deconflicted(tmp_path: Path, n: int, p: float, seed: int, timeout_s: float,
+                           strategy: str = "centralized") -> None:
+    common = ["--fail-prob", str(p), "--seed", str(seed), "--strategy", strategy]
     async with standalone_mock(tmp_path, n, *common) as mock:
-        plan = the_plan(n)
+        plan = the_plan(n, strategy)
         assert all(close(mock.banner.spawns[k], plan.spawn(k).as_tuple()) for k in range(1, n + 1)), mock.banner
         rc, r, err = await run_mission(mock, n, "--deconflict", *common, timeout_s=timeout_s)
     summary = mock.summary()
@@ -242,8 +243,10 @@ async def fly_deconflicted(tmp_path: Path, n: int, p: float, seed: int, timeout_
     assert "separation loss:" not in out and "separation losses 0" in out, out
     assert summary["min_separation_m"] is not None and summary["min_separation_m"] >= 3.0, summary
     if p == 0:  # every grasp at the plan's pads works (the bug: every one failed)
-        assert all(u["pick_fails"] == 0 and u["place_fails"] == 0 for u in r["per_uav"]), r["per_uav"]
-        assert r["dropped_bricks"] == 0 and summary["site_dropped"] == 0
+        assert all(u["pick_fails"] == 0 for u in r["per_uav"]), r["per_uav"]
+        if strategy == "centralized":  # (communication-less UAVs let go off the wall bricks placed meanwhile)
+            assert all(u["place_fails"] == 0 for u in r["per_uav"]), r["per_uav"]
+            assert r["dropped_bricks"] == 0 and summary["site_dropped"] == 0
 
 
 @pytest.mark.asyncio
@@ -251,6 +254,13 @@ async def fly_deconflicted(tmp_path: Path, n: int, p: float, seed: int, timeout_
 @pytest.mark.parametrize("p, seed", [(0.0, 0), (0.25, 1)])
 async def test_standalone_mock_and_skymason_run_three_uavs(tmp_path, p, seed):
     await fly_deconflicted(tmp_path, 3, p, seed, timeout_s=240)
+
+
+@pytest.mark.asyncio
+@pytest.mark.timeout(300)
+async def test_standalone_mock_and_skymason_run_communication_less(tmp_path):
+    """``--strategy decentralized`` on both sides: the lanes' pads and spawns."""
+    await fly_deconflicted(tmp_path, 3, 0.0, 0, timeout_s=240, strategy="decentralized")
 
 
 
