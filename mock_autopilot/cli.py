@@ -210,7 +210,7 @@ def layout_from_args(args: argparse.Namespace) -> MockLayout | None:
                         "use --no-deconflict") from None
     cfg = MissionConfig(structure=args.structure, uavs=uavs, strategy=args.strategy, deconflict=True,
                         separation_m=args.separation_m, separation_height_m=args.separation_height_m,
-                        airspace_margin_m=args.airspace_margin_m)
+                        airspace_margin_m=args.airspace_margin_m, cruise_speed_m_s=args.speed)
     try:
         cfg.validate()
     except ValueError as exc:  # the mission's option names are the mock's
