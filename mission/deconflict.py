@@ -30,7 +30,6 @@ import asyncio
 from skymason.planner.airspace import AirspacePlan, AirspaceReservations
 from skymason.planner.geometry import Ned
 from skymason.planner.structure import Brick
-from skymason.planner.durations import slot_approach
 from skymason.mission.events import EventLog
 from skymason.vehicles.base import Vehicle, VehicleError
 from skymason.vehicles.wrapper import VehicleWrapper
@@ -195,9 +194,18 @@ class DeconflictedVehicle(VehicleWrapper):
             self.reservations.progress(self.uav_id, [wp, *rest])
 
     def wait_point(self, brick: Brick) -> Ned:
-        """Not the segment's safe point, shared by every UAV working on that segment: the
-        UAV's own holding point near the wall, out of everyone's way, where it waits with its
-        brick until its visit to the slot is granted."""
+        """Not the segment's safe point, shared by every UAV working on that segment: where
+        the UAV waits with ``brick`` for its visit. Its own pad hover point, where it grasps,
+        if the way straight from there to the slot is free now (the visit will go that way,
+        :meth:`place`); else its own holding point near the wall, out of everyone's way, to
+        be ready the moment the slot's zone frees."""
+        here = self.inner.position
+        if here.distance_to(self.pad_hover) < self.there_m:
+            inbound = self.plan.direct(self.uav_id, brick)
+            route = [here, *inbound, brick.pose.position, inbound[-1], *self.plan.way_out(self.uav_id, brick)] \
+                if inbound else []
+            if route and self.reservations.free(self.uav_id, route, len(inbound) + 1):
+                return self.pad_hover
         return self.hold
 
     @property
@@ -277,11 +285,25 @@ class DeconflictedVehicle(VehicleWrapper):
         Each visit is granted with its way out, whose check skips UAVs already leaving (it
         is asked for again before it is flown, :meth:`_leave_slot`)."""
         above = self.plan.above(brick)
+        slot = brick.pose.position
+        ticket = self.clock.now()
+        here = self.inner.position
+        if here.distance_to(self.pad_hover) < self.there_m:
+            # straight from the pad when nobody is in the way (a wide wall, a free zone), else
+            # straight over to above the slot if that is free, else by the holding point
+            inbound, outbound = self.plan.direct(self.uav_id, brick), self.plan.way_out(self.uav_id, brick)
+            top = Ned(here.north_m, here.east_m, above.down_m)
+            got = await self._grant([inbound + [slot, inbound[-1]] + outbound, [top, above]], patience_s=0.0,
+                                    kinds=["direct", "above"], ticket=ticket, way_outs=[len(inbound) + 1, None])
+            if got == 0:
+                self._at_slot, self._way_out = brick.id, outbound
+                await self._fly(inbound, [slot, inbound[-1]] + outbound)
+                return
+            if got == 1:
+                await self._fly([top, above], [])
         if min(self.inner.position.distance_to(p) for p in (self.hold, above)) >= self.there_m:
             await self._fly_to(self.hold)
-        slot = brick.pose.position
         visits = {kind: (inbound, outbound) for kind, inbound, outbound in self.plan.visits(self.uav_id, brick)}
-        ticket = self.clock.now()
 
         def whole(inbound: list[Ned], outbound: list[Ned]) -> tuple[list[Ned], int]:
             return inbound + [slot, inbound[-1]] + outbound, len(inbound) + 1

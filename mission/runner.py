@@ -282,6 +282,7 @@ async def run_mission(
             fault_margin_s=cfg.fault_margin_s, seed=cfg.seed, progress_aware=cfg.progress_reports,
             spacing_m=Separation(cfg.separation_m, cfg.separation_height_m).horizontal_m if cfg.deconflict else None,
             idle_s=10.0 * cfg.wait_s if cfg.wake_on_change else None,
+            pads={v.uav_id: v.pick_pad for v in vehicles if isinstance(v, DeconflictedVehicle)} or None,
         )
         if already:
             planner.resume(closed=already)

@@ -215,6 +215,14 @@ class AirspaceReservations:
         self._leaving.add(uav)
         return True
 
+    def free(self, uav: int, route: Sequence[Ned], way_out: int | None = None) -> bool:
+        """Would :meth:`request` grant ``route`` now, queue aside? Changes nothing."""
+        r = tuple(route)
+        main, tail = (r, ()) if way_out is None else (r[:way_out + 1], r[way_out:])
+        return not any(other != uav and (routes_conflict(main, held, self._check) or (
+            tail and other not in self._leaving and routes_conflict(tail, held, self._check)))
+            for other, held in self._routes.items())
+
     def _refuse(self, uav: int, route: tuple[Ned, ...], ticket: float | None) -> bool:
         self.refused += 1
         if ticket is not None:
@@ -371,11 +379,32 @@ class AirspacePlan:
         into one waiting above the wall. Every leg is level or vertical."""
         h = self.holds[uav - 1]
         a = slot_approach(brick, self.approach_m)
-        under_out = [Ned(h.north_m, h.east_m, a.down_m), h]
+        under_out = self.way_out(uav, brick)
         if a.horizontal_distance_to(h) < 0.05:
-            return [("straight", [a], [h])]
+            return [("straight", [a], under_out)]
         return [("over", [self.above(brick), a], under_out),
                 ("under", [Ned(h.north_m, h.east_m, a.down_m), a], under_out)]
+
+    def pad_hover(self, uav: int) -> Ned:
+        """Where UAV ``uav`` grasps, and waits between tasks: ``hover_m`` above its pad."""
+        return self.pads[uav - 1].above(self.hover_m)
+
+    def way_out(self, uav: int, brick: Brick) -> list[Ned]:
+        """From ``brick``'s approach point back to the UAV's pad hover point, where its next
+        fetch starts: level at the approach height to under its holding point and on to above
+        its pad (the lane from the pad to the holding point, a separation from every other
+        lane), then up or down to the hover point."""
+        h, p = self.holds[uav - 1], self.pad_hover(uav)
+        a = slot_approach(brick, self.approach_m)
+        out = [Ned(h.north_m, h.east_m, a.down_m), Ned(p.north_m, p.east_m, a.down_m), p]
+        return [q for i, q in enumerate(out) if i == len(out) - 1 or q.distance_to(out[i + 1]) > 0.05]
+
+    def direct(self, uav: int, brick: Brick) -> list[Ned]:
+        """The shortest visit, from the UAV's pad hover point: up or down to the approach
+        height, level to the approach point (under every holding point)."""
+        p = self.pad_hover(uav)
+        a = slot_approach(brick, self.approach_m)
+        return [q for q in (Ned(p.north_m, p.east_m, a.down_m), a) if q.distance_to(p) > 0.05]
 
     def layer_down_m(self, layer: int) -> float:
         """The altitude of transit layer ``layer`` (1..:attr:`layers`, from the lowest)."""

@@ -106,7 +106,9 @@ class CentralizedPlanner:
     given the time until a risky task could open for it, at most ``idle_s``; without it
     (default), ``wait_s``: the robots ask again every ``wait_s``.
     ``queue_depth`` is how many slots being worked on within ``spacing_m`` a brick may have
-    and still be given out (its UAV fetches meanwhile, then waits its turn).
+    and still be given out (its UAV fetches meanwhile, then waits its turn). ``pads`` maps a
+    UAV to its own pick pad (deconfliction): its trips are believed from there, not from the
+    stock point.
     """
 
     def __init__(
@@ -125,6 +127,7 @@ class CentralizedPlanner:
         spacing_m: float | None = None,
         queue_depth: int = 2,
         idle_s: float | None = None,
+        pads: Mapping[int, Ned] | None = None,
     ) -> None:
         self.graph = graph
         self.structure = graph.structure
@@ -140,6 +143,7 @@ class CentralizedPlanner:
         self.progress_aware = progress_aware
         self.spacing_m = spacing_m
         self.queue_depth = queue_depth
+        self.pads = dict(pads) if pads is not None else None
         self.idle_s = idle_s
         self._idle_s = wait_s if idle_s is None else idle_s
         self._orphaned_since: dict[tuple[int, int], float] = {}  # (uav, held brick) -> first seen orphaned
@@ -237,25 +241,33 @@ class CentralizedPlanner:
     def risky_set(self, uav: int, position: Ned, now: float) -> set[int]:
         """R(t, r) (Algorithm 2) for robot ``uav`` at ``position``."""
         memo = self._belief
-        return {b for b in self._near if self._risky_slack_s(b, position, now, memo) < 0}
+        return {b for b in self._near if self._risky_slack_s(b, position, now, memo, uav) <= 0}
 
-    def _risky_slack_s(self, b: int, position: Ned, now: float, memo: dict[int, float]) -> float:
+    def _risky_slack_s(self, b: int, position: Ned, now: float, memo: dict[int, float], uav: int | None = None) -> float:
         """How long after a robot at ``position`` could place ``b`` the last of its open
         dependencies is believed done (negative: ``b`` is risky-feasible for it, R(t, r))."""
-        t_plc = now + self._until_place(b, position)
+        t_plc = now + self._until_place(b, position, uav)
+        if self.spacing_m is not None:  # deconflicted: its place waits for its zone to free
+            t_plc = max([t_plc] + [self._done(a, memo) for a in self._zones()[b] if a in self.assigned])
         return max((self._done(d, memo) for d in self._deps[b] if d not in self.closed), default=-math.inf) - t_plc
 
-    def _until_risky(self, position: Ned, now: float) -> float:
+    def _until_risky(self, position: Ned, now: float, uav: int | None = None) -> float:
         """How long until a near brick enters R(t, r) for a robot at ``position`` with nothing
         else changing (its dependencies' completion beliefs drawing close enough), capped at
         ``idle_s``; a change that can give work (a placement, a release) may come sooner."""
         memo = self._belief
-        soonest = min((self._risky_slack_s(b, position, now, memo) for b in self._near), default=self._idle_s)
+        soonest = min((self._risky_slack_s(b, position, now, memo, uav) for b in self._near), default=self._idle_s)
         return max(min(soonest, self._idle_s), 1e-3)
 
-    def _until_place(self, brick: int, position: Ned) -> float:
+    def _until_place(self, brick: int, position: Ned, uav: int | None = None) -> float:
         """``model.until_place_s`` (the same sum, term by term), with the legs that do not
-        depend on where the robot is (stock -> safe point -> slot) computed once per graph."""
+        depend on where the robot is (stock -> safe point -> slot) computed once per graph.
+        With ``pads`` (deconfliction: each UAV grasps at its own pad), robot ``uav``'s: from
+        ``position`` to the hover point above its pad, the grasp, and on to the slot."""
+        if self.pads is not None and uav in self.pads:
+            pad = self.pads[uav].above(self.model.hover_m)
+            return (self.model.flight_s(position, pad) + self._pick_s
+                    + self.model.flight_s(pad, slot_approach(self.structure.brick(brick), self.model.approach_m)))
         hover, legs = self._legs
         f2, f3 = legs[brick]
         return self.model.flight_s(position, hover) + self._pick_s + f2 + f3
@@ -307,16 +319,30 @@ class CentralizedPlanner:
         ready to place ``brick`` more than 2 s sooner than ``uav`` at ``position``? Then
         ``uav`` is told to wait and the idle robots are woken (:attr:`openings`): the closer
         one asks, and gets it."""
-        if self.spacing_m is None or self._deferred_at == now:  # once an instant: the woken robots ask now
+        if self.spacing_m is None:
             return False
-        mine = self._until_place(brick, position)
-        for w, (pos, t) in self._idle.items():
-            if w != uav and w not in self.failed and now - t <= self._idle_s + 1e-9 \
-                    and self._until_place(brick, pos) < mine - 2.0:
-                self.openings += 1
-                self._deferred_at = now
-                return True
+        mine = self._until_place(brick, position, uav)
+        if self._deferred_at != now:  # once an instant: the woken robots ask now
+            for w, (pos, t) in self._idle.items():
+                if w != uav and w not in self.failed and now - t <= self._idle_s + 1e-9 \
+                        and self._until_place(brick, pos, w) < mine - 2.0:
+                    self.openings += 1
+                    self._deferred_at = now
+                    return True
+        # a busy robot that will be free, near the wall, sooner than this one gets there (a
+        # far UAV of a large fleet): this one stays where it is
+        memo = self._belief
+        at = self.structure.brick
+        for w, a in self.task_of.items():
+            if w != uav and w not in self.failed and self._heard_within(w, now):
+                free = max(self._done(a, memo), now)
+                if free + self._until_place(brick, at(a).pose.position, w) < now + mine - 2.0:
+                    return True
         return False
+
+    def _heard_within(self, uav: int, now: float) -> bool:
+        """Has ``uav`` said something within ``silence_s`` (it is not presumed silent)?"""
+        return now - self._last_heard.get(uav, -math.inf) <= self.silence_s
 
     def _allocate(self, msg: TaskRequest, now: float) -> Reply:
         """Algorithm 1."""
@@ -328,7 +354,7 @@ class CentralizedPlanner:
         if self.complete:
             return GoHome()
         if self._safe:
-            spread = self._spread(self._safe, msg.position, now)
+            spread = self._spread(self._safe, msg.position, now, uav)
             if not spread:  # every safe brick's air is queued for (spacing_m): wait for a zone to free
                 self.stats.waits += 1
                 return Wait(retry_after_s=max(self.wait_s, self._idle_s))
@@ -336,12 +362,12 @@ class CentralizedPlanner:
             risky = False
         elif self.risky_enabled and self._near:
             risky_now = self.risky_set(uav, msg.position, now)
-            r = self._spread(risky_now, msg.position, now)
+            r = self._spread(risky_now, msg.position, now, uav)
             if not r:
                 self.stats.waits += 1
                 if risky_now or not self.idle_s:  # risky bricks there, their air queued for: no 1 ms re-asks
                     return Wait(retry_after_s=max(self.wait_s, self._idle_s) if risky_now else self.wait_s)
-                return Wait(retry_after_s=self._until_risky(msg.position, now))
+                return Wait(retry_after_s=self._until_risky(msg.position, now, uav))
             b = self.heuristic.choose(r)
             risky = True
         else:
@@ -350,7 +376,7 @@ class CentralizedPlanner:
         if self._closer_idle(uav, b, msg.position, now):
             self.stats.waits += 1
             return Wait(retry_after_s=max(self.wait_s, self._idle_s))
-        ready = now + self._until_place(b, msg.position)
+        ready = now + self._until_place(b, msg.position, uav)
         self._assign(b, Assignment(b, uav, risky, now, ready))
         if risky:
             self.stats.risky_tasks += 1
@@ -358,7 +384,7 @@ class CentralizedPlanner:
             self.stats.safe_tasks += 1
         return Task(brick=b, risky=risky, expected_done_s=self.done_belief(b))
 
-    def _spread(self, candidates: set[int], position: Ned, now: float) -> set[int]:
+    def _spread(self, candidates: set[int], position: Ned, now: float, uav: int | None = None) -> set[int]:
         """With ``spacing_m`` (deconfliction), the airspace is part of the allocation: a
         candidate's *zone* is every slot closer than ``spacing_m`` to its own (horizontally),
         where two UAVs cannot work at once. Candidates whose zone already has more than
@@ -377,7 +403,7 @@ class CentralizedPlanner:
             if len(busy) > self.queue_depth:
                 continue
             free = max((self._done(a, memo) for a in busy), default=-math.inf)
-            scored.append((max(now + self._until_place(c, position), free), c))
+            scored.append((max(now + self._until_place(c, position, uav), free), c))
         if not scored:
             return set()
         best = min(t for t, _ in scored)
