@@ -36,7 +36,8 @@ def test_bound_is_work_over_n_or_the_longest_chain():
 ])
 def test_no_run_beats_its_own_bound(strategy, heuristic, risky):
     """100 seeds per row, 500 in all, with p drawn in [0, 0.5] and, in a third of the runs, a
-    crash or an outage: the bound holds for every run (efficiency <= 1)."""
+    crash or an outage: the bound holds for every run (efficiency <= 1). Undeconflicted (the
+    paper's setting: deconflicted runs are test_no_deconflicted_run_beats_its_separated_bound's)."""
     rng = random.Random(f"bounds/{strategy}/{heuristic}/{risky}")
     worst = 0.0
     for seed in range(100):
@@ -46,7 +47,7 @@ def test_no_run_beats_its_own_bound(strategy, heuristic, risky):
             faults["crashes"] = (CrashSpec(rng.randint(1, 3), rng.uniform(5, 120)),)
         elif k < 0.33:
             faults["outages"] = (OutageSpec(rng.randint(1, 3), rng.uniform(5, 120), rng.uniform(2, 60)),)
-        cfg = MissionConfig(strategy=strategy, heuristic=heuristic, risky=risky, seed=seed,
+        cfg = MissionConfig(strategy=strategy, heuristic=heuristic, risky=risky, seed=seed, deconflict=False,
                             fail_prob=round(rng.uniform(0.0, 0.5), 2), **faults)
         r = simulate(cfg)
         assert r.complete, (cfg, r.end_reason)
