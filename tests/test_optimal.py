@@ -202,8 +202,8 @@ def test_without_ortools_the_error_says_how_to_install_it(monkeypatch):
 def test_simulated_runs_replay_within_their_makespan():
     """The simulator and earliest_schedule agree on timing: the simulated orders, re-timed
     earliest-start, end no later than the simulated run (two implementations, one model)."""
-    for cfg in (MissionConfig(structure=MIXED, uavs=2, fail_prob=0.0, heuristic="h3", risky=True),
-                MissionConfig(structure=MIXED, uavs=3, fail_prob=0.0, strategy="decentralized")):
+    for cfg in (MissionConfig(structure=MIXED, uavs=2, fail_prob=0.0, heuristic="h3", risky=True, deconflict=False),
+                MissionConfig(structure=MIXED, uavs=3, fail_prob=0.0, strategy="decentralized", deconflict=False)):
         prep = prepare(cfg)
         log = EventLog()
         res = simulate(cfg, log=log)
