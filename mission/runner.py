@@ -392,7 +392,13 @@ async def run_mission(
         placed=placed,
         complete=complete,
         makespan_s=done_at[0] if complete else None,
-        lower_bound_s=hindsight_lower_bound(prep.graph, work, n, gated_on_reports=cfg.strategy == "centralized").bound_s,
+        lower_bound_s=hindsight_lower_bound(
+            prep.graph, work, n, gated_on_reports=cfg.strategy == "centralized",
+            # deconflicted simulated runs: the busiest work zone's releases one at a time (a
+            # MAVLink release need not hover at the approach point for place_s)
+            **({"separation": Separation(cfg.separation_m, cfg.separation_height_m), "model": prep.model,
+                "transitions": not any(s.lost for s in stats.values())} if cfg.deconflict and site is not None
+               else {})).bound_s,
         expected_lower_bound_s=expected,
         reallocations=link.reallocations + (resumed.reallocations if resumed is not None else 0),
         dropped_bricks=sum(s.dropped for s in stats.values()),
