@@ -9,7 +9,9 @@ camera over the site: the same observation channel as the wall's), and the wall 
 
 - Every flight outside the zone is in the UAV's own lane: up to the holding altitude, along
   the lane, down (its pad, its holding point, its spawn point are all in it).
-- A segment's safe point (where a robot waits with its brick) is the UAV's holding point.
+- A segment's safe point (where a robot waits with its brick) is over the brick's foot in the
+  UAV's lane, at the holding altitude (:meth:`~skymason.planner.lanes.LanePlan.wait_point`); a
+  brick is let go of at the UAV's holding point, off the wall.
 - :meth:`LaneVehicle.enter` waits at the holding point for a slot in which nobody seen in
   the zone may come in the way of the visit (:meth:`~skymason.planner.lanes.LanePlan.blocks`),
   goes down to the flag point, looks again at the slot's end and goes in (or back up, and
@@ -18,7 +20,8 @@ camera over the site: the same observation channel as the wall's), and the wall 
   so a brick placed by another meanwhile is let go of at the holding point, not released over
   a filled slot; :meth:`place` calls it too if nobody did. Waits are ``airspace_wait`` events.
 - A UAV found in the zone when it was not placing (an outage or a lost link stopped it there)
-  leaves it before anything else, the way its visit came in.
+  leaves it before anything else, the way its visit came in
+  (:meth:`~skymason.planner.lanes.LanePlan.way_out`).
 """
 
 from __future__ import annotations
@@ -76,7 +79,7 @@ class LaneVehicle(VehicleWrapper):
     # -- moving ----------------------------------------------------------------------------------
     async def _leave_zone(self) -> None:
         """Out of the wall zone if the UAV is in it (always allowed): back the way its visit
-        came in (:meth:`~skymason.planner.lanes.LanePlan.way_out`), up to its holding point."""
+        came in (:meth:`~skymason.planner.lanes.LanePlan.way_out`), up to the holding altitude."""
         await self._settle()
         here = self.inner.position
         if not self.plan.in_zone(here):
@@ -90,8 +93,9 @@ class LaneVehicle(VehicleWrapper):
         await self._fly(self.plan.lane_route(self.uav_id, self.inner.position, target))
 
     def wait_point(self, brick: Brick) -> Ned:
-        """The UAV's own holding point (not the segment's shared safe point)."""
-        return self.hold
+        """Over the brick's foot in the UAV's lane, at the holding altitude (not the segment's
+        shared safe point)."""
+        return self.plan.wait_point(self.uav_id, brick)
 
     async def fly_to(self, target: Ned) -> None:
         """In the lane to ``target``."""
@@ -137,9 +141,10 @@ class LaneVehicle(VehicleWrapper):
         if self._at_slot == brick.id:
             return True
         await self._leave_zone()
-        if self.inner.position.distance_to(self.hold) > 1e-6:
-            await self._lane(self.hold)
         plan, clock, me = self.plan, self.clock, self.uav_id
+        wait, flag = plan.wait_point(me, brick), plan.flag(me, brick)
+        if self.inner.position.distance_to(wait) > 1e-6:
+            await self._lane(wait)
         s = plan.slot_s
         ready_s = -math.inf if feasible is None else (math.inf if feasible_seen_s is None else feasible_seen_s)
         next_report = clock.now()
@@ -159,20 +164,20 @@ class LaneVehicle(VehicleWrapper):
                 elif (first := self._in_the_way(brick, wall, None)) is None:
                     self.zone_busy += 1
                 else:
-                    await self.inner.fly_to(plan.flag(me))
+                    await self.inner.fly_to(flag)
                     if not plan.decided_in_time(me, start, clock.now()):
                         self.late_flags += 1
                     else:
                         await clock.sleep_until(start + s)  # everyone deciding in this slot is at its flag by now
                         wall = await self.inner.observe_site()
                         if brick.id in wall:
-                            await self.inner.fly_to(self.hold)
+                            await self.inner.fly_to(wait)
                             self.filled += 1
                             return False
                         if self._in_the_way(brick, wall, (first, k)) is not None:
                             break
                         self.yielded += 1
-                    await self.inner.fly_to(self.hold)  # not there in time, or somebody in the way: another slot
+                    await self.inner.fly_to(wait)  # not there in time, or somebody in the way: another slot
             now = clock.now()
             if self.log is not None and now >= next_report:  # alive, waiting for the way in
                 self.log.emit(now, me, "airspace_wait", brick.id,
@@ -206,9 +211,11 @@ class LaneVehicle(VehicleWrapper):
 
     # -- the rest ----------------------------------------------------------------------------------
     async def drop(self) -> None:
-        await self._settle()
-        await self.inner.drop()
+        """Let the brick go at the UAV's holding point, off the wall (out of the zone first)."""
         await self._leave_zone()
+        if self.inner.position.distance_to(self.hold) > 1e-6:
+            await self._lane(self.hold)
+        await self.inner.drop()
 
     async def land(self) -> None:
         """Home along the lane, and straight down."""

@@ -1,50 +1,48 @@
 """Lanes, holding points and visit volumes at the wall: deconfliction without messages, for the
 communication-less strategy.
 
-Sans-IO: a fixed plan, made offline from the structure, the fleet size and the offline
-partition, and the time. No UAV tells another anything; each follows the plan and looks at
-the site (the same observation channel as the wall's: where the bricks are, and where the
-UAVs in the air are).
+Sans-IO: a fixed plan, made offline from the structure and the fleet size, and the time. No
+UAV tells another anything; each follows the plan and looks at the site (the same observation
+channel as the wall's: where the bricks are, and where the UAVs in the air are).
 
-- **Lanes.** UAV k has a lane of its own: a straight line from its spawn point through its
-  pick pad to its holding point, all on one line pointing from the stock to the wall. Lanes
-  are parallel and at least the separation (and a margin) apart, so a UAV in its lane (its
-  pad, its climbs and descents there, its transit at the holding altitude, its holding point)
-  is clear of every other UAV in its own.
-- **Holding points** are on the lanes, at the *holding altitude* (a protected height, the
-  margin and the flag's half metre above every approach point), each as far along its lane as
-  the UAV's own bricks are (:meth:`LanePlan.place_holds`, from the offline partition; a
-  separation past the pads at least): over its work zone where the wall is in front of its
-  lane, so that its way in is short.
-- **The wall zone** is everything past the pads (half a separation), below the holding
-  altitude (0.3 m). A UAV works in it only on a *visit*: from its holding point down its own
-  *column* (the vertical under the holding point) to the slot's approach altitude, level to
-  the approach point, the releases (down to the slot and back up), and the same way out.
-  The visit's volume is known from the plan and the brick alone (:meth:`LanePlan.visit_pieces`).
-  Columns are on the lanes, so apart; levels are a protected height under every holding
-  point and lane.
-- **Who may be in the way.** A UAV seen in the zone is on one of its visits: seen in its
-  column, it may be going to any open brick whose dependencies are on the wall (lower than
-  where it is), or coming up; seen on a level leg or over a slot, to one of the few bricks
-  whose leg passes there, or coming back. :meth:`LanePlan.blocks` says whether any of those
-  could come within the separation of another UAV's visit; a UAV seen anywhere else in the
-  zone is in everybody's way.
+- **Lanes.** UAV k has a lane of its own: the vertical plane through a straight line from its
+  spawn point through its pick pad to its holding point, pointing from the stock to the wall.
+  Lanes are parallel and at least the separation (and a margin) apart, so a UAV in its lane is
+  clear of every other UAV in its own. It flies there in straight legs (from its pad up to the
+  holding row in one).
+- **The holding altitude** is a protected height, the margin and the flag's half metre above
+  every approach point (and above every pad's hover point): a UAV there is in nobody's way but
+  its lane's. Holding points are in a row across the lanes at that altitude, a separation and
+  half a metre short of the nearest slot (out of everybody's way by distance too: bricks are
+  let go of there). A UAV with a brick waits over the brick's *foot* (the point of its lane
+  level with the slot along the lanes), at the holding altitude (:meth:`LanePlan.wait_point`).
+- **The wall zone** is everything past the holding row, under the holding altitude (0.3 m).
+  A UAV works in it only on a *visit*: from its flag point (half a metre under where it waits)
+  straight down to the foot, at the highest approach altitude, level across to over the slot,
+  down to the approach point, the releases; and the same way out, up to where it waited.
+  Every leg is level or vertical (autopilots fly those straight). The visit's volume follows
+  from the plan and the brick alone (:meth:`LanePlan.visit_pieces`).
+- **Who may be in the way.** A UAV seen in the zone is on one of its visits: seen at a foot,
+  going to one of the open bricks there whose dependencies are on the wall, or coming back
+  from one (from any other brick there it only climbs back); seen across or over a slot, to
+  one of the bricks whose way passes there, or back. :meth:`LanePlan.blocks` says whether any
+  of those ways could come within the separation of another UAV's visit; a UAV seen anywhere
+  else in the zone is in everybody's way.
 - **Decisions in slots.** Time is cut into slots of ``slot_s`` (mission time, which every UAV
   keeps alike: GPS time). A UAV with a brick to place decides early in a slot (its first
   quarter): if nobody it sees in the zone may come in the way of its visit, it goes down half
-  a metre at its holding point, to its *flag point* (in the zone, so seen by all; still a
-  protected height above every approach point, so in nobody's way). It must be there within
-  three quarters of the slot (else back up). At the slot's end it looks again: every UAV
-  that decided in the same slot and went on is at its flag point by then, and seen, as long
-  as a quarter of a slot outlasts what the observation lags behind. It goes on unless one
-  seen in the way was in the zone already when it decided, or decided in the same slot and
-  has the priority (:meth:`LanePlan.rank`: the UAV whose turn the slot is first, UAV 1, 2,
-  ..., n in turn); else back up, and another slot. A UAV stopped on its way to the flag point
-  (an outage) is thus never in anybody's way, and one stopped past it is seen and waited out
-  (or worked around, far enough from it).
+  a metre from where it waits, to its *flag point* (in the zone, so seen by all; still a
+  protected height above every approach point, so in nobody's way). It must be there within three quarters of the slot (else back up). At the slot's end
+  it looks again: every UAV that decided in the same slot and went on is at its flag point by
+  then, and seen, as long as a quarter of a slot outlasts what the observation lags behind. It
+  goes on unless one seen in the way was in the zone already when it decided, or decided in
+  the same slot and has the priority (:meth:`LanePlan.rank`: the UAV whose turn the slot is
+  first, UAV 1, 2, ..., n in turn); else back up, and another slot. A UAV stopped on its way
+  to the flag point (an outage) is thus never in anybody's way, and one stopped past it is
+  seen and waited out (or worked around, far enough from it).
 - A UAV goes in only for a brick it saw open and with every dependency on the wall a quarter
   of a slot before it decided, and not if it sees the brick placed when it looks: so every
-  UAV that later sees it in its column counts the brick among those it may be going to.
+  UAV that later sees it on its way counts the brick among those it may be going to.
 
 UAVs whose visits may meet take turns; UAVs at work far apart on a long wall work at once.
 Positions are local NED metres, times mission seconds.
@@ -125,15 +123,15 @@ def _seg_dist2(a: tuple[float, float, float, float], b: tuple[float, float, floa
 
 def pieces_conflict(p: Piece, q: Piece, horizontal_m: float, height_m: float) -> bool:
     """Could a UAV somewhere on ``p`` and one somewhere on ``q`` be closer than
-    ``horizontal_m`` horizontally and ``height_m`` vertically? (Exact for pieces: the
-    horizontal and vertical extents are independent.)
+    ``horizontal_m`` horizontally and ``height_m`` vertically (to a nanometre)? (Exact for
+    pieces: the horizontal and vertical extents are independent.)
 
     >>> pieces_conflict((0, 0, 0, 10, -3, -3), (2, 5, 2, 5, -6, -3.5), 3.0, 2.0)
     True
     >>> pieces_conflict((0, 0, 0, 10, -3, -3), (2, 5, 2, 5, -8, -5.5), 3.0, 2.0)
     False
     """
-    if p[4] - q[5] >= height_m or q[4] - p[5] >= height_m:
+    if p[4] - q[5] >= height_m - 1e-9 or q[4] - p[5] >= height_m - 1e-9:
         return False
     return _seg_dist2(p[:4], q[:4]) < horizontal_m * horizontal_m
 
@@ -165,30 +163,36 @@ class LanePlan:
         if any(b - a < gap - 1e-9 for a, b in zip(across, across[1:])):
             raise StructureError(f"pick pads less than {gap:g} m apart across the lanes (toward the wall): their "
                                  "lanes would meet", rule="lanes", source=s.name)
-        # holding points a separation past the pads at least, toward the wall; every slot beyond
-        self._hold_along = max(self._along(p) for p in self.pads) + gap
-        nearest = min(self._along(b.pose.position) for b in s.bricks)
-        if nearest < self._hold_along:
-            raise StructureError(f"the wall is too close to the stock for a row of holding points between them (its "
-                                 f"nearest slot {nearest - self._hold_along + gap:.2f} m from the pads along the lanes, "
-                                 f"{gap:g} m needed)", rule="lanes", source=s.name)
-        highest = min(slot_approach(b, self.approach_m).down_m for b in s.bricks)
-        self.hold_down_m = min(highest - self.separation.height_m - self.margin_m - FLAG_M,
-                               min(p.down_m for p in self.pads) - self.hover_m - 0.5)
         if not (math.isfinite(self.slot_s) and self.slot_s > 0):
             raise ValueError(f"a turn slot must be a positive number of seconds, got {self.slot_s!r}")
-        # the bricks' geometry, by index: approach point (north, east, down) and slot altitude
-        self._index = {b.id: i for i, b in enumerate(s.bricks)}
-        self._ax = [slot_approach(b, self.approach_m) for b in s.bricks]
-        self._slot_down = [b.pose.position.down_m for b in s.bricks]
-        self._deepest = max(a.down_m for a in self._ax)
         self._reach = self.separation.horizontal_m + self.margin_m
         self._height = self.separation.height_m + self.margin_m
         self.tolerance_m = max(self.margin_m, 0.05)
+        # the bricks' geometry, by index: approach point, how far along the lanes, slot altitude
+        self._index = {b.id: i for i, b in enumerate(s.bricks)}
+        self._ax = [slot_approach(b, self.approach_m) for b in s.bricks]
+        self._ax_along = [self._along(a) for a in self._ax]
+        self._slot_down = [b.pose.position.down_m for b in s.bricks]
+        self.top_down_m = min(a.down_m for a in self._ax)  # the highest approach altitude: the way across
+        # the holding row: a separation, the margin and half a metre short of the nearest slot,
+        # and past the pads (a metre: the pads out of the zone, room for the lanes' last level
+        # half metre); the holding altitude a protected height, the margin and the flag's half
+        # metre over every approach point (and over every pad's hover point)
+        nearest = min(self._along(b.pose.position) for b in s.bricks)
+        self._hold_along = min(nearest, min(self._ax_along)) - self._reach - 0.5
+        last_pad = max(self._along(p) for p in self.pads)
+        if self._hold_along < last_pad + 1.0:
+            raise StructureError(f"the wall is too close to the stock for a row of holding points between them (its "
+                                 f"nearest slot {nearest - last_pad:.2f} m from the pads along the lanes, "
+                                 f"{self._reach + 1.5:g} m needed)", rule="lanes", source=s.name)
+        self.hold_down_m = min(self.top_down_m - self.separation.height_m - self.margin_m - FLAG_M,
+                               min(p.down_m for p in self.pads) - self.hover_m - 0.5)
+        self.holds = [Ned(h.north_m, h.east_m, self.hold_down_m)
+                      for h in (self._at(p, self._hold_along - self._along(p), 0.0) for p in self.pads)]
+        self._lane_x = [self._across(p) for p in self.pads]
         self.deps: Mapping[int, Collection[int]] | None = None
         self._memo: dict[tuple[int, int, int, int], bool] = {}
-        self._seen_memo: dict[tuple[int, float, float, float], tuple[int, ...] | None] = {}
-        self.place_holds(None)
+        self._seen_memo: dict[tuple[int, float, float, float], tuple[tuple[int, str], ...]] = {}
 
     # -- geometry ------------------------------------------------------------------------------
     def _along(self, p: Ned) -> float:
@@ -203,27 +207,10 @@ class LanePlan:
 
     def place_holds(self, assignment: Mapping[int, int] | None,
                     deps: Mapping[int, Collection[int]] | None = None) -> None:
-        """Put each UAV's holding point as far along its lane as the median of its bricks
-        (``assignment``: brick id -> UAV 1..n, the offline partition; without one, the bricks
-        nearest its lane across), a separation past the pads at least. ``deps`` (brick id ->
-        the ids it depends on) lets :meth:`blocks` leave out of a UAV's possible ways in the
-        bricks whose dependencies are not on the wall yet. Call it before the UAVs fly."""
-        s = self.structure
-        lanes = [self._across(p) for p in self.pads]
-        mine: dict[int, list[float]] = {k: [] for k in range(1, self.n + 1)}
-        for b in s.bricks:
-            p = b.pose.position
-            k = assignment.get(b.id) if assignment is not None else None
-            if k is None or not 1 <= k <= self.n:
-                k = 1 + min(range(self.n), key=lambda i: (abs(lanes[i] - self._across(p)), i))
-            mine[k].append(self._along(p))
-        self.holds = []
-        for k in range(1, self.n + 1):
-            al = sorted(mine[k])
-            along = al[len(al) // 2] if al else self._hold_along
-            pad = self.pads[k - 1]
-            h = self._at(pad, max(along, self._hold_along) - self._along(pad), 0.0)
-            self.holds.append(Ned(h.north_m, h.east_m, self.hold_down_m))
+        """Tell the plan the offline partition (brick id -> UAV; the holding row does not depend
+        on it) and ``deps`` (brick id -> the ids it depends on), which lets :meth:`blocks` leave
+        out of a UAV's possible ways in the bricks whose dependencies are not on the wall yet.
+        Call it before the UAVs fly."""
         if deps is not None:
             self.deps = deps
         self._memo.clear()
@@ -236,10 +223,25 @@ class LanePlan:
     def pad_hover(self, uav: int) -> Ned:
         return self.pads[uav - 1].above(self.hover_m)
 
-    def flag(self, uav: int) -> Ned:
-        """UAV ``uav``'s flag point: ``FLAG_M`` below its holding point (module docstring)."""
-        h = self.holds[uav - 1]
-        return Ned(h.north_m, h.east_m, h.down_m + FLAG_M)
+    def flag(self, uav: int, brick: Brick | None = None) -> Ned:
+        """UAV ``uav``'s flag point for ``brick``: ``FLAG_M`` below where it waits with it (its
+        holding point without a brick)."""
+        w = self.wait_point(uav, brick) if brick is not None else self.holds[uav - 1]
+        return Ned(w.north_m, w.east_m, w.down_m + FLAG_M)
+
+    def wait_point(self, uav: int, brick: Brick) -> Ned:
+        """Where UAV ``uav`` waits with ``brick``: over its foot, at the holding altitude."""
+        f = self.foot(uav, brick)
+        return Ned(f.north_m, f.east_m, self.hold_down_m)
+
+    def foot(self, uav: int, brick: Brick) -> Ned:
+        """Where UAV ``uav``'s way down to ``brick`` ends: the point of its lane level with the
+        approach point along the lanes, at the highest approach altitude."""
+        return self._foot(uav, self._index[brick.id])
+
+    def _foot(self, uav: int, i: int) -> Ned:
+        f = self._at(self.holds[uav - 1], self._ax_along[i] - self._hold_along, 0.0)
+        return Ned(f.north_m, f.east_m, self.top_down_m)
 
     def decided_in_time(self, uav: int, turn: float, t: float) -> bool:
         """Did UAV ``uav``, deciding at ``turn``, reach its flag point at ``t`` early enough (three
@@ -247,93 +249,124 @@ class LanePlan:
         return t <= math.floor(turn / self.slot_s + 1e-9) * self.slot_s + 0.75 * self.slot_s
 
     def in_zone(self, p: Ned) -> bool:
-        """Is ``p`` in the wall zone (past the pads, under the holding altitude)?"""
-        return self._along(p) > self._hold_along - self.gap_m / 2 and p.down_m > self.hold_down_m + 0.3
+        """Is ``p`` in the wall zone (past the holding row, under the holding altitude)?"""
+        return self._along(p) > self._hold_along - 0.25 and p.down_m > self.hold_down_m + 0.3
 
     def lane_route(self, uav: int, start: Ned, target: Ned) -> list[Ned]:
-        """From ``start`` (in the UAV's lane) to ``target`` (in it too): up to the holding
-        altitude, along the lane, down. Both ends must be in the lane (a short hop is flown
-        straight: the UAV is already there)."""
+        """From ``start`` to ``target``, both in the UAV's lane and out of the zone: one straight
+        leg behind the holding row (in the lane, clear of everybody whatever the height), level
+        at the holding altitude past it (in nobody's way), with a level half metre before the
+        row. A short hop is flown straight: the UAV is already there."""
         if start.horizontal_distance_to(target) < 0.05:
             return [target]
-        return [Ned(start.north_m, start.east_m, self.hold_down_m), Ned(target.north_m, target.east_m, self.hold_down_m),
-                target]
+        row = self._hold_along - 0.5
+        hd = self.hold_down_m
+        beyond_start, beyond_target = self._along(start) > row + 1e-6, self._along(target) > row + 1e-6
+        if beyond_start and beyond_target and abs(start.down_m - hd) < 1e-6 and abs(target.down_m - hd) < 1e-6:
+            return [target]
+        out: list[Ned] = []
+        if beyond_start:  # level back behind the row first (from the holding altitude)
+            if abs(start.down_m - hd) > 1e-6:
+                out.append(start.with_down(hd))
+            out.append(self._at(start, row - self._along(start), 0.0).with_down(hd))
+        if beyond_target:  # up behind the row, level the rest
+            out.append(self._at(target, row - self._along(target), 0.0).with_down(hd))
+            if abs(target.down_m - hd) > 1e-6:
+                out.append(target.with_down(hd))
+        out.append(target)
+        return [q for k, q in enumerate(out) if q.distance_to(out[k - 1] if k else start) > 1e-6]
 
     def visit(self, uav: int, brick: Brick) -> tuple[list[Ned], list[Ned]]:
-        """The way in (from the UAV's holding point down its column to the slot's approach
-        altitude, and level to the approach point) and out (back, and up to the holding
-        point), each a list of waypoints."""
-        hold = self.holds[uav - 1]
+        """The way in (from the UAV's flag point for ``brick`` down to its foot, level across,
+        down to the approach point) and out (back, and up to where it waited), each a list of
+        waypoints."""
+        f = self.foot(uav, brick)
+        flag = self.flag(uav, brick)
         a = slot_approach(brick, self.approach_m)
-        under = Ned(hold.north_m, hold.east_m, a.down_m)
-        return [under, a], [under, hold]
+        over = Ned(a.north_m, a.east_m, self.top_down_m)
+        way = [f, over, a]
+        way_in = [q for k, q in enumerate(way) if q.distance_to(way[k - 1] if k else flag) > 1e-6]
+        back = way_in[:-1][::-1]
+        if not back or back[-1].distance_to(f) > 1e-6:
+            back.append(f)
+        return way_in, back + [self.wait_point(uav, brick)]
 
     def way_out(self, uav: int, here: Ned, brick: Brick | None = None) -> list[Ned]:
         """From ``here`` in the zone (on one of the UAV's visits, stopped there by an outage, say)
-        back up to its holding point the way the visit came: up from over a slot to its approach
-        point, level to the column, up it (``brick``: the visit's, if known)."""
-        h = self.holds[uav - 1]
-        tol = self.tolerance_m
-        if math.hypot(here.north_m - h.north_m, here.east_m - h.east_m) <= tol:
-            return [h]
+        back up to the holding altitude the way the visit came (``brick``: the visit's, if
+        known)."""
         i = self._index.get(brick.id) if brick is not None else None
-        cands = ([i] if i is not None and self._on_visit(uav, i, here) else []) or list(self._on_visits(uav, here))
-        if cands:
-            a = self._ax[cands[0]]
-            out = []
-            if abs(here.down_m - a.down_m) > tol:
-                out.append(a)
-            return out + [Ned(h.north_m, h.east_m, a.down_m), h]
-        return [Ned(h.north_m, h.east_m, here.down_m), h]
+        parts = self._on_visits(uav, here)
+        found = [(j, w) for j, w in parts if j == i] or list(parts)
+        if not found:  # nowhere a visit goes (it cannot be): straight up
+            return [here.with_down(self.hold_down_m)]
+        j, where = found[0]
+        f = self._foot(uav, j)
+        a = self._ax[j]
+        out = [Ned(a.north_m, a.east_m, self.top_down_m)] if where == "slot" else []
+        out += [f] if where in ("slot", "across") else []
+        out += [f.with_down(self.hold_down_m)]
+        return [q for k, q in enumerate(out) if q.distance_to(out[k - 1] if k else here) > 1e-6]
 
     # -- visit volumes -----------------------------------------------------------------------------
-    def _column(self, uav: int, down_hi: float) -> Piece:
-        h = self.holds[uav - 1]
-        return (h.north_m, h.east_m, h.north_m, h.east_m, self.hold_down_m, down_hi)
-
-    def _level(self, uav: int, i: int) -> tuple[Piece, Piece]:
-        """The level leg of UAV ``uav``'s visit to brick index ``i`` and the releases over it."""
-        h, a = self.holds[uav - 1], self._ax[i]
-        return ((h.north_m, h.east_m, a.north_m, a.east_m, a.down_m, a.down_m),
-                (a.north_m, a.east_m, a.north_m, a.east_m, a.down_m, max(a.down_m, self._slot_down[i])))
+    def _pieces(self, uav: int, i: int) -> tuple[Piece, Piece, Piece]:
+        """UAV ``uav``'s visit to brick index ``i``: down at the foot (from the holding altitude),
+        across, over the slot (down to it)."""
+        a = self._ax[i]
+        f = self._foot(uav, i)
+        top = self.top_down_m
+        return ((f.north_m, f.east_m, f.north_m, f.east_m, self.hold_down_m, top),
+                (f.north_m, f.east_m, a.north_m, a.east_m, top, top),
+                (a.north_m, a.east_m, a.north_m, a.east_m, top, max(a.down_m, self._slot_down[i])))
 
     def visit_pieces(self, uav: int, brick: Brick) -> list[Piece]:
-        """The volume UAV ``uav``'s visit to ``brick`` sweeps: its column from the holding point
-        to the approach altitude, the level leg, the releases."""
-        i = self._index[brick.id]
-        return [self._column(uav, self._ax[i].down_m), *self._level(uav, i)]
+        """The volume UAV ``uav``'s visit to ``brick`` sweeps: down at the foot, across, over
+        the slot."""
+        return list(self._pieces(uav, self._index[brick.id]))
 
     def _conflict(self, uav: int, i: int, other: int, j: int) -> bool:
-        """Does ``uav``'s visit to brick index ``i`` meet ``other``'s column (``j`` = -1) or its
-        leg and releases for brick index ``j``? (Memoized: the plan is fixed.)"""
+        """Does ``uav``'s visit to brick index ``i`` meet ``other``'s visit to brick index ``j``?
+        (Memoized: the plan is fixed.)"""
         key = (uav, i, other, j)
         got = self._memo.get(key)
         if got is None:
-            mine = [self._column(uav, self._ax[i].down_m), *self._level(uav, i)]
-            theirs = [self._column(other, self._deepest)] if j < 0 else list(self._level(other, j))
-            got = any(pieces_conflict(p, q, self._reach, self._height) for p in mine for q in theirs)
+            got = any(pieces_conflict(p, q, self._reach, self._height)
+                      for p in self._pieces(uav, i) for q in self._pieces(other, j))
             if len(self._memo) > 2_000_000:
                 self._memo.clear()
             self._memo[key] = got
         return got
 
-    def _on_visit(self, uav: int, i: int, p: Ned) -> bool:
-        """Is ``p`` (within the tolerance) on UAV ``uav``'s level leg to brick index ``i``, or over
-        that slot between its approach point and the slot?"""
+    def _on_visit(self, uav: int, i: int, p: Ned) -> str | None:
+        """Where ``p`` is (within the tolerance) on UAV ``uav``'s visit to brick index ``i``:
+        ``"foot"`` (going down or up there), ``"across"``, ``"slot"`` (over it, down to it), or
+        ``None``."""
         tol = self.tolerance_m
-        h, a = self.holds[uav - 1], self._ax[i]
-        if a.down_m - tol <= p.down_m <= max(a.down_m, self._slot_down[i]) + tol and \
+        top = self.top_down_m
+        a = self._ax[i]
+        if abs(self._across(p) - self._lane_x[uav - 1]) <= tol and abs(self._along(p) - self._ax_along[i]) <= tol \
+                and self.hold_down_m - tol <= p.down_m <= top + tol:
+            return "foot"
+        if abs(p.down_m - top) <= tol:
+            f = self._foot(uav, i)
+            if _seg_dist2((p.north_m, p.east_m, p.north_m, p.east_m), (f.north_m, f.east_m, a.north_m, a.east_m)) \
+                    <= tol * tol:
+                return "across"
+        if top - tol <= p.down_m <= max(a.down_m, self._slot_down[i]) + tol and \
                 math.hypot(p.north_m - a.north_m, p.east_m - a.east_m) <= tol:
-            return True
-        if abs(p.down_m - a.down_m) > tol:
-            return False
-        return _seg_dist2((p.north_m, p.east_m, p.north_m, p.east_m), (h.north_m, h.east_m, a.north_m, a.east_m)) <= tol * tol
+            return "slot"
+        return None
 
-    def _on_visits(self, uav: int, p: Ned) -> tuple[int, ...]:
+    def _on_visits(self, uav: int, p: Ned) -> tuple[tuple[int, str], ...]:
         key = (uav, round(p.north_m, 3), round(p.east_m, 3), round(p.down_m, 3))
         got = self._seen_memo.get(key)
         if got is None:
-            got = tuple(i for i in range(len(self._ax)) if self._on_visit(uav, i, p))
+            found = []
+            for i in range(len(self._ax)):
+                w = self._on_visit(uav, i, p)
+                if w is not None:
+                    found.append((i, w))
+            got = tuple(found)
             if len(self._seen_memo) > 100_000:
                 self._seen_memo.clear()
             self._seen_memo[key] = got
@@ -350,26 +383,27 @@ class LanePlan:
 
     def blocks(self, other: int, seen_at: Ned, uav: int, brick: Brick, candidates: Collection[int]) -> bool:
         """Could UAV ``other``, seen at ``seen_at`` in the zone, come within the separation (and
-        the margin) of UAV ``uav``'s visit to ``brick``? ``candidates``: the bricks ``other`` may
-        be going to if it is seen in its column (:meth:`open_feasible` of what ``uav`` sees on the
-        wall). Seen on a level leg or over a slot, it is on one of the visits that pass there
-        (or coming back from it); seen anywhere else in the zone, it may be in anybody's way."""
+        the margin) of UAV ``uav``'s visit to ``brick``? ``candidates``: the bricks it may be
+        going to (:meth:`open_feasible` of what ``uav`` sees on the wall). Seen at a foot, it
+        may go to those of them there, or be coming back from any brick there (the rest of its
+        way up only); seen across or over a slot, to or from one whose way passes there;
+        anywhere else in the zone, it may be in anybody's way."""
         i = self._index[brick.id]
-        h = self.holds[other - 1]
-        tol = self.tolerance_m
-        if math.hypot(seen_at.north_m - h.north_m, seen_at.east_m - h.east_m) <= tol:  # in its column
-            if self._conflict(uav, i, other, -1):
-                return True
-            index, ax = self._index, self._ax
-            for b in candidates:
-                j = index.get(b)
-                if j is not None and ax[j].down_m >= seen_at.down_m - tol and self._conflict(uav, i, other, j):
-                    return True
-            return False
-        cands = self._on_visits(other, seen_at)
-        if not cands:
+        found = self._on_visits(other, seen_at)
+        if not found:
             return True
-        return self._conflict(uav, i, other, -1) or any(self._conflict(uav, i, other, j) for j in cands)
+        going = {self._index[b] for b in candidates if b in self._index}
+        climbing = False
+        for j, where in found:
+            if where == "foot" and j not in going:
+                climbing = True  # coming back from it: up
+            elif self._conflict(uav, i, other, j):
+                return True
+        if climbing:
+            up = (seen_at.north_m, seen_at.east_m, seen_at.north_m, seen_at.east_m, self.hold_down_m,
+                  seen_at.down_m + self.tolerance_m)
+            return any(pieces_conflict(q, up, self._reach, self._height) for q in self._pieces(uav, i))
+        return False
 
     # -- time ----------------------------------------------------------------------------------
     def slot(self, t: float) -> int:
