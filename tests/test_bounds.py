@@ -48,6 +48,7 @@ def test_no_run_beats_its_own_bound(strategy, heuristic, risky):
         elif k < 0.33:
             faults["outages"] = (OutageSpec(rng.randint(1, 3), rng.uniform(5, 120), rng.uniform(2, 60)),)
         cfg = MissionConfig(strategy=strategy, heuristic=heuristic, risky=risky, seed=seed, deconflict=False,
+                            watch_separation=False,  # (the bound is the point; watching 500 crowded runs is slow)
                             fail_prob=round(rng.uniform(0.0, 0.5), 2), **faults)
         r = simulate(cfg)
         assert r.complete, (cfg, r.end_reason)
