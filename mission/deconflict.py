@@ -26,6 +26,7 @@ next waypoints), with no message exchanged between robots.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 
 from skymason.planner.airspace import AirspacePlan, AirspaceReservations
 from skymason.planner.geometry import Ned
@@ -44,7 +45,8 @@ class DeconflictedVehicle(VehicleWrapper):
     def __init__(self, inner: Vehicle, plan: AirspacePlan, reservations: AirspaceReservations, clock: Clock, *,
                  approach_m: float = 1.0, hover_m: float = 2.0, retry_s: float = 0.5,
                  park_after_s: float = 15.0, progress_every_s: float = 0.5, log: EventLog | None = None,
-                 report_every_s: float = 10.0, there_m: float = 0.5) -> None:
+                 report_every_s: float = 10.0, there_m: float = 0.5,
+                 observe: Callable[[], dict[int, Ned]] | None = None) -> None:
         super().__init__(inner)
         self.plan = plan
         self.reservations = reservations
@@ -56,6 +58,7 @@ class DeconflictedVehicle(VehicleWrapper):
         self.progress_every_s = progress_every_s
         self.there_m = there_m  # closer than this to a target is there (a MAVLink arrival is within its tolerance)
         self.log = log
+        self.observe = observe  # a site camera: the UAVs in the air, where it sees them
         self.report_every_s = report_every_s
         self.waited_s = 0.0
         self.parked = 0
@@ -192,6 +195,19 @@ class DeconflictedVehicle(VehicleWrapper):
             leg.result()
             self._leg_to = None
             self.reservations.progress(self.uav_id, [wp, *rest])
+
+    def contain(self) -> None:
+        """The vehicle has been silent past the rejoin window: its reservation shrinks to where
+        it was last known and the leg it was flying, all it may still do by itself. It is
+        never given up while the vehicle may be in the air (silent is not gone); a rejoin
+        (:meth:`start`) starts from it. Given up only if a site camera (``observe``) is
+        there and no longer sees the UAV in the air (it fell)."""
+        if self.observe is not None and self.uav_id not in self.observe():
+            self.reservations.release(self.uav_id)
+            return
+        if self.reservations.held(self.uav_id) is not None:
+            here = self.inner.position
+            self.reservations.progress(self.uav_id, [here] + ([self._leg_to] if self._leg_to is not None else []))
 
     def wait_point(self, brick: Brick) -> Ned:
         """Not the segment's safe point, shared by every UAV working on that segment: where

@@ -104,6 +104,10 @@ def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[in
     from skymason.vehicles.simulated import Placement
 
     site, vehicles = simulated_fleet(cfg, prep, clock, log)
+    if cfg.deconflict:  # the site watches the protected volumes (and is the lanes' camera), as run_mission's does
+        from skymason.planner.separation import Separation, SeparationMonitor
+
+        site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
     for b, (u, t) in placed.items():
         site.placed[b] = Placement(b, u or 0, t, False)
     return site, vehicles
@@ -183,9 +187,15 @@ def _check(prep: Any, journal: Journal, result: Any, sites: list[SimulatedSite])
     if journaled != on_wall:
         violations.append(f"journal and wall differ: journal only {sorted(journaled - on_wall)[:5]}, "
                           f"wall only {sorted(on_wall - journaled)[:5]}")
-    if result.extra.get("deconflicted") and result.separation_losses:
-        violations.append(f"{result.separation_losses} separation losses though deconflicted "
-                          f"(closest {result.min_separation_m:.2f} m)")
+    monitors = [s.airspace for s in sites if s.airspace is not None]
+    end = max((r["t"] for r in recs), default=0.0)
+    for m in monitors:
+        m.close(end)
+    losses = [loss for m in monitors for loss in m.losses]
+    if losses:
+        closest = min(loss.distance_m for loss in losses)
+        violations.append(f"{len(losses)} separation losses though deconflicted (closest {closest:.2f} m, "
+                          f"UAVs {losses[0].a} and {losses[0].b} at {losses[0].start_s:.1f} s)")
     survivors = [u.uav for u in result.per_uav if not u.lost]
     return {"complete": result.complete, "survivor": bool(survivors), "violations": violations,
             "end_reason": result.end_reason, "hang": result.end_reason.startswith("time limit"),

@@ -142,7 +142,7 @@ def deconflicted(prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock, log:
         return [LaneVehicle(v, plan, clock, observe, log=log) for v in vehicles]
     reservations = AirspaceReservations(plan.separation, plan.margin_m)
     return [DeconflictedVehicle(v, plan, reservations, clock, approach_m=prep.model.approach_m,
-                                hover_m=prep.model.hover_m, log=log) for v in vehicles]
+                                hover_m=prep.model.hover_m, log=log, observe=observe) for v in vehicles]
 
 
 async def run_mission(
@@ -254,15 +254,19 @@ async def run_mission(
     pending: dict[int, asyncio.TimerHandle] = {}
     last_word: dict[int, float] = {}
 
+    deconflicted_by_id = {v.uav_id: v for v in vehicles if isinstance(v, DeconflictedVehicle)}
+
     def release_if_silent(u: int, since: float) -> None:
         pending.pop(u, None)
         if last_word.get(u, -math.inf) <= since:
-            assert reservations is not None  # (release_later, which schedules this, listens only if there are)
-            reservations.release(u)
+            deconflicted_by_id[u].contain()
 
     def release_later(rec: dict[str, Any]) -> None:
         """A UAV lost (its link silent, or presumed failed) keeps its airspace until the rejoin
-        window has run out without a word from it: it may still be where it was granted."""
+        window has run out without a word from it: it may still be where it was granted. Then
+        its airspace shrinks to where it was last known and the leg it was flying (an autopilot
+        flies its last goto by itself), never less: silent is not gone, and it may come back
+        (a long outage) where it was."""
         u = rec["uav"]
         if u is None:
             return
