@@ -110,8 +110,10 @@ def test_no_message_passes_between_agents():
     finally:
         loop.close()
     assert r.complete
+    # its own vehicle's actions only (deconflicted by default: the lanes also check the vehicle is alive while they
+    # wait their turn, and land straight down at home)
     assert set(calls) <= {"start", "fly_to", "pick", "place", "observe_site", "drop", "health", "land", "cancel_pending",
-                          "wait_point"}
+                          "wait_point", "check_alive", "land_here"}
     assert "observe_site" in calls
     # the agents hold no reference to one another and get no planner
     agents_part = prep.partition("metis", 3)
