@@ -3,8 +3,9 @@
     .venv/bin/python bench/safe_default.py [--runs 100] [--jobs 2] [--time-limit 20] [--skip-optimal]
 
 1. p = 0: the default centralized mission's makespan against the best schedule (and the
-   proven bound) of the deconflicted CP-SAT model (``experiment optimal``'s, slots closer
-   than the separation exclusive during approach and place), icuas2020 and mbzirc2020 at
+   proven bound) of the deconflicted CP-SAT models (``experiment optimal --deconflict
+   gated+full`` and ``gated``: slots closer than the separation exclusive during approach
+   and place, with and without a 3 m clearance between visits), icuas2020 and mbzirc2020 at
    3, 5 and 10 UAVs.
 2. p = 0.25, seeds 0..runs-1: median makespans of both strategies, deconflicted (the
    default), at 3, 5 and 10 UAVs; whether adding UAVs ever makes it slower; the
@@ -37,11 +38,11 @@ def one(args: tuple[str, str, int, int]) -> tuple[bool, float | None, int]:
     return r.complete, r.makespan_s, r.separation_losses or 0
 
 
-def optimal_table(time_limit_s: float) -> None:
+def optimal_table(time_limit_s: float, model: str) -> None:
     from skymason.mission.optimal_experiment import optimal_experiment
 
-    rows = optimal_experiment(WALLS, FLEETS, time_limit_s=time_limit_s, deconflict=True)
-    print("\np = 0, deconflicted: the default centralized mission against the deconflicted CP-SAT model")
+    rows = optimal_experiment(WALLS, FLEETS, time_limit_s=time_limit_s, deconflict=model)
+    print(f"\np = 0, deconflicted: the default centralized mission against the deconflicted CP-SAT model '{model}'")
     print(f"{'wall':<11} {'UAVs':>4}  {'mission s':>9}  {'CP-SAT best':>11}  {'bound':>7}  {'ratio':>5}")
     for r in rows:
         if r["strategy"] != "centralized" or r.get("heuristic") != "h4" or not r.get("risky"):
@@ -106,7 +107,11 @@ def main() -> None:
     ap.add_argument("--skip-optimal", action="store_true")
     a = ap.parse_args()
     if not a.skip_optimal:
-        optimal_table(a.time_limit)
+        # gated+full: approach and place exclusive at slots closer than the separation, and the
+        # UAV leaving flies 3 m before the next comes in (the issue's reference, 162.9 s on
+        # icuas2020 with 3 UAVs); gated: the same without that clearance (more permissive)
+        for model in ("gated+full", "gated"):
+            optimal_table(a.time_limit, model)
     p25_table(a.runs, a.jobs)
     rates()
 
