@@ -139,7 +139,9 @@ async def test_deconflicted_missions_over_mavlink_never_lose_separation_as_the_m
 async def test_the_same_mission_over_mavlink_without_deconfliction_loses_separation():
     from skymason.mission.mavlink_backend import demo
 
-    r, mock = await demo(MissionConfig(structure="icuas2020", uavs=3, seed=0, fail_prob=0.25), speedup=20.0)
+    # deliberately undeconflicted (deconflict is MissionConfig's default): the old layout and
+    # free flight, whose separation losses the mock counts
+    r, mock = await demo(MissionConfig(structure="icuas2020", uavs=3, seed=0, fail_prob=0.25, deconflict=False), speedup=20.0)
     assert r.complete and mock["separation_losses"] > 0 and mock["min_separation_m"] < 1.0
 
 

@@ -20,17 +20,17 @@ from skymason.mission.config import ConfigError, MissionConfig
 from skymason.mission.events import EventLog
 from skymason.mission.mavlink_backend import fly
 from skymason.mock_autopilot.errors import ConfigError as MockConfigError
-from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
-from skymason.mock_autopilot.site import Site, SiteSlot, site_from_structure
+from skymason.mock_autopilot.fleet import MockFleet
+from skymason.mock_autopilot.site import Site, SiteSlot
 from skymason.mock_autopilot.testing import MavlinkClient, VehicleHarness
 from skymason.mock_autopilot.udp import free_udp_ports
 from skymason.mock_autopilot.vehicle import MockVehicle, VehicleConfig
-from skymason.planner.library import load_structure
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.geo import DEFAULT_HOME, ned_to_global
 from skymason.vehicles.mavlink import MavlinkVehicle
 from skymason.vehicles.mavlink_link import LinkError, MavlinkLink
 from skymason.vehicles.signing import SignatureVerifier, SigningKeyError, parse_signing_key, signing_timestamp
+from tests.helpers import mission_fleet
 
 SPEEDUP = 20.0
 SITE = Site([SiteSlot(10, 0.0, 0.0, -0.1), SiteSlot(11, 0.0, 1.0, -0.1)], (-8.0, 2.0, 0.0))
@@ -450,11 +450,10 @@ async def test_a_mission_flown_signed_on_the_pymavlink_backend_and_the_key_shown
     signed; unsigned and wrongly signed commands sent meanwhile are rejected and counted; the
     key is in no log line, event file, repr, CLI output or error message."""
     caplog.set_level(logging.DEBUG)
-    s = load_structure("icuas2020")
-    st = s.stock
     events = tmp_path / "events.jsonl"
-    async with MockFleet(1, site=site_from_structure(s), speedup=30.0, signing_key=PASSPHRASE,
-                         spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), 1)) as fleet:
+    cfg = MissionConfig(uavs=1, max_mission_s=40.0)
+    # the default mission (deconflicted): the mock laid out by its plan's pad and spawn
+    async with mission_fleet(cfg, speedup=30.0, signing_key=PASSPHRASE) as fleet:
         attacker = _stray()
         plain = M.MAVLink(None, srcSystem=99, srcComponent=1)
         wrong = _signed_encoder(os.urandom(32), sysid=98)
@@ -468,8 +467,8 @@ async def test_a_mission_flown_signed_on_the_pymavlink_backend_and_the_key_shown
         task = asyncio.ensure_future(attack())
         with open(events, "w", encoding="utf-8") as f:  # noqa: ASYNC230 (a test's own event file)
             log = EventLog(f)
-            r = await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, origin=fleet.site_origin,
-                          speedup=30.0, log=log, signing_key=KEY.hex())
+            r = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=30.0, log=log,
+                          signing_key=KEY.hex())
         await task
         attacker.close()
         stats = fleet.signing_stats(1)

@@ -103,14 +103,13 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
     """The real thing: `skymason run` over MAVLink against a mock fleet, SIGKILLed after 5
     placements; `skymason run --resume` finishes the wall. The mock's wall holds each brick
     once and no release fell on a filled slot."""
-    from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
-    from skymason.mock_autopilot.site import site_from_structure
+    from skymason.mission.config import MissionConfig
+    from tests.helpers import mission_fleet
 
     s = load_structure("icuas2020")
-    st = s.stock
     j = tmp_path / "m.db"
-    async with MockFleet(n=2, site=site_from_structure(s), speedup=20.0, fail_prob=0.2, seed=2,
-                         spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), 2)) as fleet:
+    # the mock laid out as `skymason run --uavs 2` flies by default (deconflicted: the plan's pads and spawns)
+    async with mission_fleet(MissionConfig(uavs=2), speedup=20.0, fail_prob=0.2, seed=2) as fleet:
         o = fleet.site_origin
         args = ["run", "--backend", "mavlink", "--uavs", "2", "--speedup", "20", "--journal", str(j),
                 "--origin", f"{o.lat_deg},{o.lon_deg},{o.alt_m}"]

@@ -6,8 +6,7 @@ import os
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
-from skymason.mock_autopilot.site import site_from_structure
+from skymason.mock_autopilot.fleet import MockFleet
 from skymason.planner.assembly_graph import AssemblyGraph
 from skymason.planner.library import load_structure
 from skymason.mission.config import MissionConfig
@@ -19,14 +18,22 @@ from skymason.vehicles.clock import Clock
 from skymason.vehicles.geo import GeoOrigin
 from skymason.vehicles.mavlink import MavlinkVehicle
 from skymason.vehicles.mavlink_link import LinkError, MavlinkLink, parse_connection_string
+from tests.helpers import mission_fleet
 
 SPEEDUP = 30.0
 
 
-def fleet_for(structure, n, **kw):
-    st = structure.stock
-    return MockFleet(n=n, site=site_from_structure(structure), speedup=kw.pop("speedup", SPEEDUP),
-                     spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), n), **kw)
+def fleet_for(cfg, **kw):
+    """The mock fleet ``cfg``'s mission flies on: laid out by its deconfliction plan (the
+    default path: the plan's pads and spawns), or the old line behind the stock when ``cfg``
+    says ``deconflict=False``."""
+    return mission_fleet(cfg, speedup=kw.pop("speedup", SPEEDUP), **kw)
+
+
+# One vehicle driven by hand, no mission: what is tested (a lost link, the gripper, start-up,
+# the cruise speed) has nothing to do with separation, and it picks at the stock point itself,
+# so the old undeconflicted layout (no pick pads), asked for explicitly.
+BY_HAND = MissionConfig(uavs=1, deconflict=False)
 
 
 def assert_built_once_in_order(structure, log, site):
@@ -40,8 +47,9 @@ def assert_built_once_in_order(structure, log, site):
 async def test_full_mission_three_mock_vehicles_over_udp():
     s = load_structure("icuas2020")
     log = EventLog()
-    async with fleet_for(s, 3, fail_prob=0.25, seed=3) as fleet:
-        r = await fly(MissionConfig(uavs=3), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log)
+    cfg = MissionConfig(uavs=3)
+    async with fleet_for(cfg, fail_prob=0.25, seed=3) as fleet:
+        r = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log)
         assert r.complete, r.end_reason
         assert_built_once_in_order(s, log, fleet.site)
         assert r.per_uav[0].pick_fails + r.per_uav[1].pick_fails + r.per_uav[2].pick_fails > 0  # p = 0.25 on the mock
@@ -52,11 +60,11 @@ async def test_full_mission_three_mock_vehicles_over_udp():
 # alone): the 60 s shared-bus mission under load. A failure must repeat three times to count.
 @pytest.mark.flaky(reruns=2)
 async def test_one_shared_link_serves_every_vehicle_ardupilot_flavour():
-    s = load_structure("icuas2020")
     log = EventLog()
-    async with fleet_for(s, 2, fail_prob=0.1, seed=1, shared_port=True, autopilot="ardupilot") as fleet:
+    cfg = MissionConfig(uavs=2, max_mission_s=60.0)
+    async with fleet_for(cfg, fail_prob=0.1, seed=1, shared_port=True, autopilot="ardupilot") as fleet:
         [url] = set(fleet.connection_strings)
-        await fly(MissionConfig(uavs=2, max_mission_s=60.0), [url], speedup=SPEEDUP, log=log, origin=fleet.site_origin)
+        await fly(cfg, [url], speedup=SPEEDUP, log=log, origin=fleet.site_origin)
         placed = [e for e in log if e["event"] == "place_ok"]
         assert {e["uav"] for e in placed} == {1, 2}
         assert len(placed) >= 4
@@ -69,7 +77,8 @@ async def test_one_shared_link_serves_every_vehicle_ardupilot_flavour():
 async def test_crashed_vehicle_is_reported_lost_and_its_task_reallocated():
     s = load_structure("icuas2020")
     log = EventLog()
-    async with fleet_for(s, 3, fail_prob=0.0, seed=2) as fleet:
+    cfg = MissionConfig(uavs=3)
+    async with fleet_for(cfg, fail_prob=0.0, seed=2) as fleet:
         clock = Clock(SPEEDUP)
         links = [await MavlinkLink(u, clock).open() for u in fleet.connection_strings]
         vs = [MavlinkVehicle(l, k, site_bricks=[b.id for b in s.bricks], origin=fleet.site_origin) for k, l in enumerate(links, 1)]
@@ -85,7 +94,7 @@ async def test_crashed_vehicle_is_reported_lost_and_its_task_reallocated():
             fleet.crash(2)
 
         killer = asyncio.ensure_future(crash_later())
-        r = await run_mission(MissionConfig(uavs=3), vehicles=vs, clock=clock, log=log)
+        r = await run_mission(cfg, vehicles=vs, clock=clock, log=log)
         await killer
         for l in links:
             await l.close()
@@ -100,7 +109,7 @@ async def test_crashed_vehicle_is_reported_lost_and_its_task_reallocated():
 @pytest.mark.asyncio
 async def test_action_raises_vehicle_lost():
     s = load_structure("icuas2020")
-    async with fleet_for(s, 1) as fleet:
+    async with fleet_for(BY_HAND) as fleet:
         clock = Clock(SPEEDUP)
         async with MavlinkLink(fleet.connection_strings[0], clock) as link:
             v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks], origin=fleet.site_origin)
@@ -114,7 +123,7 @@ async def test_action_raises_vehicle_lost():
 @pytest.mark.asyncio
 async def test_observe_site_and_gripper_through_the_adapter():
     s = load_structure("icuas2020")
-    async with fleet_for(s, 1, fail_prob=0.0) as fleet:
+    async with fleet_for(BY_HAND, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
         async with MavlinkLink(fleet.connection_strings[0], clock) as link:
             v = MavlinkVehicle(link, 1, site_bricks=[b.id for b in s.bricks], origin=fleet.site_origin)
@@ -237,11 +246,11 @@ async def test_signing_signs_outgoing_packets():
 
 @pytest.mark.asyncio
 async def test_signed_mission_runs_on_the_mock():
-    s = load_structure("icuas2020")
     log = EventLog()
     key = os.urandom(32)
-    async with fleet_for(s, 1, signing_key=key) as fleet:  # a signing link hears only a signing vehicle
-        await fly(MissionConfig(uavs=1, max_mission_s=40.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
+    cfg = MissionConfig(uavs=1, max_mission_s=40.0)
+    async with fleet_for(cfg, signing_key=key) as fleet:  # a signing link hears only a signing vehicle
+        await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
                   signing_key=key)
         assert fleet.signing_stats(1)["ok"] > 0 and fleet.signing_stats(1)["unsigned"] == 0
     assert log.of("place_ok")
@@ -315,11 +324,13 @@ async def test_lossy_link_is_not_a_lost_vehicle():
 @pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
 async def test_a_second_mission_on_a_built_wall_starts_from_what_it_sees(strategy):
     s = load_structure("icuas2020")
-    async with fleet_for(s, 3, fail_prob=0.0, seed=1) as fleet:
-        r1 = await fly(MissionConfig(uavs=3), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP)
+    # both missions fly by the one plan the fleet is laid out by (the strategy's: its pads and spawns)
+    cfg = MissionConfig(uavs=3, strategy=strategy)
+    async with fleet_for(cfg, fail_prob=0.0, seed=1) as fleet:
+        r1 = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP)
         assert r1.complete
         log = EventLog()
-        r2 = await fly(MissionConfig(uavs=3, strategy=strategy), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log)
+        r2 = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log)
     assert r2.complete and r2.dropped_bricks == 0 and not log.of("place_ok")
     assert log.of("mission_start")[0]["already_placed"] == sorted(b.id for b in s.bricks)
 
@@ -334,12 +345,12 @@ async def test_strict_start_up_waits_retries_and_takes_off_to_the_autopilots_hei
     says the actuator moved. Start-up waits for readiness, retries with back-off, takes off
     without Hold on PX4, and accepts the autopilot's own take-off height; the site origin and
     the grasp sensor do the rest."""
-    s = load_structure("icuas2020")
     log = EventLog()
     from skymason.vehicles.flight_profile import FlightProfile
 
-    async with fleet_for(s, 2, fail_prob=0.0, seed=2, autopilot=autopilot, profile="strict") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_mission_s=60.0), fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
+    cfg = MissionConfig(uavs=2, max_mission_s=60.0)
+    async with fleet_for(cfg, fail_prob=0.0, seed=2, autopilot=autopilot, profile="strict") as fleet:
+        r = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=SPEEDUP, log=log,
                       profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
         placed = [e["brick"] for e in log if e["event"] == "place_ok"]
         assert len(placed) >= 3 and {e["uav"] for e in log if e["event"] == "place_ok"} == {1, 2}
@@ -351,8 +362,7 @@ async def test_strict_start_up_waits_retries_and_takes_off_to_the_autopilots_hei
 async def test_strict_start_up_gives_up_with_the_autopilots_words():
     """Never armable within the readiness time-out: one clear error naming the refusal and
     the autopilot's STATUSTEXT, not a hang."""
-    s = load_structure("icuas2020")
-    async with fleet_for(s, 1, profile="strict", armable_after_s=1e9) as fleet:
+    async with fleet_for(BY_HAND, profile="strict", armable_after_s=1e9) as fleet:
         clock = Clock(SPEEDUP)
         async with MavlinkLink(fleet.connection_strings[0], clock) as link:
             v = MavlinkVehicle(link, 1, ready_timeout_s=6.0)
@@ -419,10 +429,10 @@ async def test_grasp_sensor_tells_the_truth_where_the_ack_only_says_the_actuator
 async def test_a_gripper_that_always_fails_ends_in_a_clear_give_up():
     """ArduPilot with its gripper disabled answers every DO_GRIPPER FAILED: each UAV gives up
     after --max-attempts grasps, goes home, and the mission ends saying so (no endless loop)."""
-    s = load_structure("icuas2020")
     log = EventLog()
-    async with fleet_for(s, 2, fail_prob=1.0, seed=1, autopilot="ardupilot") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_attempts=4, max_mission_s=120.0), fleet.connection_strings, origin=fleet.site_origin,
+    cfg = MissionConfig(uavs=2, max_attempts=4, max_mission_s=120.0)
+    async with fleet_for(cfg, fail_prob=1.0, seed=1, autopilot="ardupilot") as fleet:
+        r = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin,
                       speedup=SPEEDUP, log=log)
     assert not r.complete and r.end_reason == "all UAVs lost"
     assert sorted(e["uav"] for e in log.of("gave_up")) == [1, 2]
@@ -456,9 +466,9 @@ async def test_one_site_frame_for_vehicles_whose_homes_are_apart(backend):
 
 @pytest.mark.asyncio
 async def test_without_an_origin_uav_1s_home_is_everybodys_frame():
-    s = load_structure("icuas2020")
-    async with fleet_for(s, 2, profile="strict") as fleet:
-        r = await fly(MissionConfig(uavs=2, max_mission_s=5.0), fleet.connection_strings, speedup=SPEEDUP)
+    cfg = MissionConfig(uavs=2, max_mission_s=5.0)
+    async with fleet_for(cfg, profile="strict") as fleet:
+        r = await fly(cfg, fleet.connection_strings, speedup=SPEEDUP)
         home1 = fleet.vehicles[0]._homemsg
         assert r.extra["site_origin_from"] == "UAV 1 home"
         lat, lon, alt = r.extra["site_origin"]
@@ -484,12 +494,10 @@ async def test_a_grasp_sensor_that_lies_once(confirm):
     catches it and another brick is fetched: every brick reported placed is on the wall."""
     from skymason.vehicles.flight_profile import FlightProfile
 
-    s = load_structure("icuas2020")
     log = EventLog()
-    async with fleet_for(s, 1, fail_prob=0.5, seed=SEED_FIRST_GRAB_FAILS, profile="strict",
-                         grasp_sensor_lies_at=1) as fleet:
-        await fly(MissionConfig(uavs=1, seed=SEED_FIRST_GRAB_FAILS, max_mission_s=90.0, confirm_place=confirm),
-                  fleet.connection_strings, speedup=SPEEDUP, log=log, origin=fleet.site_origin,
+    cfg = MissionConfig(uavs=1, seed=SEED_FIRST_GRAB_FAILS, max_mission_s=90.0, confirm_place=confirm)
+    async with fleet_for(cfg, fail_prob=0.5, seed=SEED_FIRST_GRAB_FAILS, profile="strict", grasp_sensor_lies_at=1) as fleet:
+        await fly(cfg, fleet.connection_strings, speedup=SPEEDUP, log=log, origin=fleet.site_origin,
                   profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
         reported = {e["brick"] for e in log if e["event"] == "place_ok"}
         on_the_wall = fleet.site.placed_brick_ids()
@@ -507,8 +515,7 @@ SEED_FIRST_GRAB_FAILS = 0
 @pytest.mark.asyncio
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 async def test_the_vehicles_own_cruise_speed_sets_the_flight_budgets(autopilot):
-    s = load_structure("icuas2020")
-    async with fleet_for(s, 1, autopilot=autopilot, horizontal_speed_m_s=1.2) as fleet:
+    async with fleet_for(BY_HAND, autopilot=autopilot, horizontal_speed_m_s=1.2) as fleet:
         async with MavlinkLink(fleet.connection_strings[0], Clock(SPEEDUP)) as link:
             v = MavlinkVehicle(link, 1)
             await v.start()

@@ -17,9 +17,7 @@ from mavsdk.plugins.action import ActionError, ActionResult  # noqa: E402
 from mavsdk.plugins.gripper import GripperResult  # noqa: E402
 from mavsdk.plugins.mavlink_direct import MavlinkDirectError, MavlinkDirectResult  # noqa: E402
 
-from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout  # noqa: E402
 from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin, ned_to_global  # noqa: E402
-from skymason.mock_autopilot.site import site_from_structure  # noqa: E402
 from skymason.mock_autopilot.udp import free_udp_ports  # noqa: E402
 from skymason.mission.config import MissionConfig  # noqa: E402
 from skymason.mission.events import EventLog  # noqa: E402
@@ -42,16 +40,25 @@ from skymason.vehicles.mavsdk_connection import (  # noqa: E402
     position_to_ned,
 )
 from skymason.vehicles.mavsdk_vehicle import MavsdkVehicle, connect_mavsdk_fleet  # noqa: E402
+from tests.helpers import mission_fleet  # noqa: E402
 
 SPEEDUP = 30.0
 S = load_structure("icuas2020")
 IDS = [b.id for b in S.bricks]
 
 
-def fleet_for(n, **kw):
-    st = S.stock
-    return MockFleet(n=n, site=site_from_structure(S), speedup=kw.pop("speedup", SPEEDUP),
-                     spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), n), **kw)
+def fleet_for(cfg, **kw):
+    """The mock fleet ``cfg``'s mission flies on: laid out by its deconfliction plan (the
+    default path: the plan's pads and spawns), or the old line behind the stock when ``cfg``
+    says ``deconflict=False``."""
+    return mission_fleet(cfg, speedup=kw.pop("speedup", SPEEDUP), **kw)
+
+
+# Vehicles driven by hand, no mission: what is tested (a lost link, the gripper, a shared
+# connection, the cruise speed, duplicate ids) has nothing to do with separation, and they fly
+# to the stock point and pick there themselves, so the old undeconflicted layout (no pick
+# pads), asked for explicitly.
+BY_HAND = MissionConfig(uavs=1, deconflict=False)
 
 
 def on_the_wall(log):
@@ -88,12 +95,13 @@ def no_mavsdk_threads():
 @pytest.mark.asyncio
 async def test_full_mission_three_px4_vehicles_over_udp():
     log = EventLog()
-    async with fleet_for(3, fail_prob=0.25, seed=1) as fleet:
+    cfg = MissionConfig(uavs=3)
+    async with fleet_for(cfg, fail_prob=0.25, seed=1) as fleet:
         clock = Clock(SPEEDUP)
         vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
             t0 = time.perf_counter()
-            r = await run_mission(MissionConfig(uavs=3), vehicles=vs, clock=clock, log=log)
+            r = await run_mission(cfg, vehicles=vs, clock=clock, log=log)
             wall = time.perf_counter() - t0
         finally:
             await close_all(vs)
@@ -109,11 +117,14 @@ async def test_full_mission_three_px4_vehicles_over_udp():
 @pytest.mark.asyncio
 async def test_ardupilot_flavour_short_mission():
     log = EventLog()
-    async with fleet_for(2, fail_prob=0.1, seed=2, autopilot="ardupilot") as fleet:
+    # 80 s, not 60: deconflicted (the default), each visit to the wall waits for its grant and
+    # leaves back to the pad, ~25 s a brick here against ~17 s undeconflicted; 60 s placed 3
+    cfg = MissionConfig(uavs=2, max_mission_s=80.0)
+    async with fleet_for(cfg, fail_prob=0.1, seed=2, autopilot="ardupilot") as fleet:
         clock = Clock(SPEEDUP)
         vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
-            r = await run_mission(MissionConfig(uavs=2, max_mission_s=60.0), vehicles=vs, clock=clock, log=log)
+            r = await run_mission(cfg, vehicles=vs, clock=clock, log=log)
         finally:
             await close_all(vs)
         assert [v.flavour for v in vs] == ["ardupilot"] * 2
@@ -129,7 +140,8 @@ async def test_ardupilot_flavour_short_mission():
 @pytest.mark.asyncio
 async def test_crash_in_a_mission_is_reported_lost_and_the_task_reallocated():
     log = EventLog()
-    async with fleet_for(3, fail_prob=0.0, seed=2) as fleet:
+    cfg = MissionConfig(uavs=3)
+    async with fleet_for(cfg, fail_prob=0.0, seed=2) as fleet:
         clock = Clock(SPEEDUP)
         vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         crash_at = {}
@@ -141,7 +153,7 @@ async def test_crash_in_a_mission_is_reported_lost_and_the_task_reallocated():
 
         killer = asyncio.ensure_future(crash_later())
         try:
-            r = await run_mission(MissionConfig(uavs=3), vehicles=vs, clock=clock, log=log)
+            r = await run_mission(cfg, vehicles=vs, clock=clock, log=log)
             await killer
         finally:
             killer.cancel()
@@ -166,11 +178,12 @@ async def test_lossy_link_no_false_drops():
     ``confirmation`` counted up, so the mock does not execute it twice (a second release of a
     placed brick would be DENIED: a brick wrongly reported fallen, and its slot never done)."""
     log = EventLog()
-    async with fleet_for(2, fail_prob=0.0, seed=5, packet_loss_pct=10.0) as fleet:
+    cfg = MissionConfig(uavs=2, max_mission_s=80.0)
+    async with fleet_for(cfg, fail_prob=0.0, seed=5, packet_loss_pct=10.0) as fleet:
         clock = Clock(SPEEDUP)
         vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
-            r = await run_mission(MissionConfig(uavs=2, max_mission_s=80.0), vehicles=vs, clock=clock, log=log)
+            r = await run_mission(cfg, vehicles=vs, clock=clock, log=log)
         finally:
             await close_all(vs)
         placed = on_the_wall(log)
@@ -182,12 +195,12 @@ async def test_lossy_link_no_false_drops():
 @pytest.mark.asyncio
 async def test_decentralized_strategy_observes_the_site_through_tunnel():
     log = EventLog()
-    async with fleet_for(2, fail_prob=0.0, seed=3) as fleet:
+    cfg = MissionConfig(uavs=2, strategy="decentralized", max_mission_s=45.0)
+    async with fleet_for(cfg, fail_prob=0.0, seed=3) as fleet:
         clock = Clock(SPEEDUP)
         vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
-            await run_mission(MissionConfig(uavs=2, strategy="decentralized", max_mission_s=45.0), vehicles=vs,
-                              clock=clock, log=log)
+            await run_mission(cfg, vehicles=vs, clock=clock, log=log)
         finally:
             await close_all(vs)
         placed = on_the_wall(log)
@@ -198,7 +211,7 @@ async def test_decentralized_strategy_observes_the_site_through_tunnel():
 # -- single vehicle ------------------------------------------------------------------------------
 @pytest.mark.asyncio
 async def test_crashed_vehicle_raises_vehicle_lost_from_the_current_action():
-    async with fleet_for(1) as fleet:
+    async with fleet_for(BY_HAND) as fleet:
         clock = Clock(SPEEDUP)
         [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
@@ -223,7 +236,7 @@ async def test_crashed_vehicle_raises_vehicle_lost_from_the_current_action():
 
 @pytest.mark.asyncio
 async def test_pick_place_observe_and_a_denied_release_through_the_adapter():
-    async with fleet_for(1, fail_prob=0.0) as fleet:
+    async with fleet_for(BY_HAND, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
         [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
@@ -260,7 +273,7 @@ async def test_pick_place_observe_and_a_denied_release_through_the_adapter():
 async def test_gripper_plugin_mode_cannot_see_a_fallen_brick():
     """``gripper="plugin"``: MAVSDK's Gripper plugin works, but reports the DENIED release
     of a filled slot as FAILED, so the adapter believes the brick is still held."""
-    async with fleet_for(1, fail_prob=0.0) as fleet:
+    async with fleet_for(BY_HAND, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
         [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS, gripper="plugin")
         try:
@@ -301,7 +314,7 @@ async def test_lost_gripper_acks_are_resent_not_executed_twice(monkeypatch):
 
     monkeypatch.setattr(MockVehicle, "_ack", lossy_ack)
     monkeypatch.setattr(MockVehicle, "_command", counting_command)
-    async with fleet_for(1, fail_prob=0.0) as fleet:
+    async with fleet_for(BY_HAND, fail_prob=0.0) as fleet:
         clock = Clock(SPEEDUP)
         [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         try:
@@ -319,7 +332,7 @@ async def test_lost_gripper_acks_are_resent_not_executed_twice(monkeypatch):
 
 @pytest.mark.asyncio
 async def test_two_vehicles_on_one_url_share_one_mavsdk_instance():
-    async with fleet_for(2, shared_port=True) as fleet:
+    async with fleet_for(MissionConfig(uavs=2, deconflict=False), shared_port=True) as fleet:  # by hand (BY_HAND)
         clock = Clock(SPEEDUP)
         [url] = set(fleet.mavsdk_connection_strings)
         vs = await connect_mavsdk_fleet([url, url], clock, site_bricks=IDS, origin=fleet.site_origin)
@@ -444,11 +457,12 @@ async def test_strict_start_up_on_mavsdk(autopilot):
     MIS_TAKEOFF_ALT whatever is asked): MAVSDK's start-up retries, skips Hold, arms before
     GUIDED where it must, accepts the autopilot's take-off height, and flies the mission."""
     log = EventLog()
-    async with fleet_for(2, fail_prob=0.0, seed=4, autopilot=autopilot, profile="strict") as fleet:
+    cfg = MissionConfig(uavs=2, max_mission_s=60.0)
+    async with fleet_for(cfg, fail_prob=0.0, seed=4, autopilot=autopilot, profile="strict") as fleet:
         clock = Clock(SPEEDUP)
         vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS, grasp="sensor", gripper_offset_m=0.3)
         try:
-            await run_mission(MissionConfig(uavs=2, max_mission_s=60.0), vehicles=vs, clock=clock, log=log)
+            await run_mission(cfg, vehicles=vs, clock=clock, log=log)
         finally:
             await close_all(vs)
         placed = on_the_wall(log)
@@ -461,7 +475,7 @@ async def test_strict_start_up_on_mavsdk(autopilot):
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 async def test_the_vehicles_own_cruise_speed_sets_the_flight_budgets(autopilot):
     """MPC_XY_CRUISE (PX4) or WPNAV_SPEED (ArduPilot, cm/s), read with MAVSDK's Param plugin."""
-    async with fleet_for(1, autopilot=autopilot, horizontal_speed_m_s=1.2) as fleet:
+    async with fleet_for(BY_HAND, autopilot=autopilot, horizontal_speed_m_s=1.2) as fleet:
         [v] = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, Clock(SPEEDUP), origin=fleet.site_origin,
                                          site_bricks=IDS)
         try:
@@ -479,9 +493,9 @@ async def test_two_autopilots_with_one_system_id_are_refused():
     from skymason.mock_autopilot.udp import free_udp_ports
 
     [port] = free_udp_ports(1)
-    async with fleet_for(1, client_port_base=port) as first:
+    async with fleet_for(BY_HAND, client_port_base=port) as first:
         await asyncio.sleep(0.3)  # booted 0.3 s (9 mission s) apart
-        async with fleet_for(1, client_port_base=port):
+        async with fleet_for(BY_HAND, client_port_base=port):
             [v] = await connect_mavsdk_fleet([f"udpin://127.0.0.1:{port}"], Clock(SPEEDUP), origin=first.site_origin,
                                              site_bricks=IDS)
             try:

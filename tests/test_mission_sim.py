@@ -216,7 +216,7 @@ def _fleet_with_grippers(fail_probs, seed=0):
     """Simulated vehicles with their own gripper failure probabilities (1.0: broken)."""
     import random
 
-    from skymason.mission.runner import prepare, spawn_point
+    from skymason.mission.runner import MAVLINK_SLOT_S, deconfliction_plan, prepare, vehicle_margin_m
     from skymason.vehicles.clock import Clock
     from skymason.vehicles.simulated import SimulatedSite, SimulatedVehicle
 
@@ -224,7 +224,10 @@ def _fleet_with_grippers(fail_probs, seed=0):
     prep = prepare(cfg)
     clock = Clock()
     site = SimulatedSite(prep.structure, prep.graph)
-    vs = [SimulatedVehicle(k, site, clock, start=spawn_point(prep.structure, k, len(fail_probs)),
+    # the default mission (deconflicted): vehicles given to run_mission fly by the plan it makes
+    # for given vehicles (their margin and slot), so each starts at that plan's spawn point
+    plan = deconfliction_plan(cfg, prep, len(fail_probs), vehicle_margin_m(cfg), MAVLINK_SLOT_S)
+    vs = [SimulatedVehicle(k, site, clock, start=plan.spawn(k),
                            rng=random.Random(f"{seed}/{k}"), fail_prob=p)
           for k, p in enumerate(fail_probs, start=1)]
     return cfg, vs, clock, site

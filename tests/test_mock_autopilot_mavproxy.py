@@ -90,20 +90,17 @@ async def test_mavproxy_watches_a_mission_through_the_ground_station_link(tmp_pa
     """Every mock vehicle has a second, ground-station link (like PX4 SITL's to 14550): MAVProxy
     listening there sees every vehicle while skymason flies the mission on the first links,
     and the mission loses nobody."""
-    from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
-    from skymason.mock_autopilot.site import site_from_structure
     from skymason.mock_autopilot.udp import free_udp_ports
     from skymason.mission.config import MissionConfig
     from skymason.mission.mavlink_backend import fly
-    from skymason.planner.library import load_structure
+    from tests.helpers import mission_fleet
 
     exe = _mavproxy()
     assert exe is not None, "MAVProxy is not installed: pip install -e '.[test]'"
-    s = load_structure("icuas2020")
-    st = s.stock
     [gcs_port] = free_udp_ports(1)
-    async with MockFleet(n=2, site=site_from_structure(s), speedup=20.0, gcs_port=gcs_port,
-                         spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), 2)) as fleet:
+    cfg = MissionConfig(uavs=2, fail_prob=0.0, max_mission_s=40.0)
+    # the default mission (deconflicted): the mock laid out by its plan's pads and spawns
+    async with mission_fleet(cfg, speedup=20.0, gcs_port=gcs_port) as fleet:
         env = dict(os.environ, HOME=str(tmp_path), PYTHONUNBUFFERED="1")
         proc = await asyncio.create_subprocess_exec(
             sys.executable, exe, f"--master=udpin:127.0.0.1:{gcs_port}", "--default-modules=cmdlong",
@@ -118,8 +115,7 @@ async def test_mavproxy_watches_a_mission_through_the_ground_station_link(tmp_pa
 
         reader = asyncio.ensure_future(read())
         try:
-            r = await fly(MissionConfig(uavs=2, fail_prob=0.0, max_mission_s=40.0), fleet.connection_strings, origin=fleet.site_origin,
-                          speedup=20.0)
+            r = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=20.0)
             out = "".join(lines)
             assert "Detected vehicle 1:1" in out and "Detected vehicle 2:1" in out, out
             assert r.placed >= 3 and not any(u.lost for u in r.per_uav)

@@ -15,10 +15,9 @@ from skymason.mission.config import MissionConfig
 from skymason.mission.events import EventLog
 from skymason.mission.mavlink_backend import fly
 from skymason.mission.pick_and_place import MAX_VEHICLE_ERRORS
-from skymason.mock_autopilot.fleet import MockFleet, SpawnLayout
-from skymason.mock_autopilot.site import site_from_structure
 from skymason.planner.assembly_graph import AssemblyGraph
 from skymason.planner.library import load_structure
+from tests.helpers import mission_fleet
 from tests.mock_scenarios import acked, airborne, fly_mission, landed, latlon, make, mode, set_param, texts
 
 GPS, BATTERY, RC, LINK, MOTOR = (M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_UNIT_SYSTEM_BATTERY, M.FAILURE_UNIT_SYSTEM_RC_SIGNAL,
@@ -258,11 +257,11 @@ async def test_gps_loss_lands_the_vehicle_and_the_mission_reallocates_its_task()
     planner re-allocates the task. The vehicle still answers, so its robot rejoins and is
     refused again, until MAX_VEHICLE_ERRORS + 1 errors make it lost for good. UAV 1 builds the wall."""
     s = load_structure("gen:segments=2,layers=2,length=2")
-    st = s.stock
     log = EventLog()
     speedup = 30.0
-    async with MockFleet(n=2, site=site_from_structure(s), speedup=speedup,
-                         spawn=SpawnLayout.behind_stock((st.north_m, st.east_m, st.down_m), 2)) as fleet:
+    cfg = MissionConfig(uavs=2, structure=s)
+    # the default mission (deconflicted): the mock laid out by its plan's pads and spawns
+    async with mission_fleet(cfg, speedup=speedup) as fleet:
         assigned = asyncio.Event()  # UAV 2 holds a task
         log.listeners.append(lambda rec: assigned.set() if rec["event"] == "assigned" and rec["uav"] == 2 else None)
 
@@ -272,7 +271,7 @@ async def test_gps_loss_lands_the_vehicle_and_the_mission_reallocates_its_task()
             assert fleet.vehicle(2).inject_failure(GPS, OFF, fleet.now_s()) == M.MAV_RESULT_ACCEPTED
 
         task = asyncio.ensure_future(lose_gps())
-        r = await fly(MissionConfig(uavs=2, structure=s), fleet.connection_strings, origin=fleet.site_origin,
+        r = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin,
                       speedup=speedup, log=log)
         await task
         v2 = fleet.vehicle(2)

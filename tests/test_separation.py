@@ -68,7 +68,9 @@ def test_separation_must_be_sane():
 def test_the_undeconflicted_default_mission_loses_separation_and_says_where():
     """The issue's finding, now visible: icuas2020, 3 UAVs, seed 0, one stock point."""
     log = EventLog()
-    r = simulate(MissionConfig(), log=log)
+    # the paper's (formerly the default) mission, undeconflicted on purpose: deconflict is
+    # MissionConfig's default now, so it is asked for explicitly
+    r = simulate(MissionConfig(deconflict=False), log=log)
     losses = log.of("separation_loss")
     assert r.separation_losses == len(losses) > 10 and r.min_separation_m < 0.5
     e = losses[0]
