@@ -120,6 +120,7 @@ class DeconflictedVehicle(VehicleWrapper):
         out now (:meth:`~skymason.planner.airspace.AirspaceReservations.leave`)."""
         patience_s = self.park_after_s if patience_s is None else patience_s
         t0 = next_report = self.clock.now()
+        await self.inner.check_alive()  # a lost vehicle is granted nothing (a grant is a sign of life)
         try:
             while True:
                 self._wake.clear()
@@ -200,9 +201,11 @@ class DeconflictedVehicle(VehicleWrapper):
         """The vehicle has been silent past the rejoin window: its reservation shrinks to where
         it was last known and the leg it was flying, all it may still do by itself. It is
         never given up while the vehicle may be in the air (silent is not gone); a rejoin
-        (:meth:`start`) starts from it. Given up only if a site camera (``observe``) is
-        there and no longer sees the UAV in the air (it fell)."""
-        if self.observe is not None and self.uav_id not in self.observe():
+        (:meth:`start`) starts from it. Given up if a site camera (``observe``) no longer
+        sees the UAV in the air (it fell), or if there is no camera to tell (MAVLink vehicles
+        without a site component: the airspace of a vehicle silent past the window is given
+        back, as it must be for the others to finish, at the risk that it comes back)."""
+        if self.observe is None or self.uav_id not in self.observe():
             self.reservations.release(self.uav_id)
             return
         if self.reservations.held(self.uav_id) is not None:

@@ -144,6 +144,7 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
                 log.emit(now, uav, "hold", brick.id)
             if give_up is not None and give_up(now - held_since):
                 return Delivery.ABANDONED
+            await vehicle.check_alive()  # a UAV lost while it holds is noticed now, not at the next command
             with _span(stats, clock, "holding", brick.id):
                 await clock.sleep(hold_s)
             stats.waiting_s += clock.now() - now

@@ -134,15 +134,19 @@ def vehicle_margin_m(cfg: MissionConfig) -> float:
 
 
 def deconflicted(prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock, log: EventLog | None,
-                 plan: AirspacePlan | LanePlan, observe: Callable[[], dict[int, Ned]]) -> list[Vehicle]:
+                 plan: AirspacePlan | LanePlan, observe: Callable[[], dict[int, Ned]],
+                 camera: bool = True) -> list[Vehicle]:
     """``vehicles`` flying by ``plan``: in lanes and turns, seeing each other through
     ``observe`` (a site camera), or along routes granted by one set of airspace reservations
-    with the plan's margin over the protected volumes."""
+    with the plan's margin over the protected volumes. ``camera=False``: ``observe`` is only the
+    vehicles' own telemetry (MAVLink), which cannot tell a silent UAV that fell from one still
+    in the air (:meth:`~skymason.mission.deconflict.DeconflictedVehicle.contain`)."""
     if isinstance(plan, LanePlan):
         return [LaneVehicle(v, plan, clock, observe, log=log) for v in vehicles]
     reservations = AirspaceReservations(plan.separation, plan.margin_m)
     return [DeconflictedVehicle(v, plan, reservations, clock, approach_m=prep.model.approach_m,
-                                hover_m=prep.model.hover_m, log=log, observe=observe) for v in vehicles]
+                                hover_m=prep.model.hover_m, log=log, observe=observe if camera else None)
+            for v in vehicles]
 
 
 async def run_mission(
@@ -190,7 +194,7 @@ async def run_mission(
         given = list(vehicles)
         vehicles = deconflicted(prep, given, clock, log,
                                 deconfliction_plan(cfg, prep, len(given), vehicle_margin_m(cfg), MAVLINK_SLOT_S),
-                                lambda: {v.uav_id: v.position for v in given})
+                                lambda: {v.uav_id: v.position for v in given}, camera=False)
     if site is not None and (cfg.watch_separation or cfg.deconflict):
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
 
