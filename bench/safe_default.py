@@ -91,12 +91,14 @@ def rates() -> None:
             simulate(MissionConfig(seed=s, **kw))  # type: ignore[arg-type]
         return 30 / (time.perf_counter() - t)
 
-    plain, watched, deconflicted = per_s(deconflict=False, watch_separation=False), per_s(deconflict=False), \
-        per_s()
+    plain, watched = per_s(deconflict=False, watch_separation=False), per_s(deconflict=False)
+    unwatched, deconflicted = per_s(watch_separation=False), per_s()
     print("\nsimulated missions per second (icuas2020, 3 UAVs, p = 0.25, one process, 30 seeds)")
     print(f"  undeconflicted, no separation watch  {plain:7.1f}")
     print(f"  undeconflicted, watched              {watched:7.1f}  (watching costs {100 * (1 - watched / plain):.0f} %)")
-    print(f"  deconflicted (the default)           {deconflicted:7.1f}  ({deconflicted / plain:.2f}x the plain rate)")
+    print(f"  deconflicted, no separation watch    {unwatched:7.1f}")
+    print(f"  deconflicted, watched (the default)  {deconflicted:7.1f}  (watching costs "
+          f"{100 * (1 - deconflicted / unwatched):.0f} %; {deconflicted / plain:.2f}x the undeconflicted plain rate)")
 
 
 def main() -> None:

@@ -195,7 +195,8 @@ async def run_mission(
         vehicles = deconflicted(prep, given, clock, log,
                                 deconfliction_plan(cfg, prep, len(given), vehicle_margin_m(cfg), MAVLINK_SLOT_S),
                                 lambda: {v.uav_id: v.position for v in given}, camera=False)
-    if site is not None and (cfg.watch_separation or cfg.deconflict):
+    # the watch is the communication-less lanes' camera; the centralized visits need none
+    if site is not None and (cfg.watch_separation or (cfg.deconflict and cfg.strategy == "decentralized")):
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))
 
         def on_loss(loss: SeparationLoss) -> None:
