@@ -11,7 +11,8 @@ RUNS = 24
 
 
 def rows(runs=RUNS, **kw):
-    res = [simulate(MissionConfig(seed=s, **kw)) for s in range(runs)]
+    # the paper's experiments ignore collisions: undeconflicted, as --preset paper flies them
+    res = [simulate(MissionConfig(seed=s, deconflict=False, watch_separation=False, **kw)) for s in range(runs)]
     assert all(r.complete for r in res)
     return statistics.median(r.makespan_s for r in res), statistics.median(r.active_ratio for r in res)
 
