@@ -7,9 +7,9 @@ is the wall itself. At the wall a robot looks again: if the slot is already fill
 robot took the brick over), it drops its brick.
 
 Deconflicted (vehicles in lanes, :class:`~skymason.mission.lane_vehicle.LaneVehicle`), the robot's
-gate also waits for the way in to the slot (:meth:`~skymason.mission.lane_vehicle.LaneVehicle.enter`)
-before the first release, and drops the brick at its holding point if the slot is seen filled
-meanwhile; the offline partition is then :func:`lane_partition_method`'s, and the lanes'
+gate waits for the brick's dependencies and then for the way in to the slot
+(:meth:`~skymason.mission.lane_vehicle.LaneVehicle.enter`) before the first release, and drops the
+brick at its holding point if the slot is seen filled meanwhile; the offline partition is then :func:`lane_partition_method`'s, and the lanes'
 holding points are put where each UAV's bricks are.
 """
 
@@ -111,17 +111,17 @@ async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure
             seen = await vehicle.observe_site()
             if brick.id in seen:
                 return GateAnswer.CLOSED, 0.0
-            if not graph.is_feasible(brick.id, seen):
-                return GateAnswer.HOLD, observe_period_s
-            if entry is not None:  # the way in to the slot, unless the slot is seen filled meanwhile
+            if entry is not None:  # its dependencies, then the way in, unless the slot is seen filled meanwhile
                 t = clock.now()
                 try:
-                    went_in = await entry(brick, lambda wall: graph.is_feasible(brick.id, wall), t)
+                    went_in = await entry(brick, lambda wall: graph.is_feasible(brick.id, wall),
+                                          t if graph.is_feasible(brick.id, seen) else None)
                 finally:
                     stats.waiting_s += clock.now() - t
                     stats.span("holding", t, clock.now(), brick.id)
-                if not went_in:
-                    return GateAnswer.CLOSED, 0.0
+                return (GateAnswer.GO if went_in else GateAnswer.CLOSED), 0.0
+            if not graph.is_feasible(brick.id, seen):
+                return GateAnswer.HOLD, observe_period_s
             return GateAnswer.GO, 0.0
 
         outcome = await pick_and_place(vehicle, structure, brick, gate, clock, log, stats, hover_m,

@@ -123,8 +123,11 @@ class LaneVehicle(VehicleWrapper):
         return ok
 
     async def _out(self, brick: Brick) -> None:
+        """Out of the zone the way the visit came, and on to the pad: whatever the robot does
+        next (another brick, or the same one again after it fell) starts with a grasp there."""
         await self._fly(self.plan.visit(self.uav_id, brick)[1])
         self._visiting = None
+        await self._lane(self.plan.pad_hover(self.uav_id))
 
     async def _fly(self, waypoints: list[Ned]) -> None:
         for wp in waypoints:
@@ -132,12 +135,13 @@ class LaneVehicle(VehicleWrapper):
 
     async def enter(self, brick: Brick, feasible: Callable[[AbstractSet[int]], bool] | None = None,
                     feasible_seen_s: float | None = None) -> bool:
-        """Go in to ``brick``'s approach point, when nobody seen in the zone may come in the way
-        (module docstring); ``True`` once there. ``False`` (back at the holding point, the brick
-        held) as soon as the brick is seen on the wall. ``feasible(wall)`` says whether every
-        dependency is on the wall (the robot's gate knows); ``feasible_seen_s``, when the robot
-        saw it so: the UAV goes in only for a brick seen feasible a quarter of a slot before it
-        decides (without ``feasible``, any brick is taken for feasible since ever)."""
+        """Go in to ``brick``'s approach point, once every dependency is on the wall and nobody
+        seen in the zone may come in the way (module docstring); ``True`` once there. ``False``
+        (back where it waited, the brick held) as soon as the brick is seen on the wall.
+        ``feasible(wall)`` says whether every dependency is on the wall (the robot's gate knows);
+        ``feasible_seen_s``, when the robot last saw it so. The UAV goes in only for a brick it
+        saw feasible a quarter of a slot before it decides (without ``feasible``, any brick is
+        taken for feasible since ever), and looks at the wall every quarter slot until then."""
         if self._at_slot == brick.id:
             return True
         await self._leave_zone()
@@ -152,16 +156,17 @@ class LaneVehicle(VehicleWrapper):
             now = clock.now()
             k = plan.slot(now)
             start = k * s
-            if now - start <= s / 4 + 1e-9:  # early enough in the slot to decide in it
+            deciding = now - start <= s / 4 + 1e-9  # early enough in the slot to decide in it
+            if deciding or ready_s == math.inf:
                 wall = await self.inner.observe_site()
                 if brick.id in wall:
                     self.filled += 1
                     return False
-                if feasible is not None and feasible(wall):
-                    ready_s = min(ready_s, clock.now())
-                if ready_s > start - s / 4 + 1e-9:
-                    pass  # not seen feasible long enough ago: look again next slot
-                elif (first := self._in_the_way(brick, wall, None)) is None:
+                if ready_s == math.inf and feasible is not None and feasible(wall):
+                    ready_s = clock.now()
+            if deciding and ready_s <= start - s / 4 + 1e-9:  # seen feasible long enough ago
+                first = self._in_the_way(brick, wall, None)
+                if first is None:
                     self.zone_busy += 1
                 else:
                     await self.inner.fly_to(flag)
@@ -178,13 +183,15 @@ class LaneVehicle(VehicleWrapper):
                             break
                         self.yielded += 1
                     await self.inner.fly_to(wait)  # not there in time, or somebody in the way: another slot
-            now = clock.now()
-            if self.log is not None and now >= next_report:  # alive, waiting for the way in
-                self.log.emit(now, me, "airspace_wait", brick.id,
-                              to=[round(v, 2) for v in slot_approach(brick, plan.approach_m).as_tuple()])
-                next_report = now + self.report_every_s
+                now = clock.now()
+                if self.log is not None and now >= next_report:  # alive, waiting for the way in
+                    self.log.emit(now, me, "airspace_wait", brick.id,
+                                  to=[round(v, 2) for v in slot_approach(brick, plan.approach_m).as_tuple()])
+                    next_report = now + self.report_every_s
             await self.inner.check_alive()
-            await clock.sleep_until((plan.slot(clock.now()) + 1) * s)
+            now = clock.now()
+            step = s if ready_s < math.inf else s / 4  # waiting for the brick's dependencies: a look every quarter slot
+            await clock.sleep_until((math.floor(now / step + 1e-9) + 1) * step)
         self.visits += 1
         self._at_slot = brick.id
         self._visiting = brick
