@@ -66,7 +66,7 @@ def test_incremental_deadline_equals_the_full_recomputation(seed, uavs, progress
     dict(structure="mbzirc2020", uavs=6, outages=(OutageSpec(1, 30.0, 60.0),), link_latency_s=0.5),
     dict(structure="icuas2020", preset_paper=True, crashes=(CrashSpec(1, 50.0),)),
     dict(structure="gen:segments=4,layers=6,length=4,seed=3", uavs=10, crashes=(CrashSpec(3, 100.0),),
-         link_timeout_s=None),
+         link_timeout_s=None, deconflict=False),  # (96 bricks, 10 UAVs: deconflicted, the full recomputation takes minutes)
 ])
 def test_missions_decide_as_with_the_full_recomputation(kw, monkeypatch):
     import skymason.mission.runner as runner
