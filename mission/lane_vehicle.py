@@ -61,16 +61,25 @@ class LaneVehicle(VehicleWrapper):
         self._home: Ned | None = None
         self._at_slot: int | None = None  # the brick whose approach point the UAV is at, in the zone
         self._visiting: Brick | None = None  # the brick of the visit under way (in the zone)
+        # a vehicle that keeps to lanes already (a lane vehicle behind a proxy): its lanes are the
+        # ones the UAVs fly, and this one only passes everything through
+        under = getattr(inner, "plan", None)
+        self.passes_through = isinstance(under, LanePlan)
+        if isinstance(under, LanePlan):
+            self.plan = under
 
     @property
     def pick_pad(self) -> Ned:
-        return self.plan.pads[self.uav_id - 1]
+        return self.inner.pick_pad if self.passes_through and self.inner.pick_pad is not None \
+            else self.plan.pads[self.uav_id - 1]
 
     @property
     def hold(self) -> Ned:
         return self.plan.holds[self.uav_id - 1]
 
     async def start(self) -> None:
+        if self.passes_through:
+            return await self.inner.start()
         await self.inner.start()
         if self._home is None:
             home = self.inner.home_point
@@ -95,15 +104,20 @@ class LaneVehicle(VehicleWrapper):
     def wait_point(self, brick: Brick) -> Ned:
         """Over the brick's foot in the UAV's lane, at the holding altitude (not the segment's
         shared safe point)."""
-        return self.plan.wait_point(self.uav_id, brick)
+        under = self.inner.wait_point(brick) if self.passes_through else None
+        return under if under is not None else self.plan.wait_point(self.uav_id, brick)
 
     async def fly_to(self, target: Ned) -> None:
         """In the lane to ``target``."""
+        if self.passes_through:
+            return await self.inner.fly_to(target)
         await self._leave_zone()
         if self.inner.position.distance_to(target) > 1e-6:
             await self._lane(target)
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
+        if self.passes_through:
+            return await self.inner.pick(brick, stock)
         await self._leave_zone()
         return await self.inner.pick(brick, self.pick_pad)
 
@@ -112,6 +126,8 @@ class LaneVehicle(VehicleWrapper):
         UAV at the slot for the next one (the robot tries again); a placed or fallen brick sends
         it out and up. Seen on the wall while waiting to go in: no release, ``False``, the
         brick still held (the robot's gate then lets it go)."""
+        if self.passes_through:
+            return await self.inner.place(brick)
         if self._at_slot != brick.id and not await self.enter(brick):
             return False
         ok = await self.inner.place(brick)
@@ -134,14 +150,15 @@ class LaneVehicle(VehicleWrapper):
             await self.inner.fly_to(wp)
 
     async def enter(self, brick: Brick, feasible: Callable[[AbstractSet[int]], bool] | None = None,
-                    feasible_seen_s: float | None = None) -> bool:
+                    feasible_seen_s: float | None = None, give_up_s: float | None = None) -> bool:
         """Go in to ``brick``'s approach point, once every dependency is on the wall and nobody
         seen in the zone may come in the way (module docstring); ``True`` once there. ``False``
         (back where it waited, the brick held) as soon as the brick is seen on the wall.
         ``feasible(wall)`` says whether every dependency is on the wall (the robot's gate knows);
         ``feasible_seen_s``, when the robot last saw it so. The UAV goes in only for a brick it
         saw feasible a quarter of a slot before it decides (without ``feasible``, any brick is
-        taken for feasible since ever), and looks at the wall every quarter slot until then."""
+        taken for feasible since ever), and looks at the wall every quarter slot until then;
+        ``False`` too if it is not feasible after ``give_up_s``."""
         if self._at_slot == brick.id:
             return True
         await self._leave_zone()
@@ -151,9 +168,11 @@ class LaneVehicle(VehicleWrapper):
             await self._lane(wait)
         s = plan.slot_s
         ready_s = -math.inf if feasible is None else (math.inf if feasible_seen_s is None else feasible_seen_s)
-        next_report = clock.now()
+        next_report = t0 = clock.now()
         while True:
             now = clock.now()
+            if give_up_s is not None and ready_s == math.inf and now - t0 >= give_up_s:
+                return False
             k = plan.slot(now)
             start = k * s
             deciding = now - start <= s / 4 + 1e-9  # early enough in the slot to decide in it
@@ -198,6 +217,21 @@ class LaneVehicle(VehicleWrapper):
         await self._fly(plan.visit(me, brick)[0])
         return True
 
+    def in_the_air(self) -> set[int]:
+        """The other UAVs the site sees in the air."""
+        return {u for u in self.observe() if u != self.uav_id}
+
+    def being_brought(self, wall: AbstractSet[int]) -> set[int]:
+        """The open bricks (every dependency on ``wall``) that the other UAVs are seen bringing:
+        waiting over their foot, or on their way to them (:meth:`~skymason.planner.lanes.LanePlan.bringing`)."""
+        plan = self.plan
+        cands = plan.open_feasible(wall)
+        out: set[int] = set()
+        for u, p in self.observe().items():
+            if u != self.uav_id:
+                out.update(plan.bringing(u, p, cands))
+        return out
+
     def _in_the_way(self, brick: Brick, wall: AbstractSet[int],
                     then: tuple[frozenset[int], int] | None) -> frozenset[int] | None:
         """``None`` if a UAV seen in the zone now may come in the way of the visit to ``brick``;
@@ -219,6 +253,8 @@ class LaneVehicle(VehicleWrapper):
     # -- the rest ----------------------------------------------------------------------------------
     async def drop(self) -> None:
         """Let the brick go at the UAV's holding point, off the wall (out of the zone first)."""
+        if self.passes_through:
+            return await self.inner.drop()
         await self._leave_zone()
         if self.inner.position.distance_to(self.hold) > 1e-6:
             await self._lane(self.hold)
@@ -226,6 +262,8 @@ class LaneVehicle(VehicleWrapper):
 
     async def land(self) -> None:
         """Home along the lane, and straight down."""
+        if self.passes_through:
+            return await self.inner.land()
         await self._leave_zone()
         if self._home is not None:
             await self._lane(self._home.above(self.plan.hover_m))

@@ -381,6 +381,19 @@ class LanePlan:
         return [b.id for b in self.structure.bricks
                 if b.id not in placed and all(d in placed for d in deps.get(b.id, ()))]
 
+    def bringing(self, other: int, seen_at: Ned, candidates: Collection[int]) -> list[int]:
+        """Which of ``candidates`` (open feasible bricks) UAV ``other``, seen at ``seen_at``, may
+        be bringing: seen waiting over their foot at the holding altitude, or on its way to them
+        in the zone."""
+        index, tol = self._index, self.tolerance_m
+        if self.in_zone(seen_at):
+            on = {j for j, _ in self._on_visits(other, seen_at)}
+            return [b for b in candidates if index.get(b) in on]
+        if abs(seen_at.down_m - self.hold_down_m) > tol or abs(self._across(seen_at) - self._lane_x[other - 1]) > tol:
+            return []
+        along = self._along(seen_at)
+        return [b for b in candidates if b in index and abs(self._ax_along[index[b]] - along) <= tol]
+
     def blocks(self, other: int, seen_at: Ned, uav: int, brick: Brick, candidates: Collection[int]) -> bool:
         """Could UAV ``other``, seen at ``seen_at`` in the zone, come within the separation (and
         the margin) of UAV ``uav``'s visit to ``brick``? ``candidates``: the bricks it may be
