@@ -211,6 +211,12 @@ def metis_method(ctx: SearchContext, seed: int) -> list[int]:
     return best[1].part
 
 
+ZONE_WEIGHT = 3.0
+"""How much more a second of a UAV's way across the wall costs, per UAV share of bricks within
+the separation's reach of the brick (``zones``): where the wall is one conflict zone (every slot
+within reach of every other), a long way across keeps everybody else's work waiting, and lanes
+far off such a wall get little of it."""
+
 ZONE_SLACK = 0.05
 """How much over the least achievable largest load (a fraction of it) ``zones`` may let a UAV's
 load grow to cut the wall where fewer dependencies cross."""
@@ -221,7 +227,8 @@ def zones(ctx: SearchContext, seed: int) -> list[int]:
     from the stock toward the wall, UAV by UAV across): the bricks in order across the lanes,
     cut into ``n`` contiguous runs, run k to the UAV of the k-th lane from the left. A brick
     costs a UAV its expected task time plus the way across from its lane and back (its level
-    leg, at cruise speed): the cuts first make the largest cost as small as it can be (a UAV
+    leg, at cruise speed), the more so where many bricks are within the separation's reach of
+    it (:data:`ZONE_WEIGHT`): the cuts first make the largest cost as small as it can be (a UAV
     whose lane is off the wall gets little or nothing), then, within :data:`ZONE_SLACK` of it,
     cross as few dependencies as they can (the second criterion, eq. 10's direct part)."""
     s = ctx.structure
@@ -237,12 +244,18 @@ def zones(ctx: SearchContext, seed: int) -> list[int]:
     x = [p.north_m * v[0] + p.east_m * v[1] for p in pos]
     y = [p.north_m * u[0] + p.east_m * u[1] for p in pos]
     order = sorted(range(N), key=lambda i: (round(x[i], 6), round(y[i], 6), s.brick(ctx.ids[i]).layer, ctx.ids[i]))
+    # how contended each brick's neighbourhood is: the bricks within the separation's reach of
+    # it, in UAV shares (a way across there keeps that many UAVs' work waiting)
+    reach = DEFAULT_SEPARATION.horizontal_m + 0.05
+    share = max(N / n, 1.0)
+    busy = [sum(1 for j in range(N) if (x[i] - x[j]) ** 2 + (y[i] - y[j]) ** 2 < reach * reach) / share
+            for i in range(N)] if N <= 3000 else [1.0] * N
     # prefix sums of each lane's costs, in that order
     pre: list[list[float]] = []
     for k in lanes:
         acc, row = 0.0, [0.0]
         for i in order:
-            acc += ctx.w[i] + 2.0 * abs(x[i] - lane_x[k]) / speed
+            acc += ctx.w[i] + 2.0 * (1.0 + ZONE_WEIGHT * busy[i]) * abs(x[i] - lane_x[k]) / speed
             row.append(acc)
         pre.append(row)
 
