@@ -212,6 +212,10 @@ class DeconflictedVehicle(VehicleWrapper):
             here = self.inner.position
             self.reservations.progress(self.uav_id, [here] + ([self._leg_to] if self._leg_to is not None else []))
 
+    def holds_air(self) -> bool:
+        """Is airspace reserved for this UAV (it is, or may still be, in the air)?"""
+        return self.reservations.held(self.uav_id) is not None
+
     def wait_point(self, brick: Brick) -> Ned:
         """Not the segment's safe point, shared by every UAV working on that segment: where
         the UAV waits with ``brick`` for its visit. Its own pad hover point, where it grasps,

@@ -241,6 +241,27 @@ async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: Uav
     return False
 
 
+async def _bring_home_if_it_returns(vehicle: Vehicle, clock: Clock, log: EventLog,
+                                    mission_done: Callable[[], bool], period_s: float = 1.0) -> None:
+    """A vehicle silent past the rejoin window whose airspace is still held for it
+    (``vehicle.holds_air()``: deconfliction keeps the air of a UAV that may still be flying):
+    watch for it to answer again, and then land it, so that the air it holds is given back
+    and it is not left in the air. Returns at once for a vehicle that holds no air, and once
+    the mission is done."""
+    holds_air = getattr(vehicle, "holds_air", None)
+    if holds_air is None:
+        return
+    while holds_air() and not mission_done():
+        await clock.sleep(period_s)
+        if (await vehicle.health()).alive:
+            log.emit(clock.now(), vehicle.uav_id, "rejoined", reason="after the rejoin window: sent home")
+            try:
+                await vehicle.land()
+            except VehicleError:
+                pass
+            return
+
+
 async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[UavStats]], clock: Clock, log: EventLog,
                         stats: UavStats, *, on_lost: Callable[[str], Awaitable[object]] | None = None,
                         mission_done: Callable[[], bool], window_s: float) -> UavStats:
@@ -275,6 +296,8 @@ async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[Uav
                 back = errors <= MAX_VEHICLE_ERRORS and await await_return(
                     vehicle, clock, log, stats, mission_done=mission_done, window_s=window_s)
             if not back:
+                if errors <= MAX_VEHICLE_ERRORS:
+                    await _bring_home_if_it_returns(vehicle, clock, log, mission_done)
                 stats.lost = True
                 stats.finished_s = lost_at
                 return stats
