@@ -393,6 +393,7 @@ async def run_mission(
     complete = placed == n_bricks
     if not complete and end_reason == "complete":
         end_reason = "all UAVs lost" if all(s.lost for s in stats.values()) else "incomplete"
+    zoned = cfg.deconflict and site is not None
     result = MissionResult(
         structure=prep.structure.name,
         strategy=cfg.strategy,
@@ -405,9 +406,8 @@ async def run_mission(
             prep.graph, work, n, gated_on_reports=cfg.strategy == "centralized",
             # deconflicted simulated runs: the busiest work zone's releases one at a time (a
             # MAVLink release need not hover at the approach point for place_s)
-            **({"separation": Separation(cfg.separation_m, cfg.separation_height_m), "model": prep.model,
-                "transitions": not any(s.lost for s in stats.values())} if cfg.deconflict and site is not None
-               else {})).bound_s,
+            separation=Separation(cfg.separation_m, cfg.separation_height_m) if zoned else None,
+            model=prep.model if zoned else None, transitions=not any(s.lost for s in stats.values())).bound_s,
         expected_lower_bound_s=expected,
         reallocations=link.reallocations + (resumed.reallocations if resumed is not None else 0),
         dropped_bricks=sum(s.dropped for s in stats.values()),
