@@ -183,14 +183,14 @@ def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Seque
                              mission_done: Callable[[], bool] = lambda: False,
                              ) -> tuple[list[Coroutine[Any, Any, UavStats]], NoLink]:
     """Partition offline, then one independent agent and robot per vehicle. Vehicles in lanes
-    (:class:`LaneVehicle`) get :func:`lane_partition_method`'s partition, their holding points
-    where their bricks are, and an entry gate."""
+    (:class:`LaneVehicle`) get :func:`lane_partition_method`'s partition, their plan the bricks'
+    dependencies, and their robots an entry gate and the early fetch (module docstring)."""
     lanes = next((v.plan for v in vehicles if isinstance(v, LaneVehicle)), None)
     own = [isinstance(v, LaneVehicle) and not v.passes_through for v in vehicles]  # lanes of their own
     method = cfg.partition if lanes is None else lane_partition_method(cfg.partition)
     part = prep.partition(method, len(vehicles), budget_s=cfg.partition_budget_s)
     if lanes is not None:
-        lanes.place_holds(part.assignment, prep.graph.deps)
+        lanes.set_dependencies(prep.graph.deps)
     agents = [
         CommunicationlessAgent(v.uav_id, prep.graph, part.assignment, threshold_s=cfg.threshold_s,
                                policy=cfg.policy, heuristic=cfg.heuristic, seed=cfg.seed, takeover=cfg.takeover,

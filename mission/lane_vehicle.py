@@ -7,18 +7,24 @@ and nothing else: no message to or from anyone. Its inputs besides its own vehic
 the site shows: ``observe()``, the positions of the UAVs in the air as the site sees them (a
 camera over the site: the same observation channel as the wall's), and the wall itself.
 
-- Every flight outside the zone is in the UAV's own lane: up to the holding altitude, along
-  the lane, down (its pad, its holding point, its spawn point are all in it).
+- Every flight outside the zone is in the UAV's own lane (:meth:`~skymason.planner.lanes.LanePlan.lane_route`):
+  one straight leg behind the holding row, level at the holding altitude beyond it (its pad,
+  its spawn point, its holding point and where it waits with a brick are all in it).
 - A segment's safe point (where a robot waits with its brick) is over the brick's foot in the
   UAV's lane, at the holding altitude (:meth:`~skymason.planner.lanes.LanePlan.wait_point`); a
   brick is let go of at the UAV's holding point, off the wall.
-- :meth:`LaneVehicle.enter` waits at the holding point for a slot in which nobody seen in
-  the zone may come in the way of the visit (:meth:`~skymason.planner.lanes.LanePlan.blocks`),
-  goes down to the flag point, looks again at the slot's end and goes in (or back up, and
-  another slot), as the plan's module docstring says; it gives up (``False``) if it sees the
-  brick on the wall. The communication-less robot's gate calls it before its first release,
-  so a brick placed by another meanwhile is let go of at the holding point, not released over
-  a filled slot; :meth:`place` calls it too if nobody did. Waits are ``airspace_wait`` events.
+- :meth:`LaneVehicle.enter` waits there for the brick's dependencies (a look at the wall every
+  quarter slot), then for a slot in which nobody seen in the zone may come in the way of the
+  visit (:meth:`~skymason.planner.lanes.LanePlan.blocks`), goes down to the flag point, looks
+  again at the slot's end and goes in (or back up, and another slot), as the plan's module
+  docstring says; it gives up (``False``) if it sees the brick on the wall. The
+  communication-less robot's gate calls it before its first release, so a brick placed by
+  another meanwhile is let go of at the holding point, not released over a filled slot;
+  :meth:`place` calls it too if nobody did. Waits for traffic are ``airspace_wait`` events
+  (every ``report_every_s``).
+- After a visit the UAV goes back the way it came, and on to its pad.
+- What it sees of the others also tells which open bricks they are bringing
+  (:meth:`LaneVehicle.being_brought`: where they wait, or their way in, says so).
 - A UAV found in the zone when it was not placing (an outage or a lost link stopped it there)
   leaves it before anything else, the way its visit came in
   (:meth:`~skymason.planner.lanes.LanePlan.way_out`).

@@ -205,14 +205,11 @@ class LanePlan:
         return Ned(p.north_m + along * self._u[0] + across * self._v[0],
                    p.east_m + along * self._u[1] + across * self._v[1], p.down_m)
 
-    def place_holds(self, assignment: Mapping[int, int] | None,
-                    deps: Mapping[int, Collection[int]] | None = None) -> None:
-        """Tell the plan the offline partition (brick id -> UAV; the holding row does not depend
-        on it) and ``deps`` (brick id -> the ids it depends on), which lets :meth:`blocks` leave
-        out of a UAV's possible ways in the bricks whose dependencies are not on the wall yet.
-        Call it before the UAVs fly."""
-        if deps is not None:
-            self.deps = deps
+    def set_dependencies(self, deps: Mapping[int, Collection[int]]) -> None:
+        """Tell the plan the bricks' dependencies (brick id -> the ids it depends on): then
+        :meth:`open_feasible`, and so :meth:`blocks`, leave out of a UAV's possible ways in the
+        bricks whose dependencies are not on the wall yet. Call it before the UAVs fly."""
+        self.deps = deps
         self._memo.clear()
         self._seen_memo.clear()
 

@@ -77,7 +77,7 @@ def test_a_uav_seen_on_its_way_is_in_the_way_whenever_its_visit_may_meet_the_oth
     s = load_structure(spec)
     g = AssemblyGraph(s)
     plan = LanePlan(s, n, SEP, margin_m=margin)
-    plan.place_holds(None, g.deps)
+    plan.set_dependencies(g.deps)
     rng = random.Random(seed)
     reach, height = SEP.horizontal_m + margin, SEP.height_m + margin
     placed = {b for b in g.order[:rng.randint(0, len(g.order))]}
