@@ -180,8 +180,10 @@ def test_property_generated_walls(segments, layers, seed, uavs, threshold, polic
 
 def test_progress_takeover_drops_fewer_bricks_and_still_survives_crashes():
     def mean_drops(takeover, crashes=(), structure="icuas2020"):
+        # the takeover rules as calibrated, undeconflicted (deconflicted, the lanes wait over a brick's foot and drop
+        # far fewer: 3.4 vs 6.15 on icuas2020, a ratio of 0.553)
         rs = [simulate(MissionConfig(structure=structure, strategy="decentralized", takeover=takeover, seed=s,
-                                     crashes=crashes)) for s in range(20)]
+                                     crashes=crashes, deconflict=False, watch_separation=False)) for s in range(20)]
         assert all(r.complete for r in rs)
         return sum(r.dropped_bricks for r in rs) / len(rs)
 
