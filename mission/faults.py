@@ -322,7 +322,8 @@ def run_campaign(runs: int, *, seed: int = 0, jobs: int | None = None, mock: int
         "crashes_of_our_code": len(crashed),
         "examples": [],
     }
-    for r in [r for r in ok if r["violations"] or r["stall"] or r.get("hang")][:5] + crashed[:5]:
+    worst_first = [r for r in ok if r["violations"]] + [r for r in ok if not r["violations"] and (r["stall"] or r.get("hang"))]
+    for r in worst_first[:5] + crashed[:5]:  # violations first: they matter most
         what = r.get("crash") or "; ".join(r["violations"]) or f"stall: {r['end_reason']}"
         tally["examples"].append({"scenario": r["index"], "what": what, "repro": by_index[r["index"]].describe(),
                                   **({"where": r["where"]} if "where" in r else {})})
