@@ -67,6 +67,7 @@ class DeconflictedVehicle(VehicleWrapper):
         self._leg_to: Ned | None = None  # the end of the leg being flown
         self._at_slot: int | None = None  # the brick whose slot the UAV is visiting
         self._way_out: list[Ned] | None = None  # the visit's reserved way back to the holding point
+        self._flying = False  # a granted leg is being flown (its robot is at work, whatever the planner presumes)
         self._wake = asyncio.Event()  # set whenever airspace is given back
         reservations.listeners.append(self._wake.set)
 
@@ -184,6 +185,7 @@ class DeconflictedVehicle(VehicleWrapper):
             rest = waypoints[k + 1:] + below
             self._leg_to = wp
             leg = asyncio.ensure_future(self.inner.fly_to(wp))
+            self._flying = True
             try:
                 while True:
                     done, _ = await asyncio.wait({leg}, timeout=self.progress_every_s / self.clock.speedup)
@@ -191,6 +193,7 @@ class DeconflictedVehicle(VehicleWrapper):
                         break
                     self.reservations.progress(self.uav_id, [self.inner.position, wp, *rest])
             finally:
+                self._flying = False
                 if not leg.done():
                     leg.cancel()
             leg.result()
@@ -205,6 +208,8 @@ class DeconflictedVehicle(VehicleWrapper):
         sees the UAV in the air (it fell), or if there is no camera to tell (MAVLink vehicles
         without a site component: the airspace of a vehicle silent past the window is given
         back, as it must be for the others to finish, at the risk that it comes back)."""
+        if self._flying:  # presumed failed, but still flying what it was granted (a silent link, a slow leg)
+            return
         if self.observe is None or self.uav_id not in self.observe():
             self.reservations.release(self.uav_id)
             return
