@@ -26,14 +26,15 @@ async def run_centralized_robot(vehicle: Vehicle, link: PlannerLink, structure: 
                                 log: EventLog, stats: UavStats, *, hover_m: float = 2.0,
                                 mission_done: Callable[[], bool] = lambda: False,
                                 rejoin_window_s: float = 120.0, max_attempts: int = 0,
-                                confirm_place: bool = False) -> UavStats:
+                                confirm_place: bool = False,
+                                others_at_work: Callable[[], bool] = lambda: False) -> UavStats:
     """Run one robot until it is sent home, or lost for good. A vehicle lost and back within
-    ``rejoin_window_s`` seconds rejoins the mission."""
+    ``rejoin_window_s`` seconds, or later while ``others_at_work()``, rejoins the mission."""
     return await with_recovery(
         vehicle, lambda: _life_cycle(vehicle, link, structure, clock, log, stats, hover_m, max_attempts,
                                      confirm_place), clock, log, stats,
         on_lost=lambda reason: link.send(Lost(uav=vehicle.uav_id, reason=reason)), mission_done=mission_done,
-        window_s=rejoin_window_s)
+        window_s=rejoin_window_s, others_at_work=others_at_work)
 
 
 async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure, clock: Clock,
@@ -48,6 +49,7 @@ async def _life_cycle(vehicle: Vehicle, link: PlannerLink, structure: Structure,
             log.emit(clock.now(), uav, "go_home")
             stats.finished_s = clock.now()
             await vehicle.land()
+            stats.landed = True
             return stats
         if isinstance(reply, Wait):
             t = clock.now()

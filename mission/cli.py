@@ -31,6 +31,8 @@ from skymason.mission.cli_options import (
 )
 
 if TYPE_CHECKING:
+    from skymason.mission.journal import Journal
+    from skymason.mission.virtual_time import VirtualTimeLoop
     from skymason.vehicles.geo import GeoOrigin
 
 __all__ = ["main", "build_parser"]
@@ -55,8 +57,14 @@ def cmd_run(a: argparse.Namespace) -> int:
     journal = getattr(a, "resume_journal", None)
     resumed = None
     if journal is not None:
-        resumed = journal.resumed()
-        journal.begin_run()
+        from skymason.mission.runner import prepare
+
+        try:  # the journal checked against the mission's structure and UAVs before anything flies
+            resumed = journal.resumed(prepare(cfg).graph, cfg.uavs)
+            journal.begin_run()
+        except BaseException:
+            journal.close()
+            raise
     elif a.journal:
         from skymason.mission.journal import Journal
 
@@ -67,19 +75,25 @@ def cmd_run(a: argparse.Namespace) -> int:
         if a.backend == "sim":
             if a.connect:
                 raise ConfigError("--connect needs --backend mavlink or mavsdk")
-            result = simulate(cfg, log=log, journal=journal, resumed=resumed)
+            result = _simulate_stoppable(lambda loop, stop: simulate(cfg, loop=loop, log=log, journal=journal,
+                                                                     resumed=resumed, stop=stop))
         else:
             from skymason.mission.mavlink_backend import fly
 
-            result = _run_stoppable(lambda stop: fly(cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0),
-                                                     log=log, signing_key=key, profile=_profile(a),
-                                                     origin=origin, stop=stop, journal=journal, resumed=resumed))
+            result = _summarized_setup(a, lambda: _run_stoppable(lambda stop: fly(
+                cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0), log=log, signing_key=key,
+                profile=_profile(a), origin=origin, stop=stop, journal=journal, resumed=resumed,
+                allow_readdress=a.allow_readdress)))
     finally:
         if stream:
             stream.close()
         if journal is not None:
             journal.close()
     code = _report(result, a.json)
+    if result.extra.get("uncertain_bricks"):
+        _say_warning(f"brick(s) {', '.join(map(str, result.extra['uncertain_bricks']))} were being released when the "
+                     "mission's process died and nothing observed the site: counted as not placed and fetched again; "
+                     "check the wall")
     if a.plot:
         from skymason.mission.plots import plot_mission
         from skymason.mission.runner import prepare
@@ -119,6 +133,59 @@ def _load_structure(cfg: MissionConfig) -> None:
     from skymason.mission.runner import prepare
 
     prepare(cfg)
+
+
+def _summarized_setup(a: argparse.Namespace, mission: Callable[[], T]) -> T:
+    """Run ``mission``; a start-up that failed still prints its summary (nothing flown, who
+    was sent home) before its one-line error."""
+    from skymason.mission.mavlink_backend import MissionSetupError
+
+    try:
+        return mission()
+    except MissionSetupError as exc:
+        if exc.result is not None:
+            _report(exc.result, a.json)
+        raise
+
+
+def _say_warning(text: str) -> None:
+    print(f"skymason: warning: {text}", file=sys.stderr)
+
+
+def _simulate_stoppable(mission: Callable[[VirtualTimeLoop, asyncio.Event], T]) -> T:
+    """Run a simulated mission (``mission(loop, stop)``) on a virtual-time loop of its own.
+    SIGINT/SIGTERM set its stop event: the loop's selector wakes on the signal between two
+    steps of virtual time, and the mission ends ``stopped`` with its event log and journal
+    written and the summary printed, as a stopped MAVLink mission does. A second signal aborts."""
+    from skymason.mission.virtual_time import VirtualTimeLoop
+
+    loop = VirtualTimeLoop()
+    stop = asyncio.Event()
+
+    def on_signal(sig: signal.Signals) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        print(f"skymason: {sig.name}: stopping the simulated mission", file=sys.stderr)
+        stop.set()
+
+    installed = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, on_signal, sig)
+            installed.append(sig)
+        except (NotImplementedError, RuntimeError, ValueError):  # not the main thread, or no signals
+            pass
+    try:
+        return mission(loop, stop)
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+        pending = asyncio.all_tasks(loop)
+        for t in pending:
+            t.cancel()
+        if pending:
+            loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+        loop.close()
 
 
 def _run_stoppable(mission: Callable[[asyncio.Event], Awaitable[T]]) -> T:
@@ -186,10 +253,10 @@ def cmd_demo(a: argparse.Namespace) -> int:
     key = None if key_text is None else _signing_key(key_text, a.backend)
     stream = open(a.events, "w", encoding="utf-8") if a.events else None
     try:
-        result, _ = _run_stoppable(lambda stop: demo(
+        result, _ = _summarized_setup(a, lambda: _run_stoppable(lambda stop: demo(
             cfg, backend=a.backend, speedup=_speedup(a, 20.0), autopilot=a.autopilot, log=EventLog(stream),
             packet_loss_pct=a.packet_loss, mock_profile=a.mock_profile, profile=_profile(a), stop=stop,
-            signing_key=key))
+            signing_key=key)))
     finally:
         if stream:
             stream.close()
@@ -208,9 +275,17 @@ def format_summary(result: MissionResult) -> str:
     s = result.summary()
     mk = "incomplete" if s["makespan_s"] is None else f"{s['makespan_s']:.1f} s"
     eff = "-" if s["efficiency"] is None else f"{100 * s['efficiency']:.0f}%"
+    from skymason.mission.metrics import CONFIRMATION_LABELS
+
+    how = ", ".join(f"{n} {CONFIRMATION_LABELS.get(k, k)}" for k, n in s["confirmations"].items())
+    unconfirmed = s["unconfirmed_placements"]
     lines = [
         f"skymason: {s['structure']} with {s['uavs']} UAVs, {s['strategy']} (seed {s['seed']})",
-        f"  global execution time  {mk}   ({s['end_reason']})",
+        f"  global execution time  {mk}   ({s['completion']})",
+        *([f"  WARNING: {unconfirmed} placement{'s' if unconfirmed != 1 else ''} confirmed by nothing but a gripper ACK "
+           "that says only that the actuator moved (UAV(s) "
+           f"{', '.join(str(u) for u in sorted({p['uav'] for p in s['placements'] if p['confirmed_by'] == 'ack_only'}))}"
+           "): the wall may not be there; use --grasp sensor or --confirm-place"] if unconfirmed else []),
         *([f"  separation losses      {s['separation_losses']}   (closest: "
            f"{'-' if s.get('min_separation_m') is None else format(s['min_separation_m'], '.2f') + ' m'}"
            f"{'' if s.get('deconflicted', True) else '; not deconflicted: --no-deconflict or --preset paper'})"]
@@ -219,14 +294,18 @@ def format_summary(result: MissionResult) -> str:
         f"  expected lower bound   {s['expected_lower_bound_s']:.1f} s   (from the duration model)",
         f"  average active ratio   {100 * s['active_ratio']:.1f}%",
         f"  bricks placed          {s['placed']}/{s['bricks']}",
+        *([f"  placed, confirmed by   {how}"] if how else []),
         f"  dropped bricks         {s['dropped_bricks']}",
         f"  re-allocations         {s['reallocations']}",
+        *([f"  sent home at the end   UAV {', '.join(map(str, s['brought_down']))}   (the mission ended with them out)"]
+          if s.get("brought_down") else []),
         "",
         "  UAV  active s  waiting s  ratio  picks(fail)  places(fail)  dropped  state",
     ]
     for u in s["per_uav"]:
         ratio = "-" if u["active_ratio"] is None else f"{100 * u['active_ratio']:.0f}%"
-        state = "lost" if u["lost"] else "home"
+        down = u["uav"] in (s.get("brought_down") or ())
+        state = "lost" if u["lost"] else ("home" if u.get("landed", True) else "sent home" if down else "out")
         lines.append(f"  {u['uav']:>3}  {u['active_s']:>8.1f}  {u['waiting_s']:>9.1f}  {ratio:>5}  "
                      f"{u['picks']:>5}({u['pick_fails']:>3})  {u['places']:>6}({u['place_fails']:>3})  {u['dropped']:>7}  {state}")
     return "\n".join(lines)
@@ -417,6 +496,16 @@ def _resumed_argv(argv: list[str]) -> tuple[list[str], object]:
     if rest:
         raise ConfigError(f"--resume takes the mission's options from its journal; drop {' '.join(rest)}")
     journal = Journal.open(ra.resume)
+    try:
+        return _resumed_options(ra, journal), journal
+    except BaseException:
+        journal.close()
+        raise
+
+
+def _resumed_options(ra: argparse.Namespace, journal: Journal) -> list[str]:
+    """The journal's command line without what ``--resume`` gives anew (``--json``,
+    ``--plot``, the signing key), plus what it gives."""
     orig = [x for x in journal.argv() if x != "--json"]
     for opt in ("--plot", "--signing-key"):
         if opt in orig:
@@ -429,7 +518,7 @@ def _resumed_argv(argv: list[str]) -> tuple[list[str], object]:
                               "(the journal does not keep it)")
     extra = (["--json"] if ra.json else []) + (["--plot", ra.plot] if ra.plot else [])
     extra += ["--signing-key", ra.signing_key] if ra.signing_key is not None else []
-    return orig + extra, journal
+    return orig + extra
 
 
 def main(argv: Sequence[str] | None = None) -> int:

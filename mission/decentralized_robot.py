@@ -90,9 +90,11 @@ async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgen
                                   hover_m: float = 2.0, mission_done: Callable[[], bool] = lambda: False,
                                   rejoin_window_s: float = 120.0, max_attempts: int = 0,
                                   confirm_place: bool = False, entry: Entry | None = None,
-                                  brought: Brought | None = None, in_the_air: InTheAir | None = None) -> UavStats:
+                                  brought: Brought | None = None, in_the_air: InTheAir | None = None,
+                                  others_at_work: Callable[[], bool] = lambda: False) -> UavStats:
     """Run one robot until the wall is complete, or it is lost for good. A vehicle lost and
-    back within ``rejoin_window_s`` seconds carries on (it tells nobody: there is nobody).
+    back within ``rejoin_window_s`` seconds, or later while ``others_at_work()`` (the wall is
+    seen growing), carries on (it tells nobody: there is nobody).
     ``entry`` (deconflicted vehicles) waits for the way in to a slot before its first release;
     with ``brought`` and ``in_the_air`` too, a risky brick whose dependencies are seen being
     brought is fetched at once (module docstring)."""
@@ -100,7 +102,7 @@ async def run_decentralized_robot(vehicle: Vehicle, agent: CommunicationlessAgen
         vehicle, lambda: _life_cycle(vehicle, agent, structure, clock, log, stats, observe_period_s, hover_m, max_attempts,
                                      confirm_place, entry, brought, in_the_air),
         clock,
-        log, stats, mission_done=mission_done, window_s=rejoin_window_s)
+        log, stats, mission_done=mission_done, window_s=rejoin_window_s, others_at_work=others_at_work)
 
 
 async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure: Structure, clock: Clock,
@@ -117,6 +119,7 @@ async def _life_cycle(vehicle: Vehicle, agent: CommunicationlessAgent, structure
             log.emit(clock.now(), uav, "go_home")
             stats.finished_s = clock.now()
             await vehicle.land()
+            stats.landed = True
             return stats
         early = _early(agent, d, observed, brought, in_the_air) if isinstance(d, Observe) and entry is not None else None
         if isinstance(d, Observe) and early is None:
@@ -181,6 +184,7 @@ def _early(agent: CommunicationlessAgent, d: Observe, observed: AbstractSet[int]
 def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[Vehicle], clock: Clock,
                              log: EventLog, stats: dict[int, UavStats],
                              mission_done: Callable[[], bool] = lambda: False,
+                             others_at_work: Callable[[int], bool] = lambda uav: False,
                              ) -> tuple[list[Coroutine[Any, Any, UavStats]], NoLink]:
     """Partition offline, then one independent agent and robot per vehicle. Vehicles in lanes
     (:class:`LaneVehicle`) get :func:`lane_partition_method`'s partition, their plan the bricks'
@@ -204,7 +208,8 @@ def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Seque
                                 max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place,
                                 entry=v.enter if isinstance(v, LaneVehicle) and lane else None,
                                 brought=v.being_brought if isinstance(v, LaneVehicle) and lane else None,
-                                in_the_air=v.in_the_air if isinstance(v, LaneVehicle) and lane else None)
+                                in_the_air=v.in_the_air if isinstance(v, LaneVehicle) and lane else None,
+                                others_at_work=lambda u=v.uav_id: others_at_work(u))
         for v, a, lane in zip(vehicles, agents, own)
     ]
     return coros, NoLink(agents)

@@ -5,12 +5,14 @@ events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``re
 ``attempt``...). Event names:
 
 ``mission_start``, ``assigned``, ``wait``, ``pick_ok``, ``pick_fail``, ``at_wall``, ``hold``,
-``place_ok``, ``place_fail``, ``dropped``, ``found_placed`` (the slot was already filled), ``reallocated``,
-``crashed`` (the vehicle went silent), ``vehicle_error`` (an action failed although the
+``releasing`` (journaled before each release: its outcome follows), ``place_ok``, ``place_fail``, ``dropped``, ``found_placed`` (the slot was already filled), ``reallocated``,
+``lost`` (the vehicle went silent: a crash, an outage or a link loss look alike), ``vehicle_error`` (an action failed although the
 vehicle answers: it drops its brick and starts again), ``rejoined`` (it answered again), ``go_home``,
 ``observe`` (communication-less), ``gave_up`` (every one of ``--max-attempts`` grasps or
 releases of a brick failed: the UAV retires, its task is re-allocated), ``done`` (the
-structure is complete), ``stopped`` (SIGINT/SIGTERM ended the mission), ``stalled`` (no UAV
+structure is complete), ``stopped`` (SIGINT/SIGTERM ended the mission),
+``setup_failed`` (start-up ended before the mission: ``reason``; vehicles that may have left
+the ground are sent home, each with a ``go_home``), ``stalled`` (no UAV
 made progress for ``--stall-timeout``: the mission ends), ``resumed`` (a killed mission goes on
 from its journal, ``run --resume``), ``separation_loss`` (``uav`` and ``other``: their protected
 volumes overlap; ``at_s``, ``distance_m``, ``where``), ``airspace_wait`` (``--deconflict``: the
@@ -32,10 +34,10 @@ from typing import IO, Any
 __all__ = ["EventLog", "EVENT_NAMES"]
 
 EVENT_NAMES = frozenset({
-    "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "place_ok",
-    "place_fail", "dropped", "found_placed", "reallocated", "crashed", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
+    "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "releasing", "place_ok",
+    "place_fail", "dropped", "found_placed", "reallocated", "lost", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
     "gave_up", "stopped", "stalled", "resumed", "separation_loss", "airspace_wait",
-    "airspace_grant",
+    "airspace_grant", "setup_failed",
 })
 
 

@@ -11,7 +11,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-__all__ = ["UavStats", "MissionResult", "Span", "Work", "STATES"]
+__all__ = ["UavStats", "MissionResult", "Span", "Work", "STATES", "CONFIRMATION_LABELS"]
+
+CONFIRMATION_LABELS = {
+    "sensor": "grasp sensor", "site": "site observation", "grasp_ack": "grasp-reporting ACK",
+    "simulated": "simulation", "ack_only": "ACK only (unconfirmed)", "journal": "an earlier run (journal)",
+}
+"""How each kind of placement confirmation (:data:`skymason.vehicles.grasp.CONFIRMATIONS`, and
+``journal``: placed in the run a resumed mission goes on from) is named in the summary."""
 
 STATES = ("flying", "picking", "placing", "holding", "waiting", "lost")
 """What a UAV can be doing, in its timeline (:attr:`UavStats.timeline`)."""
@@ -55,8 +62,11 @@ class UavStats:
     dropped: int = 0
     lost: bool = False
     finished_s: float | None = None
+    landed: bool = False  # its robot brought it home and down (else the mission's end does, if it can)
     timeline: list[Span] = field(default_factory=list, repr=False)
     work: list[Work] = field(default_factory=list, repr=False)
+    placed_by: dict[int, str] = field(default_factory=dict, repr=False)
+    """Brick -> what confirmed its placement by this UAV (:data:`skymason.vehicles.grasp.CONFIRMATIONS`)."""
     on_span: Callable[[int, Span], None] | None = field(default=None, repr=False, compare=False)
 
     def span(self, state: str, start_s: float, end_s: float, brick: int | None = None) -> None:
@@ -91,7 +101,7 @@ class UavStats:
 
     def counters(self) -> dict[str, Any]:
         """The per-UAV figures of the summary (everything but the timeline and work)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("timeline", "work", "on_span")}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("timeline", "work", "placed_by", "on_span")}
 
     @property
     def active_ratio(self) -> float | None:
@@ -131,6 +141,38 @@ class MissionResult:
         return sum(r) / len(r) if r else 0.0
 
     @property
+    def placements(self) -> list[dict[str, Any]]:
+        """Each brick placed in this run: ``{"brick", "uav", "confirmed_by"}``, by brick id."""
+        return sorted(({"brick": b, "uav": u.uav, "confirmed_by": by} for u in self.per_uav
+                       for b, by in u.placed_by.items()), key=lambda p: p["brick"])
+
+    @property
+    def confirmations(self) -> dict[str, int]:
+        """Placements per confirmation kind; ``journal`` counts those placed before a resume
+        (``placed`` minus this run's), kinds with none left out."""
+        counts: dict[str, int] = {}
+        for p in self.placements:
+            counts[p["confirmed_by"]] = counts.get(p["confirmed_by"], 0) + 1
+        earlier = self.placed - sum(counts.values())
+        if earlier > 0:
+            counts["journal"] = earlier
+        return counts
+
+    @property
+    def unconfirmed_placements(self) -> int:
+        """Placements nothing confirmed but a gripper ACK that says only that the actuator moved."""
+        return self.confirmations.get("ack_only", 0)
+
+    @property
+    def completion(self) -> str:
+        """``end_reason``, qualified when the mission is complete by the records but not all of
+        it was observed: ``"complete (unconfirmed: N placements by ACK only)"``."""
+        n = self.unconfirmed_placements
+        if self.complete and n:
+            return f"{self.end_reason} (unconfirmed: {n} placement{'s' if n != 1 else ''} by ACK only)"
+        return self.end_reason
+
+    @property
     def efficiency(self) -> float | None:
         """lower bound / makespan, <= 1 (1 would be a schedule that wasted nothing of what
         this run's bricks needed; see :func:`skymason.planner.bounds.hindsight_lower_bound`)."""
@@ -145,6 +187,10 @@ class MissionResult:
             "seed": self.seed,
             "complete": self.complete,
             "end_reason": self.end_reason,
+            "completion": self.completion,
+            "confirmed": self.unconfirmed_placements == 0,
+            "unconfirmed_placements": self.unconfirmed_placements,
+            "confirmations": self.confirmations,
             "makespan_s": None if self.makespan_s is None else round(self.makespan_s, 3),
             "active_ratio": round(self.active_ratio, 4),
             "bricks": self.bricks,
@@ -161,5 +207,6 @@ class MissionResult:
                 | {"active_ratio": None if u.active_ratio is None else round(u.active_ratio, 4)}
                 for u in self.per_uav
             ],
+            "placements": self.placements,
             **self.extra,
         }

@@ -24,7 +24,7 @@ from skymason.vehicles.base import Vehicle, VehicleError, VehicleLost
 from skymason.vehicles.clock import Clock
 
 __all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return", "with_recovery",
-           "GripperGaveUp"]
+           "GripperGaveUp", "PlacementUnconfirmed", "MAX_UNCONFIRMED_PLACES"]
 
 
 class GateAnswer(enum.Enum):
@@ -40,6 +40,7 @@ class Delivery(enum.Enum):
     ABANDONED = "abandoned"
     BRICK_LOST = "brick_lost"  # a failed release let the brick fall: fetch another one
     FOUND_PLACED = "found_placed"  # ...because the slot was already filled: the brick is on the wall
+    UNCONFIRMED = "unconfirmed"  # released, but the site observation does not show it: fetch another one
 
 
 MAX_VEHICLE_ERRORS = 10
@@ -50,6 +51,17 @@ class GripperGaveUp(VehicleError):
     """Every one of ``max_attempts`` grasps (or releases) of one brick failed: the gripper is
     taken for broken (disabled, jammed, no brick at the stock). The robot retires: it tells the
     planner (its task is re-allocated) and goes home."""
+
+class PlacementUnconfirmed(GripperGaveUp):
+    """``--confirm-place`` and a placement the site observation cannot confirm: nothing
+    observes the site, or :data:`MAX_UNCONFIRMED_PLACES` releases of one brick in a row did not
+    show it on the wall. The robot retires as for :class:`GripperGaveUp`."""
+
+
+MAX_UNCONFIRMED_PLACES = 5
+"""Releases of one brick in a row that the site observation does not show before the UAV gives up."""
+OBSERVE_TRIES = 3
+"""Site observations tried after a release before the placement is taken as unconfirmable."""
 
 Gate = Callable[[], Awaitable[tuple[GateAnswer, float]]]
 """Returns (answer, hold seconds)."""
@@ -150,6 +162,9 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             stats.waiting_s += clock.now() - now
             continue
         held_since = None
+        # written ahead of the gripper command: a process killed before the outcome is journaled
+        # leaves a release that --resume reconciles with the site (mission/journal.py)
+        log.emit(clock.now(), uav, "releasing", brick.id, attempt=attempt)
         t0 = clock.now()
         try:
             with _span(stats, clock, "placing", brick.id):
@@ -158,14 +173,15 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             stats.active_s += clock.now() - t0
             placing_s += clock.now() - t0
         stats.places += 1
-        if ok and confirm and brick.id not in await _seen(vehicle):
+        if ok and confirm and brick.id not in await _observed(vehicle, brick, log, clock):
             # the gripper says released, the wall does not show it: nothing was held (a grasp
             # sensor that lied, an ACK that only says the actuator moved), or it fell
             stats.dropped += 1
             log.emit(clock.now(), uav, "dropped", brick.id, reason="place not confirmed by the site observation")
-            return Delivery.BRICK_LOST
+            return Delivery.UNCONFIRMED
         if ok:
-            log.emit(clock.now(), uav, "place_ok", brick.id, attempt=attempt)
+            stats.placed_by[brick.id] = by = "site" if confirm else vehicle.confirmed_by
+            log.emit(clock.now(), uav, "place_ok", brick.id, attempt=attempt, confirmed_by=by)
             stats.work.append(Work(brick.id, uav, fetch_s, placing_s, clock.now() - t0))
             return Delivery.PLACED
         stats.place_fails += 1
@@ -183,6 +199,7 @@ async def deliver(vehicle: Vehicle, brick: Brick, gate: Gate, clock: Clock, log:
             # a release over a filled slot lets the brick fall: is the slot filled? (e.g. a UAV
             # placed it and was lost before it could report it)
             if brick.id in await _seen(vehicle):
+                stats.placed_by[brick.id] = "site"
                 log.emit(clock.now(), uav, "found_placed", brick.id)
                 return Delivery.FOUND_PLACED
             return Delivery.BRICK_LOST
@@ -198,6 +215,27 @@ async def _seen(vehicle: Vehicle) -> AbstractSet[int]:
         return frozenset()
 
 
+async def _observed(vehicle: Vehicle, brick: Brick, log: EventLog, clock: Clock) -> AbstractSet[int]:
+    """What the site observation shows after a release that must be confirmed; tried
+    :data:`OBSERVE_TRIES` times, then :class:`PlacementUnconfirmed` (nothing observes the site:
+    no placement can ever be confirmed, so fetching the brick again would never end)."""
+    for _ in range(OBSERVE_TRIES - 1):
+        try:
+            return await vehicle.observe_site()
+        except VehicleLost:
+            raise
+        except VehicleError:
+            continue
+    try:
+        return await vehicle.observe_site()
+    except VehicleLost:
+        raise
+    except VehicleError as exc:
+        why = f"--confirm-place, but nothing observes the site ({exc}): no placement can be confirmed"
+        log.emit(clock.now(), vehicle.uav_id, "gave_up", brick.id, reason=why)
+        raise PlacementUnconfirmed(vehicle.uav_id, f"{why} (brick {brick.id})") from None
+
+
 def _give_up(log: EventLog, clock: Clock, uav: int, brick: Brick, why: str) -> None:
     log.emit(clock.now(), uav, "gave_up", brick.id, reason=why)
     raise GripperGaveUp(uav, f"gripper: {why} (brick {brick.id}); taken for broken")
@@ -208,24 +246,35 @@ async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, g
                          confirm: bool = False) -> Delivery:
     """The whole macro-action: fetch, deliver; fetch again if a release let the brick fall.
     ``max_attempts`` caps the grasps, and the releases, of one brick (0: no cap); ``confirm``
-    makes the site observation confirm each placement."""
+    makes the site observation confirm each placement (and :class:`PlacementUnconfirmed` ends
+    it after :data:`MAX_UNCONFIRMED_PLACES` unconfirmed releases in a row)."""
+    unconfirmed = 0
     while True:
         fetch_s = await fetch(vehicle, structure, brick, clock, log, stats, hover_m, max_attempts)
         outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s, max_attempts=max_attempts,
                                 confirm=confirm, away=vehicle.wait_point(brick) or structure.safe_point(brick))
-        if outcome is not Delivery.BRICK_LOST:
+        if outcome is Delivery.UNCONFIRMED:
+            unconfirmed += 1
+            if unconfirmed >= MAX_UNCONFIRMED_PLACES:
+                why = f"{unconfirmed} releases in a row not confirmed by the site observation"
+                log.emit(clock.now(), vehicle.uav_id, "gave_up", brick.id, reason=why)
+                raise PlacementUnconfirmed(vehicle.uav_id, f"{why} (brick {brick.id})")
+        elif outcome is not Delivery.BRICK_LOST:
             return outcome
 
 
 async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: UavStats, *,
-                       mission_done: Callable[[], bool], window_s: float, period_s: float = 1.0) -> bool:
-    """After :class:`VehicleLost`: wait up to ``window_s`` seconds for the vehicle to answer
-    again (a radio drop-out or an outage, not a crash). On its return, a brick it still holds
-    is dropped (its task was re-allocated meanwhile) and ``True`` is returned; ``False`` if it
-    stays silent, or once the mission is complete without it."""
+                       mission_done: Callable[[], bool], window_s: float, period_s: float = 1.0,
+                       others_at_work: Callable[[], bool] = lambda: False) -> bool:
+    """After :class:`VehicleLost`: wait for the vehicle to answer again (a radio drop-out or
+    an outage, not a crash) for ``window_s`` seconds, and beyond that as long as
+    ``others_at_work()`` (another UAV still works on the wall: a long outage, or two that
+    overlap, still ends in a rejoin while there is work to rejoin). On its return, a brick it
+    still holds is dropped (its task was re-allocated meanwhile) and ``True`` is returned;
+    ``False`` if it stays silent, or once the mission is complete without it."""
     uav = vehicle.uav_id
     deadline = clock.now() + window_s
-    while clock.now() < deadline and not mission_done():
+    while (clock.now() < deadline or others_at_work()) and not mission_done():
         await clock.sleep(period_s)
         h = await vehicle.health()
         if h.alive:
@@ -242,7 +291,8 @@ async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: Uav
 
 
 async def _bring_home_if_it_returns(vehicle: Vehicle, clock: Clock, log: EventLog,
-                                    mission_done: Callable[[], bool], period_s: float = 1.0) -> None:
+                                    mission_done: Callable[[], bool], period_s: float = 1.0,
+                                    stats: UavStats | None = None) -> None:
     """A vehicle silent past the rejoin window whose airspace is still held for it
     (``vehicle.holds_air()``: deconfliction keeps the air of a UAV that may still be flying):
     watch for it to answer again, and then land it, so that the air it holds is given back
@@ -257,6 +307,8 @@ async def _bring_home_if_it_returns(vehicle: Vehicle, clock: Clock, log: EventLo
             log.emit(clock.now(), vehicle.uav_id, "rejoined", reason="after the rejoin window: sent home")
             try:
                 await vehicle.land()
+                if stats is not None:
+                    stats.landed = True
             except VehicleError:
                 pass
             return
@@ -264,7 +316,8 @@ async def _bring_home_if_it_returns(vehicle: Vehicle, clock: Clock, log: EventLo
 
 async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[UavStats]], clock: Clock, log: EventLog,
                         stats: UavStats, *, on_lost: Callable[[str], Awaitable[object]] | None = None,
-                        mission_done: Callable[[], bool], window_s: float) -> UavStats:
+                        mission_done: Callable[[], bool], window_s: float,
+                        others_at_work: Callable[[], bool] = lambda: False) -> UavStats:
     """Run a robot's ``life_cycle`` until it returns. When its vehicle is lost (or keeps
     failing actions), ``on_lost("lost")`` tells whoever must know (the centralized planner),
     and the robot waits up to ``window_s`` seconds for the vehicle to answer again, then starts
@@ -280,6 +333,7 @@ async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[Uav
                 await on_lost("gave_up")
             try:
                 await vehicle.land()
+                stats.landed = True
             except VehicleError:
                 pass
             stats.lost = True
@@ -287,17 +341,18 @@ async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[Uav
             return stats
         except VehicleError as exc:  # VehicleLost included
             lost_at = clock.now()
-            log.emit(lost_at, vehicle.uav_id, "crashed" if isinstance(exc, VehicleLost) else "vehicle_error",
+            log.emit(lost_at, vehicle.uav_id, "lost" if isinstance(exc, VehicleLost) else "vehicle_error",
                      reason=str(exc))
             if on_lost is not None:
                 await on_lost("lost")
             errors += not isinstance(exc, VehicleLost)
             with _span(stats, clock, "lost", None):
                 back = errors <= MAX_VEHICLE_ERRORS and await await_return(
-                    vehicle, clock, log, stats, mission_done=mission_done, window_s=window_s)
+                    vehicle, clock, log, stats, mission_done=mission_done, window_s=window_s,
+                    others_at_work=others_at_work)
             if not back:
                 if errors <= MAX_VEHICLE_ERRORS:
-                    await _bring_home_if_it_returns(vehicle, clock, log, mission_done)
+                    await _bring_home_if_it_returns(vehicle, clock, log, mission_done, stats=stats)
                 stats.lost = True
                 stats.finished_s = lost_at
                 return stats

@@ -9,6 +9,7 @@ on the wall clock against MAVLink vehicles (pass ``vehicles`` and a ``clock``).
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import random
 from collections.abc import Callable, Sequence
@@ -40,7 +41,9 @@ from skymason.vehicles.simulated import Outage, SimulatedSite, SimulatedVehicle
 if TYPE_CHECKING:
     from skymason.mission.decentralized_robot import NoLink
 
-__all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point", "GRACE_S"]
+__all__ = ["run_mission", "simulate", "Prepared", "prepare", "spawn_point", "GRACE_S", "reconcile_releases"]
+
+logger = logging.getLogger(__name__)
 
 GRACE_S = 30.0
 """Mission seconds the robots still out get, once the wall is complete, before being stopped."""
@@ -224,11 +227,16 @@ async def run_mission(
     for st in stats.values():
         st.on_span = journal.record_span if journal is not None else None
     # a wall may be partly built already (a resumed mission): start from what is seen on it
-    already = await _initial_state(vehicles) if site is None else frozenset()
+    # (the simulated wall was rebuilt from the journal: it is what it says)
+    seen = await _initial_state(vehicles) if site is None else frozenset(site.placed)
+    already = seen if seen is not None else frozenset()
+    reconciled: dict[str, list[int]] = {"placed": [], "not_placed": [], "uncertain": []}
     if resumed is not None:
-        already = frozenset(already | set(resumed.placed))
+        reconciled = reconcile_releases(resumed, seen, clock, log)
+        already = frozenset(already | set(resumed.placed) | set(reconciled["placed"]))
         log.emit(clock.now(), None, "resumed", structure=prep.structure.name, uavs=n, strategy=cfg.strategy,
-                 seed=cfg.seed, already_placed=sorted(already), run=resumed.runs)
+                 seed=cfg.seed, already_placed=sorted(already), run=resumed.runs,
+                 **({"releases": reconciled} if resumed.unresolved else {}))
     else:
         log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy,
                  seed=cfg.seed, already_placed=sorted(already))
@@ -249,7 +257,8 @@ async def run_mission(
 
     log.listeners.append(watch)
     if len(placed_ids) == n_bricks:
-        log.emit(0.0, None, "done")
+        if resumed is None or not any(r["event"] == "done" for r in resumed.records):
+            log.emit(clock.now(), None, "done")
         wall_complete.set()
 
     def mission_done() -> bool:
@@ -275,7 +284,7 @@ async def run_mission(
         u = rec["uav"]
         if u is None:
             return
-        if rec["event"] in ("crashed", "reallocated"):
+        if rec["event"] in ("lost", "reallocated"):
             if u not in pending:
                 pending[u] = clock.call_at(clock.now() + cfg.rejoin_window_s, release_if_silent, u, clock.now())
         elif rec["event"] != "separation_loss":
@@ -283,6 +292,24 @@ async def run_mission(
 
     if reservations is not None:
         log.listeners.append(release_later)
+
+    at_work = set(stats)  # the UAVs working on the wall: not lost, retired or gone home
+
+    def track_at_work(rec: dict[str, Any]) -> None:
+        u = rec["uav"]
+        if u is None:
+            return
+        if rec["event"] in ("lost", "vehicle_error", "gave_up", "go_home"):
+            at_work.discard(u)
+        elif rec["event"] == "rejoined" and not rec.get("reason"):
+            at_work.add(u)
+
+    def others_at_work(uav: int) -> bool:
+        """Another UAV still works on the wall: a lost one waits on for its vehicle's return
+        past the rejoin window (two outages that overlap still end in a rejoin)."""
+        return bool(at_work - {uav})
+
+    log.listeners.append(track_at_work)
 
     link: PlannerLink | NoLink
     if cfg.strategy == "centralized":
@@ -300,12 +327,13 @@ async def run_mission(
             log.listeners.append(link.on_event)
         coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,
                                        mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s,
-                                       max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place)
+                                       max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place,
+                                       others_at_work=lambda u=v.uav_id: others_at_work(u))
                  for v in vehicles]
     else:
         from skymason.mission.decentralized_robot import decentralized_coroutines
 
-        coros, link = decentralized_coroutines(cfg, prep, vehicles, clock, log, stats, mission_done)
+        coros, link = decentralized_coroutines(cfg, prep, vehicles, clock, log, stats, mission_done, others_at_work)
 
     end_reason = "complete"
     tasks = [asyncio.ensure_future(c) for c in coros]
@@ -366,6 +394,8 @@ async def run_mission(
             robots.exception()  # retrieved: the robots' own errors were raised above
         link.close()
     end_s = clock.now()
+    brought_down = await bring_down([v for v in vehicles if not stats[v.uav_id].landed], clock, log,
+                                    f"the mission ended ({end_reason}) with it out")
     for v in unfinished:  # stopped at the end while silent: lost since its last sign of life
         st = stats[v.uav_id]
         if not st.lost:
@@ -377,6 +407,7 @@ async def run_mission(
                 st.silent_since(min(h.last_heard_s, end_s), end_s)
 
     log.listeners.remove(watch)
+    log.listeners.remove(track_at_work)
     if reservations is not None:
         log.listeners.remove(release_later)
         for handle in pending.values():
@@ -384,9 +415,8 @@ async def run_mission(
     if cfg.strategy == "centralized" and cfg.progress_reports:
         assert isinstance(link, PlannerLink)  # (the centralized strategy's)
         log.listeners.remove(link.on_event)
-    done_at = [r["t"] for r in log.records if r["event"] == "done"]
-    if resumed is not None and not done_at:
-        done_at = [r["t"] for r in resumed.records if r["event"] == "done"]
+    done_at = ([r["t"] for r in resumed.records if r["event"] == "done"] if resumed is not None else []) + \
+        [r["t"] for r in log.records if r["event"] == "done"]
     placed = len(placed_ids)
     work = {w.brick: (w.fetch_s, w.place_s, w.last_attempt_s) for st in stats.values() for w in st.work
             if w.brick not in already}
@@ -416,6 +446,9 @@ async def run_mission(
         end_reason=end_reason,
     )
     result.extra["deconflicted"] = cfg.deconflict
+    if reconciled["uncertain"]:
+        result.extra["uncertain_bricks"] = reconciled["uncertain"]
+    result.extra["brought_down"] = brought_down
     if monitor is not None:
         monitor.close(clock.now())
         result.separation_losses = len(monitor.losses)
@@ -429,25 +462,84 @@ async def run_mission(
     return result
 
 
-async def _initial_state(vehicles: Sequence[Vehicle]) -> AbstractSet[int]:
+async def bring_down(vehicles: Sequence[Vehicle], clock: Clock, log: EventLog, why: str,
+                     timeout_s: float = GRACE_S) -> list[int]:
+    """Bring home and down every vehicle of ``vehicles`` that answers (its robot did not:
+    stopped, stalled, timed out, lost and back too late): its own way home first (a
+    deconflicted vehicle's granted route), else straight home (the adapter's ``land``:
+    RETURN_TO_LAUNCH on an autopilot), each try bounded by ``timeout_s`` mission seconds. A
+    silent vehicle is sent the command too (it may hear it); only those that answered are
+    logged (``go_home`` with ``reason``) and returned, by UAV id."""
+    async def one(v: Vehicle) -> bool:
+        try:
+            alive = (await v.health()).alive
+        except Exception:  # a health snapshot never raises; a broken adapter must not stop the others
+            alive = False
+        if alive:
+            log.emit(clock.now(), v.uav_id, "go_home", reason=why)
+        inner = getattr(v, "inner", None)
+        for how in ([v.land, inner.land] if inner is not None else [v.land]):
+            try:
+                async with clock.fail_after(timeout_s):
+                    await how()
+                return alive
+            except (TimeoutError, VehicleError):
+                continue
+        return alive
+
+    answered = await asyncio.gather(*(one(v) for v in vehicles if v.may_be_airborne))
+    return sorted(v.uav_id for v, ok in zip([v for v in vehicles if v.may_be_airborne], answered) if ok)
+
+
+async def _initial_state(vehicles: Sequence[Vehicle]) -> AbstractSet[int] | None:
     """The bricks already on the wall, as the first vehicle that can see it reports them
-    (empty if none can: vehicles without construction sensing)."""
+    (``None`` if none can: vehicles without construction sensing)."""
     for v in vehicles:
         try:
             return await v.observe_site()
         except VehicleError:
             continue
-    return frozenset()
+    return None
+
+
+def reconcile_releases(resumed: Resumed, seen: AbstractSet[int] | None, clock: Clock,
+                       log: EventLog) -> dict[str, list[int]]:
+    """Settle the releases a killed process journaled without their outcome
+    (:attr:`~skymason.mission.journal.Resumed.unresolved`) against ``seen``, the site as
+    observed now: a brick the site shows was placed (``found_placed`` journaled, with the UAV
+    that released it), one it does not show was not (it is fetched again). With nothing
+    observing the site (``seen`` is ``None``) the bricks are *uncertain*: taken as not placed
+    (never a wall reported that is not there), fetched again, and named in a warning and in
+    the summary (``uncertain_bricks``). Returns the bricks by outcome: ``placed``,
+    ``not_placed``, ``uncertain``."""
+    out: dict[str, list[int]] = {"placed": [], "not_placed": [], "uncertain": []}
+    for b, (u, _) in sorted(resumed.unresolved.items()):
+        if seen is None:
+            out["uncertain"].append(b)
+        elif b in seen:
+            out["placed"].append(b)
+            log.emit(clock.now(), u, "found_placed", b,
+                     reason="released as the mission's process died; the site shows it placed")
+        else:
+            out["not_placed"].append(b)
+    if out["uncertain"]:
+        logger.warning("brick(s) %s were being released when the mission's process died, and nothing observes "
+                       "the site: they count as not placed and are fetched again; check the wall",
+                       ", ".join(map(str, out["uncertain"])))
+    return out
 
 
 def simulate(cfg: MissionConfig, *, loop: VirtualTimeLoop | None = None, events: IO[str] | None = None,
-             log: EventLog | None = None, journal: Journal | None = None, resumed: Resumed | None = None) -> MissionResult:
-    """Run ``cfg`` on simulated vehicles and virtual time (milliseconds for a 300 s mission)."""
+             log: EventLog | None = None, journal: Journal | None = None, resumed: Resumed | None = None,
+             stop: asyncio.Event | None = None) -> MissionResult:
+    """Run ``cfg`` on simulated vehicles and virtual time (milliseconds for a 300 s mission).
+    Setting ``stop`` (e.g. from a signal handler on ``loop``) ends it as
+    :func:`run_mission` says (``stopped``)."""
     own = loop is None
     lp = loop or VirtualTimeLoop()
     try:
         return lp.run_until_complete(run_mission(cfg, log=log if log is not None else EventLog(events),
-                                                 journal=journal, resumed=resumed))
+                                                 journal=journal, resumed=resumed, stop=stop))
     finally:
         if own:
             lp.close()

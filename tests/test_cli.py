@@ -31,7 +31,7 @@ def test_run_human_table_and_faults(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "global execution time" in out and "average active ratio" in out and "lost" in out
     events = [json.loads(l) for l in ev.read_text().splitlines()]
-    assert any(e["event"] == "crashed" and e["uav"] == 2 for e in events)
+    assert any(e["event"] == "lost" and e["uav"] == 2 for e in events)
 
 
 def test_graph_json(capsys):

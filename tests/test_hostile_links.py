@@ -472,7 +472,7 @@ async def test_a_mission_flown_signed_on_the_pymavlink_backend_and_the_key_shown
         await task
         attacker.close()
         stats = fleet.signing_stats(1)
-        assert log.of("place_ok") and not log.of("crashed") and not r.per_uav[0].lost
+        assert log.of("place_ok") and not log.of("lost") and not r.per_uav[0].lost
         assert stats["ok"] > 20 and stats["unsigned"] >= 1 and stats["bad_signature"] >= 1
         shown = [repr(fleet), repr(fleet.configs[0]), repr(fleet.vehicle(1).config), repr(fleet.vehicle(1)._signer),
                  repr(fleet.vehicle(1)._verifier), str(r.summary())]

@@ -99,7 +99,7 @@ async def test_crashed_vehicle_is_reported_lost_and_its_task_reallocated():
         for l in links:
             await l.close()
     assert r.complete and r.per_uav[1].lost
-    [lost] = log.of("crashed")
+    [lost] = log.of("lost")
     assert lost["uav"] == 2
     assert 0 <= lost["t"] - crash_at["t"] <= vs[1].link_timeout_s + 2.0  # noticed within a few (scaled) seconds
     assert r.reallocations >= 1 and log.of("reallocated")[0]["reason"] == "lost"
@@ -276,7 +276,7 @@ async def test_demo_with_a_mock_crash_completes():
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=0, crashes=(CrashSpec(2, 40.0),)), speedup=SPEEDUP, log=log)
     assert r.complete and mock["site_placed"] == r.bricks == 23
-    assert [e["uav"] for e in log.of("crashed")] == [2]
+    assert [e["uav"] for e in log.of("lost")] == [2]
 
 
 @pytest.mark.asyncio
@@ -305,7 +305,7 @@ async def test_outage_longer_than_the_link_timeout_then_the_uav_rejoins(strategy
     r, mock = await demo(MissionConfig(uavs=3, seed=1, strategy=strategy, outages=(OutageSpec(1, 30.0, 20.0),)),
                          speedup=SPEEDUP, log=log)
     assert r.complete and mock["site_placed"] == r.bricks == 23
-    [lost] = [e for e in log.of("crashed") if e["uav"] == 1]
+    [lost] = [e for e in log.of("lost") if e["uav"] == 1]
     [back] = [e for e in log.of("rejoined") if e["uav"] == 1]
     assert back["t"] > lost["t"] and not r.per_uav[0].lost
     assert any(e["uav"] == 1 and e["t"] > back["t"] for e in log.of("place_ok"))
@@ -317,7 +317,7 @@ async def test_lossy_link_is_not_a_lost_vehicle():
     log = EventLog()
     r, mock = await demo(MissionConfig(uavs=3, seed=5), speedup=SPEEDUP, log=log, packet_loss_pct=20.0)
     assert r.complete and mock["site_placed"] == r.bricks == 23
-    assert not log.of("crashed")
+    assert not log.of("lost")
 
 
 @pytest.mark.asyncio

@@ -159,7 +159,7 @@ async def test_crash_in_a_mission_is_reported_lost_and_the_task_reallocated():
             killer.cancel()
             await close_all(vs)
     assert r.complete and r.per_uav[1].lost and not r.per_uav[0].lost and not r.per_uav[2].lost
-    [lost] = [e for e in log if e["event"] == "crashed"]
+    [lost] = [e for e in log if e["event"] == "lost"]
     assert lost["uav"] == 2 and "UAV 2" in lost["reason"]
     assert 0 <= lost["t"] - crash_at["t"] <= vs[1].link_timeout_s + 3.0  # noticed within a few scaled seconds
     assert r.reallocations >= 1 and any(e["event"] == "reallocated" and e["reason"] == "lost" for e in log)

@@ -65,7 +65,7 @@ def test_one_of_three_crashing_the_others_finish(crash_at):
     r = simulate(MissionConfig(crashes=(CrashSpec(2, crash_at),), seed=1), log=log)
     assert r.complete
     check_order("icuas2020", placements(log))
-    assert [e["uav"] for e in log.of("crashed")] == [2]
+    assert [e["uav"] for e in log.of("lost")] == [2]
     assert r.per_uav[1].lost and not r.per_uav[0].lost and not r.per_uav[2].lost
     assert all(e["uav"] != 2 or e["t"] <= crash_at for e in log.of("place_ok"))
 
@@ -82,7 +82,7 @@ def test_long_outage_is_noticed_by_the_link_then_the_uav_rejoins():
     r = simulate(MissionConfig(outages=(OutageSpec(1, 8.0, 80.0),), seed=2), log=log)
     assert r.complete
     check_order("icuas2020", placements(log))
-    [lost] = [e for e in log.of("crashed") if e["uav"] == 1]
+    [lost] = [e for e in log.of("lost") if e["uav"] == 1]
     assert lost["t"] == pytest.approx(8.0 + 3.0)  # silent for the link timeout
     re = log.of("reallocated")
     assert re and re[0]["uav"] == 1 and re[0]["reason"] == "lost"
@@ -95,7 +95,7 @@ def test_without_link_detection_the_planner_notices_by_overrun_as_in_the_paper()
     log = EventLog()
     r = simulate(MissionConfig(outages=(OutageSpec(1, 8.0, 80.0),), seed=2, fault_margin_s=20.0, link_timeout_s=None),
                  log=log)
-    assert r.complete and not log.of("crashed")
+    assert r.complete and not log.of("lost")
     re = log.of("reallocated")
     assert re and re[0]["uav"] == 1 and re[0]["reason"] == "overrun"
     # UAV 1 comes back and works again after its outage
@@ -106,7 +106,7 @@ def test_a_crash_while_idle_is_noticed_before_the_next_task():
     log = EventLog()
     r = simulate(MissionConfig(crashes=(CrashSpec(3, 2.0),), seed=0), log=log)
     assert r.complete
-    [c] = log.of("crashed")
+    [c] = log.of("lost")
     assert c["uav"] == 3 and c["t"] == pytest.approx(5.0)
     assert not [e for e in log.of("assigned") if e["uav"] == 3 and e["t"] > 2.0 + 3.0]
 

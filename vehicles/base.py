@@ -62,6 +62,23 @@ class Vehicle(abc.ABC):
     async def start(self) -> None:
         """Connect, arm and take off to a safe altitude if needed. Idempotent."""
 
+    async def connect(self) -> None:
+        """Everything :meth:`start` does on the ground, and nothing that leaves it: the link,
+        the vehicle's heartbeat, its home and position, its pre-arm checks. No arming. A
+        mission connects every vehicle and checks what can be checked on the ground (site
+        observation, grasp source, system ids) before the first one is armed. Idempotent;
+        default: nothing (a simulated vehicle has nothing to connect)."""
+
+    async def check_grasp_sensor(self) -> None:
+        """On the ground: the grasp source the vehicle relies on answers (a MAVLink vehicle
+        with ``--grasp sensor``: its sensor reports); :class:`VehicleError` if not. Default:
+        nothing to check."""
+
+    may_be_airborne: bool = True
+    """Whether the vehicle may have left the ground: ``False`` until it was sent an arm
+    command (an adapter that knows sets it), so that a mission ended during start-up brings
+    down exactly the vehicles that may be in the air."""
+
     @abc.abstractmethod
     async def fly_to(self, target: Ned) -> None:
         """Fly to ``target`` (local NED metres); return on arrival. Raises :class:`VehicleLost`."""
@@ -76,6 +93,13 @@ class Vehicle(abc.ABC):
 
     site_source: SiteSource | None = None
     """Where this vehicle's view of the construction comes from (:mod:`skymason.vehicles.site_source`)."""
+
+    @property
+    def confirmed_by(self) -> str:
+        """What confirmed a release that :meth:`place` reported placed, one of
+        :data:`~skymason.vehicles.grasp.CONFIRMATIONS`: here ``"simulated"`` (the simulation
+        knows); the MAVLink adapters say it by their grasp source and autopilot."""
+        return "simulated"
 
     @property
     def pick_pad(self) -> Ned | None:

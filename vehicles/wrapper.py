@@ -42,6 +42,20 @@ class VehicleWrapper(Vehicle):
     async def check_alive(self) -> None:
         await self.inner.check_alive()
 
+    @property
+    def confirmed_by(self) -> str:
+        return self.inner.confirmed_by
+
+    async def connect(self) -> None:
+        await self.inner.connect()
+
+    async def check_grasp_sensor(self) -> None:
+        await self.inner.check_grasp_sensor()
+
+    @property  # type: ignore[override]
+    def may_be_airborne(self) -> bool:
+        return self.inner.may_be_airborne
+
     # -- the background flight ------------------------------------------------------------------
     def _in_background(self, flight: Coroutine[Any, Any, None]) -> None:
         """Start ``flight`` now; the next action waits for it. Its error, should no action
