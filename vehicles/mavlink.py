@@ -50,7 +50,7 @@ from skymason.vehicles.grasp import GRASP_SENSOR_NAME
 from skymason.vehicles.mavlink_actions import MavlinkActions
 from skymason.vehicles.site_source import SiteSource
 from skymason.vehicles.mavlink_link import MavlinkLink, SystemState
-from skymason.vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of
+from skymason.vehicles.startup import BootClockWatch, duplicate_id_message, flavour_of, wrong_id_message
 
 __all__ = ["MavlinkVehicle", "PX4_HOLD", "ARDUPILOT_GUIDED", "flavour_of", "prearm_ok"]
 
@@ -116,6 +116,8 @@ class MavlinkVehicle(MavlinkActions):
         apply_profile(self, profile, options)
         self._state: SystemState = link.system(uav_id)
         self._started = False
+        self._connected = False
+        self._ready_deadline_s = 0.0
         self._init_actions(site_bricks, site_source)
         self.flavour: str | None = None
         self.warnings: list[str] = []  # what start-up noticed and worked around
@@ -126,7 +128,7 @@ class MavlinkVehicle(MavlinkActions):
 
     def _check_alive(self) -> None:
         if self._silent():
-            raise VehicleLost(self.uav_id, f"no message for {self.link_timeout_s:g} s")
+            raise VehicleLost(self.uav_id, f"no message for {self.link_timeout_s:g} s{self.link.refused_note(self.uav_id)}")
 
     async def _until(self, predicate: Callable[[SystemState], bool], timeout_s: float, what: str) -> None:
         """Wait for ``predicate`` on the telemetry; VehicleLost on silence, VehicleError on timeout."""
@@ -172,11 +174,23 @@ class MavlinkVehicle(MavlinkActions):
 
     # -- the Vehicle interface ------------------------------------------------------------------
     async def start(self) -> None:
-        """Connect, wait until the vehicle is ready, arm and take off (see :meth:`_take_off`)."""
+        """:meth:`connect`, then arm and take off (see :meth:`_take_off`)."""
         if self._started:
+            return
+        await self.connect()
+        await self._arm_and_take_off(self._ready_deadline_s)
+        self._started = True
+
+    async def connect(self) -> None:
+        """On the ground: the heartbeat, the home position (the site origin if none was
+        given), position telemetry, the duplicate-id watch and the pre-arm checks; no arming."""
+        if self._connected:
             return
         # the vehicle speaks first on udpin links; wait for its heartbeat
         if not await self.link.wait_for(self.uav_id, lambda s: s.heartbeat is not None, self.connect_timeout_s):
+            wrong = wrong_id_message(self.uav_id, self.link.url, self.link.heard_ids())
+            if wrong is not None:  # another vehicle answers there: a set-up error, not a silent vehicle
+                raise VehicleError(self.uav_id, wrong)
             raise VehicleLost(self.uav_id, f"no heartbeat within {self.connect_timeout_s:g} s on {self.link.url}")
         self._refuse_duplicate()
         self.flavour = flavour_of(self._state.heartbeat.autopilot)
@@ -208,8 +222,8 @@ class MavlinkVehicle(MavlinkActions):
         await self._until(lambda s: "GLOBAL_POSITION_INT" in s.messages, 10.0, "a position")
         await self._watch_for_duplicates()
         await self._until(prearm_ok, max(0.0, deadline - self.clock.now()), "the pre-arm checks to pass")
-        await self._arm_and_take_off(deadline)
-        self._started = True
+        self._ready_deadline_s = deadline
+        self._connected = True
 
     async def _read_param(self, name: str) -> float | None:
         """One parameter's value (PARAM_REQUEST_READ), or ``None`` if it is not answered."""

@@ -33,6 +33,7 @@ mission seconds of the adapter's clock.
 from __future__ import annotations
 
 import abc
+import logging
 import math
 from collections.abc import Awaitable, Callable, Sequence
 from typing import Any
@@ -44,7 +45,8 @@ from skymason.vehicles.base import Vehicle, VehicleError, VehicleLost
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.flight_profile import FlightProfile, grasp_point
 from skymason.vehicles.geo import GeoOrigin
-from skymason.vehicles.grasp import GRASP_SENSOR_NAME, grasp_outcome, no_sensor_report
+from skymason.vehicles.grasp import (GRASP_ACK_PARAM, GRASP_SENSOR_NAME, ack_blind_warning, confirmation_of, grasp_outcome,
+                                     no_sensor_report)
 from skymason.vehicles.site_source import SiteSource, TunnelSiteSource
 from skymason.vehicles.startup import BootClockWatch, duplicate_id_message, retry_refused, wait_for_climb
 
@@ -52,6 +54,8 @@ __all__ = ["MavlinkActions", "GRIPPER_ACTION_GRAB", "GRIPPER_ACTION_RELEASE", "f
 
 GRIPPER_ACTION_RELEASE = 0
 GRIPPER_ACTION_GRAB = 1
+
+logger = logging.getLogger(__name__)
 
 
 def flight_budget_s(distance_m: float, speed_m_s: float) -> float:
@@ -101,6 +105,9 @@ class MavlinkActions(Vehicle):
         self.vehicle_speed_m_s: float | None = None  # the autopilot's cruise speed, where it says
         self.site_bricks = tuple(site_bricks)
         self._holding = False
+        self.ack_reports_grasp: bool | None = None  # the autopilot's DO_GRIPPER ACK reports grasps (learn_grasp_contract)
+        self._jaws_open: bool | None = None  # the gripper was last opened (True), closed (False), or not known
+        self.may_be_airborne = False
         self.site_source = site_source if site_source is not None else TunnelSiteSource(self, self.site_bricks)
 
     # -- primitives of an adapter ---------------------------------------------------------------
@@ -210,6 +217,8 @@ class MavlinkActions(Vehicle):
             if self.flavour == "px4":
                 self.warnings.append(f"{exc}; taking off without it")
         await self._read_cruise_speed()
+        await self.learn_grasp_contract()
+        self.may_be_airborne = True  # from the first arm command on, it may leave the ground
         await retry(self._arm)
         if self.flavour == "ardupilot" and not in_guided:  # it takes off in GUIDED only; some allow it armed only
             await retry(lambda: self._set_mode("guided"))
@@ -266,11 +275,43 @@ class MavlinkActions(Vehicle):
             pass
 
     # -- gripper ------------------------------------------------------------------------------
+    async def learn_grasp_contract(self) -> bool:
+        """Whether the autopilot's DO_GRIPPER ACK reports grasps: it answers the parameter
+        :data:`~skymason.vehicles.grasp.GRASP_ACK_PARAM` with 1 (skymason's mock); any other
+        answer, or none (PX4, ArduPilot), is no. Asked once, on the ground (idempotent); with
+        ``--grasp ack`` a no is warned about loudly (logged, and in :attr:`warnings`) and every
+        placement counts as unconfirmed (:attr:`confirmed_by`)."""
+        if self.ack_reports_grasp is not None:
+            return self.ack_reports_grasp
+        v = await self._read_param(GRASP_ACK_PARAM)
+        self.ack_reports_grasp = v is not None and math.isfinite(v) and v >= 0.5
+        if self.grasp == "ack" and not self.ack_reports_grasp:
+            self.warnings.append(ack_blind_warning(self.uav_id))
+            logger.warning("%s", self.warnings[-1])
+        return self.ack_reports_grasp
+
+    @property
+    def confirmed_by(self) -> str:
+        """What confirms a release reported placed (:func:`~skymason.vehicles.grasp.confirmation_of`):
+        ``sensor``, ``grasp_ack`` (an autopilot whose ACK reports grasps) or ``ack_only``."""
+        return confirmation_of(self.grasp, self.ack_reports_grasp)
+
+    async def _open_if_closed(self) -> None:
+        """Before a grab on an autopilot whose ACK does not report grasps: open the gripper
+        unless it is known open. PX4 closes it at boot, and answers a grab of a closed gripper
+        ACCEPTED without moving it (payload_deliverer.cpp: "already satisfied"), so a grab that
+        closed on nothing, or the first one, would never close on a brick."""
+        if self._jaws_open or self.ack_reports_grasp:
+            return
+        await self._gripper(GRIPPER_ACTION_RELEASE)
+        self._jaws_open = True
+
     async def _grasp(self, action: int) -> bool:
         """One DO_GRIPPER and what it did, by the grasp source (:func:`~skymason.vehicles.grasp.grasp_outcome`):
         for a grab, whether a brick is now held; for a release, whether it left the gripper onto
         the slot. Updates ``holding_brick``."""
         r = await self._gripper(action)
+        self._jaws_open = action == GRIPPER_ACTION_RELEASE
         held = await self._grasp_sensor() if self.grasp == "sensor" else None
         ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
         return ok
@@ -292,8 +333,29 @@ class MavlinkActions(Vehicle):
         assert report is not None
         return report[0] == 1
 
+    async def check_grasp_sensor(self) -> None:
+        """On the ground, before arming, with the ``sensor`` grasp source: the grasp sensor
+        answers. A periodic report heard within ``grasp_timeout_s`` will do; else the empty
+        gripper is opened (a release on the ground holds no brick) and the report that must
+        follow its ACK is waited for. :class:`VehicleError` if none comes: a sensor found
+        missing only above the stock leaves the UAV there with nothing to go on. Other grasp
+        sources: nothing to check."""
+        if self.grasp != "sensor" or self._grasp_report() is not None:
+            return
+        try:
+            await self.wait_until(lambda: self._grasp_report() is not None, self.grasp_timeout_s,
+                                  f"the {GRASP_SENSOR_NAME} sensor")
+            return
+        except VehicleLost:
+            raise
+        except VehicleError:
+            pass
+        await self._gripper(GRIPPER_ACTION_RELEASE)
+        await self._grasp_sensor()
+
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         start = self.position
+        await self._open_if_closed()
         await self.fly_to(grasp_point(self, stock.above(self.grasp_height_m), stock.down_m, self.uav_id), precise=True)
         ok = await self._grasp(GRIPPER_ACTION_GRAB)
         await self._climb(start)
@@ -309,4 +371,5 @@ class MavlinkActions(Vehicle):
 
     async def drop(self) -> None:
         await self._gripper(GRIPPER_ACTION_RELEASE)
+        self._jaws_open = True
         self._holding = False

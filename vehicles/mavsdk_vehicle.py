@@ -75,9 +75,9 @@ from skymason.vehicles.clock import Clock
 from skymason.vehicles.grasp import GRASP_SENSOR_NAME
 from skymason.vehicles.mavlink_actions import GRIPPER_ACTION_GRAB, MavlinkActions
 from skymason.vehicles.site_source import SiteSource
-from skymason.vehicles.startup import BootClockWatch, flavour_of
+from skymason.vehicles.startup import BootClockWatch, flavour_of, wrong_id_message
 from skymason.vehicles.mavsdk_connection import (
-    log, SIGNING_UNSUPPORTED, MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS, MAV_CMD_DO_SET_MODE, MAV_CMD_DO_GRIPPER, MAV_CMD_REQUEST_MESSAGE, MAVLINK_MSG_ID_HOME_POSITION, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED, TUNNEL_PAYLOAD_LEN, LOST_RESULTS, REJECTED_RESULTS, ned_to_goto, position_to_ned, gripper_result_to_mav_result, command_long_fields, route_mavsdk_logs, MavsdkConnection, default_mavsdk_timeout,
+    log, SIGNING_UNSUPPORTED, MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS, MAV_RESULT_TEMPORARILY_REJECTED, MAV_CMD_DO_SET_MODE, MAV_CMD_DO_GRIPPER, MAV_CMD_REQUEST_MESSAGE, MAVLINK_MSG_ID_HOME_POSITION, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED, TUNNEL_PAYLOAD_LEN, LOST_RESULTS, REJECTED_RESULTS, ned_to_goto, position_to_ned, gripper_result_to_mav_result, command_long_fields, route_mavsdk_logs, MavsdkConnection, default_mavsdk_timeout,
 )
 
 __all__ = ["MavsdkVehicle", "connect_mavsdk_fleet", "MavsdkConnection", "SIGNING_UNSUPPORTED", "route_mavsdk_logs"]
@@ -145,6 +145,8 @@ class MavsdkVehicle(MavlinkActions):
         self._arrivals = 0  # COMMAND_ACKs and NAMED_VALUE_INTs received, in order
         self._set_up = False
         self._started = False
+        self._ground_ready = False
+        self._ready_deadline_s = 0.0
         self._closed = False
 
     # -- telemetry (MAVSDK callback thread -> loop) -------------------------------------------
@@ -309,16 +311,23 @@ class MavsdkVehicle(MavlinkActions):
     async def _command_long(self, command: int, params: Sequence[float], what: str, retries: int = 5,
                             rounds: int = 4) -> int:
         """COMMAND_LONG sent with ``MavlinkDirect.send_message``, its COMMAND_ACK awaited here;
-        returns the ACK's MAV_RESULT.
+        returns the final ACK's MAV_RESULT.
 
         Not ``MavlinkDirect.send_command``: that one retransmits with ``confirmation`` still 0,
         so an autopilot whose ACK was lost executes the command again (a second release of a
         placed brick is DENIED: "the brick fell"). As the pymavlink adapter, a resend here
         counts ``confirmation`` up, and a resent command is not executed twice. As there,
         ``retries`` resends a round and, while telemetry still flows, up to ``rounds`` rounds
-        (``confirmation`` goes on counting): a lossy link is not a lost vehicle.
+        (``confirmation`` goes on counting): a lossy link is not a lost vehicle. And as there
+        (:meth:`~skymason.vehicles.mavlink_link.MavlinkLink.command`), an IN_PROGRESS answer
+        (PX4's gripper) stops the resends and the next final answer is the result, awaited up
+        to :data:`~skymason.vehicles.mavlink_link.IN_PROGRESS_TIMEOUT_S`; a TEMPORARILY_REJECTED
+        then answers a duplicate and is not the result (nor, for up to
+        :data:`~skymason.vehicles.mavlink_link.DUPLICATE_WAIT_S`, one to a resent command).
         """
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        from skymason.vehicles.mavlink_link import DUPLICATE_WAIT_S, IN_PROGRESS_TIMEOUT_S
 
         for attempt in range((retries + 1) * rounds):
             if attempt and attempt % (retries + 1) == 0:
@@ -329,15 +338,41 @@ class MavsdkVehicle(MavlinkActions):
                                  fields_json=json.dumps(command_long_fields(self.uav_id, command, params, min(255, attempt))))
             await self._call(what, self._direct.send_message, msg)
             try:
-                await self._until(lambda: self._acks.get(command, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS,
-                                  self.ack_timeout_s, f"the COMMAND_ACK of {what}")
-                return self._acks[command]
+                await self._until(lambda: command in self._acks, self.ack_timeout_s, f"the COMMAND_ACK of {what}")
             except VehicleLost:
                 raise
             except VehicleError:
                 continue
+            r = self._acks[command]
+            if r == MAV_RESULT_IN_PROGRESS:
+                final = await self._final_ack(command, IN_PROGRESS_TIMEOUT_S, what)
+                if final is None:
+                    continue  # no final answer: ask again (a command done meanwhile is answered at once)
+                return final
+            if r == MAV_RESULT_TEMPORARILY_REJECTED and attempt > 0:
+                final = await self._final_ack(command, DUPLICATE_WAIT_S, what)
+                return r if final is None else final
+            return r
         self._check_alive()
         raise VehicleError(self.uav_id, f"no COMMAND_ACK for {what} although the vehicle is heard")
+
+    async def _final_ack(self, command: int, wait_s: float, what: str) -> int | None:
+        """The MAV_RESULT of the next COMMAND_ACK of ``command`` (after the latest) that is
+        neither IN_PROGRESS nor TEMPORARILY_REJECTED, within ``wait_s`` mission seconds; None
+        if none came. VehicleLost if the vehicle falls silent meanwhile."""
+        seen = self._ack_arrival.get(command, 0)
+        skip = (MAV_RESULT_IN_PROGRESS, MAV_RESULT_TEMPORARILY_REJECTED)
+
+        def final() -> bool:
+            return self._ack_arrival.get(command, 0) > seen and self._acks.get(command) not in skip
+
+        try:
+            await self._until(final, wait_s, f"the final COMMAND_ACK of {what}")
+        except VehicleLost:
+            raise
+        except VehicleError:
+            return None
+        return self._acks[command]
 
     def _ned(self) -> Ned | None:
         p = self._position
@@ -364,6 +399,9 @@ class MavsdkVehicle(MavlinkActions):
             if s is not None:
                 return s
             if self.clock.now() >= deadline:
+                wrong = wrong_id_message(self.uav_id, self.conn.url, await self.conn.run(self.conn.heard_ids))
+                if wrong is not None:  # another vehicle answers there: a set-up error, not a silent vehicle
+                    raise VehicleError(self.uav_id, wrong)
                 raise VehicleLost(self.uav_id, f"no autopilot with system id {self.uav_id} within "
                                                f"{self.connect_timeout_s:g} s on {self.conn.url}")
             await self.clock.sleep(min(0.5, 0.05 * self.clock.speedup))
@@ -420,7 +458,17 @@ class MavsdkVehicle(MavlinkActions):
             log.warning("UAV %d: %s", self.uav_id, self.warnings[-1])
 
     async def start(self) -> None:
+        """:meth:`connect`, then arm and take off."""
         if self._started:
+            return
+        await self.connect()
+        await self._arm_and_take_off(self._ready_deadline_s)
+        self._started = True
+
+    async def connect(self) -> None:
+        """On the ground: the system, telemetry rates, the home position, a position, the
+        duplicate-id watch; no arming."""
+        if self._ground_ready:
             return
         await self._setup()
         t = self._telemetry
@@ -445,9 +493,8 @@ class MavsdkVehicle(MavlinkActions):
             self.origin = self.home
         await self._until(lambda: self._position is not None, 10.0, "a position")
         await self._watch_for_duplicates()  # MAVSDK hides addresses: the boot clocks tell
-        deadline = self.clock.now() + self.ready_timeout_s
-        await self._arm_and_take_off(deadline)
-        self._started = True
+        self._ready_deadline_s = self.clock.now() + self.ready_timeout_s
+        self._ground_ready = True
 
     # -- the MAVLink primitives of MavlinkActions --------------------------------------------
     async def _set_mode(self, mode: str) -> None:
