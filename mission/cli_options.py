@@ -193,6 +193,12 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
                      help="MAVLink 2 signing (pymavlink backend): 64 hex digits, or a passphrase (its SHA-256, as "
                           "MAVProxy's 'signing setup'); outgoing packets signed, unsigned or badly signed ones refused; "
                           "or set $SKYMASON_SIGNING_KEY, which the process list does not show")
+    run.add_argument("--allow-readdress", action="store_true",
+                     help="pymavlink backend without signing: let a vehicle's address change once the address it was "
+                          "first heard from has been silent for 3 s (a vehicle restarted onto a new port, e.g. SITL "
+                          "restarted); by default packets with its system id from any other address are refused, so "
+                          "that no other local process can take the vehicle (signed links follow authentic packets "
+                          "anyway; MAVSDK follows any address)")
     run.add_argument("--origin", metavar="LAT,LON,ALT", default=None,
                      help="MAVLink vehicles: the site origin (the structure's local NED origin) in degrees and metres "
                           "AMSL; every vehicle flies in this one frame (default: the structure file's origin, else UAV "

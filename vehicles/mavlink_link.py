@@ -19,11 +19,20 @@ MAVLink 2 signing: pass ``signing_key`` (32 bytes, or 64 hex digits or a passphr
 unsigned, badly signed, replayed and stale incoming ones (:attr:`MavlinkLink.signing_stats`
 counts them; ``accept_unsigned=True`` lets unsigned ones through, never badly signed ones).
 
-Addresses (``udpin``): the link answers each system at the address it heard it from first. A
-packet with that system id from another address moves it there only once the first address
-has been silent for :attr:`MavlinkLink.readdress_after_s` (a vehicle that rebooted onto a new
-port), or at once with signing (an authentic packet): a stray packet claiming the id cannot
-divert the commands.
+Addresses (``udpin``): the link binds each system id to the address it heard it from first
+and answers it there. Without signing the binding never moves: a packet with that id from
+another address (a *stranger*) is refused, neither acted upon nor fed into the system's
+state (its autopilot HEARTBEATs still reveal a duplicate system id, below). Each stranger is
+logged once (a warning naming both addresses), counted in :attr:`MavlinkLink.stats` and kept
+in :attr:`SystemState.refused_from`; :meth:`MavlinkLink.refused_note` says it in the
+vehicle's "lost" message when the bound address has gone silent. A vehicle that restarts
+onto a new source port (SITL restarted) therefore needs either signing (an authentic packet
+moves the binding at once) or ``allow_readdress=True`` (``--allow-readdress``: the old
+behaviour, the binding follows a new address once the bound one has been silent for
+:attr:`MavlinkLink.readdress_after_s`). ``udpout`` sockets are connected (the kernel delivers
+only the peer's datagrams); TCP and serial links have no addresses: there only the boot
+clocks tell two senders apart (:class:`~skymason.vehicles.startup.BootClockWatch`).
+:meth:`MavlinkLink.heard_ids` lists the vehicle ids heard and their addresses.
 
 A good MAVLink citizen: an open link sends a ground-station HEARTBEAT (MAV_TYPE_GCS) once a
 second of mission time to every vehicle it has heard, as QGroundControl and MAVProxy do
@@ -38,6 +47,7 @@ link to a mock running K times faster than real time uses the same scaled clock.
 from __future__ import annotations
 
 import asyncio
+import logging
 import os
 import re
 import time
@@ -52,12 +62,27 @@ from skymason.vehicles.clock import Clock
 from skymason.vehicles.signing import MavlinkSigner, SignatureVerifier, SigningKeyError, parse_signing_key
 from skymason.vehicles.startup import BootClockWatch
 
-__all__ = ["MavlinkLink", "SystemState", "LinkError", "parse_connection_string", "Endpoint", "GCS_SYSTEM_ID"]
+__all__ = ["MavlinkLink", "SystemState", "RefusedSender", "LinkError", "parse_connection_string", "Endpoint",
+           "GCS_SYSTEM_ID", "READDRESS_HINT"]
+
+logger = logging.getLogger(__name__)
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
+IN_PROGRESS_TIMEOUT_S = 30.0
+"""How long a command answered IN_PROGRESS is waited for (mission seconds) before
+:meth:`MavlinkLink.command` gives up on its final answer (PX4's gripper: PD_GRIPPER_TO, 3 s)."""
+DUPLICATE_WAIT_S = 5.0
+"""How long a TEMPORARILY_REJECTED to a resent command is held back (mission seconds) in case it
+answered a duplicate of a command in progress and the final answer is still to come."""
 _MAX_KEYS = 64  # per system: COMMAND_ACKs (by command id) and NAMED_VALUE_INTs (by name) kept
 _MAX_TYPES = 64  # per system: latest messages kept, by type (the least recently heard type goes first)
+_MAX_STRANGERS = 16  # per system: refused sender addresses kept (the least recently heard goes first)
+_MAX_WARNED = 1024  # (system id, address) pairs warned about, per link: a port-hopping sender cannot flood the log
+
+READDRESS_HINT = ("a vehicle restarted onto a new port (SITL restarted) needs --allow-readdress "
+                  "(MavlinkLink(allow_readdress=True)) or MAVLink signing (--signing-key)")
+"""What the refusal of a stranger tells the user to do if the stranger is the vehicle itself."""
 
 
 class LinkError(SkymasonError):
@@ -93,6 +118,16 @@ def parse_connection_string(url: str) -> Endpoint:
     raise LinkError(f"bad connection string {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEVICE:BAUD")
 
 
+@dataclass(slots=True)
+class RefusedSender:
+    """A stranger: an address that sent as a system id bound to another address, refused.
+    Times are mission seconds."""
+
+    first_s: float
+    last_s: float
+    packets: int = 0
+
+
 @dataclass
 class SystemState:
     """What the link knows of one remote system (a vehicle). Times are mission seconds."""
@@ -103,6 +138,7 @@ class SystemState:
     messages: dict[str, Any] = field(default_factory=dict)  # latest message of each type
     address: tuple[str, int] | None = None
     address_heard_s: float = float("-inf")  # last packet from ``address``
+    refused_from: dict[tuple[str, int], RefusedSender] = field(default_factory=dict)  # strangers, see the module docstring
     changed: asyncio.Event = field(default_factory=asyncio.Event)
     acks: dict[int, Any] = field(default_factory=dict)  # command id -> last COMMAND_ACK
     tunnel: list[Any] = field(default_factory=list)  # TUNNEL messages since last read
@@ -113,6 +149,16 @@ class SystemState:
     ack_arrival: dict[int, int] = field(default_factory=dict)  # command id -> arrival no. of its last COMMAND_ACK
     arrivals: int = 0  # messages received from this system, in order
     boot_clock: BootClockWatch = field(default_factory=BootClockWatch)  # two senders as one id, by time_boot_ms
+
+
+def _signed(msg: Any) -> bool:
+    """Whether ``msg`` came in a signed MAVLink 2 packet (incompat flag 0x01)."""
+    header = getattr(msg, "_header", None)
+    return header is not None and bool(header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED)
+
+
+def _addr(a: tuple[str, int] | None) -> str:
+    return "no address" if a is None else f"{a[0]}:{a[1]}"
 
 
 class _Udp(asyncio.DatagramProtocol):
@@ -141,7 +187,8 @@ class MavlinkLink:
     """One MAVLink connection shared by the vehicles behind it (see the module docstring)."""
 
     def __init__(self, url: str, clock: Clock, *, signing_key: bytes | str | None = None, accept_unsigned: bool = False,
-                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID) -> None:
+                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
+                 allow_readdress: bool = False) -> None:
         self.url = url
         self.endpoint = parse_connection_string(url)
         self.clock = clock
@@ -157,7 +204,12 @@ class MavlinkLink:
                 raise LinkError(str(exc)) from None
             self._signer = MavlinkSigner(self.mav, key, link_id=0, wall_clock=time.time)
             self._verifier = SignatureVerifier(key, wall_clock=time.time, accept_unsigned=accept_unsigned)
-        self.readdress_after_s = 3.0
+        self.allow_readdress = allow_readdress
+        self.readdress_after_s = 3.0  # mission seconds of silence of the bound address (allow_readdress only)
+        self.refused_packets = 0
+        self.refused_senders = 0
+        self.readdressed = 0
+        self._warned: set[tuple[int, tuple[str, int]]] = set()
         self.systems: dict[int, SystemState] = {}
         self._transport: Any = None
         self._write: Callable[[bytes, tuple[str, int] | None], object] | None = None
@@ -302,11 +354,14 @@ class MavlinkLink:
                 continue
             s = self.system(sysid)
             if addr is not None:
-                if s.address is None or addr == s.address or verifier is not None \
-                        or now - s.address_heard_s > self.readdress_after_s:
+                if s.address is None:
                     s.address = addr
-                if addr == s.address:
-                    s.address_heard_s = now
+                elif addr != s.address:
+                    if not self._may_readdress(s, msg, now):
+                        self._refuse(s, msg, addr, now)
+                        continue
+                    self._readdress(s, addr, signed=verifier is not None)
+                s.address_heard_s = now
             t = msg.get_type()
             if t == "HEARTBEAT":
                 if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1 and s.heartbeat is not None:
@@ -346,6 +401,82 @@ class MavlinkLink:
             s.last_heard_s = now
             s.changed.set()
             self._any_heard.set()
+
+    def _may_readdress(self, s: SystemState, msg: Any, now: float) -> bool:
+        """Whether ``msg``, with ``s``'s system id from another address than ``s.address``,
+        moves the binding there: an authentic signed packet does; without signing, only with
+        ``allow_readdress`` once the bound address has been silent for ``readdress_after_s``."""
+        if self._verifier is not None and _signed(msg):  # (the verifier passed it: authentic)
+            return True
+        return self.allow_readdress and now - s.address_heard_s > self.readdress_after_s
+
+    def _readdress(self, s: SystemState, addr: tuple[str, int], *, signed: bool) -> None:
+        old = s.address
+        s.address = addr
+        s.refused_from.pop(addr, None)
+        self.readdressed += 1
+        how = "a signed packet" if signed else f"--allow-readdress, {self.readdress_after_s:g} s of silence"
+        logger.log(logging.INFO if signed else logging.WARNING, "%s: system id %d moved from %s to %s (%s)",
+                   self.url, s.system_id, _addr(old), _addr(addr), how)
+
+    def _refuse(self, s: SystemState, msg: Any, addr: tuple[str, int], now: float) -> None:
+        """A stranger's packet (see the module docstring): counted, its sender kept and warned
+        about once; an autopilot HEARTBEAT of it still counts towards a duplicate system id."""
+        self.refused_packets += 1
+        r = s.refused_from.pop(addr, None)  # re-inserted last: the least recently heard goes first
+        if r is None:
+            r = RefusedSender(now, now)
+            if len(s.refused_from) >= _MAX_STRANGERS:
+                s.refused_from.pop(next(iter(s.refused_from)))
+            key = (s.system_id, addr)
+            if key not in self._warned:
+                self.refused_senders += 1
+                if len(self._warned) < _MAX_WARNED:
+                    self._warned.add(key)
+                    logger.warning("%s: refused packets from %s sending as system id %d, which this link heard first "
+                                   "from %s: without MAVLink signing a vehicle's address never changes (%s)",
+                                   self.url, _addr(addr), s.system_id, _addr(s.address), READDRESS_HINT)
+        r.last_s = now
+        r.packets += 1
+        s.refused_from[addr] = r
+        if msg.get_type() == "HEARTBEAT" and msg.type != mavlink2.MAV_TYPE_GCS:
+            self._check_duplicate(s, addr, now)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Packet counts: ``packets_in`` (valid, accepted by signing), ``packets_out``,
+        ``bad_packets`` (garbage, refused by signing), ``refused_packets`` (from strangers,
+        see the module docstring), ``refused_senders`` (distinct stranger (system id,
+        address) pairs), ``readdressed`` (bindings moved)."""
+        return {"packets_in": self.packets_in, "packets_out": self.packets_out, "bad_packets": self.bad_packets,
+                "refused_packets": self.refused_packets, "refused_senders": self.refused_senders,
+                "readdressed": self.readdressed}
+
+    def refused_note(self, system_id: int) -> str:
+        """``""``, or ``"; "`` and a sentence naming the strangers refused as ``system_id``
+        since its bound address was last heard: for the vehicle's "lost" message (a silent
+        vehicle whose id another address claims is lost, not silently re-bound)."""
+        s = self.systems.get(system_id)
+        if s is None:
+            return ""
+        late = [a for a, r in s.refused_from.items() if r.last_s > s.address_heard_s]
+        if not late:
+            return ""
+        who = ", ".join(_addr(a) for a in late[-3:]) + (f" and {len(late) - 3} more" if len(late) > 3 else "")
+        return (f"; {who} sent as system id {system_id} since, refused: the link is bound to {_addr(s.address)} "
+                f"({READDRESS_HINT})")
+
+    def heard_ids(self) -> dict[int, tuple[str, int] | None]:
+        """The system ids this link has heard vehicle HEARTBEATs from (any MAV_TYPE but a
+        ground station's), each with the address it is bound to (``None`` on TCP and serial
+        links), in id order: the caller compares links (one id answering on two links is two
+        vehicles with one id) and names the id a URL carries when it is not the expected one.
+
+        >>> MavlinkLink("udpin:127.0.0.1:0", Clock()).heard_ids()
+        {}
+        """
+        return {i: s.address for i, s in sorted(self.systems.items())
+                if s.heartbeat is not None and s.heartbeat.type != mavlink2.MAV_TYPE_GCS}
 
     def _check_duplicate(self, s: SystemState, addr: tuple[str, int], now: float) -> None:
         """Two addresses sending autopilot HEARTBEATs as one system id within 3 s of each other
@@ -397,20 +528,32 @@ class MavlinkLink:
     async def command(self, system_id: int, command: int, params: tuple[float, ...] = (), *, component: int = 1,
                       timeout_s: float = 1.5, retries: int = 5, use_int: bool = False, frame: int = 0,
                       x: int = 0, y: int = 0, give_up: Callable[[], bool] | None = None,
-                      first_confirmation: int = 0) -> Any:
+                      first_confirmation: int = 0, in_progress_timeout_s: float = IN_PROGRESS_TIMEOUT_S) -> Any:
         """Send a command (COMMAND_LONG, or COMMAND_INT with ``use_int``) and wait for its
         COMMAND_ACK, resending on timeout (COMMAND_LONG resends count up ``confirmation``
         from ``first_confirmation``, at most 255: a caller that tries again after a first
         round of resends goes on counting, so the autopilot still knows it is a resend).
-        Returns the ACK, or ``None`` if none came after all retries or once ``give_up()`` is
-        true (checked before each resend). Ignores IN_PROGRESS acks."""
+        Returns the final ACK, or ``None`` if none came after all retries or once ``give_up()``
+        is true (checked before each resend, and while a command in progress is waited for).
+
+        Commands the autopilot executes over time (PX4's DO_GRIPPER: IN_PROGRESS at once,
+        ACCEPTED once the gripper's timeout has run, ``payload_deliverer.cpp``): an IN_PROGRESS
+        answer stops the resends, and the next answer that is neither IN_PROGRESS nor
+        TEMPORARILY_REJECTED is the result, awaited up to ``in_progress_timeout_s`` mission
+        seconds (``None`` after that). A TEMPORARILY_REJECTED then is the answer to a
+        duplicate (PX4 rejects a second copy of a gripper command in progress), never the
+        result. A TEMPORARILY_REJECTED to a resent command may be that too (the first copy's
+        IN_PROGRESS was lost): a final answer is awaited for up to :data:`DUPLICATE_WAIT_S`
+        before the rejection is taken as the result."""
         s = self.system(system_id)
         p = tuple(params) + (0.0,) * (7 - len(params))
+        in_progress, rejected = mavlink2.MAV_RESULT_IN_PROGRESS, mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
         for attempt in range(retries + 1):
             if attempt and give_up is not None and give_up():
                 return None
             s.acks.pop(command, None)
             msg: mavlink2.MAVLink_message
+            resent = first_confirmation + attempt > 0
             if use_int:
                 msg = self.mav.command_int_encode(system_id, component, frame, command, 0, 0,
                                                   p[0], p[1], p[2], p[3], x, y, p[6])
@@ -418,11 +561,34 @@ class MavlinkLink:
                 msg = self.mav.command_long_encode(system_id, component, command,
                                                    min(255, first_confirmation + attempt), *p)
             self.send(msg, system_id)
-            ok = await self.wait_for(
-                system_id,
-                lambda st: command in st.acks and st.acks[command].result != mavlink2.MAV_RESULT_IN_PROGRESS,
-                timeout_s,
-            )
-            if ok:
-                return s.acks[command]
+            if not await self.wait_for(system_id, lambda st: command in st.acks, timeout_s):
+                continue
+            ack = s.acks[command]
+            if ack.result == in_progress:
+                return await self._final_ack(s, command, in_progress_timeout_s, timeout_s, give_up)
+            if ack.result == rejected and resent:
+                final = await self._final_ack(s, command, DUPLICATE_WAIT_S, timeout_s, give_up, after=ack)
+                return final if final is not None else ack
+            return ack
         return None
+
+    async def _final_ack(self, s: SystemState, command: int, wait_s: float, step_s: float,
+                         give_up: Callable[[], bool] | None, after: Any = None) -> Any:
+        """The answer that ends a command in progress: the next COMMAND_ACK of ``command``
+        after ``after`` (the latest) that is neither IN_PROGRESS nor TEMPORARILY_REJECTED,
+        within ``wait_s`` mission seconds (checking ``give_up()`` every ``step_s``); ``None``
+        if none came."""
+        skip = (mavlink2.MAV_RESULT_IN_PROGRESS, mavlink2.MAV_RESULT_TEMPORARILY_REJECTED)
+        seen = after if after is not None else s.acks.get(command)
+
+        def final(st: SystemState) -> bool:
+            a = st.acks.get(command)
+            return a is not None and a is not seen and a.result not in skip
+
+        deadline = self.clock.now() + wait_s
+        while True:
+            left = deadline - self.clock.now()
+            if await self.wait_for(s.system_id, final, max(0.0, min(left, step_s))):
+                return s.acks[command]
+            if left <= 0 or (give_up is not None and give_up()):
+                return None

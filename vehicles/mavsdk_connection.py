@@ -212,6 +212,20 @@ class MavsdkConnection:
         """The systems discovered so far (raw ``mavsdk.System`` objects); cheap, non-blocking."""
         return self._mavsdk.get_systems() if self.is_open else []
 
+    def heard_ids(self) -> dict[int, None]:
+        """The system ids of the autopilots discovered on this connection, as
+        :meth:`MavlinkLink.heard_ids <skymason.vehicles.mavlink_link.MavlinkLink.heard_ids>`
+        but without addresses (MAVSDK does not expose them: ``None`` each). Calls into MAVSDK:
+        run it on the pool (:meth:`run`)."""
+        ids: dict[int, None] = {}
+        for s in self.systems():
+            try:
+                if s.has_autopilot():
+                    ids[int(s.get_system_id())] = None
+            except RuntimeError:  # destroyed meanwhile
+                continue
+        return dict(sorted(ids.items()))
+
     def acquire(self) -> None:
         self._users += 1
 

@@ -12,13 +12,14 @@ heights metres above the site origin.
 
 from __future__ import annotations
 
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Iterable
 from typing import TypeVar
 
 from skymason.vehicles.base import VehicleError, VehicleLost
 from skymason.vehicles.clock import Clock
 
-__all__ = ["retry_refused", "wait_for_climb", "flavour_of", "BACKOFF_S", "BootClockWatch", "duplicate_id_message"]
+__all__ = ["retry_refused", "wait_for_climb", "flavour_of", "BACKOFF_S", "BootClockWatch", "duplicate_id_message",
+           "wrong_id_message"]
 
 T = TypeVar("T")
 
@@ -48,6 +49,29 @@ def duplicate_id_message(uav_id: int, where: str) -> str:
     """The one refusal for two vehicles answering as one system id (``where``: how it was told)."""
     return (f"two vehicles answer as system id {uav_id} ({where}); give each vehicle its own id "
             "(PX4 MAV_SYS_ID, ArduPilot SYSID_THISMAV)")
+
+
+def wrong_id_message(uav_id: int, url: str, heard_ids: Iterable[int]) -> str | None:
+    """The refusal for a link on which UAV ``uav_id`` (expected as that system id) is not
+    heard but other vehicles are, ``heard_ids`` (e.g. :meth:`MavlinkLink.heard_ids`); ``None``
+    if nothing else was heard (then it is plain silence). ArduPilot SITL instances all
+    start as system id 1: with one URL per UAV, UAV 2 hears id 1.
+
+    >>> wrong_id_message(2, "udpin:127.0.0.1:14541", [1])
+    'URL udpin:127.0.0.1:14541 carries system id 1, not 2: give each vehicle its own id (ArduPilot SYSID_THISMAV, PX4 MAV_SYS_ID), or connect it as UAV 1'
+    >>> wrong_id_message(2, "tcp:127.0.0.1:5760", [3, 1])
+    'URL tcp:127.0.0.1:5760 carries system ids 1 and 3, not 2: give each vehicle its own id (ArduPilot SYSID_THISMAV, PX4 MAV_SYS_ID), or connect one of them as UAV 1 or 3'
+    >>> wrong_id_message(1, "udpin:127.0.0.1:14540", []) is None
+    True
+    """
+    ids = sorted(set(heard_ids) - {uav_id})
+    if not ids:
+        return None
+    names = ", ".join(map(str, ids[:-1])) + f" and {ids[-1]}" if len(ids) > 1 else str(ids[0])
+    which = f"connect it as UAV {ids[0]}" if len(ids) == 1 else \
+        "connect one of them as UAV " + ", ".join(map(str, ids[:-1])) + f" or {ids[-1]}"
+    return (f"URL {url} carries system id{'s' if len(ids) > 1 else ''} {names}, not {uav_id}: give each vehicle its "
+            f"own id (ArduPilot SYSID_THISMAV, PX4 MAV_SYS_ID), or {which}")
 
 
 async def retry_refused(clock: Clock, attempt: Callable[[], Awaitable[T]], *, deadline_s: float,
