@@ -1,7 +1,18 @@
 """MAVSDK 4 plumbing under :class:`~skymason.vehicles.mavsdk_vehicle.MavsdkVehicle`: the shared
 connection (:class:`MavsdkConnection`: one ``mavsdk_server``-less C library handle per URL,
 its worker threads), MAVSDK log routing, result classification, unit conversions (local NED
-<-> MAVSDK's global goto), the MAVLink numbers the backend needs and the per-call timeout."""
+<-> MAVSDK's global goto), the MAVLink numbers the backend needs and the per-call timeout.
+
+Addresses: MAVSDK neither exposes them nor binds a system id to one. Its UDP connection sends
+each packet meant for a system to every address that id has been heard from, and merges what
+they all send into one ``System`` (``tests/test_link_binding.py`` shows it). On this backend a
+local process sending as a vehicle's id therefore gets the mission's commands too, and its
+telemetry counts as the vehicle's (``--allow-readdress`` changes nothing here). What holds:
+two autopilots sending position telemetry as one id are refused at start-up by their two boot
+clocks (:class:`~skymason.vehicles.startup.BootClockWatch`); a URL that carries another id
+than its UAV's is said so (:meth:`MavsdkConnection.heard_ids`,
+:func:`~skymason.vehicles.startup.wrong_id_message`). Where other processes can reach the
+vehicles' port, fly with ``--backend mavlink``: its links bind addresses, and can sign."""
 
 from __future__ import annotations
 
