@@ -67,8 +67,12 @@ class CommandsMixin(SafetyMixin):
         height = max(0.5, height)
         if self.px4:
             self._set_mode(self.modes.takeoff)
+        # PX4's param7 is AMSL (converted to the local frame above); ArduPilot's is metres above
+        # *home* (ArduCopter mode_guided.cpp do_user_takeoff_start: ABOVE_HOME), so from where
+        # HOME_POSITION is in the local frame
+        down = -height if self.px4 else float(self._homemsg.z) - height
         yaw = math.radians(p[3]) if math.isfinite(p[3]) else None
-        k.set_target(k.north, k.east, -height, yaw)
+        k.set_target(k.north, k.east, down, yaw)
         self._taking_off = True
         return M.MAV_RESULT_ACCEPTED
 
@@ -146,7 +150,8 @@ class CommandsMixin(SafetyMixin):
         lie = self._gripper_commands == self.config.grasp_sensor_lies_at
         after.append(self._build_lying_grasp if lie else self._build_grasp)  # the sensor reports right after the ACK
         r = self._gripper(p[1], now_s)
-        return M.MAV_RESULT_ACCEPTED if self.config.gripper_ack == "actuator" else r
+        reports = self.params.semantic("grasp_ack")  # SKM_GRASP_ACK: 1 the outcome, 0 the actuator only
+        return r if reports is None or reports >= 0.5 else M.MAV_RESULT_ACCEPTED
 
     def _cmd_request_message(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         build = self._builders.get(int(p[0]))
@@ -239,7 +244,10 @@ class CommandsMixin(SafetyMixin):
         return True
 
     def _init_commands(self) -> None:
-        """The COMMAND_LONG / COMMAND_INT handlers, by command id."""
+        """The COMMAND_LONG / COMMAND_INT handlers, by command id (and SKM_GRASP_ACK set from
+        the configured gripper ACK contract)."""
+        if "SKM_GRASP_ACK" in self.params:
+            self.params.set("SKM_GRASP_ACK", 1.0 if self.config.gripper_ack == "outcome" else 0.0)
         self._commands = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
             M.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,

@@ -163,6 +163,7 @@ def px4_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m_s: fl
         ParamSpec("EKF2_NOAID_TOUT", I, 5_000_000, "position_loss_timeout_s", 1e-6),  # microseconds of dead reckoning
         ParamSpec("COM_POS_FS_EPH", R, 5.0, "position_max_error_m"),  # -1 = off
         ParamSpec("PD_GRIPPER_EN", I, 1, "gripper_enabled"),  # real default 0: the mock's vehicle has its gripper set up
+        *_skymason_params(),
     ]
 
 
@@ -205,4 +206,15 @@ def ardupilot_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m
         ParamSpec("RALLY_LIMIT_KM", R, 0.3, "rally_limit_m", 1000.0),
         ParamSpec("RALLY_INCL_HOME", I8, 1, "rally_include_home"),
         ParamSpec("GRIP_ENABLE", I8, 1, "gripper_enabled"),  # real default 0: the mock's vehicle has its gripper set up
+        *_skymason_params(),
     ]
+
+
+def _skymason_params() -> list[ParamSpec]:
+    """The mock's own parameters, in no real autopilot. ``SKM_GRASP_ACK``: 1 if the DO_GRIPPER
+    ACK tells what happened to the brick (the mock's contract), 0 if it says only that the
+    actuator moved (``gripper_ack="actuator"``, as PX4 and ArduPilot); skymason's adapters ask
+    for it (:data:`skymason.vehicles.grasp.GRASP_ACK_PARAM`). A float, so that it reads the same
+    under PX4's bytewise and ArduPilot's C-cast integer encodings; set from the vehicle's
+    configuration at start-up, and a PARAM_SET changes the ACK contract."""
+    return [ParamSpec("SKM_GRASP_ACK", MAV_PARAM_TYPE_REAL32, 1.0, "grasp_ack")]

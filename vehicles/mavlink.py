@@ -270,13 +270,43 @@ class MavlinkVehicle(MavlinkActions):
         await self._accepted(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm")
 
     async def _take_off(self) -> None:
-        """NAV_TAKEOFF to ``flight_alt_m`` above the site origin (PX4: the AMSL altitude;
-        ArduPilot: relative)."""
+        """NAV_TAKEOFF to ``flight_alt_m`` above the site origin, in the frame of param7 each
+        autopilot reads. PX4 (and a generic autopilot): AMSL metres, ``origin.alt_m +
+        flight_alt_m``. ArduPilot: metres above *home* (ArduCopter GCS_Mavlink.cpp passes
+        ``param7 * 100`` to ``do_user_takeoff``; mode_guided.cpp ``do_user_takeoff_start`` sets
+        it ``ABOVE_HOME``), so ``flight_alt_m + origin.alt_m - home altitude``
+        (:meth:`_home_alt_m`): a vehicle switched on below or above the site origin still flies
+        at the site frame's flight altitude."""
         assert self.origin is not None  # start() has the site origin before it takes off
         alt = self.origin.alt_m + self.flight_alt_m
-        params = ((0, 0, 0, 0, 0, 0, self.flight_alt_m) if self.flavour == "ardupilot"
-                  else (-1, 0, 0, math.nan, math.nan, math.nan, alt))
+        if self.flavour == "ardupilot":
+            height = alt - await self._home_alt_m()
+            if height < 0.5:
+                raise VehicleError(self.uav_id, f"take-off: the flight altitude ({self.flight_alt_m:g} m above the site "
+                                                f"origin) is {height:.1f} m above this vehicle's home: raise the profile's flight_alt_m, "
+                                                "or check the site origin's altitude")
+            params: tuple[float, ...] = (0, 0, 0, 0, 0, 0, height)
+        else:
+            params = (-1, 0, 0, math.nan, math.nan, math.nan, alt)
         await self._accepted(M.MAV_CMD_NAV_TAKEOFF, params, "take off")
+
+    async def _home_alt_m(self) -> float:
+        """The vehicle's home altitude, metres AMSL: its HOME_POSITION (asked for if none came
+        yet), else its position's ``alt - relative_alt`` (GLOBAL_POSITION_INT.relative_alt is
+        above home on ArduPilot: GCS_Common.cpp ``global_position_int_relative_alt``)."""
+        if "HOME_POSITION" not in self._state.messages:
+            try:
+                await self._command(M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION,), rounds=1)
+                await self._until(lambda s: "HOME_POSITION" in s.messages, 3.0, "HOME_POSITION")
+            except VehicleLost:
+                raise
+            except VehicleError:
+                pass
+        h = self._state.messages.get("HOME_POSITION")
+        if h is not None:
+            return float(h.altitude) / 1e3
+        g = self._state.messages["GLOBAL_POSITION_INT"]  # (connect() waited for a position)
+        return (float(g.alt) - float(g.relative_alt)) / 1e3
 
     # -- the MAVLink primitives of MavlinkActions --------------------------------------------------
     async def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:

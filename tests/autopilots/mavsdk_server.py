@@ -95,6 +95,8 @@ MAV_RESULT_TEMPORARILY_REJECTED = 1
 MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
+MAV_RESULT_IN_PROGRESS = 5
+MAV_RESULT_CANCELLED = 6
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
@@ -128,6 +130,9 @@ MAVSDK_ANSWERS_LONG = frozenset({
 MAVSDK_ANSWERS_INT = frozenset({MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES})
 RAW_COMMANDS = (MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_LAND, MAV_CMD_DO_REPOSITION, MAV_CMD_DO_GRIPPER,
                 MAV_CMD_MISSION_START)
+
+GRIPPER_ACKS = ("immediate", "px4", "ardupilot")
+"""How :class:`ServerAutopilot` answers DO_GRIPPER (its ``gripper_ack``; see :meth:`ServerAutopilot._gripper`)."""
 
 GRASP_NAME = "GRASP"
 """NAMED_VALUE_INT name of the brick sensor: value 1 = a brick is held, 0 = not."""
@@ -291,11 +296,14 @@ class ServerAutopilot:
         telemetry_hz: float = 10.0,
         max_wall_hz: float = 200.0,
         mavsdk_home_altitude_bug: bool = False,
+        gripper_ack: str = "immediate",
     ) -> None:
         if not 1 <= system_id <= 250:
             raise ValueError(f"system id 1..250, got {system_id}")
         if not 0.0 <= fail_prob <= 1.0:
             raise ValueError(f"fail_prob in [0, 1], got {fail_prob}")
+        if gripper_ack not in GRIPPER_ACKS:
+            raise ValueError(f"gripper_ack must be one of {', '.join(GRIPPER_ACKS)}, got {gripper_ack!r}")
         self.system_id = system_id
         self.host = host
         self.gcs_address = (host, int(gcs_port))
@@ -306,7 +314,12 @@ class ServerAutopilot:
         self.stock_height_m = float(stock_height_m)
         self.grab_range_m = float(grab_range_m)
         self.battery_drain_pct_s = float(battery_drain_pct_s)
+        self.gripper_ack = gripper_ack
         self.params = dict(DEFAULT_PARAMS)
+        if gripper_ack == "px4":  # payload_deliverer's parameters (module.yaml): enabled, 3 s timeout
+            self.params.update({"PD_GRIPPER_EN": 1.0, "PD_GRIPPER_TO": 3.0})
+        elif gripper_ack == "ardupilot":  # AP_Gripper: GRIP_ENABLE (the SITL gripper.parm sets 1)
+            self.params.update({"GRIP_ENABLE": 1.0})
         self.params.update(params or {})
         self.telemetry_hz = float(telemetry_hz)
         self.max_wall_hz = float(max_wall_hz)
@@ -332,7 +345,13 @@ class ServerAutopilot:
         self._flew_since_arm = False
         self._takeoff_alt_rel: float | None = None  # requested by the last NAV_TAKEOFF (m above home)
         self._holding = False
-        self._gripper_closed = False
+        # PX4 closes the gripper at boot (PayloadDeliverer::configure_gripper sends itself a GRAB)
+        self._gripper_closed = gripper_ack == "px4"
+        self._grip_action: int | None = None  # px4: the DO_GRIPPER action in progress
+        self._grip_done_at = math.inf  # px4: sim time its PD_GRIPPER_TO runs out
+        self._grip_to: tuple[int, int] = (0, 0)  # px4: who to send its final ACK to (system, component)
+        self.gripper_acks: list[tuple[float, int, int]] = []
+        """Every DO_GRIPPER COMMAND_ACK sent: ``(sim time, action, MAV_RESULT)``."""
         self._battery = 100.0
         self._mission: list[Any] = []
         self._mission_seq = 0
@@ -581,11 +600,13 @@ class ServerAutopilot:
 
     # -- raw commands ------------------------------------------------------------------------------
     def _ack(self, msg: Any, command: int, result: int) -> None:
+        self._ack_to((msg.system_id, msg.component_id), command, result)
+
+    def _ack_to(self, to: tuple[int, int], command: int, result: int) -> None:
         fields = {"command": command, "result": result, "progress": 255, "result_param2": 0,
-                  "target_system": msg.system_id, "target_component": msg.component_id}
+                  "target_system": to[0], "target_component": to[1]}
         try:
-            self._direct.send_message(MavlinkMessage("COMMAND_ACK", 0, 0, msg.system_id, msg.component_id,
-                                                     json.dumps(fields)))
+            self._direct.send_message(MavlinkMessage("COMMAND_ACK", 0, 0, to[0], to[1], json.dumps(fields)))
         except (MavsdkError, RuntimeError):
             pass
 
@@ -640,6 +661,10 @@ class ServerAutopilot:
         else:
             frame = MAV_FRAME_GLOBAL
             lat, lon, z = _num(f.get("param5")), _num(f.get("param6")), _num(f.get("param7"))
+        if cmd == MAV_CMD_DO_GRIPPER and self.gripper_ack == "px4":
+            self._px4_gripper(msg, int(round(p[1])) if math.isfinite(p[1]) else -1)
+            self._flush()
+            return
         with self._lock:
             if cmd == MAV_CMD_DO_REPOSITION:
                 result = self._reposition(p, frame, lat, lon, z)
@@ -656,6 +681,8 @@ class ServerAutopilot:
         self._ack(msg, cmd, result)
         self._event("command", command=cmd, message=msg.message_name, result=result)
         if cmd == MAV_CMD_DO_GRIPPER:
+            with self._lock:
+                self.gripper_acks.append((self.clock.now(), int(round(p[1])) if math.isfinite(p[1]) else -1, result))
             self._send_grasp()
         self._flush()
 
@@ -684,9 +711,27 @@ class ServerAutopilot:
         return MAV_RESULT_ACCEPTED
 
     def _gripper(self, action: int) -> int:
-        """PX4 acknowledges a gripper command once the actuator is commanded: it cannot sense
-        the brick. Whether one is held is the harness's decision, reported by GRASP."""
+        """Move the gripper; the MAV_RESULT of its (one) ACK. No ACK senses the brick: whether
+        one is held is the harness's decision, reported by GRASP. By ``gripper_ack``:
+
+        ``"immediate"``
+            ACCEPTED at once for grab (1) and release (0), DENIED for any other action.
+        ``"ardupilot"``
+            ArduPilot's ``GCS_MAVLINK::handle_command_do_gripper``
+            (libraries/GCS_MAVLink/GCS_Common.cpp, ArduPilot master 0009b323, in the
+            ``AP_GRIPPER_ENABLED`` block after ``handle_command_set_ekf_source_set``): FAILED if
+            the gripper is not enabled (GRIP_ENABLE = 0), ``gripper.grab()`` / ``.release()`` and
+            ACCEPTED at once, FAILED for any other action. The ACK is sent by
+            ``handle_command_long`` as soon as the handler returns; a resent command (any
+            ``confirmation``) is executed again.
+        ``"px4"``: see :meth:`_px4_gripper` (not this method).
+        """
         now = self.clock.now()
+        if self.gripper_ack == "ardupilot":
+            if self.params.get("GRIP_ENABLE", 1.0) < 0.5:
+                return MAV_RESULT_FAILED
+            if action not in (GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE):
+                return MAV_RESULT_FAILED
         n, e, d = self._pos
         if action == GRIPPER_ACTION_GRAB:
             near = abs(-d - self.stock_height_m) <= self.grab_range_m
@@ -705,6 +750,66 @@ class ServerAutopilot:
             self._holding = False
             return MAV_RESULT_ACCEPTED
         return MAV_RESULT_DENIED  # not a gripper action
+
+    def _px4_gripper(self, msg: Any, action: int) -> None:
+        """DO_GRIPPER as PX4's payload deliverer answers it (src/modules/payload_deliverer/
+        payload_deliverer.cpp at PX4-Autopilot 000f5fdb, ``handle_vehicle_command`` and
+        ``gripper_update``; gripper.cpp ``Gripper::update``):
+
+        - gripper not valid (here PD_GRIPPER_EN = 0): FAILED (line 158);
+        - an action in progress and the same action asked again (a resend): TEMPORARILY_REJECTED
+          to the sender, nothing done (line 186); a different action: CANCELLED to the sender of
+          the one in progress (line 173), then the new one is processed;
+        - the gripper already in the asked state (grabbed, released): ACCEPTED at once, nothing
+          moves (line 203; the gripper is grabbed after boot, and after a grab that closed on
+          nothing);
+        - else the actuator moves and IN_PROGRESS is sent (line 229); ACCEPTED follows once
+          PD_GRIPPER_TO has run out (no feedback sensor: gripper.cpp ``Gripper::update``, then
+          ``gripper_update`` lines 130-138), to whoever sent the command;
+        - an action neither grab nor release: DENIED (line 221).
+        """
+        to = (msg.system_id, msg.component_id)
+        replies: list[tuple[tuple[int, int], int]] = []
+        with self._lock:
+            now = self.clock.now()
+            if self.params.get("PD_GRIPPER_EN", 1.0) < 0.5:
+                replies.append((to, MAV_RESULT_FAILED))
+            elif self._grip_action is not None and action == self._grip_action:
+                replies.append((to, MAV_RESULT_TEMPORARILY_REJECTED))
+            else:
+                if self._grip_action is not None:
+                    replies.append((self._grip_to, MAV_RESULT_CANCELLED))
+                    self._grip_action, self._grip_done_at = None, math.inf
+                if action not in (GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE):
+                    replies.append((to, MAV_RESULT_DENIED))
+                elif self._gripper_closed == (action == GRIPPER_ACTION_GRAB):
+                    replies.append((to, MAV_RESULT_ACCEPTED))
+                    self._events.append(Event(now, "gripper_noop", {"action": action, "closed": self._gripper_closed}))
+                else:
+                    self._gripper(action)
+                    self._grip_action, self._grip_to = action, to
+                    self._grip_done_at = now + self.params.get("PD_GRIPPER_TO", 3.0)
+                    replies.append((to, MAV_RESULT_IN_PROGRESS))
+            for _to, r in replies:
+                self.gripper_acks.append((now, action, r))
+        for dest, r in replies:
+            self._ack_to(dest, MAV_CMD_DO_GRIPPER, r)
+        self._event("command", command=MAV_CMD_DO_GRIPPER, message=msg.message_name,
+                    result=[r for _, r in replies])
+        if replies and replies[-1][1] != MAV_RESULT_IN_PROGRESS:
+            self._send_grasp()
+
+    def _px4_gripper_done(self, now: float) -> None:
+        """(Under ``_lock``, from the sim loop.) The action in progress is done once
+        PD_GRIPPER_TO has run out: ACCEPTED to its sender, then a GRASP report."""
+        if self._grip_action is None or now < self._grip_done_at:
+            return
+        action, to = self._grip_action, self._grip_to
+        self._grip_action, self._grip_done_at = None, math.inf
+        self.gripper_acks.append((now, action, MAV_RESULT_ACCEPTED))
+        with self._calls_lock:
+            self._calls.append(lambda: self._ack_to(to, MAV_CMD_DO_GRIPPER, MAV_RESULT_ACCEPTED))
+            self._calls.append(self._send_grasp)
 
     def _rtl(self) -> int:
         self._tell("mode", FlightMode.RETURN_TO_LAUNCH)
@@ -854,6 +959,7 @@ class ServerAutopilot:
                 self._on_reached(now)
             if self._armed:
                 self._battery = max(0.0, self._battery - self.battery_drain_pct_s * dt)
+            self._px4_gripper_done(now)
             # PX4's auto-disarm: after a landing, or armed on the ground without a take-off
             if self._armed and self._landed:
                 if self._landed_at is not None and now - self._landed_at >= p["COM_DISARM_LAND"]:
