@@ -247,8 +247,12 @@ async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, g
     """The whole macro-action: fetch, deliver; fetch again if a release let the brick fall.
     ``max_attempts`` caps the grasps, and the releases, of one brick (0: no cap); ``confirm``
     makes the site observation confirm each placement (and :class:`PlacementUnconfirmed` ends
-    it after :data:`MAX_UNCONFIRMED_PLACES` unconfirmed releases in a row)."""
+    it after :data:`MAX_UNCONFIRMED_PLACES` unconfirmed releases in a row). After
+    ``max_attempts`` bricks in a row that fell on release into this slot, the gripper is taken
+    for broken (:class:`GripperGaveUp`): a release that never lands a brick would otherwise
+    fetch brick after brick forever, busy and going nowhere."""
     unconfirmed = 0
+    fell = 0
     while True:
         fetch_s = await fetch(vehicle, structure, brick, clock, log, stats, hover_m, max_attempts)
         outcome = await deliver(vehicle, brick, gate, clock, log, stats, fetch_s=fetch_s, max_attempts=max_attempts,
@@ -261,6 +265,10 @@ async def pick_and_place(vehicle: Vehicle, structure: Structure, brick: Brick, g
                 raise PlacementUnconfirmed(vehicle.uav_id, f"{why} (brick {brick.id})")
         elif outcome is not Delivery.BRICK_LOST:
             return outcome
+        else:
+            fell += 1
+            if max_attempts and fell >= max_attempts:
+                _give_up(log, clock, vehicle.uav_id, brick, f"{fell} bricks in a row fell on release")
 
 
 async def await_return(vehicle: Vehicle, clock: Clock, log: EventLog, stats: UavStats, *,

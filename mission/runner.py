@@ -245,11 +245,13 @@ async def run_mission(
     wall_complete = asyncio.Event()
 
     last_progress = [clock.now()]
+    last_brick = [clock.now()]  # the wall last grew
 
     def watch(rec: dict[str, Any]) -> None:  # the runtime, not a robot, notices that the wall is complete
         if rec["event"] not in QUIET_EVENTS:
             last_progress[0] = rec["t"]
         if rec["event"] in ("place_ok", "found_placed") and rec["brick"] not in placed_ids:
+            last_brick[0] = rec["t"]
             placed_ids.add(rec["brick"])
             if len(placed_ids) == n_bricks:
                 log.emit(rec["t"], None, "done")
@@ -347,16 +349,30 @@ async def run_mission(
     stall_s = max(cfg.stall_timeout_s, 2.0 * attempt_s, 2.0 * longest_leg_m(prep) / cfg.cruise_speed_m_s + attempt_s
                   ) if cfg.stall_timeout_s else 0.0
 
+    # busy but going nowhere (a live-lock: flights, grasps and drops, and no brick stays on
+    # the wall): the wall must grow within the time a brick can take at worst, every one of its
+    # grasps and releases failing, plus the quiet stall's allowance
+    wall_stall_s = 2.0 * stall_s + (cfg.max_attempts or 20) * (cfg.pick_s + cfg.place_s) if stall_s else 0.0
+    stall_why: list[str] = []
+
     async def stall_watch() -> None:
         """End a mission that can no longer progress: no robot has done anything (a grasp, a
         flight's end, an assignment...) for ``cfg.stall_timeout_s``: every UAV crashed
-        without its link saying so (``--link-timeout 0``), or all wait on each other."""
+        without its link saying so (``--link-timeout 0``), or all wait on each other; or the
+        robots are busy and yet no brick was placed for ``wall_stall_s`` (a live-lock)."""
         while True:
-            quiet = clock.now() - last_progress[0]
+            now = clock.now()
+            quiet, barren = now - last_progress[0], now - last_brick[0]
             if quiet >= stall_s - 1e-6:  # (a clock in whole nanoseconds lands a hair short)
+                stall_why.append(f"no UAV made progress for {stall_s:g} s (every UAV crashed, retired or unreachable)")
                 stalled.set()
                 return
-            await clock.sleep(max(stall_s - quiet, 1e-3))
+            if barren >= wall_stall_s - 1e-6:
+                stall_why.append(f"no brick was placed for {wall_stall_s:g} s although the UAVs were busy "
+                                 "(every attempt failed, or they wait on each other)")
+                stalled.set()
+                return
+            await clock.sleep(max(min(stall_s - quiet, wall_stall_s - barren), 1e-3))
 
     stall_task = asyncio.ensure_future(stall_watch()) if stall_s else None
     stall_wait = asyncio.ensure_future(stalled.wait())
@@ -370,8 +386,7 @@ async def run_mission(
                 end_reason = "stopped (SIGINT/SIGTERM)"
                 log.emit(clock.now(), None, "stopped", reason=end_reason)
             elif stalled.is_set() and not wall_complete.is_set():
-                end_reason = (f"stalled: no UAV made progress for {stall_s:g} s (every UAV crashed, "
-                              "retired or unreachable)")
+                end_reason = f"stalled: {stall_why[0]}"
                 log.emit(clock.now(), None, "stalled", reason=end_reason)
             elif not robots.done():
                 # the wall is complete: the robots still out have a grace period to be sent

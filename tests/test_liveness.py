@@ -126,3 +126,61 @@ def test_progress_reports_cut_false_reallocations_in_simulation():
 
     (ra, da), (rb, db) = total(True), total(False)
     assert ra < rb and da <= db
+
+
+def _butterfingers_fleet(n, *, max_attempts, seed=0):
+    """Simulated vehicles whose every release lets the brick fall beside its slot: busy (every
+    fetch, flight and release makes events), and the wall never grows."""
+    import random
+
+    from skymason.mission.runner import MAVLINK_SLOT_S, deconfliction_plan, prepare, vehicle_margin_m
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.simulated import SimulatedSite, SimulatedVehicle
+
+    class Butterfingers(SimulatedVehicle):
+        async def place(self, brick):
+            await self._spend(self.place_s)
+            self._holding = False  # it fell
+            return False
+
+    cfg = MissionConfig(uavs=n, seed=seed, max_attempts=max_attempts)
+    prep = prepare(cfg)
+    clock = Clock()
+    site = SimulatedSite(prep.structure, prep.graph)
+    plan = deconfliction_plan(cfg, prep, n, vehicle_margin_m(cfg), MAVLINK_SLOT_S)
+    vs = [Butterfingers(k, site, clock, start=plan.spawn(k), rng=random.Random(f"{seed}/{k}")) for k in range(1, n + 1)]
+    return cfg, vs, clock
+
+
+@pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
+def test_releases_that_always_drop_the_brick_retire_the_gripper(strategy):
+    """A live-lock: every release let the brick fall, and a fall fetched another brick, forever
+    (each a first attempt: --max-attempts never counted them; events kept the stall watch
+    quiet). Now max_attempts bricks in a row fallen retire the UAV; all retired, it ends."""
+    from dataclasses import replace
+
+    from skymason.mission.runner import run_mission
+    from skymason.mission.virtual_time import run_virtual
+
+    cfg, vs, clock = _butterfingers_fleet(2, max_attempts=3)
+    log = EventLog()
+    r = run_virtual(run_mission(replace(cfg, strategy=strategy), vehicles=vs, clock=clock, log=log))
+    assert not r.complete and r.placed == 0
+    gave_up = [e for e in log.records if e["event"] == "gave_up"]
+    assert sorted(e["uav"] for e in gave_up) == [1, 2]
+    assert all("bricks in a row fell on release" in e["reason"] for e in gave_up)
+    assert r.end_reason in ("all UAVs lost", "incomplete") or r.end_reason.startswith("stalled")
+    assert clock.now() < 2000.0
+
+
+def test_a_busy_mission_whose_wall_never_grows_ends_as_stalled():
+    """With no cap on attempts (--max-attempts 0), the robots stay busy for ever: the wall's own
+    progress watch ends the mission, named, long before the time limit."""
+    from skymason.mission.runner import run_mission
+    from skymason.mission.virtual_time import run_virtual
+
+    cfg, vs, clock = _butterfingers_fleet(2, max_attempts=0)
+    r = run_virtual(run_mission(cfg, vehicles=vs, clock=clock))
+    assert not r.complete
+    assert r.end_reason.startswith("stalled: no brick was placed for"), r.end_reason
+    assert clock.now() < 20.0 * r.expected_lower_bound_s
