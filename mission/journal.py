@@ -174,6 +174,7 @@ class Journal:
                 raise JournalError(f"{p}: this file is not a skymason journal; refusing to overwrite it, choose a new file")
             replace = True
         _check_writable_dir(p)
+        _remove_stale_builds(p)
         tmp = p.with_name(f".{p.name}.{os.getpid()}.creating")
         try:
             _build(tmp, p, argv)
@@ -457,6 +458,23 @@ def _build(tmp: Path, p: Path, argv: list[str]) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _remove_stale_builds(p: Path) -> None:
+    """Delete the temporary files of journals ``p`` whose creating process died (killed while
+    it built one: ``.NAME.PID.creating``)."""
+    for f in p.parent.glob(f".{p.name}.*.creating"):
+        pid = f.name[len(p.name) + 2:-len(".creating")]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue  # alive: its own
+        except ProcessLookupError:
+            pass
+        except OSError:  # alive, someone else's
+            continue
+        f.unlink(missing_ok=True)
 
 
 def _fsync_dir(d: Path) -> None:

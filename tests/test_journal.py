@@ -132,8 +132,9 @@ async def test_sigkill_mid_mavlink_mission_then_resume_places_each_brick_once(tm
         assert resume.returncode == 0, err.decode()[-2000:]
         r = json.loads(out)
         order = _placements(j)
-        assert r["complete"] and sorted(order) == sorted(b.id for b in s.bricks)
-        assert order[:len(killed)] == killed
+        # (a brick released as the process died is journaled found_placed by the resume)
+        assert r["complete"] and sorted(Journal.open(j).placements()) == sorted(b.id for b in s.bricks)
+        assert order[:len(killed)] == killed and len(order) == len(set(order))
         assert fleet.site.placed_brick_ids() == {b.id for b in s.bricks} and fleet.site.dropped_bricks == 0
 
 

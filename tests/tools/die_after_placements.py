@@ -7,7 +7,9 @@ the journal tests.
   ``KILL_ON=EVENT:N:before``: right before it is (e.g. ``place_ok:3:before``: the 3rd brick
   released on the vehicle, its placement never journaled);
 - ``KILL_ON=release:N``: a real SIGKILL right after the N-th release of a brick onto the wall
-  by a MAVLink vehicle (its DO_GRIPPER answered, the climb away not begun).
+  by a MAVLink vehicle (its DO_GRIPPER answered, the climb away not begun);
+- ``KILL_ON=creating``: while ``--journal`` creates the journal (built, not yet in place);
+  ``KILL_ON=created``: once it is in place, before the mission starts (vehicles setting up).
 """
 import os
 import signal
@@ -24,6 +26,26 @@ def _die_after_placements() -> None:
     orig = events.EventLog.emit
     n = [0]
     kill_on = os.environ.get("KILL_ON")
+    if kill_on in ("creating", "created"):
+        from skymason.mission import journal
+
+        if kill_on == "creating":
+            build = journal._build
+
+            def _build(*a, **kw):
+                build(*a, **kw)
+                _die()
+
+            journal._build = _build
+        else:
+            create = journal.Journal.create.__func__
+
+            def _create(cls, *a, **kw):
+                create(cls, *a, **kw)
+                _die()
+
+            journal.Journal.create = classmethod(_create)
+        return
     if kill_on:
         what, count, *when = kill_on.split(":")
         before = when == ["before"]
