@@ -4,6 +4,9 @@ Starts a fleet like N PX4 SITL instances: UAV k is system k, listens on
 ``--bind-port-base + k - 1`` (18570 + k - 1) and sends to ``--target-host:--target-port + k - 1``
 (127.0.0.1:14540 + k - 1), or to ``--target-port`` alone with ``--shared-port``. Runs until
 ``--duration`` wall seconds have passed, or until SIGINT/SIGTERM; exits 0 then, 2 on bad input.
+A vehicle that dies of an exception (:class:`~skymason.mock_autopilot.fleet.VehicleDied`) ends the
+mock at once: the other vehicles are stopped, the summary is still printed and written, and the
+mock exits 1 with one error line naming the vehicle and the exception.
 
 Faults: ``--crash K@T`` (UAV K crashes at sim second T), ``--outage K@T:D`` (UAV K is silent
 from sim second T for D sim seconds), both repeatable; ``--packet-loss PCT``, ``--fail-prob P``.
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import asyncio
 import contextlib
@@ -329,7 +333,8 @@ def _print_summary(s: dict[str, Any]) -> None:
 
 async def _run(fleet: MockFleet, duration: float | None, quiet: bool, layout: MockLayout | None = None,
                args: argparse.Namespace | None = None) -> dict[str, Any]:
-    """Run ``fleet`` until ``duration`` wall seconds or SIGINT/SIGTERM; returns its :meth:`MockFleet.summary`."""
+    """Run ``fleet`` until ``duration`` wall seconds, SIGINT/SIGTERM or a vehicle's death
+    (:attr:`MockFleet.failure`); returns its :meth:`MockFleet.summary`."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     installed = []
@@ -343,10 +348,12 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool, layout: Mo
         async with fleet:
             if not quiet:
                 _print_banner(fleet, layout, args)
+            waits = [asyncio.ensure_future(stop.wait()), asyncio.ensure_future(fleet.wait_failure())]
             try:
-                await asyncio.wait_for(stop.wait(), timeout=duration)
-            except TimeoutError:
-                pass
+                await asyncio.wait(waits, timeout=duration, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                for w in waits:
+                    w.cancel()
             summary = fleet.summary()
             if not quiet:
                 _print_summary(summary)
@@ -354,6 +361,32 @@ async def _run(fleet: MockFleet, duration: float | None, quiet: bool, layout: Mo
     finally:
         for sig in installed:
             loop.remove_signal_handler(sig)
+
+
+class _OneLineFormatter(logging.Formatter):
+    """``PREFIX: message`` on one line; an exception as its type and message, no traceback."""
+
+    def __init__(self, prefix: str) -> None:
+        super().__init__()
+        self.prefix = prefix
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        exc = record.exc_info[1] if record.exc_info else None
+        if exc is not None:
+            text += f": {type(exc).__name__}: {exc}"
+        text = " ".join("".join(c if c.isprintable() else repr(c)[1:-1] for c in part) for part in text.split())
+        return f"{self.prefix}: {text}"
+
+
+def _log_to_stderr(prefix: str) -> logging.Handler:
+    """The mock's warnings on stderr, one line each; the fleet's record of a dead vehicle is
+    left out (:func:`main` says that one, as its error)."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLineFormatter(prefix))
+    handler.addFilter(lambda record: not getattr(record, "vehicle_died", False))
+    logging.getLogger("skymason.mock_autopilot").addHandler(handler)
+    return handler
 
 
 def _write_summary(path: str, summary: dict[str, Any]) -> None:
@@ -376,7 +409,7 @@ _POSITIVE = {"--speedup", "--speed", "--climb-rate", "--max-wall-rate", "--separ
 
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
-    """Run the mock fleet; returns the exit status (0 ok, 2 bad arguments or ports)."""
+    """Run the mock fleet; returns the exit status (0 ok, 1 a vehicle died, 2 bad arguments or ports)."""
     parser = build_parser()
     if prog:
         parser.prog = prog
@@ -396,9 +429,17 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                 raise ConfigError(f"{option} must be a number {rule}, got {v}")
         layout = layout_from_args(args)
         fleet = fleet_from_args(args, layout)
-        summary = asyncio.run(_run(fleet, args.duration, args.quiet, layout, args))
+        handler = _log_to_stderr(parser.prog)
+        try:
+            summary = asyncio.run(_run(fleet, args.duration, args.quiet, layout, args))
+        finally:
+            logging.getLogger("skymason.mock_autopilot").removeHandler(handler)
         if args.summary_json:
             _write_summary(args.summary_json, summary)
+        if fleet.failure is not None:
+            text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(fleet.failure))
+            print(f"{_prefix(parser.prog)}: error: {text}", file=sys.stderr)
+            return 1
     except (MockAutopilotError, OSError) as exc:  # OSError: a port in use, a host that does not resolve...
         text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(exc))
         print(f"{_prefix(parser.prog)}: error: {text}", file=sys.stderr)

@@ -34,17 +34,26 @@ apart. ``home`` is the site origin (the frame of the site and of GPS_GLOBAL_ORIG
 vehicle's HOME_POSITION is where it booted, its spawn point, as on real vehicles: homes are
 metres apart, and a mission must fly in the site frame (``--origin`` = :attr:`MockFleet.site_origin`)
 to find the stock and the wall. ``home_at_spawn=False`` puts every HOME_POSITION at the origin.
+
+A vehicle that dies ends the fleet: an exception that escapes one of its callbacks (its tick
+timer, its datagrams; the timer chain would end there and the vehicle fall silent for good),
+or a tick that raises :data:`DEAD_AFTER_TICK_ERRORS` times in a row (one bad tick is counted
+and carried on from, see :mod:`skymason.mock_autopilot.udp`). The fleet then closes every
+vehicle, and :attr:`MockFleet.failure` (a :class:`VehicleDied`) names the vehicle and the
+exception; :meth:`MockFleet.wait_failure` returns it. The command line exits 1 with it.
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
+import sys
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from skymason.mock_autopilot.errors import ConfigError
+from skymason.mock_autopilot.errors import ConfigError, MockAutopilotError
 from skymason.planner.separation import DEFAULT_SEPARATION, Separation, SeparationLoss, SeparationMonitor
 from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin
 from skymason.mock_autopilot.gripper import GripperTolerances
@@ -52,12 +61,82 @@ from skymason.mock_autopilot.site import Site
 from skymason.mock_autopilot.udp import SimClock, VehicleEndpoint, free_udp_ports
 from skymason.mock_autopilot.vehicle import PROFILES, MockVehicle, VehicleConfig
 
-__all__ = ["MockFleet", "SpawnLayout", "DEFAULT_CLIENT_PORT_BASE", "DEFAULT_VEHICLE_PORT_BASE"]
+__all__ = ["MockFleet", "SpawnLayout", "VehicleDied", "DEFAULT_CLIENT_PORT_BASE", "DEFAULT_VEHICLE_PORT_BASE",
+           "DEAD_AFTER_TICK_ERRORS"]
+
+logger = logging.getLogger(__name__)
 
 DEFAULT_CLIENT_PORT_BASE = 14540
 """Where PX4 SITL instance k sends: 14540 + k - 1 (the CLI default)."""
 DEFAULT_VEHICLE_PORT_BASE = 18570
 """Where PX4 SITL instance k listens: 18570 + k - 1 (the CLI default)."""
+DEAD_AFTER_TICK_ERRORS = 5
+"""Ticks in a row that raised after which a vehicle is dead (its telemetry has stopped)."""
+
+
+class VehicleDied(MockAutopilotError):
+    """UAV ``uav`` (1-based; MAVLink ``system_id``) of a fleet died of ``exception`` (see the
+    module docstring); the fleet's other vehicles were stopped. Its message is one line."""
+
+    def __init__(self, uav: int, system_id: int, exception: BaseException) -> None:
+        self.uav, self.system_id, self.exception = uav, system_id, exception
+        what = " ".join(str(exception).split())
+        what = f"{type(exception).__name__}: {what[:200]}" if what else type(exception).__name__
+        super().__init__(f"UAV {uav} (system id {system_id}) died of {what}; the other vehicles were stopped")
+
+
+class _WatchedEndpoint(VehicleEndpoint):
+    """A :class:`VehicleEndpoint` whose death (see the module docstring) is told to ``on_death``
+    once, after the endpoint closed itself."""
+
+    def __init__(self, *args: Any, on_death: Callable[[_WatchedEndpoint, BaseException], None], **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self._on_death = on_death
+        self._failing_ticks = 0  # ticks in a row that raised
+        self.dead = False
+
+    def die(self, exc: BaseException) -> None:
+        if self.dead:
+            return
+        self.dead = True
+        self.close()
+        self._on_death(self, exc)
+
+    def _failed(self, what: str) -> None:  # called from the except clause of a failed tick, receive...
+        super()._failed(what)
+        if what == "tick":
+            self._failing_ticks += 1
+            if self._failing_ticks >= DEAD_AFTER_TICK_ERRORS:
+                exc = sys.exc_info()[1]
+                self.die(exc if exc is not None else RuntimeError(f"{DEAD_AFTER_TICK_ERRORS} ticks in a row failed"))
+
+    def _on_timer(self) -> None:
+        before = self.tick_errors
+        try:
+            super()._on_timer()
+        except Exception as exc:  # escaped: the timer chain ends here
+            self.die(exc)
+            return
+        if self.tick_errors == before:
+            self._failing_ticks = 0
+
+    def _received(self, data: bytes, addr: tuple[Any, ...]) -> None:
+        try:
+            super()._received(data, addr)
+        except Exception as exc:
+            self.die(exc)
+
+    def _received_gcs(self, data: bytes, addr: tuple[Any, ...]) -> None:
+        try:
+            super()._received_gcs(data, addr)
+        except Exception as exc:
+            self.die(exc)
+
+    def poke(self) -> None:
+        try:
+            super().poke()
+        except Exception as exc:
+            self.die(exc)
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,6 +279,9 @@ class MockFleet:
         self.client_ports: list[int] = []
         self.clock: SimClock | None = None
         self._recent: dict[tuple[tuple[Any, ...], bytes], None] = {}  # shared-port bus: recently delivered packets
+        self.failure: VehicleDied | None = None
+        """The first vehicle that died (see the module docstring), or ``None``."""
+        self._failed = asyncio.Event()
 
     # -- lifecycle ----------------------------------------------------------------------
     async def start(self) -> MockFleet:
@@ -222,7 +304,8 @@ class MockFleet:
                 bind_port = self._bind_port_base + k - 1 if self._bind_port_base else 0
                 gcs = ((self.host, 0), (self.host, self.gcs_port)) if self.gcs_port is not None else None
                 remote = (self.host, self.client_ports[k - 1]) if self.client_ports else None
-                ep = VehicleEndpoint(v, self.clock, bind=(self.host, bind_port), remote=remote, on_datagram=bus, gcs=gcs)
+                ep = _WatchedEndpoint(v, self.clock, bind=(self.host, bind_port), remote=remote, on_datagram=bus, gcs=gcs,
+                                      on_death=self._vehicle_died)
                 v.airspace = self.airspace
                 self.vehicles.append(v)
                 self.endpoints.append(ep)
@@ -244,7 +327,27 @@ class MockFleet:
         if len(self._recent) > 4 * self.n + 16:
             self._recent.pop(next(iter(self._recent)))
         for ep in self.endpoints:
-            ep.feed(data, addr)
+            try:
+                ep.feed(data, addr)
+            except Exception as exc:  # that vehicle's death, not the sender's socket's
+                if isinstance(ep, _WatchedEndpoint):
+                    ep.die(exc)
+                else:
+                    raise
+
+    def _vehicle_died(self, ep: VehicleEndpoint, exc: BaseException) -> None:
+        if self.failure is None:
+            k = self.endpoints.index(ep) + 1
+            self.failure = VehicleDied(k, ep.vehicle.system_id, exc)
+            logger.error("mock fleet: %s", self.failure, extra={"vehicle_died": True})
+            self._failed.set()
+        self.close()
+
+    async def wait_failure(self) -> VehicleDied:
+        """Wait until a vehicle dies (see the module docstring); returns :attr:`failure`."""
+        await self._failed.wait()
+        assert self.failure is not None
+        return self.failure
 
     def close(self) -> None:
         """Close every socket (idempotent)."""
@@ -344,7 +447,8 @@ class MockFleet:
         """The fleet's own counts, as an outside observer saw them (JSON-ready): bricks placed
         and dropped on the site, separation losses (and each one: system ids, sim seconds,
         closest horizontal distance in metres), the closest approach (``None``: never within
-        the protected height), collisions. Every pair is checked whenever one of its vehicles
+        the protected height), collisions, and the vehicle that died (``vehicle_died``: the
+        :class:`VehicleDied` line, ``None`` if none did). Every pair is checked whenever one of its vehicles
         reports a tick, so this covers the flights up to the vehicles' last ticks."""
         losses = self.separation_losses
         closest = self.min_separation_m
@@ -361,6 +465,7 @@ class MockFleet:
                         "where": [round(x.where.north_m, 2), round(x.where.east_m, 2), round(x.where.down_m, 2)]}
                        for x in losses],
             "collisions": len(self.collisions),
+            "vehicle_died": None if self.failure is None else str(self.failure),
         }
 
     def _on_loss_start(self, loss: SeparationLoss) -> None:
