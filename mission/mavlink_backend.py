@@ -22,14 +22,14 @@ import asyncio
 import logging
 
 from skymason.planner.airspace import AirspacePlan
-from skymason.planner.errors import SkymasonError
 from skymason.planner.lanes import LanePlan
 from skymason.planner.separation import Separation
 from skymason.mission.config import ConfigError, MissionConfig
 from skymason.mission.events import EventLog
 from skymason.mission.journal import Journal, Resumed
+from skymason.mission.launch import MissionSetupError, launch
 from skymason.mission.metrics import MissionResult
-from skymason.mission.runner import MAVLINK_SLOT_S, Prepared, deconfliction_plan, prepare, run_mission, vehicle_margin_m
+from skymason.mission.runner import MAVLINK_SLOT_S, Prepared, deconfliction_plan, prepare, vehicle_margin_m
 from skymason.vehicles.base import Vehicle, VehicleError
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.flight_profile import FlightProfile
@@ -43,15 +43,6 @@ if TYPE_CHECKING:
 
 __all__ = ["fly", "demo", "mock_fleet_for", "mock_layout", "MockLayout", "mock_faults", "BACKENDS", "MissionSetupError"]
 
-
-class MissionSetupError(SkymasonError):
-    """A vehicle could not be connected, checked, armed or taken off before the mission.
-    ``result`` is what the mission came to (nothing flown; who was brought down), for the
-    summary."""
-
-    def __init__(self, message: str, result: MissionResult | None = None) -> None:
-        super().__init__(message)
-        self.result = result
 
 BACKENDS = ("mavlink", "mavsdk")
 
@@ -106,33 +97,6 @@ def _check_signing(backend: str, signing_key: bytes | str | None) -> None:
         parse_signing_key(signing_key)
     except SigningKeyError as exc:
         raise ConfigError(f"--signing-key: {exc}") from None
-
-
-async def _bring_home(vehicles: Sequence[Vehicle], clock: Clock, timeout_s: float = 10.0) -> None:
-    """Every vehicle to a safe state: RETURN_TO_LAUNCH (best effort, ``timeout_s`` mission s)."""
-    try:
-        async with clock.fail_after(timeout_s):
-            await asyncio.gather(*(v.land() for v in vehicles), return_exceptions=True)
-    except TimeoutError:
-        pass
-
-
-async def _require_site_observation(vehicles: Sequence[Vehicle], who: str = "the communication-less strategy") -> None:
-    """The communication-less strategy (and ``--confirm-place``) sees the wall through each
-    vehicle (``observe_site``): a vehicle that cannot is a set-up error, said on the ground
-    before anything is armed, not a UAV lost in the middle of the mission."""
-    results = await asyncio.gather(*(v.observe_site() for v in vehicles), return_exceptions=True)
-    blind = [(v, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
-    if blind:
-        ids = ", ".join(str(v.uav_id) for v, _ in blind)
-        source = getattr(blind[0][0].site_source, "name", "no site source")
-        raise MissionSetupError(
-            f"{who} needs to observe the construction, but UAV(s) {ids} gave no site "
-            f"state from their {source} ({blind[0][1]}): run a construction-state source that speaks the TUNNEL "
-            "site protocol (vehicles/site_protocol.py; skymason's mock has one), plug in your own "
-            "(vehicles/site_source.py, fly(site_source=...))"
-            + (", or use --strategy centralized" if who.startswith("the communication-less") else ", or leave out --confirm-place")
-            + "; nothing was armed")
 
 
 LAYOUT_TOLERANCE_M = 1.0
@@ -209,63 +173,34 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
         clock.start(resumed.last_t_s)
     log = log if log is not None else EventLog()
     closers: list[Callable[[], Awaitable[object]]] = []
-    vehicles: list[MavlinkActions] = []
+
+    async def open_fleet(out: list[Vehicle]) -> tuple[GeoOrigin, str]:
+        return await _open_fleet(cfg, prep, backend, urls, clock, signing_key, closers, profile, origin, site_source,
+                                 out, allow_readdress=allow_readdress)
+
     try:
-        start_up = asyncio.ensure_future(_start_up(cfg, prep, backend, urls, clock, signing_key, closers, profile,
-                                                   origin, site_source, resumed, vehicles,
-                                                   allow_readdress=allow_readdress))
-        if stop is not None:
-            stop_wait = asyncio.ensure_future(stop.wait())
-            await asyncio.wait([start_up, stop_wait], return_when=asyncio.FIRST_COMPLETED)
-            stop_wait.cancel()
-            if not start_up.done():  # SIGINT/SIGTERM during start-up: nobody is left in the air
-                start_up.cancel()
-                await asyncio.gather(start_up, return_exceptions=True)
-                return await _not_flown(cfg, prep, vehicles, clock, log, resumed, "stopped (SIGINT/SIGTERM) during start-up",
-                                        event="stopped")
-        try:
-            origin, origin_from, failed = await start_up
-        except (SkymasonError, OSError) as exc:
-            why = exc if isinstance(exc, SkymasonError) else f"{exc.strerror or exc}"
-            result = await _not_flown(cfg, prep, vehicles, clock, log, resumed, f"set-up failed: {why}",
-                                      event="setup_failed")
-            if isinstance(exc, MissionSetupError):
-                exc.result = result
-                raise
-            raise MissionSetupError(str(why), result) from None
-        result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start,
-                                   stop=stop, journal=journal, resumed=resumed)
-        if stop is not None and stop.is_set():
-            await _bring_home(vehicles, clock)
-        result.extra["site_origin"] = [origin.lat_deg, origin.lon_deg, origin.alt_m]
+        result, opened = await launch(
+            cfg, prep, clock, log, open_fleet, stop=stop, on_start=on_start, journal=journal, resumed=resumed,
+            on_airborne=(lambda up: _check_layout(cfg, prep, up)) if cfg.deconflict and resumed is None else None)
+        if opened is None:  # stopped during start-up
+            return result
+        site_origin, origin_from = opened
+        result.extra["site_origin"] = [site_origin.lat_deg, site_origin.lon_deg, site_origin.alt_m]
         result.extra["site_origin_from"] = origin_from
-        if failed:
-            result.extra["not_answering_on_resume"] = sorted(failed)
         return result
-    except BaseException:
-        # an unexpected error, or a second signal: still nobody left in the air (bounded)
-        await asyncio.shield(_bring_home([v for v in vehicles if v.may_be_airborne], clock))
-        raise
     finally:
         for close in reversed(closers):
             await close()
 
 
-async def _start_up(cfg: MissionConfig, prep: Prepared, backend: str, urls: Sequence[str], clock: Clock,
-                    signing_key: bytes | str | None, closers: list[Callable[[], Awaitable[object]]],
-                    profile: FlightProfile | None, origin: GeoOrigin | None,
-                    site_source: Callable[[Vehicle], SiteSource] | None, resumed: Resumed | None,
-                    out: list[MavlinkActions], *, allow_readdress: bool = False) -> tuple[GeoOrigin, str, set[int]]:
-    """Connect every vehicle, check on the ground what can be checked there, then arm and
-    take off all of them. ``out`` receives the vehicles as soon as they exist (so that
-    whoever ends the start-up can bring down those that may be airborne). Returns the site
-    origin, where it came from, and the UAVs that did not answer (a resumed mission only).
-
-    The ground checks, all before the first arm command: every vehicle answers as its own
-    system id on its own link (its ``connect``: a link that carries another id, ArduPilot
-    SITL instances all being system id 1, is said so); the site observation where the
-    strategy or ``--confirm-place`` needs it; the grasp sensor where ``--grasp sensor``
-    relies on it."""
+async def _open_fleet(cfg: MissionConfig, prep: Prepared, backend: str, urls: Sequence[str], clock: Clock,
+                      signing_key: bytes | str | None, closers: list[Callable[[], Awaitable[object]]],
+                      profile: FlightProfile | None, origin: GeoOrigin | None,
+                      site_source: Callable[[Vehicle], SiteSource] | None, out: list[Vehicle], *,
+                      allow_readdress: bool = False) -> tuple[GeoOrigin, str]:
+    """Open every vehicle's link (``out`` receives the vehicles at once) and settle the site
+    origin (module docstring of :func:`fly`): the option, the structure's, else UAV 1's home,
+    read on the ground (UAV 1 connected first). Returns the origin and where it came from."""
     try:
         vehicles = await _connect(backend, urls, cfg.uavs, clock, [b.id for b in prep.structure.bricks], signing_key,
                                   closers, profile, allow_readdress=allow_readdress)
@@ -290,77 +225,7 @@ async def _start_up(cfg: MissionConfig, prep: Prepared, backend: str, urls: Sequ
                        origin.lat_deg, origin.lon_deg, origin.alt_m)
     for v in vehicles:
         v.origin = origin
-    # on the ground: every vehicle connected and ready; a vehicle that never answers is a
-    # set-up error, not a mission event
-    results = await asyncio.gather(*(v.connect() for v in vehicles), return_exceptions=True)
-    _raise_unexpected(results)
-    failed = {v.uav_id: r for v, r in zip(vehicles, results) if isinstance(r, BaseException)}
-    if failed and (resumed is None or len(failed) == len(vehicles)):
-        raise MissionSetupError("; ".join(f"{r}" for r in failed.values()))
-    for k, r in failed.items():  # a resumed mission goes on without the UAVs lost meanwhile (their robots find them lost)
-        logger.warning("UAV %d does not answer on resuming: %s", k, r)
-    ready = [v for v in vehicles if v.uav_id not in failed]
-    if cfg.strategy == "decentralized" or cfg.confirm_place:
-        await _require_site_observation(ready, "the communication-less strategy" if cfg.strategy == "decentralized"
-                                        else "--confirm-place")
-    await _require_grasp_source(ready)
-    # in the air: mission time starts once all are airborne
-    results = await asyncio.gather(*(v.start() for v in ready), return_exceptions=True)
-    _raise_unexpected(results)
-    late = {v.uav_id: r for v, r in zip(ready, results) if isinstance(r, BaseException)}
-    if late and (resumed is None or len(late) == len(ready)):
-        raise MissionSetupError("; ".join(f"{r}" for r in late.values()))
-    for k, r in late.items():
-        logger.warning("UAV %d did not take off on resuming: %s", k, r)
-        failed[k] = r
-    if cfg.deconflict and resumed is None:
-        _check_layout(cfg, prep, [v for v in vehicles if v.uav_id not in failed])
-    return origin, origin_from, set(failed)
-
-
-def _raise_unexpected(results: Sequence[object]) -> None:
-    """A result of a start-up step that is not a vehicle's refusal (a bug, a cancellation) is raised."""
-    for r in results:
-        if isinstance(r, BaseException) and not isinstance(r, (VehicleError, SkymasonError, OSError)):
-            raise r
-
-
-async def _require_grasp_source(vehicles: Sequence[MavlinkActions]) -> None:
-    """``--grasp sensor``: each vehicle's grasp sensor must answer on the ground, before it is
-    armed (:meth:`~skymason.vehicles.mavlink_actions.MavlinkActions.check_grasp_sensor`): a
-    sensor found missing above the stock leaves a UAV there with nothing to go on."""
-    results = await asyncio.gather(*(v.check_grasp_sensor() for v in vehicles), return_exceptions=True)
-    _raise_unexpected(results)
-    bad = [(v, r) for v, r in zip(vehicles, results) if isinstance(r, BaseException)]
-    if bad:
-        ids = ", ".join(str(v.uav_id) for v, _ in bad)
-        raise MissionSetupError(f"--grasp sensor, but UAV(s) {ids} gave no grasp sensor report on the ground "
-                                f"({bad[0][1]}); nothing was armed")
-
-
-async def _not_flown(cfg: MissionConfig, prep: Prepared, vehicles: Sequence[MavlinkActions], clock: Clock,
-                     log: EventLog, resumed: Resumed | None, reason: str, *, event: str) -> MissionResult:
-    """A mission that ended during start-up: every vehicle that may have left the ground is
-    sent home (RETURN_TO_LAUNCH, bounded), the event log says why (``event``, then
-    ``mission_end``), and the result (nothing placed by this run) comes back for the summary."""
-    t = resumed.last_t_s if resumed is not None else 0.0
-    log.emit(t, None, event, reason=reason)
-    up = [v for v in vehicles if v.may_be_airborne]
-    for v in up:
-        log.emit(t, v.uav_id, "go_home", reason="the mission ended during start-up")
-    await _bring_home(up, clock)
-    log.emit(t, None, "mission_end", complete=False, reason=reason)
-    placed = len(resumed.placed) if resumed is not None else 0
-    from skymason.mission.metrics import UavStats
-
-    result = MissionResult(structure=prep.structure.name, strategy=cfg.strategy, uavs=cfg.uavs,
-                           bricks=len(prep.structure.bricks), placed=placed, complete=False, makespan_s=None,
-                           lower_bound_s=0.0, reallocations=0, dropped_bricks=0,
-                           per_uav=[UavStats(k) for k in range(1, cfg.uavs + 1)], seed=cfg.seed, end_reason=reason,
-                           expected_lower_bound_s=prep.expected_lower_bound_s(cfg.uavs))
-    result.extra.update({"deconflicted": cfg.deconflict, "brought_down": sorted(v.uav_id for v in up),
-                         "not_flown": True})
-    return result
+    return origin, origin_from
 
 
 @dataclass(frozen=True)
