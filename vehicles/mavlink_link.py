@@ -29,7 +29,9 @@ vehicle's "lost" message when the bound address has gone silent. A vehicle that 
 onto a new source port (SITL restarted) therefore needs either signing (an authentic packet
 moves the binding at once) or ``allow_readdress=True`` (``--allow-readdress``: the old
 behaviour, the binding follows a new address once the bound one has been silent for
-:attr:`MavlinkLink.readdress_after_s`). ``udpout`` sockets are connected (the kernel delivers
+:attr:`MavlinkLink.readdress_after_s`). A companion computer sending as the vehicle's id from
+a socket of its own (a grasp sensor) is a stranger too: route it through the vehicle's link
+(mavlink-router, MAVProxy). ``udpout`` sockets are connected (the kernel delivers
 only the peer's datagrams); TCP and serial links have no addresses: there only the boot
 clocks tell two senders apart (:class:`~skymason.vehicles.startup.BootClockWatch`).
 :meth:`MavlinkLink.heard_ids` lists the vehicle ids heard and their addresses.
