@@ -626,6 +626,8 @@ def _check_records(path: Path, rows: list[tuple[int, dict[str, Any]]], graph: As
                 raise bad(f"already_placed names bricks that are not in {graph.structure.name}")
             for x in already:
                 on_wall.setdefault(x, (None, seq))
+        elif b is None:
+            continue
         elif ev == "releasing":
             released.add(b)
         elif ev == "place_ok":

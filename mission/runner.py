@@ -233,10 +233,10 @@ async def run_mission(
     reconciled: dict[str, list[int]] = {"placed": [], "not_placed": [], "uncertain": []}
     if resumed is not None:
         reconciled = reconcile_releases(resumed, seen, clock, log)
+        settled: dict[str, Any] = {"releases": reconciled} if resumed.unresolved else {}
         already = frozenset(already | set(resumed.placed) | set(reconciled["placed"]))
         log.emit(clock.now(), None, "resumed", structure=prep.structure.name, uavs=n, strategy=cfg.strategy,
-                 seed=cfg.seed, already_placed=sorted(already), run=resumed.runs,
-                 **({"releases": reconciled} if resumed.unresolved else {}))
+                 seed=cfg.seed, already_placed=sorted(already), run=resumed.runs, **settled)
     else:
         log.emit(0.0, None, "mission_start", structure=prep.structure.name, uavs=n, strategy=cfg.strategy,
                  seed=cfg.seed, already_placed=sorted(already))

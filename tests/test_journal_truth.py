@@ -360,7 +360,7 @@ async def test_sigkills_of_a_mavlink_mission_leave_the_journal_equal_to_the_mock
             args += ["--connect", url]
         runs = [(DIE + args, "release:2"), (DIE + ["run", "--resume", str(j)], "place_ok:1:before"),
                 (DIE + ["run", "--resume", str(j)], "releasing:1"), (SKYMASON + ["run", "--resume", str(j), "--json"], None)]
-        wall_at_kill = None
+        wall_at_kill, gap = None, []
         for k, (cmd, kill) in enumerate(runs):
             env = {**os.environ, **({"KILL_ON": kill} if kill else {})}
             proc = await asyncio.create_subprocess_exec(*cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
