@@ -31,6 +31,7 @@ autopilot, with packet loss.
 from __future__ import annotations
 
 import asyncio
+import json
 import random
 import traceback
 from collections import Counter
@@ -39,7 +40,8 @@ from typing import TYPE_CHECKING, Any
 
 from skymason.mission.config import CrashSpec, MissionConfig, OutageSpec
 from skymason.mission.events import EventLog
-from skymason.mission.journal import Journal
+from skymason.mission.journal import Journal, JournalError
+from skymason.vehicles.simulated import StartUp
 
 if TYPE_CHECKING:
     from skymason.mission.metrics import MissionResult
@@ -50,14 +52,26 @@ __all__ = ["Scenario", "scenario", "run_scenario", "run_campaign", "format_campa
 
 STRUCTURES = ("icuas2020", "icuas2020-split")
 
+CORRUPTIONS = ("bytes", "truncate", "unknown_brick", "unknown_uav", "twice", "readonly")
+"""How a killed mission's journal is spoilt before its resume (:class:`Scenario`)."""
+
 
 @dataclass(frozen=True)
 class Scenario:
-    """One campaign mission: its config and, if it is killed, the event index of the kill."""
+    """One campaign mission: its config and, if it is killed, the event index of the kill;
+    ``startup`` (one per UAV) gives the vehicles a start-up of their own, flown through
+    :func:`~skymason.mission.launch.launch` as a MAVLink mission is; ``stop_after_s`` sets the
+    stop event (SIGINT/SIGTERM) that many seconds after the start-up began; ``corrupt`` spoils
+    the journal of a killed mission before it is resumed (``bytes``, ``truncate``,
+    ``unknown_brick``, ``unknown_uav``, ``twice``, ``readonly``): the resume must refuse it in one
+    line, and then goes on from the intact journal (a backup)."""
 
     index: int
     cfg: MissionConfig
     kill_at_event: int | None = None
+    startup: tuple[StartUp, ...] | None = None
+    stop_after_s: float | None = None
+    corrupt: str | None = None
 
     def describe(self) -> str:
         c = self.cfg
@@ -65,6 +79,14 @@ class Scenario:
                           + [f"--outage {o.uav}@{o.at_s:g}:{o.duration_s:g}" for o in c.outages])
         lt = "0" if c.link_timeout_s is None else f"{c.link_timeout_s:g}"
         kill = f" (killed at event {self.kill_at_event}, resumed)" if self.kill_at_event is not None else ""
+        if self.corrupt is not None:
+            kill += f" (journal spoilt before the resume: {self.corrupt})"
+        if self.startup is not None:
+            ups = ", ".join(f"{k}: ready {u.ready_s:g} s{' never' if u.never_answers else ''}, take-off {u.takeoff_s:g} s"
+                            f"{' refused' if u.takeoff_refused else ''}" for k, u in enumerate(self.startup, start=1))
+            kill += f" (start-up faults via launch(): {ups})"
+        if self.stop_after_s is not None:
+            kill += f" (SIGINT {self.stop_after_s:g} s after start-up began)"
         dc = "" if c.deconflict else " --no-deconflict"
         return (f"skymason run --strategy {c.strategy} --structure {c.structure} --uavs {c.uavs} "
                 f"--fail-prob {c.fail_prob:g} --seed {c.seed} --link-timeout {lt}{dc} {faults}".rstrip() + kill)
@@ -91,7 +113,24 @@ def scenario(seed: int, k: int) -> Scenario:
     )
     kill = rng.randint(3, 200) if rng.random() < 0.25 else None
     cfg = replace(cfg, deconflict=rng.random() >= 0.25)
-    return Scenario(k, cfg, kill)
+    # (drawn after the rest, so that the scenarios above stay what they were)
+    if outages and rng.random() < 0.3:  # a second outage of one UAV that overlaps its first
+        o = rng.choice(outages)
+        start = round(o.at_s + rng.uniform(0.1, 0.95) * o.duration_s, 1)
+        outages = outages + (OutageSpec(o.uav, start, round(rng.choice([10.0, 60.0, 200.0]), 1)),)
+        cfg = replace(cfg, outages=outages)
+    startup = stop = corrupt = None
+    if rng.random() < 0.15:  # a start-up of their own, maybe failing, maybe stopped
+        startup = tuple(StartUp(ready_s=round(rng.uniform(0.0, 20.0), 1), never_answers=rng.random() < 0.05,
+                                takeoff_s=round(rng.uniform(2.0, 15.0), 1), takeoff_refused=rng.random() < 0.05)
+                        for _ in range(uavs))
+        kill = None
+    if rng.random() < 0.1:  # SIGINT/SIGTERM: during start-up, or early in the mission
+        stop = round(rng.uniform(0.0, 60.0), 1)
+        kill = None
+    if kill is not None and rng.random() < 0.3:
+        corrupt = rng.choice(CORRUPTIONS)
+    return Scenario(k, cfg, kill, startup, stop, corrupt)
 
 
 class _Killed(Exception):
@@ -99,11 +138,15 @@ class _Killed(Exception):
 
 
 def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[int | None, float]], log: Any = None,
-           ) -> tuple[SimulatedSite, list[Vehicle]]:
+           startup: tuple[StartUp, ...] | None = None) -> tuple[SimulatedSite, list[Vehicle]]:
     from skymason.mission.runner import simulated_fleet
     from skymason.vehicles.simulated import Placement
 
     site, vehicles = simulated_fleet(cfg, prep, clock, log)
+    if startup is not None:
+        for v, su in zip(vehicles, startup):
+            sim = _simulated(v)
+            sim.startup, sim.may_be_airborne = su, False
     if cfg.deconflict:  # the site watches the protected volumes (and is the lanes' camera), as run_mission's does
         from skymason.planner.separation import Separation, SeparationMonitor
 
@@ -113,14 +156,52 @@ def _fleet(cfg: MissionConfig, prep: Any, clock: Any, placed: dict[int, tuple[in
     return site, vehicles
 
 
+def _simulated(v: Any) -> Any:
+    """The simulated vehicle inside a deconfliction wrapper."""
+    while hasattr(v, "inner"):
+        v = v.inner
+    return v
+
+
+async def _left_airborne(vehicles: list[Vehicle]) -> tuple[list[int], list[int]]:
+    """The UAVs in the air at the end: those that answer (nothing excuses them), and those
+    out of reach (crashed in the air, or silent in an outage: an autopilot's own failsafe is
+    theirs)."""
+    answering, silent = [], []
+    for v in vehicles:
+        sim = _simulated(v)
+        if sim.airborne:
+            (answering if (await sim.health()).alive else silent).append(sim.uav_id)
+    return answering, silent
+
+
 async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, resumed: Any, kill_at: int | None,
-               ) -> tuple[MissionResult | None, SimulatedSite]:
-    """One process's part of the mission: returns (result or None if killed, its site)."""
+               sc: Scenario | None = None) -> tuple[MissionResult | None, SimulatedSite, tuple[list[int], list[int]]]:
+    """One process's part of the mission: returns (result or None if killed, its site, the
+    UAVs left in the air at its end: answering, out of reach). A scenario with a start-up of
+    its own, or a stop, flies through :func:`~skymason.mission.launch.launch`."""
+    from skymason.mission.launch import MissionSetupError, launch
     from skymason.mission.runner import run_mission
     from skymason.vehicles.clock import Clock
 
     clock = Clock()
-    site, vehicles = _fleet(cfg, prep, clock, resumed.placed if resumed is not None else {}, log)
+    startup = sc.startup if sc is not None else None
+    site, vehicles = _fleet(cfg, prep, clock, resumed.placed if resumed is not None else {}, log, startup)
+    stop_after = sc.stop_after_s if sc is not None else None
+    if startup is not None or stop_after is not None:
+        stop = asyncio.Event()
+        if stop_after is not None:
+            asyncio.get_running_loop().call_later(stop_after, stop.set)
+
+        async def open_fleet(out: list[Vehicle]) -> None:
+            out.extend(vehicles)
+
+        try:
+            result, _ = await launch(cfg, prep, clock, log, open_fleet, stop=stop, journal=journal, resumed=resumed)
+        except MissionSetupError as exc:
+            assert exc.result is not None  # (launch gives its result with every refusal)
+            result = exc.result
+        return result, site, await _left_airborne(vehicles)
     task = asyncio.current_task()
     count = [0]
 
@@ -137,11 +218,11 @@ async def _fly(cfg: MissionConfig, prep: Any, journal: Journal, log: EventLog, r
                                    resumed=resumed)
     except asyncio.CancelledError:
         if journal.frozen:
-            return None, site
+            return None, site, ([], [])  # (the process died: whoever is up is the next one's)
         raise
     finally:
         log.listeners.remove(killer)
-    return result, site
+    return result, site, await _left_airborne(vehicles)
 
 
 def run_scenario(sc: Scenario) -> dict[str, Any]:
@@ -154,22 +235,112 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
     try:
         prep = prepare(sc.cfg)
         journal = Journal.in_memory(["run"])
-        result, site = loop.run_until_complete(_fly(sc.cfg, prep, journal, EventLog(), None, sc.kill_at_event))
+        result, site, up = loop.run_until_complete(_fly(sc.cfg, prep, journal, EventLog(), None, sc.kill_at_event, sc))
         sites = [site]
         if result is None:  # killed: a new process resumes from the journal
             journal.frozen = False
+            if sc.corrupt is not None:
+                out["journal_refused"] = _spoilt_resume_refused(journal, sc.corrupt, sc.cfg)
             resumed = journal.resumed()
             journal.begin_run()
             loop.close()
             loop = VirtualTimeLoop()
-            result, site = loop.run_until_complete(_fly(sc.cfg, prep, journal, EventLog(), resumed, None))
+            result, site, up = loop.run_until_complete(_fly(sc.cfg, prep, journal, EventLog(), resumed, None))
             sites.append(site)
         out.update(_check(prep, journal, result, sites))
+        out["left_airborne"], out["airborne_out_of_reach"] = up
+        out["ended_at_start_up"] = bool(result.extra.get("not_flown"))
+        out["stopped"] = result.end_reason.startswith("stopped")
+        if out["ended_at_start_up"] or out["stopped"]:  # ended on purpose (a refusal, a signal): not a stall
+            out["stall"] = False
     except Exception as exc:  # a crash of our code: reported with where it happened
         out.update(crash=f"{type(exc).__name__}: {exc}", where=traceback.format_exc(limit=-3))
     finally:
         loop.close()
     return out
+
+
+def _spoilt_resume_refused(journal: Journal, how: str, cfg: MissionConfig) -> bool:
+    """Copy the killed mission's journal to a file, spoil it ``how``, and resume it as
+    ``skymason run --resume`` does (open, read back, check against the structure): True if
+    that was refused with a :class:`~skymason.mission.journal.JournalError` (a one-line
+    refusal), False if the spoilt journal was taken. Anything else raised is a crash of our
+    code (the caller reports it)."""
+    import os
+    import sqlite3
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "mission.journal")
+        with sqlite3.connect(path) as copy:
+            journal._db.backup(copy)
+        copy.close()
+        if how in ("bytes", "truncate"):
+            size = os.path.getsize(path)
+            with open(path, "r+b") as f:
+                if how == "truncate":
+                    f.truncate(size // 3)
+                else:
+                    rng = random.Random(size)
+                    f.seek(0)
+                    f.write(bytes(rng.randrange(256) for _ in range(min(size, 4096))))
+        elif how in ("unknown_brick", "unknown_uav", "twice"):
+            db = sqlite3.connect(path)
+            with db:
+                recs = [json.loads(r) for (r,) in db.execute("SELECT record FROM events ORDER BY seq")]
+                t = max((r["t"] for r in recs), default=0.0)
+                placed = [r for r in recs if r["event"] == "place_ok"]
+                if how == "unknown_brick":
+                    forged = {"t": t, "uav": 1, "event": "place_ok", "brick": 10**6}
+                elif how == "unknown_uav":
+                    forged = {"t": t, "uav": cfg.uavs + 7, "event": "place_ok", "brick": prep_first_brick(cfg)}
+                else:  # a brick placed a second time, by another UAV
+                    b = placed[0]["brick"] if placed else prep_first_brick(cfg)
+                    forged = {"t": t, "uav": (placed[0]["uav"] % cfg.uavs) + 1 if placed else 1, "event": "place_ok",
+                              "brick": b}
+                    if not placed:  # nothing to contradict yet: place it twice
+                        db.execute("INSERT INTO events (t, uav, event, brick, record) VALUES (?, ?, ?, ?, ?)",
+                                   (t, forged["uav"], "place_ok", b, json.dumps(forged)))
+                db.execute("INSERT INTO events (t, uav, event, brick, record) VALUES (?, ?, ?, ?, ?)",
+                           (t, forged["uav"], "place_ok", forged["brick"], json.dumps(forged)))
+            db.close()
+        elif how == "readonly":  # (root writes through modes: then this is one more intact journal)
+            os.chmod(path, 0o444)
+            os.chmod(d, 0o555)
+            if os.geteuid() == 0:
+                os.chmod(d, 0o755)
+                return True
+        try:
+            spoilt = Journal.open(path)
+            try:
+                _resume_checked(spoilt, cfg)
+            finally:
+                spoilt.close()
+        except JournalError:
+            return True
+        finally:
+            os.chmod(d, 0o755)
+        return False
+
+
+def prep_first_brick(cfg: MissionConfig) -> int:
+    """The id of the structure's first brick (a real one, for a forged record)."""
+    from skymason.mission.runner import prepare
+
+    return prepare(cfg).structure.bricks[0].id
+
+
+def _resume_checked(journal: Journal, cfg: MissionConfig) -> Any:
+    """What ``--resume`` does with a journal: read the mission back, and check it against the
+    structure where the journal offers that."""
+    from skymason.mission.runner import prepare
+
+    check = getattr(journal, "check_against", None)
+    resumed = journal.resumed()
+    if check is not None:
+        check(prepare(cfg).structure, cfg.uavs)
+    journal.begin_run()
+    return resumed
 
 
 def _check(prep: Any, journal: Journal, result: Any, sites: list[SimulatedSite]) -> dict[str, Any]:
@@ -200,6 +371,12 @@ def _check(prep: Any, journal: Journal, result: Any, sites: list[SimulatedSite])
     return {"complete": result.complete, "survivor": bool(survivors), "violations": violations,
             "end_reason": result.end_reason, "hang": result.end_reason.startswith("time limit"),
             "stall": bool(survivors) and not result.complete}
+
+
+def _overlapping(cfg: MissionConfig) -> bool:
+    """Two outages of one UAV overlap."""
+    by = sorted((o.uav, o.at_s, o.at_s + o.duration_s) for o in cfg.outages)
+    return any(a[0] == b[0] and b[1] < a[2] for a, b in zip(by, by[1:]))
 
 
 def _run_chunk(scs: list[Scenario]) -> list[dict[str, Any]]:
@@ -308,7 +485,10 @@ def run_campaign(runs: int, *, seed: int = 0, jobs: int | None = None, mock: int
     by_index.update({_mock_scenario(seed, k)[0].index: _mock_scenario(seed, k)[0] for k in range(mock)})
     crashed = [r for r in results if "crash" in r]
     ok = [r for r in results if "crash" not in r]
-    with_survivor = [r for r in ok if r["survivor"]]
+    # a mission refused at start-up, or stopped by a signal, ended as it should: it is judged
+    # on the air it left (nobody), not on its wall
+    flown = [r for r in ok if not r.get("ended_at_start_up") and not r.get("stopped")]
+    with_survivor = [r for r in flown if r["survivor"]]
     tally = {
         "seed": seed, "scenarios": len(results), "simulated": runs, "mock": mock,
         "killed_and_resumed": sum(r["killed"] for r in results),
@@ -319,12 +499,27 @@ def run_campaign(runs: int, *, seed: int = 0, jobs: int | None = None, mock: int
         "stalls": sum(r["stall"] for r in ok),
         "hangs": sum(r.get("hang", False) for r in ok),
         "deconflicted": sum(s.cfg.deconflict for s in scs),
+        "startup_scenarios": sum(s.startup is not None for s in scs),
+        "ended_at_start_up": sum(bool(r.get("ended_at_start_up")) for r in ok),
+        "stopped_by_signal": sum(bool(r.get("stopped")) for r in ok),
+        "overlapping_outages": sum(_overlapping(s.cfg) for s in scs),
+        "left_airborne": sum(len(r.get("left_airborne", ())) for r in ok),
+        "airborne_out_of_reach": sum(len(r.get("airborne_out_of_reach", ())) for r in ok),
+        "journal_vs_site": sum(any(v.startswith("journal and wall differ") or v.startswith("placements the mock")
+                                   for v in r["violations"]) for r in ok),
+        "spoilt_journals": sum("journal_refused" in r for r in ok),
+        "spoilt_journals_taken": sum(r.get("journal_refused") is False for r in ok),
         "crashes_of_our_code": len(crashed),
         "examples": [],
     }
-    worst_first = [r for r in ok if r["violations"]] + [r for r in ok if not r["violations"] and (r["stall"] or r.get("hang"))]
+    worst_first = ([r for r in ok if r["violations"]] + [r for r in ok if r.get("left_airborne")]
+                   + [r for r in ok if r.get("journal_refused") is False]
+                   + [r for r in ok if not r["violations"] and (r["stall"] or r.get("hang"))])
     for r in worst_first[:5] + crashed[:5]:  # violations first: they matter most
-        what = r.get("crash") or "; ".join(r["violations"]) or f"stall: {r['end_reason']}"
+        what = (r.get("crash") or "; ".join(r["violations"])
+                or (f"left in the air (answering): UAV {r['left_airborne']}" if r.get("left_airborne") else "")
+                or ("a spoilt journal was resumed" if r.get("journal_refused") is False else "")
+                or f"stall: {r['end_reason']}")
         tally["examples"].append({"scenario": r["index"], "what": what, "repro": by_index[r["index"]].describe(),
                                   **({"where": r["where"]} if "where" in r else {})})
     return tally
@@ -344,7 +539,15 @@ def format_campaign(t: dict[str, Any]) -> str:
         f"  violations                   {t['violations']:>7}",
         f"  stalls                       {t['stalls']:>7}",
         f"  hangs (time limit reached)   {t.get('hangs', 0):>7}",
-        f"  crashes of our code          {t['crashes_of_our_code']:>7}",
+        f"  left in the air, answering   {t.get('left_airborne', 0):>7}   (UAVs; out of reach, crashed or silent: "
+        f"{t.get('airborne_out_of_reach', 0)})",
+        f"  journal != site              {t.get('journal_vs_site', 0):>7}",
+        f"  spoilt journals resumed      {t.get('spoilt_journals_taken', 0):>7} of {t.get('spoilt_journals', 0)}  "
+        "(each must be refused in one line)",
+        f"  ended at start-up / stopped  {t.get('ended_at_start_up', 0):>7} / {t.get('stopped_by_signal', 0)}   "
+        f"(of {t.get('startup_scenarios', 0)} with start-up faults; {t.get('overlapping_outages', 0)} with "
+        "overlapping outages)",
+        f"  crashes of our code          {t['crashes_of_our_code']:>7}   (tracebacks)",
     ]
     for e in t["examples"]:
         lines.append(f"  scenario {e['scenario']}: {e['what']}\n    {e['repro']}")

@@ -20,6 +20,11 @@ twice or before its dependencies. Its ``airspace`` (a :class:`~skymason.planner.
 sees every vehicle's motion: each flight is a straight line at cruise speed from where the
 vehicle is, a grasp or release is a hover where it is, a crash takes it out of the air, and
 ``land`` flies it back to where it started and lands it.
+
+A vehicle given a :class:`StartUp` has a start-up of its own, as a MAVLink vehicle does (the
+fault campaign's start-up scenarios, run through :func:`~skymason.mission.launch.launch`):
+:meth:`~SimulatedVehicle.connect` takes ``ready_s`` and may never answer; :meth:`~SimulatedVehicle.start`
+arms (from then on it may be airborne), climbs for ``takeoff_s`` and may be refused on the way.
 """
 
 from __future__ import annotations
@@ -35,10 +40,10 @@ from skymason.planner.durations import slot_approach
 from skymason.planner.geometry import Ned
 from skymason.planner.separation import SeparationMonitor
 from skymason.planner.structure import Brick, Structure
-from skymason.vehicles.base import Health, Vehicle, VehicleLost
+from skymason.vehicles.base import Health, Vehicle, VehicleError, VehicleLost
 from skymason.vehicles.clock import Clock
 
-__all__ = ["SimulatedSite", "SiteSnapshot", "SimulatedVehicle", "Placement", "Outage"]
+__all__ = ["SimulatedSite", "SiteSnapshot", "SimulatedVehicle", "Placement", "Outage", "StartUp"]
 
 _T = TypeVar("_T")
 
@@ -156,6 +161,21 @@ class SimulatedSite:
         return len(self.placed) == len(self.structure.bricks)
 
 
+@dataclass(frozen=True)
+class StartUp:
+    """A simulated vehicle's start-up (module docstring); times in seconds."""
+
+    ready_s: float = 0.0
+    """From connecting to ready on the ground (heartbeat, home, pre-arm checks)."""
+    never_answers: bool = False
+    """It never becomes ready: :meth:`SimulatedVehicle.connect` raises VehicleLost after ``ready_s``."""
+    takeoff_s: float = 0.0
+    """From the arm command to the take-off climb's end."""
+    takeoff_refused: bool = False
+    """It arms and leaves the ground, and its take-off fails half-way (VehicleError): it is
+    left in the air, armed, for whoever ends the start-up to bring down."""
+
+
 class SimulatedVehicle(Vehicle):
     """A kinematic UAV with a failing gripper (see the module docstring)."""
 
@@ -175,8 +195,11 @@ class SimulatedVehicle(Vehicle):
         crash_at_s: float | None = None,
         outages: Iterable[Outage] = (),
         link_timeout_s: float | None = 3.0,
+        startup: StartUp | None = None,
     ) -> None:
         self.uav_id = uav_id
+        self.startup = startup
+        self.may_be_airborne = startup is None  # (without a start-up model it is taken as flying from the start)
         self.site = site
         self.clock = clock
         self.rng = rng
@@ -259,8 +282,43 @@ class SimulatedVehicle(Vehicle):
             raise VehicleLost(self.uav_id, det[1])
 
     # -- the Vehicle interface ----------------------------------------------------------------
+    async def connect(self) -> None:
+        """Ready on the ground after the :class:`StartUp`'s ``ready_s`` (VehicleLost if it never answers)."""
+        su = self.startup
+        if su is None:
+            return
+        await self.clock.sleep(su.ready_s)
+        if su.never_answers:
+            raise VehicleLost(self.uav_id, f"no heartbeat within {su.ready_s:g} s")
+
     async def start(self) -> None:
+        su = self.startup
+        if su is not None and not self._airborne:
+            self.may_be_airborne = True  # armed: from now on it may leave the ground
+            if su.takeoff_refused:
+                await self.clock.sleep(su.takeoff_s / 2)
+                self._take_off(self.position)
+                raise VehicleError(self.uav_id, "take off rejected half-way (simulated start-up fault)")
+            await self.clock.sleep(su.takeoff_s)
+            self._take_off(self.position)
         await self.check_alive()
+
+    def _take_off(self, here: Ned) -> None:
+        """Out of the ground: in the air from now on (the site's watch is told)."""
+        if self._airborne:
+            return
+        self._airborne = True
+        air = self.site.airspace
+        if air is not None:
+            now = self.clock.now()
+            air.place(self.uav_id, now, here)
+            if self.crash_at_s is not None:
+                air.remove_at(self.uav_id, self.crash_at_s)
+
+    @property
+    def airborne(self) -> bool:
+        """Whether it has left the ground and not landed since (a crashed vehicle stays so)."""
+        return self._airborne
 
     @property
     def position(self) -> Ned:
@@ -286,12 +344,8 @@ class SimulatedVehicle(Vehicle):
         duration = here.distance_to(target) / self.cruise_speed_m_s
         end = self._finish_time(now, duration) if self._faulty else now + duration
         air = self.site.airspace
+        self._take_off(here)  # the first flight takes off from the spawn point
         if air is not None:
-            if not self._airborne:  # the first flight takes off from the spawn point
-                self._airborne = True
-                air.place(self.uav_id, now, here)
-                if self.crash_at_s is not None:
-                    air.remove_at(self.uav_id, self.crash_at_s)
             air.move(self.uav_id, now, target, end)
         self._leg, self._target = (now, here, end), target
         await self._spend(duration)
@@ -324,8 +378,12 @@ class SimulatedVehicle(Vehicle):
         return self._spawn
 
     async def land(self) -> None:
-        """Fly back to the spawn point and land there (out of the airspace)."""
-        if self.site.airspace is None or not self._airborne:
+        """Fly back to the spawn point and land there (out of the airspace). Unwatched (no
+        ``site.airspace``), it is on the ground at once: nothing times the way home."""
+        if not self._airborne:
+            return
+        if self.site.airspace is None:
+            self._airborne = False
             return
         try:
             await self.fly_to(self._spawn)
@@ -336,7 +394,10 @@ class SimulatedVehicle(Vehicle):
 
     async def land_here(self) -> None:
         """Straight down to the ground (the spawn point's height) and out of the airspace."""
-        if self.site.airspace is None or not self._airborne:
+        if not self._airborne:
+            return
+        if self.site.airspace is None:
+            self._airborne = False
             return
         here = self.position
         try:
