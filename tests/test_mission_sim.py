@@ -209,7 +209,7 @@ def test_a_brick_that_falls_on_a_filled_slot_is_found_placed():
     log, stats = EventLog(), UavStats(1)
     out = run_virtual(deliver(FellVehicle(), s.brick(7), gate, Clock(), log, stats))
     assert out is Delivery.FOUND_PLACED and stats.dropped == 1
-    assert [e["event"] for e in log] == ["place_fail", "dropped", "found_placed"]
+    assert [e["event"] for e in log] == ["releasing", "place_fail", "dropped", "found_placed"]
 
 
 def _fleet_with_grippers(fail_probs, seed=0):
