@@ -299,9 +299,10 @@ def _add_backend_options(p: argparse.ArgumentParser, default: str) -> None:
     p.add_argument("--backend", choices=choices, default=default,
                    help=f"vehicles: sim (in-process, virtual time), mavlink (pymavlink), mavsdk (default: {default})")
     p.add_argument("--grasp", choices=["ack", "sensor", "unconfirmed"], default="ack",
-                   help="MAVLink vehicles: what tells a grasp or release worked: ack (the DO_GRIPPER ACK, skymason's "
-                        "mock), sensor (a grasp sensor's NAMED_VALUE_INT GRASP; a real autopilot's ACK only says the "
-                        "actuator moved), unconfirmed (trust the actuator) (default: ack)")
+                   help="MAVLink vehicles: what tells a grasp or release worked: ack (the DO_GRIPPER ACK of an "
+                        "autopilot that reports grasps, skymason's mock; on any other one a warning, and every placement "
+                        "counts as unconfirmed), sensor (a grasp sensor's NAMED_VALUE_INT GRASP; a real autopilot's ACK "
+                        "only says the actuator moved), unconfirmed (trust the actuator) (default: ack)")
     p.add_argument("--gripper-offset", type=float, default=0.0, metavar="M",
                    help="MAVLink vehicles: how far below the vehicle's position its gripper point is, m (default: 0)")
     p.add_argument("--min-clearance", type=float, default=0.0, metavar="M",

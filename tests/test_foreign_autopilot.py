@@ -484,11 +484,14 @@ async def _fly(backend: str, n: int = 2, *, home_bug: bool = False, grasp: str =
                         f"{[e['reason'] for e in log if e['event'] == 'vehicle_error'][:3]}")
     if sorted(e["brick"] for e in placed) != sorted(b.id for b in s.bricks):
         problems.append(f"place_ok for bricks {sorted(e['brick'] for e in placed)}")
-    empty = [(u, tuple(round(v, 2) for v in p)) for u, p, held in releases if not held]
+    poses = [(b.pose.position.north_m, b.pose.position.east_m, b.pose.position.down_m) for b in s.bricks]
+    # (an empty gripper opened away from the wall is the adapters opening it before a grab: a
+    # real gripper may be closed, PX4's is after boot)
+    empty = [(u, tuple(round(v, 2) for v in p)) for u, p, held in releases
+             if not held and min(math.dist(p, q) for q in poses) <= 0.3]
     if empty:
         problems.append(f"{len(empty)} releases with nothing held (a grab ACCEPTED without a brick, GRASP = 0), "
                         f"e.g. UAV {empty[0][0]} at {empty[0][1]}")
-    poses = [(b.pose.position.north_m, b.pose.position.east_m, b.pose.position.down_m) for b in s.bricks]
     off = [(u, tuple(round(v, 2) for v in p)) for u, p, held in releases
            if held and min(math.dist(p, q) for q in poses) > 0.3]
     dropped = sum(1 for e in log if e["event"] == "dropped")  # let go on purpose: the slot was filled

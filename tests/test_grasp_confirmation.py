@@ -248,14 +248,36 @@ async def test_px4_takes_off_to_the_amsl_altitude_from_a_home_that_is_not_at_the
 # -- --confirm-place with nothing observing the site ----------------------------------------------------
 @pytest.mark.asyncio
 async def test_confirm_place_with_nothing_observing_the_site_ends_with_a_named_reason():
-    """The foreign autopilot does not speak the TUNNEL site protocol: a placement cannot be
-    confirmed. Each UAV gives up after its first release (a named reason), none loops on a
-    brick (the issue: 213 times), and the mission ends long before its time limit."""
-    r, log, _ = await _foreign("mavlink", grasp="sensor", confirm=True, max_mission_s=600.0)
+    """Nothing observing the site is refused on the ground (start-up's check). A camera that
+    answers then and goes dark in the air: a placement cannot be confirmed, each UAV gives up
+    after its first release with a named reason, none loops on a brick (the issue: 213
+    times), and the mission ends long before its time limit."""
+    from skymason.vehicles.site_source import CallbackSiteSource
+
+    class DarkAfterTakeOff:
+        def __init__(self) -> None:
+            self.calls = 0
+
+        def __call__(self) -> set[int]:
+            self.calls += 1
+            if self.calls > 1:  # the ground check's look, then nothing
+                raise OSError("camera offline")
+            return set()
+
+    log = EventLog()
+    async with ServerFleet(2, speedup=SPEEDUP, seed=1) as fleet:
+        # (undeconflicted: a UAV that gives up over a slot keeps its air there, and the other waits
+        # for it until the stall timeout, which is the deconfliction's to fix, not this test's)
+        r = await asyncio.wait_for(fly(MissionConfig(structure=SEVEN, uavs=2, max_mission_s=600.0, confirm_place=True,
+                                                     deconflict=False),
+                                       fleet.pymavlink_urls, speedup=SPEEDUP, log=log, profile=FlightProfile(grasp="sensor"),
+                                       site_source=lambda v: CallbackSiteSource(DarkAfterTakeOff(), uav_id=v.uav_id,
+                                                                                name="test camera")),
+                                   timeout=100.0)
     gave_up = log.of("gave_up")
     assert sorted(e["uav"] for e in gave_up) == [1, 2]
-    assert all("nothing observes the site" in e["reason"] for e in gave_up)
-    assert len([e for e in log if e["event"] == "releasing"]) <= 4
+    assert all("nothing observes the site" in e["reason"] and "camera offline" in e["reason"] for e in gave_up)
+    assert len(log.of("releasing")) == 2
     assert not log.of("place_ok") and not r.complete
     assert max(e["t"] for e in log) < 300.0
 
