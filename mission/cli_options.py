@@ -50,6 +50,21 @@ def _check_file_options(a: argparse.Namespace) -> None:
         picture = name == "plot" or (name == "out" and getattr(a, "command", None) in ("graph", "partition"))
         if v is not None and picture and Path(v).suffix.lower() not in _PICTURES:
             raise ConfigError(f"--{name} {short(v)}: a picture file name ends in {', '.join(_PICTURES)}")
+        if v is not None and (name != "out" or picture):  # said now, not after the flight (experiment --out: a directory)
+            _check_writable(name, Path(v))
+
+
+def _check_writable(name: str, p: Path) -> None:
+    """``--name p`` can be written: its directory exists and takes files, and it is no directory itself."""
+    import os
+
+    where = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise ConfigError(f"--{name} {short(str(p))}: is a directory; give a file name")
+    if not where.is_dir():
+        raise ConfigError(f"--{name} {short(str(p))}: no directory {short(str(where))} to write it in")
+    if not os.access(where, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise ConfigError(f"--{name} {short(str(p))}: not writable here")
 
 
 _PRESET_OPTIONS = {"heuristic": "heuristic", "risky": "risky", "fault_margin_s": "fault_margin",
