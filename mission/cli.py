@@ -92,8 +92,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     code = _report(result, a.json)
     if result.extra.get("uncertain_bricks"):
         _say_warning(f"brick(s) {', '.join(map(str, result.extra['uncertain_bricks']))} were being released when the "
-                     "mission's process died and nothing observed the site: counted as not placed and fetched again; "
-                     "check the wall")
+                     "mission's process died or the mission ended, and nothing observed the site: counted as not "
+                     "placed; check the wall")
     if a.plot:
         from skymason.mission.plots import plot_mission
         from skymason.mission.runner import prepare

@@ -12,7 +12,7 @@ import asyncio
 import logging
 import math
 import random
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from collections.abc import Set as AbstractSet
 from typing import IO, TYPE_CHECKING, Any
 
@@ -29,7 +29,7 @@ from skymason.mission.config import MissionConfig
 from skymason.mission.deconflict import DeconflictedVehicle
 from skymason.mission.lane_vehicle import LaneVehicle
 from skymason.mission.events import EventLog
-from skymason.mission.journal import Journal, Resumed
+from skymason.mission.journal import Journal, Resumed, unresolved_releases
 from skymason.mission.metrics import MissionResult, UavStats
 from skymason.mission.planner_link import PlannerLink
 from skymason.mission.prepared import Prepared, prepare
@@ -232,7 +232,7 @@ async def run_mission(
     already = seen if seen is not None else frozenset()
     reconciled: dict[str, list[int]] = {"placed": [], "not_placed": [], "uncertain": []}
     if resumed is not None:
-        reconciled = reconcile_releases(resumed, seen, clock, log)
+        reconciled = reconcile_releases(resumed.unresolved, seen, clock, log)
         settled: dict[str, Any] = {"releases": reconciled} if resumed.unresolved else {}
         already = frozenset(already | set(resumed.placed) | set(reconciled["placed"]))
         log.emit(clock.now(), None, "resumed", structure=prep.structure.name, uavs=n, strategy=cfg.strategy,
@@ -408,6 +408,12 @@ async def run_mission(
         if robots.done() and not robots.cancelled():
             robots.exception()  # retrieved: the robots' own errors were raised above
         link.close()
+    # a release cut short by the end (a stop, the time limit): its outcome from the site
+    cut = unresolved_releases(log.records)
+    if cut:
+        at_end = reconcile_releases(cut, frozenset(site.placed) if site is not None else await _observed(vehicles, clock),
+                                    clock, log, cut_by="the mission ended")
+        reconciled["uncertain"] = sorted(set(reconciled["uncertain"]) | set(at_end["uncertain"]))
     end_s = clock.now()
     brought_down = await bring_down([v for v in vehicles if not stats[v.uav_id].landed], clock, log,
                                     f"the mission ended ({end_reason}) with it out")
@@ -517,31 +523,38 @@ async def _initial_state(vehicles: Sequence[Vehicle]) -> AbstractSet[int] | None
     return None
 
 
-def reconcile_releases(resumed: Resumed, seen: AbstractSet[int] | None, clock: Clock,
-                       log: EventLog) -> dict[str, list[int]]:
-    """Settle the releases a killed process journaled without their outcome
-    (:attr:`~skymason.mission.journal.Resumed.unresolved`) against ``seen``, the site as
-    observed now: a brick the site shows was placed (``found_placed`` journaled, with the UAV
-    that released it), one it does not show was not (it is fetched again). With nothing
-    observing the site (``seen`` is ``None``) the bricks are *uncertain*: taken as not placed
-    (never a wall reported that is not there), fetched again, and named in a warning and in
-    the summary (``uncertain_bricks``). Returns the bricks by outcome: ``placed``,
-    ``not_placed``, ``uncertain``."""
+def reconcile_releases(unresolved: Mapping[int, tuple[int, float]], seen: AbstractSet[int] | None, clock: Clock,
+                       log: EventLog, *, cut_by: str = "the mission's process died") -> dict[str, list[int]]:
+    """Settle releases journaled (``releasing``) without their outcome, ``unresolved`` (brick
+    -> (uav, mission seconds); :attr:`~skymason.mission.journal.Resumed.unresolved`: a killed
+    process's), against ``seen``, the site as observed now: a brick the site shows was placed
+    (``found_placed`` journaled, with the UAV that released it), one it does not show was not
+    (it is fetched again). With nothing observing the site (``seen`` is ``None``) the bricks
+    are *uncertain*: taken as not placed (never a wall reported that is not there), and named
+    in a warning and in the summary (``uncertain_bricks``). Returns the bricks by outcome:
+    ``placed``, ``not_placed``, ``uncertain``."""
     out: dict[str, list[int]] = {"placed": [], "not_placed": [], "uncertain": []}
-    for b, (u, _) in sorted(resumed.unresolved.items()):
+    for b, (u, _) in sorted(unresolved.items()):
         if seen is None:
             out["uncertain"].append(b)
         elif b in seen:
             out["placed"].append(b)
-            log.emit(clock.now(), u, "found_placed", b,
-                     reason="released as the mission's process died; the site shows it placed")
+            log.emit(clock.now(), u, "found_placed", b, reason=f"released as {cut_by}; the site shows it placed")
         else:
             out["not_placed"].append(b)
     if out["uncertain"]:
-        logger.warning("brick(s) %s were being released when the mission's process died, and nothing observes "
-                       "the site: they count as not placed and are fetched again; check the wall",
-                       ", ".join(map(str, out["uncertain"])))
+        logger.warning("brick(s) %s were being released as %s, and nothing observes the site: they count as "
+                       "not placed; check the wall", ", ".join(map(str, out["uncertain"])), cut_by)
     return out
+
+
+async def _observed(vehicles: Sequence[Vehicle], clock: Clock, timeout_s: float = 10.0) -> AbstractSet[int] | None:
+    """:func:`_initial_state`, bounded by ``timeout_s`` mission seconds (``None``: no answer)."""
+    try:
+        async with clock.fail_after(timeout_s):
+            return await _initial_state(vehicles)
+    except TimeoutError:
+        return None
 
 
 def simulate(cfg: MissionConfig, *, loop: VirtualTimeLoop | None = None, events: IO[str] | None = None,

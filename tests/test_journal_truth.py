@@ -131,7 +131,7 @@ def test_read_only_and_immutable_journals_are_one_line(killed, tmp_path, capsys)
                         "chmod u+w")
         _one_line_error(capsys, main(["run", "--resume", str(rodir / "k.db")]), f"the directory {rodir} is read-only",
                         "SQLite writes k.db-wal")
-        _one_line_error(capsys, main(["run", "--journal", str(rodir / "new.db")]), "is read-only")
+        _one_line_error(capsys, main(["run", "--journal", str(rodir / "new.db")]), "new.db")  # (checked up front)
     finally:
         _writable(ro, 0o644)
         _writable(rodir, 0o755)
@@ -305,7 +305,7 @@ def test_releases_journaled_ahead_and_reconciled_against_the_site():
         clock = Clock()
         clock.start(9.0)
         log = EventLog()
-        return reconcile_releases(res, seen, clock, log), log
+        return reconcile_releases(res.unresolved, seen, clock, log), log
 
     out, log = asyncio.run(go({1, 2, 3}))
     assert out == {"placed": [3], "not_placed": [4], "uncertain": []}
@@ -390,6 +390,34 @@ async def test_sigkills_of_a_mavlink_mission_leave_the_journal_equal_to_the_mock
         assert r["complete"] and len(order) == len(set(order))  # placed once each
         assert set(placements(recs)) == set(fleet.site.placed_brick_ids()) == set(range(1, 9))
         assert [x["event"] for x in recs].count("resumed") == 3
+
+
+@pytest.mark.asyncio
+async def test_a_mavlink_mission_stopped_mid_release_journals_what_the_mock_wall_holds(tmp_path):
+    """Not only kills: a SIGTERM right after a release on the vehicle ends the mission before
+    its place_ok; the end settles the release against the site, as a resume does."""
+    from skymason.mission.config import MissionConfig
+    from tests.helpers import mission_fleet
+
+    j = tmp_path / "m.db"
+    cfg = MissionConfig(structure=SMALL, uavs=2)
+    async with mission_fleet(cfg, speedup=20.0, fail_prob=0.0, seed=5) as fleet:
+        o = fleet.site_origin
+        cmd = DIE + ["run", "--backend", "mavlink", "--structure", SMALL, "--uavs", "2", "--speedup", "20",
+                     "--journal", str(j), "--origin", f"{o.lat_deg},{o.lon_deg},{o.alt_m}", "--json"]
+        for url in fleet.connection_strings:
+            cmd += ["--connect", url]
+        proc = await asyncio.create_subprocess_exec(*cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                                    env={**os.environ, "KILL_ON": "release:3", "KILL_SIGNAL": "TERM"})
+        out, err = await asyncio.wait_for(proc.communicate(), timeout=90)
+        assert proc.returncode == 1, err.decode()[-2000:]
+        r = json.loads(out)
+        assert r["end_reason"] == "stopped (SIGINT/SIGTERM)"
+        recs = _journal_at(j)
+        ended = [x for x in recs if x["event"] == "found_placed" and "the mission ended" in x.get("reason", "")]
+        assert len(ended) >= 1  # the third release, cut short by the stop, journaled from the site
+        assert set(placements(recs)) == set(fleet.site.placed_brick_ids())
+        assert r["placed"] == len(fleet.site.placed_brick_ids())
 
 
 # -- 5: SIGINT and SIGTERM on a simulated run -----------------------------------------------------

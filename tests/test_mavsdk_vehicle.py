@@ -79,7 +79,7 @@ def assert_only_cut_off_releases_unlogged(log, site, placed):
     ``place_ok`` event: such a brick must be the one that UAV was placing when time ran out."""
     for b in site.placed_brick_ids() - set(placed):
         [last] = [e for e in log if e.get("brick") == b][-1:]
-        assert last["event"] in ("at_wall", "place_fail"), last
+        assert last["event"] in ("at_wall", "releasing", "place_fail"), last
 
 
 async def close_all(vs):

@@ -8,6 +8,8 @@ the journal tests.
   released on the vehicle, its placement never journaled);
 - ``KILL_ON=release:N``: a real SIGKILL right after the N-th release of a brick onto the wall
   by a MAVLink vehicle (its DO_GRIPPER answered, the climb away not begun);
+- ``KILL_SIGNAL=TERM`` (or ``INT``): send that signal instead of SIGKILL at the ``KILL_ON``
+  point (a stop, not a death);
 - ``KILL_ON=creating``: while ``--journal`` creates the journal (built, not yet in place);
   ``KILL_ON=created``: once it is in place, before the mission starts (vehicles setting up).
 """
@@ -17,7 +19,7 @@ import sys
 
 
 def _die() -> None:
-    os.kill(os.getpid(), signal.SIGKILL)
+    os.kill(os.getpid(), getattr(signal, "SIG" + os.environ.get("KILL_SIGNAL", "KILL")))
 
 
 def _die_after_placements() -> None:
