@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 from skymason.vehicles.geo import global_to_ned
 from skymason.mock_autopilot.mission_protocol import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES
@@ -27,6 +28,8 @@ once the ACK is sent (e.g. a GRASP report)."""
 
 class CommandsMixin(SafetyMixin):
     """The command handlers (``_cmd_*``) and their dispatch table."""
+
+    _homemsg: Any  # HOME_POSITION as the telemetry room sends it (its x, y, z: home in the local frame)
 
     def _switch(self, mode: FlightMode) -> int:
         """Switch to ``mode`` unless the safety room refuses it now (no position estimate)."""

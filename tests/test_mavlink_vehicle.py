@@ -496,7 +496,9 @@ async def test_a_grasp_sensor_that_lies_once(confirm):
 
     log = EventLog()
     cfg = MissionConfig(uavs=1, seed=SEED_FIRST_GRAB_FAILS, max_mission_s=90.0, confirm_place=confirm)
-    async with fleet_for(cfg, fail_prob=0.5, seed=SEED_FIRST_GRAB_FAILS, profile="strict", grasp_sensor_lies_at=1) as fleet:
+    # the 2nd gripper command is the first grab: the strict mock's ACK does not report grasps
+    # (SKM_GRASP_ACK = 0), so the adapter first opens the gripper, which may be closed
+    async with fleet_for(cfg, fail_prob=0.5, seed=SEED_FIRST_GRAB_FAILS, profile="strict", grasp_sensor_lies_at=2) as fleet:
         await fly(cfg, fleet.connection_strings, speedup=SPEEDUP, log=log, origin=fleet.site_origin,
                   profile=FlightProfile(grasp="sensor", gripper_offset_m=0.3))
         reported = {e["brick"] for e in log if e["event"] == "place_ok"}

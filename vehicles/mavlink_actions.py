@@ -351,6 +351,7 @@ class MavlinkActions(Vehicle):
         except VehicleError:
             pass
         await self._gripper(GRIPPER_ACTION_RELEASE)
+        self._jaws_open = True
         await self._grasp_sensor()
 
     async def pick(self, brick: Brick, stock: Ned) -> bool:
