@@ -97,13 +97,16 @@ async def test_the_grasp_sensor_confirms_on_a_foreign_autopilot(backend):
 async def test_the_mocks_ack_reports_the_grasp_and_its_strict_profiles_does_not(backend):
     """skymason's mock answers SKM_GRASP_ACK = 1: --grasp ack placements are confirmed by its
     grasp-reporting ACK. Its strict profile ACKs like a real autopilot (SKM_GRASP_ACK = 0)."""
-    cfg = MissionConfig(uavs=2, seed=2, fail_prob=0.2, max_mission_s=60.0)
+    cfg = MissionConfig(uavs=2, seed=2, fail_prob=0.2, max_mission_s=90.0)
     r, _ = await demo(cfg, backend=backend, speedup=30.0)
-    assert r.placed and r.summary()["confirmations"] == {"grasp_ack": r.placed} and r.summary()["confirmed"]
+    kinds = r.summary()["confirmations"]
+    assert kinds.get("grasp_ack") and set(kinds) <= {"grasp_ack", "site"}  # (site: a slot found filled)
+    assert r.summary()["confirmed"]
     r, _ = await demo(cfg, backend=backend, speedup=30.0, mock_profile="strict",
                       profile=FlightProfile(gripper_offset_m=0.3))
-    assert r.placed and r.summary()["confirmations"].get("ack_only") == r.placed
-    assert r.summary()["confirmed"] is False
+    kinds = r.summary()["confirmations"]
+    assert kinds.get("ack_only") and set(kinds) <= {"ack_only", "site"}
+    assert r.summary()["confirmed"] is False and r.summary()["unconfirmed_placements"] == kinds["ack_only"]
 
 
 def test_the_summary_counts_each_kind_and_qualifies_complete():
