@@ -2,7 +2,9 @@
 
 Every event has ``t`` (mission seconds), ``uav`` (1..N, or ``null`` for mission-wide
 events), ``event`` and ``brick`` (or ``null``); some add fields (``risky``, ``reason``,
-``attempt``...). Event names:
+``attempt``...; ``place_ok`` adds ``confirmed_by``: what confirmed the placement, one of
+``sensor``, ``site``, ``grasp_ack``, ``simulated``, ``ack_only``, see
+:mod:`skymason.vehicles.grasp`). Event names:
 
 ``mission_start``, ``assigned``, ``wait``, ``pick_ok``, ``pick_fail``, ``at_wall``, ``hold``,
 ``releasing`` (journaled before each release: its outcome follows), ``place_ok``, ``place_fail``, ``dropped``, ``found_placed`` (the slot was already filled), ``reallocated``,
