@@ -379,9 +379,10 @@ async def test_sigkills_of_a_mavlink_mission_leave_the_journal_equal_to_the_mock
             assert journaled <= wall <= journaled | set(pending), kill
             gap = sorted(wall - journaled)
             if kill.startswith(("release", "place_ok")):
-                assert len(gap) == 1, kill  # the kill fell in the gap the journal must close
-            else:
-                assert wall == journaled and len(pending) == 1, kill  # released ahead, not on the wall
+                assert gap, kill  # the kill fell in the gap the journal must close
+            else:  # released ahead, not on the wall (the other UAV may be mid-release too)
+                last = recs[-1]
+                assert last["event"] == "releasing" and last["brick"] in pending and last["brick"] not in wall
             wall_at_kill = wall
         assert proc.returncode == 0, err.decode()[-2000:]
         r = json.loads(out)
