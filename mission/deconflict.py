@@ -208,9 +208,13 @@ class DeconflictedVehicle(VehicleWrapper):
         sees the UAV in the air (it fell), or if there is no camera to tell (MAVLink vehicles
         without a site component: the airspace of a vehicle silent past the window is given
         back, as it must be for the others to finish, at the risk that it comes back)."""
+        seen = None if self.observe is None else self.uav_id in self.observe()
+        if seen is False:  # the camera sees it fall (out of the air): even a leg it was flying is over
+            self.reservations.release(self.uav_id)
+            return
         if self._flying:  # presumed failed, but still flying what it was granted (a silent link, a slow leg)
             return
-        if self.observe is None or self.uav_id not in self.observe():
+        if seen is None:
             self.reservations.release(self.uav_id)
             return
         if self.reservations.held(self.uav_id) is not None:

@@ -184,3 +184,17 @@ def test_a_busy_mission_whose_wall_never_grows_ends_as_stalled():
     assert not r.complete
     assert r.end_reason.startswith("stalled: no brick was placed for"), r.end_reason
     assert clock.now() < 20.0 * r.expected_lower_bound_s
+
+
+def test_a_uav_that_crashes_unseen_mid_leg_gives_its_air_back_once_the_camera_sees_it_fall():
+    """Campaign scenario 23 of seed 1: --link-timeout 0, UAV 6 crashes at 94.6 s, then is
+    granted a leg it never ends (nothing tells the robot it fell). Its air was kept whole
+    because it was 'still flying', for ever: every other UAV waited on it, stalled at 406 s.
+    The site camera sees it out of the air: its air is given back, and the wall completes."""
+    from skymason.mission.config import OutageSpec
+
+    cfg = MissionConfig(structure="gen:segments=3,layers=3,length=3.0,seed=836", uavs=8, fail_prob=0.75, seed=884915,
+                        link_timeout_s=None, crashes=(CrashSpec(6, 94.6),),
+                        outages=(OutageSpec(1, 150.2, 10.0), OutageSpec(4, 110.5, 2.0)))
+    r = simulate(cfg)
+    assert r.complete and r.separation_losses == 0, r.end_reason
