@@ -331,14 +331,11 @@ def prep_first_brick(cfg: MissionConfig) -> int:
 
 
 def _resume_checked(journal: Journal, cfg: MissionConfig) -> Any:
-    """What ``--resume`` does with a journal: read the mission back, and check it against the
-    structure where the journal offers that."""
+    """What ``--resume`` does with a journal: read the mission back, checked against the
+    structure and the UAVs, and take it over."""
     from skymason.mission.runner import prepare
 
-    check = getattr(journal, "check_against", None)
-    resumed = journal.resumed()
-    if check is not None:
-        check(prepare(cfg).structure, cfg.uavs)
+    resumed = journal.resumed(prepare(cfg).graph, cfg.uavs)
     journal.begin_run()
     return resumed
 
