@@ -384,7 +384,8 @@ def cmd_faults(a: argparse.Namespace) -> int:
         raise ConfigError("--runs must be 1..1000000, --mock 0..10000, --jobs >= 0")
     t = run_campaign(a.runs, seed=a.seed, jobs=a.jobs or None, mock=a.mock, progress=not a.json and sys.stderr.isatty())
     print(json.dumps(t, indent=2) if a.json else format_campaign(t))
-    bad = t["violations"] or t["stalls"] or t["crashes_of_our_code"]
+    bad = (t["violations"] or t["stalls"] or t["crashes_of_our_code"] or t.get("left_airborne")
+           or t.get("spoilt_journals_taken") or t.get("journal_vs_site"))
     return 1 if bad else 0
 
 
