@@ -170,6 +170,11 @@ class Journal:
             state = _existing(p)
             if state == "started":
                 raise JournalError(f"{p}: a journal is already there; resume it with --resume {p}, or choose a new file")
+            if state == "ended":
+                raise JournalError(f"{p}: the journal of an ended mission is there; choose a new file")
+            if state == "damaged":
+                raise JournalError(f"{p}: a damaged journal is there (it cannot be resumed either); choose a new file, "
+                                   "or move it away")
             if state == "foreign":
                 raise JournalError(f"{p}: this file is not a skymason journal; refusing to overwrite it, choose a new file")
             replace = True
@@ -383,7 +388,8 @@ def _sniff(p: Path) -> str:
 
 def _existing(p: Path) -> str:
     """What is at ``p`` for :meth:`Journal.create`: ``unstarted`` (empty, an SQLite database
-    without tables, or a journal whose mission never started), ``started`` or ``foreign``."""
+    without tables, or a journal whose mission never started), ``started``, ``ended``,
+    ``damaged`` or ``foreign``."""
     if not p.is_file():
         return "foreign"
     kind = _sniff(p)
@@ -404,10 +410,12 @@ def _existing(p: Path) -> str:
         meta = dict(db.execute("SELECT key, value FROM meta"))
         if "schema" not in meta:
             return "foreign"
+        if db.execute("SELECT 1 FROM events WHERE event = 'mission_end' LIMIT 1").fetchone():
+            return "ended"
         started = db.execute("SELECT 1 FROM events WHERE event = 'mission_start' LIMIT 1").fetchone()
         return "started" if started else "unstarted"
     except sqlite3.Error:
-        return "started"  # a journal being written, or a damaged one: never overwritten
+        return "damaged"  # never overwritten
     finally:
         db.close()
 
@@ -557,7 +565,8 @@ def _check_meta(p: Path, db: sqlite3.Connection) -> None:
 def _db_problem(exc: BaseException) -> str:
     text = str(exc)
     if "malformed" in text or "not a database" in text or "disk I/O" in text:
-        return f"the journal is damaged or truncated ({text}); it cannot be resumed"
+        return f"the journal is damaged or truncated ({text}); it cannot be resumed (start the mission again " \
+               "with --journal on a new file)"
     if "readonly" in text or "read-only" in text:
         return f"the journal cannot be written ({text}); resuming writes to it"
     if "no such table" in text or "no such column" in text:

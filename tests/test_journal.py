@@ -72,7 +72,7 @@ def test_journal_refusals_are_one_line(tmp_path, capsys):
     assert main(["run", "--journal", str(j)]) == 0
     capsys.readouterr()
     assert main(["run", "--journal", str(j)]) == 2
-    assert "a journal is already there" in capsys.readouterr().err
+    assert "the journal of an ended mission is there" in capsys.readouterr().err
     junk = tmp_path / "junk.db"
     junk.write_bytes(b"not a database" * 100)
     assert main(["run", "--resume", str(junk)]) == 2

@@ -88,12 +88,14 @@ def test_files_that_are_not_a_journal_are_one_line_and_left_as_they_were(tmp_pat
         _one_line_error(capsys, main(["run", "--resume", str(f)]), needle)
         assert f.read_bytes() == content, name  # not converted to WAL, not "repaired"
         assert not Path(f"{f}-wal").exists() or name == "truncated.db"
-    # --journal never overwrites what is not a journal
-    for name in ("random.db", "foreign.db"):
+    # --journal never overwrites what is not a journal, nor a damaged one (and points nowhere back)
+    for name, needle in (("random.db", "not a skymason journal; refusing to overwrite it"),
+                         ("foreign.db", "not a skymason journal; refusing to overwrite it"),
+                         ("truncated.db", "a damaged journal is there")):
         f = tmp_path / name
         before = f.read_bytes()
-        _one_line_error(capsys, main(["run", "--journal", str(f)]), "not a skymason journal; refusing to overwrite it")
-        assert f.read_bytes() == before
+        err = _one_line_error(capsys, main(["run", "--journal", str(f)]), needle)
+        assert f.read_bytes() == before and "--resume" not in err
     # a journal's record that is no JSON, and columns that disagree with their record
     for k, sql in enumerate(("UPDATE events SET record = '{torn' WHERE seq = 5",
                              "UPDATE events SET brick = 3 WHERE seq = (SELECT MAX(seq) FROM events WHERE event = 'place_ok')")):
@@ -242,7 +244,7 @@ def test_the_checks_refuse_no_journal_the_runtime_writes(cfg):
 
 
 # -- 3: killed while the journal is being created -------------------------------------------------
-def test_no_kill_during_creation_leaves_a_journal_both_resume_and_journal_refuse(tmp_path, capsys):
+def test_no_kill_during_creation_leaves_a_journal_both_resume_and_journal_refuse(tmp_path, capsys, killed):
     j = tmp_path / "m.db"
     # killed before the new journal is linked into place: there is none yet
     p = subprocess.run(DIE + ["run", "--journal", str(j), "--structure", SMALL], env={**os.environ, "KILL_ON": "creating"},
@@ -275,8 +277,11 @@ def test_no_kill_during_creation_leaves_a_journal_both_resume_and_journal_refuse
         else:
             assert main(["run", "--journal", str(f), "--structure", SMALL]) == 0
     capsys.readouterr()
-    # a started mission's journal is still never overwritten
-    _one_line_error(capsys, main(["run", "--journal", str(j)]), "a journal is already there")
+    # a started mission's journal is still never overwritten, nor an ended one's
+    _one_line_error(capsys, main(["run", "--journal", str(j)]), "the journal of an ended mission is there")
+    started = _copy(killed, tmp_path / "started.db")
+    _one_line_error(capsys, main(["run", "--journal", str(started)]), "a journal is already there",
+                    f"resume it with --resume {started}")
     assert not list(tmp_path.glob(".*.creating"))
 
 
