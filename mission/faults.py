@@ -386,9 +386,11 @@ def _mock_scenario(seed: int, k: int) -> tuple[Scenario, float]:
     crashes = tuple(CrashSpec(u, round(rng.uniform(5.0, 120.0), 1)) for u in range(2, uavs + 1) if rng.random() < 0.3)
     cfg = MissionConfig(structure=rng.choice(["icuas2020", "gen:segments=1,layers=2,length=2.4,seed=1"]), uavs=uavs,
                         strategy=rng.choice(["centralized", "decentralized"]), fail_prob=rng.choice([0.0, 0.25, 0.5]),
-                        seed=rng.randint(0, 10**6), crashes=crashes, max_mission_s=900.0)
+                        seed=rng.randint(0, 10**6), crashes=crashes, max_mission_s=2400.0)
     kill = rng.randint(10, 60) if rng.random() < 0.3 else None
-    return Scenario(-k - 1, cfg, kill), rng.choice([0.0, 5.0, 15.0, 30.0])
+    loss = rng.choice([0.0, 5.0, 15.0, 30.0])
+    stop = round(rng.uniform(0.0, 4.0), 2) if kill is None and rng.random() < 0.25 else None  # SIGINT (wall s) early on
+    return Scenario(-k - 1, cfg, kill, stop_after_s=stop), loss
 
 
 async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0) -> tuple[Any, Any, Journal]:
@@ -415,6 +417,8 @@ async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0)
                 task.get_loop().call_soon(stop.set)
 
         stop = asyncio.Event()
+        if sc.stop_after_s is not None:  # SIGINT this many wall seconds in: during start-up, or just after
+            asyncio.get_running_loop().call_later(sc.stop_after_s, stop.set)
         log.listeners.append(killer)
         result = await fly(flat, fleet.connection_strings, speedup=speedup, log=log, on_start=faults,
                            origin=fleet.site_origin, journal=journal, stop=stop)
@@ -424,7 +428,24 @@ async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0)
             journal.begin_run()
             result = await fly(flat, fleet.connection_strings, speedup=speedup, log=EventLog(), origin=fleet.site_origin,
                                journal=journal, resumed=resumed)
-        return result, site, journal
+        return result, site, journal, await _mock_left_up(fleet, cfg.uavs)
+
+
+async def _mock_left_up(fleet: Any, n: int, within_s: float = 120.0) -> list[int]:
+    """The mock's vehicles still in the air, armed and not crashed, ``within_s`` sim seconds
+    after the mission ended (those sent home have landed by then)."""
+    def up() -> list[int]:
+        out = []
+        for k in range(1, n + 1):
+            v = fleet.vehicle(k)
+            if not v.crashed and not v.kin.on_ground:
+                out.append(k)
+        return out
+
+    end = fleet.now_s() + within_s
+    while up() and fleet.now_s() < end:
+        await fleet.sleep_sim(2.0)
+    return up()
 
 
 def run_mock_scenario(sc: Scenario, packet_loss_pct: float) -> dict[str, Any]:
@@ -433,7 +454,7 @@ def run_mock_scenario(sc: Scenario, packet_loss_pct: float) -> dict[str, Any]:
     out: dict[str, Any] = {"index": sc.index, "killed": sc.kill_at_event is not None, "mock": True,
                            "packet_loss_pct": packet_loss_pct}
     try:
-        result, site, journal = asyncio.run(_fly_mock(sc, packet_loss_pct))
+        result, site, journal, left_up = asyncio.run(_fly_mock(sc, packet_loss_pct))
         recs = journal.records()
         order = [r["brick"] for r in recs if r["event"] == "place_ok"]
         violations = [f"bricks placed twice: {sorted(b for b, n in Counter(order).items() if n > 1)[:5]}"] \
@@ -442,9 +463,12 @@ def run_mock_scenario(sc: Scenario, packet_loss_pct: float) -> dict[str, Any]:
         if not set(order) <= on_wall:
             violations.append(f"placements the mock's wall does not hold: {sorted(set(order) - on_wall)[:5]}")
         survivors = [u.uav for u in result.per_uav if not u.lost]
+        ended = bool(result.extra.get("not_flown")) or result.end_reason.startswith("stopped")
         out.update(complete=result.complete, survivor=bool(survivors), violations=violations,
                    end_reason=result.end_reason, hang=result.end_reason.startswith("time limit"),
-                   stall=bool(survivors) and not result.complete)
+                   stall=bool(survivors) and not result.complete and not ended, left_airborne=left_up,
+                   airborne_out_of_reach=[], ended_at_start_up=bool(result.extra.get("not_flown")),
+                   stopped=result.end_reason.startswith("stopped"))
     except Exception as exc:
         out.update(crash=f"{type(exc).__name__}: {exc}", where=traceback.format_exc(limit=-3))
     return out

@@ -126,6 +126,19 @@ def _site_camera(site: SimulatedSite, clock: Clock) -> Callable[[], dict[int, Ne
     return observe
 
 
+def _telemetry_positions(vehicles: Sequence[Vehicle]) -> dict[int, Ned]:
+    """Where the vehicles say they are (their position telemetry): the camera of MAVLink
+    vehicles. A vehicle never heard from (one that did not answer when a mission was
+    resumed) has no position: it is not seen anywhere, rather than at the site origin, where
+    it would block the wall for ever."""
+    out = {}
+    for v in vehicles:
+        known = getattr(v, "position_known", True)
+        if known:
+            out[v.uav_id] = v.position
+    return out
+
+
 def simulated_margin_m(cfg: MissionConfig) -> float:
     """The airspace margin of simulated vehicles: they fly their routes exactly (5 cm)."""
     return 0.05 if cfg.airspace_margin_m is None else cfg.airspace_margin_m
@@ -197,7 +210,7 @@ async def run_mission(
         given = list(vehicles)
         vehicles = deconflicted(prep, given, clock, log,
                                 deconfliction_plan(cfg, prep, len(given), vehicle_margin_m(cfg), MAVLINK_SLOT_S),
-                                lambda: {v.uav_id: v.position for v in given}, camera=False)
+                                lambda: _telemetry_positions(given), camera=False)
     # the watch is the communication-less lanes' camera; the centralized visits need none
     if site is not None and (cfg.watch_separation or (cfg.deconflict and cfg.strategy == "decentralized")):
         monitor = site.airspace = SeparationMonitor(Separation(cfg.separation_m, cfg.separation_height_m))

@@ -240,3 +240,20 @@ def test_a_uav_stuck_in_the_wall_zone_is_seen_and_waited_out():
     assert r.complete and r.separation_losses == 0
     placed = [e["brick"] for e in log if e["event"] == "place_ok"]
     assert len(placed) == len(set(placed)) == 46
+
+
+def test_a_mavlink_vehicle_never_heard_from_is_seen_nowhere_not_at_the_site_origin():
+    """On a resume, a UAV that does not answer has no position telemetry: its placeholder
+    position (the site origin) blocked the communication-less lanes' zone for ever (a fault
+    campaign mock scenario stalled so). The vehicles' own telemetry, as the lanes' camera,
+    leaves it out."""
+    from skymason.mission.runner import _telemetry_positions
+    from skymason.planner.geometry import Ned
+
+    class Heard:
+        uav_id, position, position_known = 1, Ned(3.0, 4.0, -5.0), True
+
+    class NeverHeard:
+        uav_id, position, position_known = 2, Ned(0.0, 0.0, 0.0), False
+
+    assert _telemetry_positions([Heard(), NeverHeard()]) == {1: Ned(3.0, 4.0, -5.0)}

@@ -58,6 +58,10 @@ GRIPPER_ACTION_GRAB = 1
 logger = logging.getLogger(__name__)
 
 
+GRASP_ACK_TRIES = 3
+"""Times the grasp-ACK parameter is asked for before an autopilot is taken not to have it."""
+
+
 def flight_budget_s(distance_m: float, speed_m_s: float) -> float:
     """How long a flight of ``distance_m`` may take before it is an error: 30 s plus three
     times the flight time at ``speed_m_s``.
@@ -237,8 +241,15 @@ class MavlinkActions(Vehicle):
 
     @property
     def position(self) -> Ned:
+        """The latest position telemetry (local NED metres; the site origin before any came:
+        see :attr:`position_known`)."""
         p = self._ned()
         return p if p is not None else Ned(0.0, 0.0, 0.0)
+
+    @property
+    def position_known(self) -> bool:
+        """Whether any position telemetry came (else :attr:`position` is only a placeholder)."""
+        return self._ned() is not None
 
     # -- flight -------------------------------------------------------------------------------
     async def fly_to(self, target: Ned, *, precise: bool = False) -> None:
@@ -280,10 +291,16 @@ class MavlinkActions(Vehicle):
         :data:`~skymason.vehicles.grasp.GRASP_ACK_PARAM` with 1 (skymason's mock); any other
         answer, or none (PX4, ArduPilot), is no. Asked once, on the ground (idempotent); with
         ``--grasp ack`` a no is warned about loudly (logged, and in :attr:`warnings`) and every
-        placement counts as unconfirmed (:attr:`confirmed_by`)."""
+        placement counts as unconfirmed (:attr:`confirmed_by`). Asked up to
+        :data:`GRASP_ACK_TRIES` times: on a lossy link the request or its answer may be lost,
+        and a lost answer must not make the mock's grasp-reporting ACK look blind."""
         if self.ack_reports_grasp is not None:
             return self.ack_reports_grasp
-        v = await self._read_param(GRASP_ACK_PARAM)
+        v = None
+        for _ in range(GRASP_ACK_TRIES):
+            v = await self._read_param(GRASP_ACK_PARAM)
+            if v is not None:
+                break
         self.ack_reports_grasp = v is not None and math.isfinite(v) and v >= 0.5
         if self.grasp == "ack" and not self.ack_reports_grasp:
             self.warnings.append(ack_blind_warning(self.uav_id))
