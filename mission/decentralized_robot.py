@@ -21,6 +21,7 @@ threshold and re-allocation then apply). The agent itself is Algorithm 3 as is.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Awaitable, Callable, Coroutine, Sequence, Set as AbstractSet
 from typing import TYPE_CHECKING, Any
 
@@ -209,7 +210,7 @@ def decentralized_coroutines(cfg: MissionConfig, prep: Prepared, vehicles: Seque
                                 entry=v.enter if isinstance(v, LaneVehicle) and lane else None,
                                 brought=v.being_brought if isinstance(v, LaneVehicle) and lane else None,
                                 in_the_air=v.in_the_air if isinstance(v, LaneVehicle) and lane else None,
-                                others_at_work=lambda u=v.uav_id: others_at_work(u))
+                                others_at_work=functools.partial(others_at_work, v.uav_id))
         for v, a, lane in zip(vehicles, agents, own)
     ]
     return coros, NoLink(agents)

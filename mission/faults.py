@@ -167,7 +167,8 @@ async def _left_airborne(vehicles: list[Vehicle]) -> tuple[list[int], list[int]]
     """The UAVs in the air at the end: those that answer (nothing excuses them), and those
     out of reach (crashed in the air, or silent in an outage: an autopilot's own failsafe is
     theirs)."""
-    answering, silent = [], []
+    answering: list[int] = []
+    silent: list[int] = []
     for v in vehicles:
         sim = _simulated(v)
         if sim.airborne:
@@ -247,6 +248,7 @@ def run_scenario(sc: Scenario) -> dict[str, Any]:
             loop = VirtualTimeLoop()
             result, site, up = loop.run_until_complete(_fly(sc.cfg, prep, journal, EventLog(), resumed, None))
             sites.append(site)
+        assert result is not None  # (a resumed run is never killed)
         out.update(_check(prep, journal, result, sites))
         out["left_airborne"], out["airborne_out_of_reach"] = up
         out["ended_at_start_up"] = bool(result.extra.get("not_flown"))
@@ -393,7 +395,8 @@ def _mock_scenario(seed: int, k: int) -> tuple[Scenario, float]:
     return Scenario(-k - 1, cfg, kill, stop_after_s=stop), loss
 
 
-async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0) -> tuple[Any, Any, Journal]:
+async def _fly_mock(sc: Scenario, packet_loss_pct: float, speedup: float = 20.0,
+                    ) -> tuple[Any, Any, Journal, list[int]]:
     """The scenario over MAVLink on an in-process mock fleet; a kill cancels the mission (its
     journal frozen at that event) and a second mission resumes it on the same, still flying, fleet."""
     from skymason.mission.mavlink_backend import fly, mock_faults, mock_fleet_for

@@ -9,6 +9,7 @@ on the wall clock against MAVLink vehicles (pass ``vehicles`` and a ``clock``).
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
 import random
@@ -343,7 +344,7 @@ async def run_mission(
         coros = [run_centralized_robot(v, link, prep.structure, clock, log, stats[v.uav_id], hover_m=prep.model.hover_m,
                                        mission_done=mission_done, rejoin_window_s=cfg.rejoin_window_s,
                                        max_attempts=cfg.max_attempts, confirm_place=cfg.confirm_place,
-                                       others_at_work=lambda u=v.uav_id: others_at_work(u))
+                                       others_at_work=functools.partial(others_at_work, v.uav_id))
                  for v in vehicles]
     else:
         from skymason.mission.decentralized_robot import decentralized_coroutines

@@ -74,10 +74,18 @@ class Vehicle(abc.ABC):
         with ``--grasp sensor``: its sensor reports); :class:`VehicleError` if not. Default:
         nothing to check."""
 
-    may_be_airborne: bool = True
-    """Whether the vehicle may have left the ground: ``False`` until it was sent an arm
-    command (an adapter that knows sets it), so that a mission ended during start-up brings
-    down exactly the vehicles that may be in the air."""
+    _may_be_airborne: bool = True
+
+    @property
+    def may_be_airborne(self) -> bool:
+        """Whether the vehicle may have left the ground: ``False`` until it was sent an arm
+        command (an adapter that knows sets it), so that a mission ended during start-up brings
+        down exactly the vehicles that may be in the air. Default: ``True``."""
+        return self._may_be_airborne
+
+    @may_be_airborne.setter
+    def may_be_airborne(self, value: bool) -> None:
+        self._may_be_airborne = value
 
     @abc.abstractmethod
     async def fly_to(self, target: Ned) -> None:

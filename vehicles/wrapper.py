@@ -52,9 +52,13 @@ class VehicleWrapper(Vehicle):
     async def check_grasp_sensor(self) -> None:
         await self.inner.check_grasp_sensor()
 
-    @property  # type: ignore[override]
+    @property
     def may_be_airborne(self) -> bool:
         return self.inner.may_be_airborne
+
+    @may_be_airborne.setter
+    def may_be_airborne(self, value: bool) -> None:
+        self.inner.may_be_airborne = value
 
     # -- the background flight ------------------------------------------------------------------
     def _in_background(self, flight: Coroutine[Any, Any, None]) -> None:
