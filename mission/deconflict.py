@@ -320,42 +320,57 @@ class DeconflictedVehicle(VehicleWrapper):
         slot = brick.pose.position
         ticket = self.clock.now()
         here = self.inner.position
-        if here.distance_to(self.pad_hover) < self.there_m:
-            # straight from the pad when nobody is in the way (a wide wall, a free zone), else
-            # straight over to above the slot if that is free, else by the holding point
-            inbound, outbound = self.plan.direct(self.uav_id, brick), self.plan.way_out(self.uav_id, brick)
-            top = Ned(here.north_m, here.east_m, above.down_m)
-            got = await self._grant([inbound + [slot, inbound[-1]] + outbound, [top, above]], patience_s=0.0,
-                                    kinds=["direct", "above"], ticket=ticket, way_outs=[len(inbound) + 1, None])
-            if got == 0:
-                self._at_slot, self._way_out = brick.id, outbound
-                await self._fly(inbound, [slot, inbound[-1]] + outbound)
-                return
-            if got == 1:
-                await self._fly([top, above], [])
-        if min(self.inner.position.distance_to(p) for p in (self.hold, above)) >= self.there_m:
-            await self._fly_to(self.hold)
         visits = {kind: (inbound, outbound) for kind, inbound, outbound in self.plan.visits(self.uav_id, brick)}
 
         def whole(inbound: list[Ned], outbound: list[Ned]) -> tuple[list[Ned], int]:
             return inbound + [slot, inbound[-1]] + outbound, len(inbound) + 1
 
+        # the rest of an over visit from above the slot: whoever waits above may wait there
+        # only where no circle of waits for the way down can close (AirspaceReservations.may_wait_above)
+        down = [above, *whole(visits["over"][0][1:], visits["over"][1])[0]] if "over" in visits else []
+        may_wait_above = "over" in visits and self.reservations.may_wait_above(self.uav_id, above, down)
+        if here.distance_to(self.pad_hover) < self.there_m:
+            # straight from the pad when nobody is in the way (a wide wall, a free zone), else
+            # straight over to above the slot if that is free, else by the holding point
+            inbound, outbound = self.plan.direct(self.uav_id, brick), self.plan.way_out(self.uav_id, brick)
+            top = Ned(here.north_m, here.east_m, above.down_m)
+            routes, kinds = [inbound + [slot, inbound[-1]] + outbound], ["direct"]
+            outs: list[int | None] = [len(inbound) + 1]
+            if may_wait_above:
+                routes, kinds, outs = routes + [[top, above]], kinds + ["above"], outs + [None]
+            got = await self._grant(routes, patience_s=0.0, kinds=kinds, ticket=ticket, way_outs=outs)
+            if got == 0:
+                self._at_slot, self._way_out = brick.id, outbound
+                await self._fly(inbound, [slot, inbound[-1]] + outbound)
+                return
+            if got == 1:
+                self.reservations.above_waits[self.uav_id] = (above, tuple(down))
+                await self._fly([top, above], [])
+        if min(self.inner.position.distance_to(p) for p in (self.hold, above)) >= self.there_m:
+            await self._fly_to(self.hold)
+            may_wait_above = "over" in visits and self.reservations.may_wait_above(self.uav_id, above, down)
+
         kind = next(iter(visits))
         if "over" in visits and self.inner.position.distance_to(above) >= self.there_m:
             under, under_out = whole(*visits["under"])
-            ways = self.plan.to_above(self.uav_id, self.inner.position, brick)
-            got = await self._grant([*ways, under], patience_s=float("inf"), kinds=["above", "above, over", "under"],
+            ways = self.plan.to_above(self.uav_id, self.inner.position, brick) if may_wait_above else []
+            got = await self._grant([*ways, under], patience_s=float("inf"),
+                                    kinds=["above", "above, over", "under"][:len(ways)] + ["under"],
                                     ticket=ticket, way_outs=[None] * len(ways) + [under_out])
             assert got is not None  # (no patience limit)
             if got == len(ways):
                 kind = "under"
             else:  # above the slot: wait there for the rest
+                self.reservations.above_waits[self.uav_id] = (above, tuple(down))
                 await self._fly(ways[got], [])
         if kind == "over" and self.inner.position.distance_to(above) < self.there_m:
             inbound, outbound = visits["over"]
             visits["over"] = inbound[1:], outbound
             route, out_at = whole(*visits["over"])
-            await self._grant([route], patience_s=float("inf"), kinds=["down"], ticket=ticket, way_outs=[out_at])
+            try:
+                await self._grant([route], patience_s=float("inf"), kinds=["down"], ticket=ticket, way_outs=[out_at])
+            finally:
+                self.reservations.above_waits.pop(self.uav_id, None)
         elif kind != "under":
             route, out_at = whole(*visits[kind])
             await self._grant([route], patience_s=float("inf"), kinds=[kind], ticket=ticket, way_outs=[out_at])

@@ -171,8 +171,8 @@ async def _left_airborne(vehicles: list[Vehicle]) -> tuple[list[int], list[int]]
     silent: list[int] = []
     for v in vehicles:
         sim = _simulated(v)
-        if sim.airborne:
-            (answering if (await sim.health()).alive else silent).append(sim.uav_id)
+        if sim.airborne:  # (the truth, not the link: with --link-timeout 0 a silent one looks alive)
+            (silent if sim._silent(sim.clock.now()) else answering).append(sim.uav_id)
     return answering, silent
 
 

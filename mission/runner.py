@@ -13,7 +13,7 @@ import functools
 import logging
 import math
 import random
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from collections.abc import Set as AbstractSet
 from typing import IO, TYPE_CHECKING, Any
 
@@ -500,30 +500,46 @@ async def run_mission(
 async def bring_down(vehicles: Sequence[Vehicle], clock: Clock, log: EventLog, why: str,
                      timeout_s: float = GRACE_S) -> list[int]:
     """Bring home and down every vehicle of ``vehicles`` that answers (its robot did not:
-    stopped, stalled, timed out, lost and back too late): its own way home first (a
-    deconflicted vehicle's granted route), else straight home (the adapter's ``land``:
-    RETURN_TO_LAUNCH on an autopilot), each try bounded by ``timeout_s`` mission seconds. A
-    silent vehicle is sent the command too (it may hear it); only those that answered are
-    logged (``go_home`` with ``reason``) and returned, by UAV id."""
-    async def one(v: Vehicle) -> bool:
+    stopped, stalled, timed out, lost and back too late). Each goes its own way home first (a
+    deconflicted vehicle's granted route), all at once; those that got no way home in
+    ``timeout_s`` mission seconds (a deadlock of reservations may be why the mission
+    stalled) try again one at a time, as the others' air is given back; the last resort is
+    straight down where it is (``land_here`` of the vehicle inside the wrapper), never a
+    straight flight home across the others. A silent vehicle is only told to land straight
+    down where it is (it may hear it); only those that answered are logged (``go_home`` with
+    ``reason``) and returned, by UAV id."""
+    async def alive(v: Vehicle) -> bool:
         try:
-            alive = (await v.health()).alive
+            return (await v.health()).alive
         except Exception:  # a health snapshot never raises; a broken adapter must not stop the others
-            alive = False
-        if alive:
-            log.emit(clock.now(), v.uav_id, "go_home", reason=why)
-        inner = getattr(v, "inner", None)
-        for how in ([v.land, inner.land] if inner is not None else [v.land]):
-            try:
-                async with clock.fail_after(timeout_s):
-                    await how()
-                return alive
-            except (TimeoutError, VehicleError):
-                continue
-        return alive
+            return False
 
-    answered = await asyncio.gather(*(one(v) for v in vehicles if v.may_be_airborne))
-    return sorted(v.uav_id for v, ok in zip([v for v in vehicles if v.may_be_airborne], answered) if ok)
+    async def attempt(how: Callable[[], Awaitable[None]]) -> bool:
+        try:
+            async with clock.fail_after(timeout_s):
+                await how()
+            return True
+        except (TimeoutError, VehicleError):
+            return False
+
+    up = [v for v in vehicles if v.may_be_airborne]
+    answering = [v for v in up if await alive(v)]
+    for v in answering:
+        log.emit(clock.now(), v.uav_id, "go_home", reason=why)
+    silent = [v for v in up if v not in answering]
+    done, _ = await asyncio.gather(asyncio.gather(*(attempt(v.land) for v in answering)),
+                                   asyncio.gather(*(attempt(getattr(v, "inner", v).land_here) for v in silent)))
+    for v, ok in zip(answering, done):
+        if ok:
+            continue
+        inner = getattr(v, "inner", None)
+        if inner is None:
+            continue
+        await v.cancel_pending()
+        if not await attempt(v.land):
+            logger.warning("UAV %d: no way home granted; landing straight down where it is", v.uav_id)
+            await attempt(inner.land_here)
+    return sorted(v.uav_id for v in answering)
 
 
 async def _initial_state(vehicles: Sequence[Vehicle]) -> AbstractSet[int] | None:

@@ -158,6 +158,10 @@ class AirspaceReservations:
         self._routes: dict[int, tuple[Ned, ...]] = {}
         self._waiting: dict[int, tuple[float, tuple[Ned, ...]]] = {}  # uav -> (ticket, the route it waits for)
         self._leaving: set[int] = set()  # UAVs flying a way out (:meth:`leave`)
+        self.above_waits: dict[int, tuple[Ned, tuple[Ned, ...]]] = {}
+        """UAVs waiting above a slot for their way down: uav -> (where it waits, the rest of its
+        visit from there). A UAV goes to wait above a slot only where it and those already
+        waiting so cannot block each other's way down (:meth:`may_wait_above`)."""
         self.granted = 0
         self.refused = 0
         self.version = 0
@@ -177,7 +181,10 @@ class AirspaceReservations:
         with it, and on refusal it waits in the queue (its oldest ticket kept) until granted
         or :meth:`withdraw`. Granting in ticket order among conflicting requests is
         prioritized planning: nobody is overtaken for ever by later requests for the same air,
-        and a request never waits for a younger one.
+        and a request never waits for a younger one. Nor does it wait for an older one that
+        waits for the air it holds itself: that one cannot move before this one does (a
+        circular wait the campaign found: UAVs at their holding points and UAVs bound for
+        their pads, each queued behind the other).
 
         With ``way_out`` (an index into ``route``), the points from there on are the UAV's
         way out of where it will work: they are checked against every other reservation but
@@ -193,8 +200,11 @@ class AirspaceReservations:
                 return self._refuse(uav, r, ticket)
         if ticket is not None:
             mine = self._waiting.get(uav, (ticket, r))[0]
+            here = self._routes.get(uav)
             for other, (t, wanted) in self._waiting.items():
                 if other != uav and (t, other) < (mine, uav) and routes_conflict(r, wanted, self._check):
+                    if here is not None and routes_conflict(wanted, here, self._check):
+                        continue  # the older one waits for the air this UAV holds: let it move, or neither ever does
                     return self._refuse(uav, r, ticket)
         self._routes[uav] = r
         self._leaving.discard(uav)
@@ -251,8 +261,19 @@ class AirspaceReservations:
         """What ``uav`` holds now (``None``: nothing, it is not in the air)."""
         return self._routes.get(uav)
 
+    def may_wait_above(self, uav: int, above: Ned, down: Sequence[Ned]) -> bool:
+        """Could ``uav`` wait at ``above`` for its way ``down`` without a circle of waits: no
+        UAV already waiting above a slot is in the way of ``down``, nor ``above`` in the way of
+        theirs? (Two UAVs waiting above neighbouring slots, each in the other's way down, wait
+        for ever: the campaign found it.)"""
+        mine = tuple(down)
+        return not any(other != uav and (routes_conflict(mine, (at,), self._check)
+                                         or routes_conflict(theirs, (above,), self._check))
+                       for other, (at, theirs) in self.above_waits.items())
+
     def release(self, uav: int) -> None:
         """``uav`` is out of the air (landed, or certainly lost): its reservation ends."""
+        self.above_waits.pop(uav, None)
         gone = self._routes.pop(uav, None) is not None
         self._leaving.discard(uav)
         if (self._waiting.pop(uav, None) is not None) or gone:

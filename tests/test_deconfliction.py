@@ -257,3 +257,50 @@ def test_a_mavlink_vehicle_never_heard_from_is_seen_nowhere_not_at_the_site_orig
         uav_id, position, position_known = 2, Ned(0.0, 0.0, 0.0), False
 
     assert _telemetry_positions([Heard(), NeverHeard()]) == {1: Ned(3.0, 4.0, -5.0)}
+
+
+def test_two_uavs_never_wait_above_neighbouring_slots_each_in_the_others_way_down():
+    """Fault campaign seed 0, scenario 5106 (no fault needed): UAVs 4 and 6 each waited above
+    a slot, 3.05 m apart, each one's way down crossing the other's waiting point: both waited
+    for ever, and the three UAVs at their holding points behind them. A UAV now goes to wait
+    above a slot only where no circle of such waits can close."""
+    from skymason.mission.config import MissionConfig
+    from skymason.mission.runner import simulate
+
+    r = simulate(MissionConfig(structure="gen:segments=3,layers=4,length=1.8,seed=264", uavs=6, fail_prob=0.25,
+                               seed=180706))
+    assert r.complete and r.separation_losses == 0, r.end_reason
+
+
+def test_may_wait_above_refuses_a_circle_and_allows_what_is_clear():
+    from skymason.mission.config import MissionConfig
+    from skymason.planner.airspace import AirspaceReservations
+    from skymason.planner.geometry import Ned
+    from skymason.planner.separation import Separation
+
+    cfg = MissionConfig()  # the mission's protected volume
+    res = AirspaceReservations(Separation(cfg.separation_m, cfg.separation_height_m))
+    a, b = Ned(0.0, 2.9, -4.15), Ned(0.0, 6.5, -4.15)  # apart: both may hold their point
+    assert res.request(1, [a]) and res.request(2, [b])
+    down_a = [a, Ned(0.0, 4.5, -4.15), Ned(0.0, 4.5, -0.3)]  # its way down passes by b
+    down_b = [b, Ned(0.0, 6.5, -1.1), Ned(0.0, 6.5, -0.1)]
+    assert res.may_wait_above(1, a, down_a)
+    res.above_waits[1] = (a, tuple(down_a))
+    assert not res.may_wait_above(2, b, down_b)  # 1's way down and 2's waiting point meet
+    far = Ned(0.0, 30.0, -4.15)
+    assert res.may_wait_above(2, far, [far, Ned(0.0, 30.0, -0.3)])
+    res.release(1)
+    assert res.may_wait_above(2, b, down_b)
+
+
+def test_a_uav_is_not_queued_behind_an_older_request_that_waits_for_its_own_air():
+    """UAV 2 (older ticket) waits for a route through where UAV 1 holds; UAV 1's way off
+    crosses what 2 waits for. Queued behind 2, 1 could never move, nor 2 then: 1 goes."""
+    from skymason.planner.airspace import AirspaceReservations
+    from skymason.planner.geometry import Ned
+
+    res = AirspaceReservations()
+    p1 = Ned(0.0, 0.0, -4.0)
+    assert res.request(1, [p1])
+    assert not res.request(2, [Ned(0.0, -20.0, -4.0), Ned(0.0, 20.0, -4.0)], ticket=1.0)  # through p1
+    assert res.request(1, [p1, Ned(10.0, 5.0, -4.0)], ticket=2.0)  # younger, and let go

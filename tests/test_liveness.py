@@ -67,8 +67,13 @@ def test_the_lone_survivor_is_not_held_forever():
     assert r.placed >= 9  # it was stuck at 3
     assert r.per_uav[1].lost and r.per_uav[2].lost
     assert r.per_uav[2].active_s == 0.0 and r.per_uav[1].active_s < 100.0
-    last = max(e["t"] for e in log if e["event"] not in ("wait", "hold", "mission_end", "stalled"))
-    assert log.of("mission_end")[0]["t"] <= last + cfg.stall_timeout_s + 1.0
+    last = max(e["t"] for e in log if e["event"] not in ("wait", "hold", "mission_end", "stalled", "go_home"))
+    ended = (log.of("stalled") or log.of("mission_end"))[0]["t"]
+    assert ended <= last + cfg.stall_timeout_s + 1.0
+    # then the UAVs still out are brought down, each try bounded (runner.bring_down)
+    from skymason.mission.runner import GRACE_S
+
+    assert log.of("mission_end")[0]["t"] <= ended + 3 * GRACE_S + 1.0
 
 
 @pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
