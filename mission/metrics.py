@@ -15,10 +15,10 @@ __all__ = ["UavStats", "MissionResult", "Span", "Work", "STATES", "CONFIRMATION_
 
 CONFIRMATION_LABELS = {
     "sensor": "grasp sensor", "site": "site observation", "grasp_ack": "grasp-reporting ACK",
-    "simulated": "simulation", "ack_only": "ACK only (unconfirmed)", "journal": "an earlier run (journal)",
+    "simulated": "simulation", "ack_only": "ACK only (unconfirmed)", "found": "found on the wall (an earlier run's, or the runtime's look)",
 }
 """How each kind of placement confirmation (:data:`skymason.vehicles.grasp.CONFIRMATIONS`, and
-``journal``: placed in the run a resumed mission goes on from) is named in the summary."""
+``found``: placed, and reported by no UAV of this run) is named in the summary."""
 
 STATES = ("flying", "picking", "placing", "holding", "waiting", "lost")
 """What a UAV can be doing, in its timeline (:attr:`UavStats.timeline`)."""
@@ -148,14 +148,15 @@ class MissionResult:
 
     @property
     def confirmations(self) -> dict[str, int]:
-        """Placements per confirmation kind; ``journal`` counts those placed before a resume
-        (``placed`` minus this run's), kinds with none left out."""
+        """Placements per confirmation kind; ``found`` counts those no UAV of this run reported
+        (``placed`` minus this run's: placed before a resume, or a release the runtime found
+        on the wall, e.g. one cut short by the mission's end), kinds with none left out."""
         counts: dict[str, int] = {}
         for p in self.placements:
             counts[p["confirmed_by"]] = counts.get(p["confirmed_by"], 0) + 1
         earlier = self.placed - sum(counts.values())
         if earlier > 0:
-            counts["journal"] = earlier
+            counts["found"] = earlier
         return counts
 
     @property

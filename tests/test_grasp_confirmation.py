@@ -100,7 +100,8 @@ async def test_the_mocks_ack_reports_the_grasp_and_its_strict_profiles_does_not(
     cfg = MissionConfig(uavs=2, seed=2, fail_prob=0.2, max_mission_s=90.0)
     r, _ = await demo(cfg, backend=backend, speedup=30.0)
     kinds = r.summary()["confirmations"]
-    assert kinds.get("grasp_ack") and set(kinds) <= {"grasp_ack", "site"}  # (site: a slot found filled)
+    # (site: a slot found filled; found: a release the runtime found on the wall, e.g. cut short by the end)
+    assert kinds.get("grasp_ack") and set(kinds) <= {"grasp_ack", "site", "found"}
     assert r.summary()["confirmed"]
     r, _ = await demo(cfg, backend=backend, speedup=30.0, mock_profile="strict",
                       profile=FlightProfile(gripper_offset_m=0.3))
@@ -125,7 +126,7 @@ def test_the_summary_counts_each_kind_and_qualifies_complete():
     assert "WARNING: 1 placement confirmed by nothing but a gripper ACK" in text and "UAV(s) 2" in text
     u2.placed_by[3] = "sensor"
     assert MissionResult("w", "centralized", 2, 4, 4, True, 10.0, 5.0, 0, 0, per_uav=[u1, u2]).summary()["confirmations"] \
-        == {"sensor": 2, "site": 1, "journal": 1}  # one placed before a resume
+        == {"sensor": 2, "site": 1, "found": 1}  # one placed before a resume
 
 
 def test_a_simulated_mission_is_confirmed_by_the_simulation():

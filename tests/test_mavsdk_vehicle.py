@@ -145,9 +145,14 @@ async def test_crash_in_a_mission_is_reported_lost_and_the_task_reallocated():
         clock = Clock(SPEEDUP)
         vs = await connect_mavsdk_fleet(fleet.mavsdk_connection_strings, clock, origin=fleet.site_origin, site_bricks=IDS)
         crash_at = {}
+        assigned = asyncio.Event()  # UAV 2 holds a task (a crash of an idle UAV re-allocates nothing)
+        log.listeners.append(lambda rec: assigned.set() if rec["event"] == "assigned" and rec["uav"] == 2 else None)
 
         async def crash_later():
             await clock.sleep(25.0)
+            assigned.clear()
+            await assigned.wait()  # its next task, on its way to the stock
+            await clock.sleep(1.0)
             crash_at["t"] = clock.now()
             fleet.crash(2)
 
