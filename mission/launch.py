@@ -164,8 +164,8 @@ async def launch(cfg: MissionConfig, prep: Prepared, clock: Clock, log: EventLog
             raise MissionSetupError(str(why), result) from None
         result = await run_mission(cfg, vehicles=vehicles, clock=clock, log=log, prepared=prep, on_start=on_start,
                                    stop=stop, journal=journal, resumed=resumed)
-        if stop is not None and stop.is_set():
-            await _bring_home(vehicles, clock)
+        # (a stopped mission's vehicles are brought down by run_mission's own end, runner.bring_down:
+        # a second RETURN_TO_LAUNCH here would send a vehicle landing its deconflicted way back up)
         if failed:
             result.extra["not_answering_on_resume"] = sorted(failed)
         return result, opened
