@@ -152,7 +152,7 @@ async def test_a_stranger_claiming_a_silent_vehicles_id_is_refused_logged_once_a
                 v._check_alive()
             msg = str(lost.value)
             host, port = stranger.address
-            assert msg.startswith("UAV 1: no message for 3 s; ") and f"{host}:{port} sent as system id 1" in msg
+            assert msg.startswith("UAV 1: no message for ") and " s; " in msg and f"{host}:{port} sent as system id 1" in msg
             assert "--allow-readdress" in msg and (await v.health()).alive is False
         finally:
             real.close()
@@ -249,12 +249,12 @@ async def test_a_mission_sends_no_command_to_a_stranger_claiming_a_silent_uav(mo
         seen: dict[str, Any] = {}
 
         def start_attack() -> None:
-            fleet.outage(2, 30.0)  # 30 mission s of silence from UAV 2's own address
+            fleet.outage(2, 60.0)  # 60 mission s (2 s wall) of silence from UAV 2's own address: past the 1 s wall floor
             attack.set()
 
         async def attacker() -> None:
             await attack.wait()
-            end = time.monotonic() + 25.0 / speedup
+            end = time.monotonic() + 50.0 / speedup
             while time.monotonic() < end:
                 stranger.beat()
                 await asyncio.sleep(0.01)
@@ -309,7 +309,7 @@ async def test_a_url_carrying_system_id_1_for_uav_2_says_so_and_heard_ids_show_i
 async def test_silence_on_a_url_is_still_no_heartbeat():
     async with _link() as link:
         with pytest.raises(VehicleLost, match="no heartbeat within 1 s"):
-            await MavlinkVehicle(link, 2, connect_timeout_s=1.0).start()
+            await MavlinkVehicle(link, 2, connect_timeout_s=1.0, wall_floor_s=0.0).start()
 
 
 # -- the command line ---------------------------------------------------------------------------------

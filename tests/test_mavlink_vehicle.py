@@ -302,7 +302,7 @@ async def test_outage_longer_than_the_link_timeout_then_the_uav_rejoins(strategy
     from skymason.mission.config import OutageSpec
 
     log = EventLog()
-    r, mock = await demo(MissionConfig(uavs=3, seed=1, strategy=strategy, outages=(OutageSpec(1, 30.0, 20.0),)),
+    r, mock = await demo(MissionConfig(uavs=3, seed=1, strategy=strategy, outages=(OutageSpec(1, 30.0, 60.0),)),
                          speedup=SPEEDUP, log=log)
     assert r.complete and mock["site_placed"] == r.bricks == 23
     [lost] = [e for e in log.of("lost") if e["uav"] == 1]

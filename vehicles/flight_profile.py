@@ -39,7 +39,11 @@ class FlightProfile:
     waits for the vehicle to become ready (pre-arm checks, home, a mode it needs) while it
     retries refused commands with back-off; ``grasp``: what tells whether a brick is held
     (:data:`skymason.vehicles.grasp.GRASP_SOURCES`); ``grasp_timeout_s``: how long to wait for the grasp sensor's
-    report after a gripper command."""
+    report after a gripper command; ``wall_floor_s``: the least *wall-clock* seconds that the
+    silence, grasp-sensor and readiness time-outs last whatever the clock's speed-up (the
+    heartbeat wait gets ten times as much): at ``--speedup 20`` the 3 s link time-out would be
+    0.15 s of wall time, which a busy machine stalls for; there it becomes 20 mission seconds,
+    so a loaded machine makes a slower reaction to a lost vehicle, never a spurious loss."""
 
     flight_alt_m: float = 3.0
     arrival_tolerance_m: float = 0.5
@@ -59,20 +63,35 @@ class FlightProfile:
     ready_timeout_s: float = 60.0
     grasp: str = "ack"
     grasp_timeout_s: float = 2.0
+    wall_floor_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.grasp not in GRASP_SOURCES:
             raise ValueError(f"grasp source must be one of {', '.join(GRASP_SOURCES)}, got {self.grasp!r}")
+        if self.wall_floor_s < 0:
+            raise ValueError(f"wall_floor_s must be >= 0, got {self.wall_floor_s:g}")
+
+    def floored(self, speedup: float) -> FlightProfile:
+        """This profile with its time-outs raised to ``wall_floor_s`` wall seconds at a clock
+        running ``speedup`` times the wall clock (mission seconds = wall seconds x speed-up);
+        unchanged at ``speedup`` 1 unless a time-out is below the floor itself."""
+        floor = self.wall_floor_s * speedup
+        return replace(self, link_timeout_s=max(self.link_timeout_s, floor),
+                       grasp_timeout_s=max(self.grasp_timeout_s, floor),
+                       ready_timeout_s=max(self.ready_timeout_s, floor),
+                       connect_timeout_s=max(self.connect_timeout_s, 10 * floor))
 
 
-def apply_profile(target: Any, profile: FlightProfile | None, overrides: dict[str, Any]) -> FlightProfile:
-    """Resolve ``profile`` with keyword ``overrides`` (field names) and copy its fields onto
-    ``target`` as attributes. Unknown names raise :class:`TypeError`, as a bad keyword would."""
+def apply_profile(target: Any, profile: FlightProfile | None, overrides: dict[str, Any],
+                  speedup: float = 1.0) -> FlightProfile:
+    """Resolve ``profile`` with keyword ``overrides`` (field names), floor its time-outs for a
+    clock at ``speedup`` (:meth:`FlightProfile.floored`) and copy its fields onto ``target`` as
+    attributes. Unknown names raise :class:`TypeError`, as a bad keyword would."""
     names = {f.name for f in fields(FlightProfile)}
     unknown = set(overrides) - names
     if unknown:
         raise TypeError(f"unknown flight profile option(s) {sorted(unknown)}; known: {sorted(names)}")
-    p = replace(profile or FlightProfile(), **overrides)
+    p = replace(profile or FlightProfile(), **overrides).floored(speedup)
     for name in names:
         setattr(target, name, getattr(p, name))
     target.profile = p

@@ -113,7 +113,7 @@ class MavlinkVehicle(MavlinkActions):
         self.clock = link.clock
         self.uav_id = uav_id
         self.origin = origin
-        apply_profile(self, profile, options)
+        apply_profile(self, profile, options, link.clock.speedup)
         self._state: SystemState = link.system(uav_id)
         self._started = False
         self._connected = False
@@ -151,12 +151,16 @@ class MavlinkVehicle(MavlinkActions):
         autopilot, which answers it from its last result instead of acting twice (a lost ACK
         is not a second release). Raises VehicleLost on silence, VehicleError if the ACK
         never comes."""
-        for r in range(rounds):
+        r, start = 0, self.clock.now()
+        # at least the link time-out's worth of rounds (wall-floored): a busy machine that
+        # delays the ACKs makes a slower command, not a failed one
+        while r < rounds or self.clock.now() - start < self.link_timeout_s:
             ack = await self.link.command(self.uav_id, command, params, timeout_s=self.ack_timeout_s,
                                           give_up=self._silent, first_confirmation=6 * r, **kw)
             if ack is not None:
                 return int(ack.result)
             self._check_alive()
+            r += 1
         raise VehicleError(self.uav_id, f"no COMMAND_ACK for command {command} although the vehicle is heard")
 
     async def _require(self, command: int, params: tuple[float, ...] = (), what: str = "",

@@ -109,7 +109,7 @@ class MavsdkVehicle(MavlinkActions):
     ) -> None:
         if gripper not in ("direct", "plugin"):
             raise ValueError(f"gripper must be 'direct' or 'plugin', got {gripper!r}")
-        p = apply_profile(self, profile, options)
+        p = apply_profile(self, profile, options, clock.speedup)
         if isinstance(connection, str):
             connection = MavsdkConnection(connection, timeout_s=default_mavsdk_timeout(p.ack_timeout_s, clock))
         self.conn = connection
@@ -329,7 +329,11 @@ class MavsdkVehicle(MavlinkActions):
 
         from skymason.vehicles.mavlink_link import DUPLICATE_WAIT_S, IN_PROGRESS_TIMEOUT_S
 
-        for attempt in range((retries + 1) * rounds):
+        attempt, start = -1, self.clock.now()
+        # at least the link time-out's worth of rounds (wall-floored): a busy machine that
+        # delays the ACKs makes a slower command, not a failed one
+        while attempt + 1 < (retries + 1) * rounds or self.clock.now() - start < self.link_timeout_s:
+            attempt += 1
             if attempt and attempt % (retries + 1) == 0:
                 self._check_alive()  # a round without an ACK: go on only while the vehicle is heard
             self._acks.pop(command, None)

@@ -89,6 +89,7 @@ class TunnelTransport(Protocol):
 
     uav_id: int
     ack_timeout_s: float
+    link_timeout_s: float
 
     async def send_tunnel(self, payload_type: int, payload: bytes) -> None:
         """Send one TUNNEL message to the vehicle."""
@@ -104,7 +105,9 @@ class TunnelTransport(Protocol):
 class TunnelSiteSource(SiteSource):
     """The TUNNEL site protocol (:mod:`skymason.vehicles.site_protocol`) over a vehicle's link: a
     request, then the site state in as many TUNNEL messages as the slots need; asked
-    ``attempts`` times, ``transport.ack_timeout_s`` each, before :class:`SiteUnobservable`."""
+    ``attempts`` times, ``transport.ack_timeout_s`` each, and for at least the transport's
+    ``link_timeout_s`` (a vehicle silent that long is reported lost by ``wait_until``, not
+    "unobservable": a link outage is not a missing site camera), before :class:`SiteUnobservable`."""
 
     name = "TUNNEL site protocol"
 
@@ -125,7 +128,10 @@ class TunnelSiteSource(SiteSource):
                     asm.feed(m)
             return asm.complete
 
-        for _ in range(self.attempts):
+        asked, waited_s = 0, 0.0
+        while asked < self.attempts or waited_s <= t.link_timeout_s:
+            asked += 1
+            waited_s += t.ack_timeout_s
             t.take_tunnel()  # answers to an earlier request are stale
             await t.send_tunnel(SITE_REQUEST_PAYLOAD_TYPE, b"")
             try:
@@ -135,5 +141,5 @@ class TunnelSiteSource(SiteSource):
                 raise
             except VehicleError:
                 continue
-        raise SiteUnobservable(t.uav_id, f"no site state after {self.attempts} TUNNEL requests: nothing on the "
+        raise SiteUnobservable(t.uav_id, f"no site state after {asked} TUNNEL requests: nothing on the "
                                          "vehicle's link answers the site protocol")
