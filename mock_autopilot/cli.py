@@ -104,7 +104,7 @@ def load_site(spec: str) -> Site:
         raise SiteError(f"cannot load structure {spec!r}: planner.library is not available ({exc}); use --structure none") from None
     try:
         structure = load_structure(spec)
-    except MockAutopilotError:
+    except (MockAutopilotError, SiteError):
         raise
     except Exception as exc:  # planner errors carry their own clear message
         raise SiteError(f"cannot load structure {spec!r}: {exc}") from None
@@ -225,7 +225,7 @@ def layout_from_args(args: argparse.Namespace) -> MockLayout | None:
         raise SiteError(f"cannot load structure {args.structure!r}: {exc}") from None
     try:
         return mock_layout(cfg, prep)
-    except MockAutopilotError:
+    except (MockAutopilotError, SiteError):
         raise
     except Exception as exc:  # the plan's errors (too few pick pads, ...) too
         raise SiteError(f"cannot lay out structure {args.structure!r} for {uavs} UAVs ({args.strategy} deconfliction; "
@@ -440,7 +440,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
             text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(fleet.failure))
             print(f"{_prefix(parser.prog)}: error: {text}", file=sys.stderr)
             return 1
-    except (MockAutopilotError, OSError) as exc:  # OSError: a port in use, a host that does not resolve...
+    except (MockAutopilotError, SiteError, OSError) as exc:  # OSError: a port in use, a host that does not resolve...
         text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(exc))
         print(f"{_prefix(parser.prog)}: error: {text}", file=sys.stderr)
         return 2

@@ -21,8 +21,5 @@ class FaultSpecError(ConfigError):
     """A fault specification such as ``--crash 2@30`` or ``--outage 1@10:5`` is malformed."""
 
 
-class SiteError(MockAutopilotError, ValueError):
-    """A construction site is inconsistent (duplicate brick ids, too many slots, ...)."""
-
-
 from skymason.vehicles.site_protocol import SiteProtocolError  # noqa: E402  (the protocol's own error, re-exported)
+from skymason.worksite.errors import SiteError  # noqa: E402  (the work site's own error, re-exported: a site is inconsistent)

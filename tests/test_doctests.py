@@ -11,7 +11,7 @@ import pytest
 
 import skymason
 
-SUBPACKAGES = ("planner", "vehicles", "mission", "mock_autopilot")
+SUBPACKAGES = ("planner", "vehicles", "mission", "mock_autopilot", "worksite")
 
 
 def _modules() -> list[str]:
