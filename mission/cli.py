@@ -2,7 +2,8 @@
 
 ``skymason run``      fly a mission (simulated by default) and report its metrics;
 ``skymason graph``    print or draw a structure's assembly graph;
-``skymason experiment table1``  reproduce the paper's Table I by Monte Carlo.
+``skymason experiment table1``  reproduce the paper's Table I by Monte Carlo;
+``skymason sitl``     start ArduCopter SITL instances laid out for a mission (:mod:`skymason.mission.sitl`).
 
 UAVs are numbered 1..N everywhere, as their MAVLink system ids. User errors print one line
 (``skymason: error: ...``) and exit with status 2, never a traceback.
@@ -562,9 +563,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def cmd_sitl(a: argparse.Namespace) -> int:
+    from skymason.mission.sitl import run_cli
+
+    return run_cli(_config(a), a, _origin(a.origin))
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": cmd_run, "demo": cmd_demo, "graph": cmd_graph, "partition": cmd_partition, "faults": cmd_faults,
-    "experiment": cmd_experiment,
+    "experiment": cmd_experiment, "sitl": cmd_sitl,
 }
 """Subcommand -> its implementation (the parser is :func:`build_parser`)."""
 

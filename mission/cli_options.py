@@ -236,6 +236,10 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true")
     demo.set_defaults(speedup_default=20.0, **_preset_defaults(preset_name))
 
+    from skymason.mission.sitl import add_parser as add_sitl_parser
+
+    add_sitl_parser(sub, _add_mission_options)
+
     sub.add_parser("mock-autopilot", help="run the SITL-style mock autopilot fleet (skymason mock-autopilot --help)",
                    add_help=False)
 
