@@ -130,7 +130,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
               stop: asyncio.Event | None = None,
               site_source: Callable[[Vehicle], SiteSource] | None = None,
               journal: Journal | None = None, resumed: Resumed | None = None,
-              allow_readdress: bool = False) -> MissionResult:
+              allow_readdress: bool = False, site: str | None = None) -> MissionResult:
     """Run ``cfg`` on the vehicles behind ``urls`` (see the module docstring); ``profile``
     sets how the vehicles fly (heights, tolerances, the grasp source).
 
@@ -139,6 +139,12 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
     vehicle a :class:`~skymason.vehicles.site_source.SiteSource` of your own instead (a camera, a
     motion-capture system). It is tried once on the ground: no answer is a
     :class:`MissionSetupError`, not a lost UAV.
+
+    ``site`` (``--site URL``, e.g. ``udpin:127.0.0.1:PORT``): a site process
+    (:mod:`skymason.worksite.process`, ``skymason site``) decides the grasps by watching the
+    vehicles; one link to it (:class:`~skymason.vehicles.site_link.SiteLink`, pymavlink for
+    either backend) gives every vehicle its site observation and, with ``--grasp sensor``, its
+    grasp sensor (NAMED_VALUE_INT ``GRASP<k>`` from the site's system id).
 
     Start-up (:func:`_start_up`): every vehicle is connected and checked on the ground (its
     own system id, the site observation where it is needed, the grasp
@@ -165,6 +171,8 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
     if cfg.crashes or cfg.outages:
         raise ConfigError("--crash/--outage are simulated faults; inject faults in the autopilot (mock: skymason mock-autopilot --crash)")
     _check_signing(backend, signing_key)
+    if site is not None and site_source is not None:
+        raise ConfigError("give the site observation once: a site process (--site) or a site_source of your own")
     prep = prepare(cfg)
     if cfg.strategy == "decentralized":
         prep.partition(cfg.partition, cfg.uavs)  # the offline plan: before any link is live
@@ -176,7 +184,7 @@ async def fly(cfg: MissionConfig, urls: Sequence[str], *, backend: str = "mavlin
 
     async def open_fleet(out: list[Vehicle]) -> tuple[GeoOrigin, str]:
         return await _open_fleet(cfg, prep, backend, urls, clock, signing_key, closers, profile, origin, site_source,
-                                 out, allow_readdress=allow_readdress)
+                                 out, allow_readdress=allow_readdress, site=site)
 
     try:
         result, opened = await launch(
@@ -197,7 +205,7 @@ async def _open_fleet(cfg: MissionConfig, prep: Prepared, backend: str, urls: Se
                       signing_key: bytes | str | None, closers: list[Callable[[], Awaitable[object]]],
                       profile: FlightProfile | None, origin: GeoOrigin | None,
                       site_source: Callable[[Vehicle], SiteSource] | None, out: list[Vehicle], *,
-                      allow_readdress: bool = False) -> tuple[GeoOrigin, str]:
+                      allow_readdress: bool = False, site: str | None = None) -> tuple[GeoOrigin, str]:
     """Open every vehicle's link (``out`` receives the vehicles at once) and settle the site
     origin (module docstring of :func:`fly`): the option, the structure's, else UAV 1's home,
     read on the ground (UAV 1 connected first). Returns the origin and where it came from."""
@@ -210,6 +218,8 @@ async def _open_fleet(cfg: MissionConfig, prep: Prepared, backend: str, urls: Se
     if site_source is not None:
         for v in vehicles:
             v.site_source = site_source(v)
+    if site is not None:
+        await _plug_site(site, clock, prep, vehicles, closers)
     origin_from = "option"
     if origin is None and prep.structure.geo_origin is not None:
         origin, origin_from = GeoOrigin(*prep.structure.geo_origin), "structure"
@@ -226,6 +236,25 @@ async def _open_fleet(cfg: MissionConfig, prep: Prepared, backend: str, urls: Se
     for v in vehicles:
         v.origin = origin
     return origin, origin_from
+
+
+async def _plug_site(url: str, clock: Clock, prep: Prepared, vehicles: Sequence[MavlinkActions],
+                     closers: list[Callable[[], Awaitable[object]]]) -> None:
+    """One link to the site process at ``url``: every vehicle's site source and grasp sensor."""
+    from skymason.vehicles.mavlink_link import LinkError
+    from skymason.vehicles.site_link import SiteLink
+
+    first = vehicles[0]
+    link = SiteLink(url, clock, site_bricks=[b.id for b in prep.structure.bricks], ack_timeout_s=first.ack_timeout_s,
+                    link_timeout_s=first.link_timeout_s)
+    try:
+        await link.open()
+    except LinkError as exc:
+        raise MissionSetupError(f"--site: {exc}") from None
+    closers.append(link.close)
+    for v in vehicles:
+        v.site_source = link.site_source(v.uav_id)
+        v.grasp_sensor = link.grasp_sensor(v.uav_id)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from skymason.mock_autopilot.mission_protocol import GLOBAL_FRAMES, RELATIVE_ALT
 from skymason.mock_autopilot.modes import Behavior, FlightMode
 from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M, TILT_PER_M_S, Motion
 
-from skymason.mock_autopilot.vehicle_config import M
+from skymason.mock_autopilot.vehicle_config import GRIP_GRAB_PWM, GRIP_RELEASE_PWM, M
 from skymason.mock_autopilot.vehicle_state import VehicleState
 
 __all__ = ['FlightMixin', 'STICK_MODES', 'MANUAL_YAW_RATE_RAD_S', 'STICK_DEADZONE']
@@ -496,6 +496,13 @@ class FlightMixin(VehicleState):
 
     def _gripper(self, action: float, now_s: float) -> int:
         k = self.kin
+        if action in (0, 1):  # the servo moves whoever decides the brick (SERVO_OUTPUT_RAW)
+            self.gripper_pwm = GRIP_GRAB_PWM if action == 1 else GRIP_RELEASE_PWM
+        if not self.config.builtin_site:  # a plain autopilot: the servo moved, that is all it knows
+            if action not in (0, 1):
+                return M.MAV_RESULT_UNSUPPORTED
+            self._statustext(M.MAV_SEVERITY_INFO, "Gripper load grabbing" if action == 1 else "Gripper load releasing")
+            return M.MAV_RESULT_ACCEPTED
         res = self.gripper.command(action, k.north, k.east, k.down + self.config.gripper_offset_m, now_s)
         oc = res.outcome
         sev = M.MAV_SEVERITY_INFO if oc.mav_result == M.MAV_RESULT_ACCEPTED else M.MAV_SEVERITY_WARNING

@@ -162,6 +162,8 @@ class TelemetryMixin(VehicleState):
         self._emit(self._apv)
 
     def _build_site_state(self) -> None:
+        if not self.config.builtin_site:  # no built-in site: the TUNNEL site protocol is a site process's
+            return
         site = self.site
         version, payloads = self._site_cache
         if version != site.version:
@@ -224,6 +226,7 @@ class TelemetryMixin(VehicleState):
             M.MAVLINK_MSG_ID_TUNNEL: self._build_site_state,
             M.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._build_grasp,
             M.MAVLINK_MSG_ID_FENCE_STATUS: self._build_fence_status,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._build_servo_output,
         }
 
     def _init_streams(self, now_s: float) -> None:
@@ -320,11 +323,20 @@ class TelemetryMixin(VehicleState):
         self._air_t = now_s
 
     def _build_grasp(self, lie: bool = False) -> None:
+        if not self.config.builtin_site:  # no built-in site: no grasp sensor either
+            return
         held = self.gripper.holding != lie
         self._emit(M.MAVLink_named_value_int_message(self._time_boot_ms(), GRASP_SENSOR_NAME.encode(), int(held)))
 
     def _build_lying_grasp(self) -> None:
         self._build_grasp(lie=True)
+
+    def _build_servo_output(self) -> None:
+        """SERVO_OUTPUT_RAW (port 0, outputs 1-16): the gripper servo's PWM on its output, as
+        ArduPilot's SERVOn_FUNCTION 28; the other outputs unused (0)."""
+        pwm = [0] * 16
+        pwm[self.config.gripper_servo_output - 1] = self.gripper_pwm
+        self._emit(M.MAVLink_servo_output_raw_message(int((self._t - self._t0) * 1e6) & 0xFFFFFFFF, 0, *pwm))
 
 
 _INT_RANGES = {

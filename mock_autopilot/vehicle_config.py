@@ -14,7 +14,8 @@ from skymason.vehicles.geo import DEFAULT_HOME, GeoOrigin
 from skymason.mock_autopilot.gripper import GripperTolerances
 from skymason.vehicles.signing import SigningKeyError, parse_signing_key
 
-__all__ = ['VehicleConfig', 'AUTOPILOTS', 'DEFAULT_STREAMS', 'FORCE_DISARM_MAGIC', 'PROFILES', 'GRASP_SENSOR_NAME']
+__all__ = ['VehicleConfig', 'AUTOPILOTS', 'DEFAULT_STREAMS', 'FORCE_DISARM_MAGIC', 'PROFILES', 'GRASP_SENSOR_NAME',
+           'GRIP_GRAB_PWM', 'GRIP_RELEASE_PWM', 'GRIP_NEUTRAL_PWM']
 
 
 M = mavlink2
@@ -47,13 +48,21 @@ DEFAULT_STREAMS: dict[int, tuple[float, float]] = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: (1.0, 5.0),
     M.MAVLINK_MSG_ID_TUNNEL: (2.0, 10.0),
     M.MAVLINK_MSG_ID_NAMED_VALUE_INT: (2.0, 10.0),
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: (0.0, 50.0),
 }
 """Telemetry streams: ``{msg_id: (rate_hz in sim time, max_wall_hz)}``. TUNNEL is the site state;
 NAMED_VALUE_INT "GRASP" the grasp sensor (1: a brick is in the gripper, 0: none), as a
 companion computer with a gripper sensor would report it; it is also sent right after every
-gripper command's ACK."""
+gripper command's ACK. SERVO_OUTPUT_RAW (off unless asked for, MAV_CMD_SET_MESSAGE_INTERVAL
+or REQUEST_MESSAGE) carries the gripper servo's PWM on output ``gripper_servo_output``, as
+ArduPilot's SERVOn_FUNCTION 28 output does: what a site process watches
+(:mod:`skymason.worksite.process`)."""
 
 GRASP_SENSOR_NAME = "GRASP"
+
+GRIP_GRAB_PWM, GRIP_RELEASE_PWM, GRIP_NEUTRAL_PWM = 1900, 1100, 1500
+"""ArduPilot's gripper servo PWM defaults (GRIP_GRAB, GRIP_RELEASE, GRIP_NEUTRAL; AP_Gripper.cpp):
+neutral at boot, the grab or release PWM after each command, held there."""
 
 _SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -92,6 +101,14 @@ class VehicleConfig:
     ``gripper_offset_m``: the gripper point is that far below the vehicle's position (a real
     vehicle's body stays above the brick it holds); ``grasp_sensor_lies_at``: the GRASP
     report after the n-th gripper command says the opposite of the truth, once (0: never).
+
+    The site: ``builtin_site`` (default True) is the mock's own site deciding every grasp
+    (:mod:`skymason.mock_autopilot.gripper`), answering the TUNNEL site protocol and sending the
+    GRASP sensor. ``builtin_site=False`` makes the vehicle a plain autopilot as real firmware
+    is: DO_GRIPPER moves the servo and is ACCEPTED (``gripper_ack`` becomes ``"actuator"``,
+    SKM_GRASP_ACK 0), no TUNNEL site state, no GRASP report; the bricks are then a site
+    process's business (``skymason site``), which watches the servo on
+    ``gripper_servo_output`` (1-based, SERVO_OUTPUT_RAW; 8 as in ArduPilot's gripper.parm).
 
     Limits (commanded values are clamped to them, :mod:`skymason.mock_autopilot.physics`):
     ``max_speed_m_s`` horizontal (PX4 ``MPC_XY_VEL_MAX``), ``max_vertical_speed_m_s``,
@@ -141,8 +158,14 @@ class VehicleConfig:
     signing_key: bytes | str | None = field(default=None, repr=False, compare=False)
     signing_link_id: int = 0
     allow_fault_injection: bool = False
+    builtin_site: bool = True
+    gripper_servo_output: int = 8
 
     def __post_init__(self) -> None:
+        if not self.builtin_site:  # a plain autopilot: its ACK says only that the servo moved
+            object.__setattr__(self, "gripper_ack", "actuator")
+        if not (isinstance(self.gripper_servo_output, int) and 1 <= self.gripper_servo_output <= 16):
+            raise ConfigError(f"gripper_servo_output must be a servo output 1..16, got {self.gripper_servo_output!r}")
         if self.signing_key is not None:
             try:
                 object.__setattr__(self, "signing_key", parse_signing_key(self.signing_key))

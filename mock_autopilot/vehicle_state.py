@@ -21,7 +21,7 @@ from skymason.mock_autopilot.site import Site
 from skymason.vehicles.signing import MavlinkSigner, SignatureVerifier
 
 
-from skymason.mock_autopilot.vehicle_config import M, VehicleConfig
+from skymason.mock_autopilot.vehicle_config import GRIP_NEUTRAL_PWM, M, VehicleConfig
 
 __all__ = ['VehicleState']
 
@@ -76,6 +76,7 @@ class VehicleState:
         self._loss_rng = random.Random(f"mock_autopilot:{c.seed}:{c.system_id}:link")
         self._loss = c.packet_loss_pct / 100.0
         self.gripper = Gripper(self.site, c.system_id, fail_prob=c.fail_prob, rng=self._gripper_rng, tolerances=c.gripper)
+        self.gripper_pwm = GRIP_NEUTRAL_PWM  # the gripper servo's output (SERVO_OUTPUT_RAW): neutral at boot
         make = px4_params if self.px4 else ardupilot_params
         self.params = ParamStore(make(system_id=c.system_id, takeoff_alt_m=c.takeoff_alt_m,
                                       horizontal_speed_m_s=c.horizontal_speed_m_s, climb_rate_m_s=c.climb_rate_m_s,
@@ -224,6 +225,7 @@ class VehicleState:
         def _build_lying_grasp(self) -> None: ...
         def _build_mission_current(self) -> None: ...
         def _build_site_state(self) -> None: ...
+        def _build_servo_output(self) -> None: ...
         def _change_speed(self, kind: float, speed: float) -> bool: ...
         def _disarm(self, *, auto: bool=False, force: bool=False) -> int: ...
         def _emit(self, msg: Any) -> None: ...

@@ -113,6 +113,7 @@ class MavlinkActions(Vehicle):
         self._jaws_open: bool | None = None  # the gripper was last opened (True), closed (False), or not known
         self.may_be_airborne = False
         self.site_source = site_source if site_source is not None else TunnelSiteSource(self, self.site_bricks)
+        self.grasp_sensor: Any = None  # a grasp sensor elsewhere (a site process's, vehicles/site_link.py); None: the vehicle's own
 
     # -- primitives of an adapter ---------------------------------------------------------------
     @abc.abstractmethod
@@ -327,10 +328,29 @@ class MavlinkActions(Vehicle):
         """One DO_GRIPPER and what it did, by the grasp source (:func:`~skymason.vehicles.grasp.grasp_outcome`):
         for a grab, whether a brick is now held; for a release, whether it left the gripper onto
         the slot. Updates ``holding_brick``."""
+        if self.grasp == "sensor" and self.grasp_sensor is not None:
+            return await self._grasp_at_site(action)
         r = await self._gripper(action)
         self._jaws_open = action == GRIPPER_ACTION_RELEASE
         held = await self._grasp_sensor() if self.grasp == "sensor" else None
         ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, held)
+        return ok
+
+    async def _grasp_at_site(self, action: int) -> bool:
+        """:meth:`_grasp` with a grasp sensor elsewhere (``grasp_sensor``, a site process's):
+        its first report that arrived after the command was sent and shows the gripper in the
+        commanded state (the site saw the servo move and decided what it did)."""
+        sensor = self.grasp_sensor
+        mark = sensor.mark()
+        r = await self._gripper(action)
+        self._jaws_open = action == GRIPPER_ACTION_RELEASE
+        got = await sensor.wait(self.grasp_timeout_s, after=mark, closed=action == GRIPPER_ACTION_GRAB)
+        if got is None:
+            self._check_alive()
+            raise VehicleError(self.uav_id, f"no report from the {sensor.name} within {self.grasp_timeout_s:g} s of the "
+                                            "gripper command: is the site process watching this vehicle (its "
+                                            "GLOBAL_POSITION_INT and SERVO_OUTPUT_RAW)?")
+        ok, self._holding = grasp_outcome(self.grasp, action, r, self._holding, got[0])
         return ok
 
     async def _grasp_sensor(self) -> bool:
@@ -357,7 +377,12 @@ class MavlinkActions(Vehicle):
         follow its ACK is waited for. :class:`VehicleError` if none comes: a sensor found
         missing only above the stock leaves the UAV there with nothing to go on. Other grasp
         sources: nothing to check."""
-        if self.grasp != "sensor" or self._grasp_report() is not None:
+        if self.grasp != "sensor":
+            return
+        if self.grasp_sensor is not None:
+            await self._check_site_grasp_sensor()
+            return
+        if self._grasp_report() is not None:
             return
         try:
             await self.wait_until(lambda: self._grasp_report() is not None, self.grasp_timeout_s,
@@ -371,6 +396,21 @@ class MavlinkActions(Vehicle):
         self._jaws_open = True
         await self._grasp_sensor()
 
+    async def _check_site_grasp_sensor(self) -> None:
+        """:meth:`check_grasp_sensor` with the site's grasp sensor: a report of this UAV within
+        ``grasp_timeout_s``, else the gripper opened on the ground and the site's report that
+        it is open waited for."""
+        sensor = self.grasp_sensor
+        if await sensor.wait(self.grasp_timeout_s) is not None:
+            return
+        mark = sensor.mark()
+        await self._gripper(GRIPPER_ACTION_RELEASE)
+        self._jaws_open = True
+        if await sensor.wait(self.grasp_timeout_s, after=mark, closed=False) is None:
+            raise VehicleError(self.uav_id, f"no report of UAV {self.uav_id} from the {sensor.name} within "
+                                            f"{self.grasp_timeout_s:g} s, even after opening its gripper: is the site "
+                                            "process watching this vehicle (its GLOBAL_POSITION_INT and SERVO_OUTPUT_RAW)?")
+
     async def pick(self, brick: Brick, stock: Ned) -> bool:
         start = self.position
         await self._open_if_closed()
@@ -381,6 +421,11 @@ class MavlinkActions(Vehicle):
 
     async def place(self, brick: Brick) -> bool:
         approach = slot_approach(brick, self.approach_m)
+        if self.grasp_sensor is not None and self._jaws_open:
+            # a site sees a release only when the servo opens: a brick still held after a
+            # failed release is closed on again before it is released once more
+            await self._gripper(GRIPPER_ACTION_GRAB)
+            self._jaws_open = False
         await self.fly_to(approach)
         await self.fly_to(brick.pose.position.above(self.release_height_m + self.gripper_offset_m), precise=True)
         ok = await self._grasp(GRIPPER_ACTION_RELEASE)

@@ -223,6 +223,9 @@ class MavlinkLink:
         self._any_heard = asyncio.Event()
         self._heartbeat_task: asyncio.Task[None] | None = None
         self.heartbeat_period_s = 1.0
+        self.on_message: Callable[[SystemState, Any], None] | None = None
+        """Told of every message accepted into a system's state (``(state, message)``), e.g. a
+        site process reacting at once; an exception of it is logged in one line, never raised."""
 
     # -- opening and closing ------------------------------------------------------------------
     async def open(self) -> MavlinkLink:
@@ -403,6 +406,12 @@ class MavlinkLink:
             s.last_heard_s = now
             s.changed.set()
             self._any_heard.set()
+            if self.on_message is not None:
+                try:
+                    self.on_message(s, msg)
+                except Exception as exc:  # a peer's message our handler could not take: one line, no traceback
+                    self.bad_packets += 1
+                    logger.warning("%s: %s from system %d refused: %s", self.url, t, sysid, exc)
 
     def _may_readdress(self, s: SystemState, msg: Any, now: float) -> bool:
         """Whether ``msg``, with ``s``'s system id from another address than ``s.address``,

@@ -18,6 +18,15 @@ Two private payload types (>= 32768, the range MAVLink leaves to private use) ar
 ``SITE_REQUEST_PAYLOAD_TYPE`` = 32800, client -> vehicle (``target_system`` = its id)
     Empty payload (``payload_length`` 0). The vehicle answers with all state chunks at once.
 
+A site process (:mod:`skymason.worksite.process`, ``skymason site``) serves this protocol from
+its own system id, :data:`SITE_SYSTEM_ID` (251), and a grasp sensor per UAV:
+
+``NAMED_VALUE_INT`` named ``GRASP<k>`` (``GRASP1`` ... ``GRASP250``), site -> anyone
+    UAV ``k``'s gripper as the site saw it: ``value`` bit 0 = a brick is held, bit 1 = the
+    gripper is closed (its servo at the grab PWM). Sent right after the site saw the gripper
+    move (and decided what it did), and periodically (every half second or so) for every UAV
+    whose gripper the site has seen. :func:`encode_site_grasp` / :func:`decode_site_grasp`.
+
 Slot index ``i`` is the ``i``-th slot given to the mock's :class:`~skymason.mock_autopilot.site.Site`; for a
 site built with :func:`~skymason.mock_autopilot.site.site_from_structure` that is ``structure.bricks[i]``.
 Decoders take the list of brick ids in that order and check ``slot_count`` against it, so a
@@ -58,6 +67,10 @@ __all__ = [
     "SiteStateAssembler",
     "pad_payload",
     "tunnel_payload_bytes",
+    "SITE_SYSTEM_ID",
+    "site_grasp_name",
+    "encode_site_grasp",
+    "decode_site_grasp",
 ]
 
 SITE_STATE_PAYLOAD_TYPE = 32801
@@ -69,6 +82,50 @@ TUNNEL_PAYLOAD_MAX = 128
 _HEADER = struct.Struct("<HH")
 SLOTS_PER_CHUNK = (TUNNEL_PAYLOAD_MAX - _HEADER.size) * 8
 """Slots one TUNNEL message can describe (992)."""
+
+
+SITE_SYSTEM_ID = 251
+"""The MAVLink system id a site process serves the site observation and the grasp sensors from."""
+_GRASP_PREFIX = "GRASP"
+
+
+def site_grasp_name(uav_id: int) -> str:
+    """The NAMED_VALUE_INT name of UAV ``uav_id``'s grasp sensor at a site process.
+
+    >>> site_grasp_name(3)
+    'GRASP3'
+    """
+    if not 1 <= uav_id <= 999:
+        raise SiteProtocolError(f"a site grasp sensor is for UAV 1..999, got {uav_id}")
+    return f"{_GRASP_PREFIX}{uav_id}"
+
+
+def encode_site_grasp(held: bool, closed: bool) -> int:
+    """The ``value`` of a site grasp report: bit 0 held, bit 1 the gripper closed.
+
+    >>> encode_site_grasp(True, True), encode_site_grasp(False, False)
+    (3, 0)
+    """
+    return int(bool(held)) | int(bool(closed)) << 1
+
+
+def decode_site_grasp(name: str, value: int) -> tuple[int, bool, bool] | None:
+    """``(uav_id, held, closed)`` of a site grasp report, None if ``name`` is not one; a value
+    outside 0..3 raises :class:`SiteProtocolError`.
+
+    >>> decode_site_grasp("GRASP12", 1)
+    (12, True, False)
+    >>> decode_site_grasp("BATT", 1) is None
+    True
+    """
+    if not name.startswith(_GRASP_PREFIX) or not name[len(_GRASP_PREFIX):].isdigit() or len(name) > 8:
+        return None
+    uav = int(name[len(_GRASP_PREFIX):])
+    if not 1 <= uav <= 999:
+        return None
+    if not 0 <= value <= 3:
+        raise SiteProtocolError(f"site grasp report {name} = {value}: the value is 0..3 (bit 0 held, bit 1 closed)")
+    return uav, bool(value & 1), bool(value & 2)
 
 
 @dataclass(frozen=True, slots=True)

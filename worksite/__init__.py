@@ -20,7 +20,7 @@ _EXPORTS = {
     "site_from_structure": "worksite.site", "SiteError": "worksite.errors",
     "WorkSite": "worksite.model", "GripperOutcome": "worksite.model", "GripperResult": "worksite.model",
     "GripperTolerances": "worksite.model",
-    "SiteProcess": "worksite.process", "GripperServo": "worksite.process", "SITE_SYSTEM_ID": "worksite.wire",
+    "SiteProcess": "worksite.process", "GripperServo": "worksite.process", "SITE_SYSTEM_ID": "vehicles.site_protocol",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
@@ -32,4 +32,4 @@ if TYPE_CHECKING:
     from skymason.worksite.process import GripperServo as GripperServo, SiteProcess as SiteProcess
     from skymason.worksite.site import Placement as Placement, Site as Site, SiteSlot as SiteSlot
     from skymason.worksite.site import site_from_structure as site_from_structure
-    from skymason.worksite.wire import SITE_SYSTEM_ID as SITE_SYSTEM_ID
+    from skymason.vehicles.site_protocol import SITE_SYSTEM_ID as SITE_SYSTEM_ID
