@@ -10,6 +10,7 @@ from typing import Any
 from skymason.planner.errors import SkymasonError
 from skymason.planner.limits import (MAX_ACTION_S, MAX_MISSION_S, MAX_SPEED_M_S, MAX_UAVS, MIN_SPEED_M_S, MIN_WAIT_S,
                             short)
+from skymason.planner.flight_model import FlightModel
 from skymason.planner.structure import Structure
 
 __all__ = ["MissionConfig", "CrashSpec", "OutageSpec", "ConfigError", "parse_crash", "parse_outage", "PRESETS",
@@ -141,6 +142,7 @@ class MissionConfig:
     policy: str = "uniform"
     takeover: str = "threshold"
     liveness_s: float = 25.0
+    flight_model: FlightModel | None = None  # measured leg durations (skymason calibrate, run --profile); None: straight lines at cruise speed
     options: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:

@@ -56,7 +56,7 @@ _PREPARED_OBJECTS: list[Prepared] = []  # the last few structures given as objec
 def prepare(cfg: MissionConfig) -> Prepared:
     """Load the structure, build its graph and the duration model (cached per structure: by
     name or spec, or by identity for a :class:`Structure` object; a structure never changes)."""
-    model = DurationModel(cfg.cruise_speed_m_s, cfg.pick_s, cfg.place_s, cfg.fail_prob)
+    model = DurationModel(cfg.cruise_speed_m_s, cfg.pick_s, cfg.place_s, cfg.fail_prob, flight=cfg.flight_model)
     if isinstance(cfg.structure, Structure):
         s = cfg.structure
         p = next((q for q in _PREPARED_OBJECTS if q.structure is s), None)

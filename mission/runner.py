@@ -86,7 +86,7 @@ def simulated_fleet(cfg: MissionConfig, prep: Prepared, clock: Clock,
             k, site, clock, start=plan.spawn(k) if plan is not None else spawn_point(prep.structure, k, cfg.uavs),
             rng=random.Random(f"{cfg.seed}/vehicle/{k}"),
             cruise_speed_m_s=cfg.cruise_speed_m_s, pick_s=cfg.pick_s, place_s=cfg.place_s,
-            fail_prob=cfg.fail_prob, approach_m=prep.model.approach_m, crash_at_s=crash.get(k),
+            fail_prob=cfg.fail_prob, approach_m=prep.model.approach_m, crash_at_s=crash.get(k), flight=cfg.flight_model,
             outages=outages.get(k, ()), link_timeout_s=cfg.link_timeout_s,
         )
         for k in range(1, cfg.uavs + 1)

@@ -9,7 +9,9 @@ A pick-and-place (paper section III) is four atomic actions. skymason flies them
    release, climb (``place_s`` per attempt, fails with ``p``).
 
 Pick and place are retried until they succeed, so the expected number of attempts is
-``1 / (1 - p)``. Flights are straight lines at ``cruise_speed_m_s``. All times are seconds,
+``1 / (1 - p)``. Flights are straight lines at ``cruise_speed_m_s``, or, with a
+:class:`~skymason.planner.flight_model.FlightModel` (``flight``, fitted to a vehicle by
+``skymason calibrate``), that model's accelerating, settling legs. All times are seconds,
 distances metres, points local NED.
 """
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from skymason.planner.flight_model import FlightModel
 from skymason.planner.geometry import Ned
 from skymason.planner.structure import Brick, Structure
 
@@ -48,6 +51,8 @@ class DurationModel:
     fail_prob: float = 0.25
     hover_m: float = 2.0
     approach_m: float = 1.0
+    flight: FlightModel | None = None
+    """Measured leg durations (``None``: straight lines at ``cruise_speed_m_s``)."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.fail_prob < 1.0:
@@ -68,7 +73,10 @@ class DurationModel:
         return self.place_s * self.expected_attempts
 
     def flight_s(self, a: Ned, b: Ned) -> float:
-        """Straight-line flight time from ``a`` to ``b``, seconds."""
+        """Flight time from ``a`` to ``b``, seconds: the :attr:`flight` model's, else a straight
+        line at cruise speed."""
+        if self.flight is not None:
+            return self.flight.between_s(a, b)
         return a.distance_to(b) / self.cruise_speed_m_s
 
     def until_place_s(self, structure: Structure, brick: Brick, start: Ned) -> float:

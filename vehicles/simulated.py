@@ -3,7 +3,8 @@
 :class:`SimulatedVehicle` is a first-class :class:`~skymason.vehicles.base.Vehicle` backend, not a
 test hack: the mission runtime drives it exactly as it drives a MAVLink vehicle. It models
 
-- kinematics: straight flights at ``cruise_speed_m_s`` (metres per second, 3-D distance);
+- kinematics: straight flights at ``cruise_speed_m_s`` (metres per second, 3-D distance), or
+  timed by a measured :class:`~skymason.planner.flight_model.FlightModel` (``flight``);
 - pick and place: ``pick_s`` / ``place_s`` seconds per attempt (descend, grip or release,
   climb), each failing with probability ``fail_prob`` drawn from a seeded generator;
 - faults: a crash at mission time ``crash_at_s`` (permanent) and outages
@@ -37,6 +38,7 @@ from typing import TypeVar
 
 from skymason.planner.assembly_graph import AssemblyGraph
 from skymason.planner.durations import slot_approach
+from skymason.planner.flight_model import FlightModel
 from skymason.planner.geometry import Ned
 from skymason.planner.separation import SeparationMonitor
 from skymason.planner.structure import Brick, Structure
@@ -196,6 +198,7 @@ class SimulatedVehicle(Vehicle):
         outages: Iterable[Outage] = (),
         link_timeout_s: float | None = 3.0,
         startup: StartUp | None = None,
+        flight: FlightModel | None = None,
     ) -> None:
         self.uav_id = uav_id
         self.startup = startup
@@ -211,6 +214,7 @@ class SimulatedVehicle(Vehicle):
         self.crash_at_s = crash_at_s
         self.outages: Sequence[Outage] = sorted(outages, key=lambda o: o.start_s)
         self.link_timeout_s = link_timeout_s
+        self.flight = flight
         self._faulty = crash_at_s is not None or bool(self.outages)
         self._position = start
         self._leg: tuple[float, Ned, float] | None = None  # a flight under way: (t0, from, t1) to _target
@@ -341,7 +345,8 @@ class SimulatedVehicle(Vehicle):
         now = self.clock.now()
         here = self.position
         self._position, self._leg = here, None
-        duration = here.distance_to(target) / self.cruise_speed_m_s
+        duration = (self.flight.between_s(here, target) if self.flight is not None
+                    else here.distance_to(target) / self.cruise_speed_m_s)
         end = self._finish_time(now, duration) if self._faulty else now + duration
         air = self.site.airspace
         self._take_off(here)  # the first flight takes off from the spawn point
