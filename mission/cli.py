@@ -415,6 +415,10 @@ def cmd_experiment(a: argparse.Namespace) -> int:
     from skymason.mission import experiments as ex
 
     kw = dict(uavs=a.uavs, runs=a.runs, fail_prob=a.fail_prob, preset=a.preset, progress=not a.json)
+    if a.profile is not None:
+        from skymason.mission.duration_profile import load_profile
+
+        kw["profile"] = load_profile(a.profile)
     executor = ex.open_executor(a.executor, a.jobs or None, a.scheduler)  # refuses here (dask missing, bad address)
     with executor as pool:  # one executor for every row of the experiment
         if a.name == "table1":
@@ -563,6 +567,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def cmd_calibrate(a: argparse.Namespace) -> int:
+    from skymason.mission.calibrate import cmd_calibrate as run
+
+    return run(a)
+
+
 def cmd_sitl(a: argparse.Namespace) -> int:
     from skymason.mission.sitl import run_cli
 
@@ -571,7 +581,7 @@ def cmd_sitl(a: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": cmd_run, "demo": cmd_demo, "graph": cmd_graph, "partition": cmd_partition, "faults": cmd_faults,
-    "experiment": cmd_experiment, "sitl": cmd_sitl,
+    "experiment": cmd_experiment, "sitl": cmd_sitl, "calibrate": cmd_calibrate,
 }
 """Subcommand -> its implementation (the parser is :func:`build_parser`)."""
 

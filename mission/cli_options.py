@@ -104,6 +104,9 @@ def _add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="UAV stops at SECONDS for DURATION seconds (repeatable)")
     p.add_argument("--speed", type=float, default=2.0, metavar="M_S", help="cruise speed, m/s (default: 2.0)")
     p.add_argument("--pick-s", type=float, default=4.2, help="duration of one pick attempt, s (default: 4.2)")
+    p.add_argument("--profile", default=None, metavar="FILE",
+                   help="a duration profile from 'skymason calibrate': the planner's beliefs and the simulator's "
+                        "durations come from that vehicle's measured flights (instead of --speed, --pick-s, --place-s)")
     p.add_argument("--place-s", type=float, default=4.2, help="duration of one place attempt, s (default: 4.2)")
     p.add_argument("--fault-margin", type=float, default=30.0, metavar="S",
                    help="overrun past a task's completion belief before its UAV is presumed failed, s (default: 30)")
@@ -173,7 +176,12 @@ def _config(a: argparse.Namespace, **over: object) -> MissionConfig:
         partition=a.partition, partition_budget_s=a.partition_budget, policy=a.policy, takeover=a.takeover, liveness_s=a.liveness,
     )
     kw.update(over)
-    return MissionConfig(**kw)
+    cfg = MissionConfig(**kw)
+    if getattr(a, "profile", None) is not None:
+        from skymason.mission.duration_profile import load_profile
+
+        cfg = load_profile(a.profile).apply(cfg)
+    return cfg
 
 
 def _partition_names() -> list[str]:
@@ -239,6 +247,9 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     from skymason.mission.sitl import add_parser as add_sitl_parser
 
     add_sitl_parser(sub, _add_mission_options)
+    from skymason.mission.calibrate import add_calibrate_parser
+
+    add_calibrate_parser(sub)
 
     sub.add_parser("mock-autopilot", help="run the SITL-style mock autopilot fleet (skymason mock-autopilot --help)",
                    add_help=False)
@@ -290,6 +301,8 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
                           "neither (default: as missions are, deconflicted or not)")
     exp.add_argument("--runs", type=int, default=100, help="missions per row, seeds 0..RUNS-1 (default: 100)")
     exp.add_argument("--fail-prob", type=float, default=0.25)
+    exp.add_argument("--profile", default=None, metavar="FILE",
+                     help="table1/fig11/partitions: every mission's durations from this 'skymason calibrate' profile")
     exp.add_argument("--preset", choices=sorted(PRESETS), default=None,
                      help="apply a preset's settings to every row (a row's own heuristic/risky/threshold still win)")
     exp.add_argument("--jobs", type=int, default=0, help="worker processes, one pool for the whole experiment; "

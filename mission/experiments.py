@@ -351,15 +351,19 @@ def _run_rows(row_cfgs: Sequence[Sequence[MissionConfig]], jobs: int | None, poo
     return out
 
 
-def _base_config(structure: str, uavs: int, fail_prob: float, preset: str | None, **over: Any) -> MissionConfig:
+def _base_config(structure: str, uavs: int, fail_prob: float, preset: str | None, profile: Any = None,
+                 **over: Any) -> MissionConfig:
     """The config every row starts from: the defaults, then ``preset``'s fields, then ``over``
-    (the options given), each winning over the one before."""
+    (the options given), each winning over the one before; then a duration ``profile``'s
+    durations (:class:`~skymason.mission.duration_profile.DurationProfile`), if one is given."""
     # the tables of section VI do not report separation: their Monte Carlo runs do not watch it
     kw: dict[str, Any] = dict(structure=structure, uavs=uavs, fail_prob=fail_prob, watch_separation=False)
     if preset is not None:
         kw.update(preset_fields(preset))
     kw.update({k: v for k, v in over.items() if v is not None})
     cfg = MissionConfig(**kw)
+    if profile is not None:
+        cfg = profile.apply(cfg)
     cfg.validate()
     return cfg
 
@@ -397,13 +401,13 @@ def _paper_setting(structure: str, uavs: int) -> bool:
 
 def run_table1(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
                preset: str | None = None, jobs: int | None = None, pool: MissionExecutor | None = None,
-               progress: bool = False) -> Experiment:
+               progress: bool = False, profile: Any = None) -> Experiment:
     """The rows of Table I (:data:`TABLE1_ROWS`), all missions through one worker pool.
 
     ``preset`` applies :func:`skymason.mission.config.preset`'s fields to every row's config (each
     row's own heuristic and risky setting still win). The paper's figures are columns of
     the rows only on the paper's wall (icuas2020) with 3 UAVs."""
-    base = _base_config(structure, uavs, fail_prob, preset, strategy="centralized")
+    base = _base_config(structure, uavs, fail_prob, preset, profile, strategy="centralized")
     row_cfgs = [[replace(base, heuristic=h, risky=risky, seed=s) for s in range(runs)] for h, risky in TABLE1_ROWS]
     results = _run_rows(row_cfgs, jobs, pool, progress, "table1")
     paper_cols = _paper_setting(structure, uavs)
@@ -598,11 +602,11 @@ def _summ(res: list[dict[str, Any]]) -> tuple[dict[str, Any], dict[str, list[Any
 def run_fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
               thresholds: Sequence[float] = tuple(range(1, 11)), partition: str = "metis", policy: str | None = None,
               takeover: str | None = None, preset: str | None = None, jobs: int | None = None,
-              pool: MissionExecutor | None = None, progress: bool = False) -> Experiment:
+              pool: MissionExecutor | None = None, progress: bool = False, profile: Any = None) -> Experiment:
     """Fig. 11: the communication-less strategy for re-allocation thresholds 1..10 s, all
     missions through one worker pool. ``policy``/``takeover`` default to ``preset``'s, else
     uniform/threshold (the paper's)."""
-    base = _base_config(structure, uavs, fail_prob, preset, strategy="decentralized", partition=partition,
+    base = _base_config(structure, uavs, fail_prob, preset, profile, strategy="decentralized", partition=partition,
                         policy=policy, takeover=takeover)
     row_cfgs = [[replace(base, threshold_s=float(th), seed=s) for s in range(runs)] for th in thresholds]
     results = _run_rows(row_cfgs, jobs, pool, progress, "fig11")
@@ -630,14 +634,14 @@ def fig11(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_
 def run_partitions(structure: str = "icuas2020", *, uavs: int = 3, runs: int = 100, fail_prob: float = 0.25,
                    methods: Sequence[str] = ("metis", "columns", "layered", "sparse"), threshold_s: float = 5.0,
                    takeover: str | None = None, preset: str | None = None, jobs: int | None = None,
-                   pool: MissionExecutor | None = None, progress: bool = False) -> Experiment:
+                   pool: MissionExecutor | None = None, progress: bool = False, profile: Any = None) -> Experiment:
     """Offline partitions compared (Fig. 7 cases): eq. 10 and the makespan they lead to."""
     from skymason.planner.assembly_graph import AssemblyGraph
     from skymason.planner.durations import DurationModel
     from skymason.planner.library import load_structure
     from skymason.planner.partition import interdependencies, make_partition
 
-    base = _base_config(structure, uavs, fail_prob, preset, strategy="decentralized", takeover=takeover,
+    base = _base_config(structure, uavs, fail_prob, preset, profile, strategy="decentralized", takeover=takeover,
                         threshold_s=threshold_s)
     g = AssemblyGraph(load_structure(structure))
     model = DurationModel(fail_prob=fail_prob)
