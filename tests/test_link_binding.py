@@ -393,3 +393,30 @@ async def test_mavsdk_hides_addresses_a_stranger_gets_the_commands_and_is_told_o
         real.close()
         stranger.close()
         await conn.close()
+
+
+@pytest.mark.asyncio
+async def test_a_companion_computers_heartbeat_routed_by_the_autopilot_is_no_other_vehicle():
+    """ArduPilot routes MAVLink between its ports: a companion computer (or a site process, a
+    second ground station) on SERIAL1/SERIAL2 is heard on the mission's SERIAL0 link too, with
+    its own system id (SITL showed it: the tier's watcher, id 245, made a URL 'carry system
+    ids 1 and 245'). A HEARTBEAT whose autopilot is MAV_AUTOPILOT_INVALID is no vehicle: not
+    in heard_ids, no duplicate, and the refusal names only the vehicle ids."""
+    async with _link() as link:
+        port = int(link.url.rsplit(":", 1)[1])
+        vehicle = await Sender(1, port, LAT_REAL).open()
+        companion = await Sender(245, port, LAT_REAL).open()
+        try:
+            for _ in range(5):
+                vehicle.beat()
+                companion.send(companion.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID,
+                                                              0, 0, M.MAV_STATE_ACTIVE))
+                await asyncio.sleep(0.02)
+            assert await link.wait_for(245, lambda s: s.heartbeat is not None, 3.0)
+            assert list(link.heard_ids()) == [1]
+            v = MavlinkVehicle(link, 2, connect_timeout_s=1.0, wall_floor_s=0.0)
+            with pytest.raises(VehicleError, match=r"carries system id 1, not 2"):
+                await v.start()
+        finally:
+            vehicle.close()
+            companion.close()

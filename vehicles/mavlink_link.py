@@ -65,7 +65,7 @@ from skymason.vehicles.signing import MavlinkSigner, SignatureVerifier, SigningK
 from skymason.vehicles.startup import BootClockWatch
 
 __all__ = ["MavlinkLink", "SystemState", "RefusedSender", "LinkError", "parse_connection_string", "Endpoint",
-           "GCS_SYSTEM_ID", "READDRESS_HINT"]
+           "GCS_SYSTEM_ID", "READDRESS_HINT", "is_vehicle_heartbeat"]
 
 logger = logging.getLogger(__name__)
 
@@ -184,6 +184,22 @@ class _Stream(asyncio.Protocol):
     def connection_lost(self, exc: Exception | None) -> None:
         self.link._closed = True
 
+
+
+def is_vehicle_heartbeat(msg: Any) -> bool:
+    """A HEARTBEAT from a vehicle's autopilot: not a ground station's (MAV_TYPE_GCS) nor any
+    other component's that is no flight controller (MAV_AUTOPILOT_INVALID: a companion
+    computer, a camera, a site process). An autopilot routes MAVLink between its ports:
+    ArduPilot forwards the heartbeats heard on SERIAL1/SERIAL2 out of SERIAL0, so the
+    mission's link hears every system on the vehicle's other links too.
+
+    >>> hb = mavlink2.MAVLink_heartbeat_message
+    >>> is_vehicle_heartbeat(hb(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0, 3))
+    True
+    >>> is_vehicle_heartbeat(hb(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+    False
+    """
+    return bool(msg.type != mavlink2.MAV_TYPE_GCS and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID)
 
 class MavlinkLink:
     """One MAVLink connection shared by the vehicles behind it (see the module docstring)."""
@@ -372,7 +388,7 @@ class MavlinkLink:
                 if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1 and s.heartbeat is not None:
                     continue
                 s.heartbeat = msg
-                if addr is not None and msg.type != mavlink2.MAV_TYPE_GCS:
+                if addr is not None and is_vehicle_heartbeat(msg):
                     self._check_duplicate(s, addr, now)
             elif t == "COMMAND_ACK":
                 tgt = getattr(msg, "target_system", 0)
@@ -450,7 +466,7 @@ class MavlinkLink:
         r.last_s = now
         r.packets += 1
         s.refused_from[addr] = r
-        if msg.get_type() == "HEARTBEAT" and msg.type != mavlink2.MAV_TYPE_GCS:
+        if msg.get_type() == "HEARTBEAT" and is_vehicle_heartbeat(msg):
             self._check_duplicate(s, addr, now)
 
     @property
@@ -478,16 +494,17 @@ class MavlinkLink:
                 f"({READDRESS_HINT})")
 
     def heard_ids(self) -> dict[int, tuple[str, int] | None]:
-        """The system ids this link has heard vehicle HEARTBEATs from (any MAV_TYPE but a
-        ground station's), each with the address it is bound to (``None`` on TCP and serial
-        links), in id order: the caller compares links (one id answering on two links is two
-        vehicles with one id) and names the id a URL carries when it is not the expected one.
+        """The system ids this link has heard vehicle HEARTBEATs from (:func:`is_vehicle_heartbeat`:
+        an autopilot's, not a ground station's or a companion computer's), each with the address
+        it is bound to (``None`` on TCP and serial links), in id order: the caller compares links
+        (one id answering on two links is two vehicles with one id) and names the id a URL
+        carries when it is not the expected one.
 
         >>> MavlinkLink("udpin:127.0.0.1:0", Clock()).heard_ids()
         {}
         """
         return {i: s.address for i, s in sorted(self.systems.items())
-                if s.heartbeat is not None and s.heartbeat.type != mavlink2.MAV_TYPE_GCS}
+                if s.heartbeat is not None and is_vehicle_heartbeat(s.heartbeat)}
 
     def _check_duplicate(self, s: SystemState, addr: tuple[str, int], now: float) -> None:
         """Two addresses sending autopilot HEARTBEATs as one system id within 3 s of each other
