@@ -76,6 +76,8 @@ def cmd_run(a: argparse.Namespace) -> int:
         if a.backend == "sim":
             if a.connect:
                 raise ConfigError("--connect needs --backend mavlink or mavsdk")
+            if a.site:
+                raise ConfigError("--site needs --backend mavlink or mavsdk (the simulation's site is in-process)")
             result = _simulate_stoppable(lambda loop, stop: simulate(cfg, loop=loop, log=log, journal=journal,
                                                                      resumed=resumed, stop=stop))
         else:
@@ -84,7 +86,7 @@ def cmd_run(a: argparse.Namespace) -> int:
             result = _summarized_setup(a, lambda: _run_stoppable(lambda stop: fly(
                 cfg, a.connect, backend=a.backend, speedup=_speedup(a, 1.0), log=log, signing_key=key,
                 profile=_profile(a), origin=origin, stop=stop, journal=journal, resumed=resumed,
-                allow_readdress=a.allow_readdress)))
+                allow_readdress=a.allow_readdress, site=a.site)))
     finally:
         if stream:
             stream.close()
@@ -573,6 +575,12 @@ def cmd_calibrate(a: argparse.Namespace) -> int:
     return run(a)
 
 
+def cmd_site(a: argparse.Namespace) -> int:
+    from skymason.worksite.cli import cmd_site as run
+
+    return run(a)
+
+
 def cmd_sitl(a: argparse.Namespace) -> int:
     from skymason.mission.sitl import run_cli
 
@@ -582,6 +590,7 @@ def cmd_sitl(a: argparse.Namespace) -> int:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": cmd_run, "demo": cmd_demo, "graph": cmd_graph, "partition": cmd_partition, "faults": cmd_faults,
     "experiment": cmd_experiment, "sitl": cmd_sitl, "calibrate": cmd_calibrate,
+    "site": cmd_site,
 }
 """Subcommand -> its implementation (the parser is :func:`build_parser`)."""
 

@@ -227,6 +227,10 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
                      help="MAVLink vehicles: the site origin (the structure's local NED origin) in degrees and metres "
                           "AMSL; every vehicle flies in this one frame (default: the structure file's origin, else UAV "
                           "1's home position)")
+    run.add_argument("--site", metavar="URL", default=None,
+                     help="MAVLink vehicles: read the site observation and (--grasp sensor) each UAV's grasp sensor "
+                          "from a site process ('skymason site'), e.g. udpin:127.0.0.1:PORT for a site run with "
+                          "--serve udpout:127.0.0.1:PORT")
     run.set_defaults(**_preset_defaults(preset_name))
 
     demo = sub.add_parser("demo", help="start a mock autopilot fleet and fly the mission on it over MAVLink")
@@ -250,6 +254,9 @@ def build_parser(preset_name: str | None = None) -> argparse.ArgumentParser:
     from skymason.mission.calibrate import add_calibrate_parser
 
     add_calibrate_parser(sub)
+    from skymason.worksite.cli import add_site_parser
+
+    add_site_parser(sub, _add_mission_options)
 
     sub.add_parser("mock-autopilot", help="run the SITL-style mock autopilot fleet (skymason mock-autopilot --help)",
                    add_help=False)

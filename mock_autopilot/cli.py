@@ -155,6 +155,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-port", type=int, default=14550, metavar="PORT",
                    help="a second, ground-station link per vehicle, sending to PORT like PX4 SITL's (QGroundControl, "
                         "MAVProxy --master=udpin:127.0.0.1:PORT watch while skymason flies); 0 = none (default: 14550)")
+    p.add_argument("--no-site", dest="builtin_site", action="store_false", default=True,
+                   help="no built-in site: a plain autopilot as real firmware (DO_GRIPPER moves the gripper servo, "
+                        "ACCEPTED; no TUNNEL site state, no GRASP sensor); run 'skymason site --watch "
+                        "udpin:127.0.0.1:GCS_PORT' to decide the bricks")
     p.add_argument("--first-sysid", type=int, default=1, metavar="ID",
                    help="system id of the first vehicle (the k-th is ID + k - 1), for several mock processes (default 1)")
     p.add_argument("--profile", choices=("default", "strict"), default="default",
@@ -278,6 +282,7 @@ def fleet_from_args(args: argparse.Namespace, layout: MockLayout | None = None) 
         signing_key=args.signing_key if args.signing_key is not None else (os.environ.get("SKYMASON_SIGNING_KEY") or None),
         allow_fault_injection=args.allow_fault_injection,
         separation=Separation(args.separation_m, args.separation_height_m),
+        builtin_site=args.builtin_site,
     )
 
 

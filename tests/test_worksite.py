@@ -209,9 +209,56 @@ def _built_as_the_site_saw_it(r: Any, site: SiteProcess, fleet: MockFleet) -> No
 
 
 @pytest.mark.asyncio
-@pytest.mark.parametrize("strategy", ["centralized", "decentralized"])
-async def test_a_mission_on_a_site_process(strategy):
-    r, site, fleet = await _mission(strategy)
+@pytest.mark.parametrize("strategy,backend", [("centralized", "mavlink"), ("decentralized", "mavlink"),
+                                              ("decentralized", "mavsdk")])
+async def test_a_mission_on_a_site_process(strategy, backend):
+    r, site, fleet = await _mission(strategy, backend)
     _built_as_the_site_saw_it(r, site, fleet)
     failed = site.summary()["outcomes"]
     assert failed.get("GRAB_FAILED", 0) + failed.get("RELEASE_FAILED", 0) > 0, "p > 0 failed nothing: seed?"
+
+
+# -- the site as a process ----------------------------------------------------------------------
+@pytest.mark.asyncio
+async def test_skymason_site_runs_as_its_own_process():
+    """``python -m skymason.worksite`` (= ``skymason site``) watching a mock whose built-in site
+    is off: a grab at the stock is reported held by the site; SIGINT ends it with its summary."""
+    import json
+    import signal
+    import sys
+
+    cfg = MissionConfig(structure="icuas2020", uavs=1, deconflict=False)
+    layout = mock_layout(cfg, prepare(cfg))
+    gcs, listen = free_udp_ports(2)
+    clock = Clock(SPEEDUP)
+    async with MockFleet(1, site=layout.site, speedup=SPEEDUP, autopilot="ardupilot", gcs_port=gcs,
+                         builtin_site=False) as fleet:
+        o = fleet.site_origin
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "skymason.worksite", "--structure", "icuas2020", "--uavs", "1", "--no-deconflict",
+            "--fail-prob", "0", "--speedup", str(SPEEDUP), "--origin", f"{o.lat_deg},{o.lon_deg},{o.alt_m}",
+            "--watch", f"udpin:{HOST}:{gcs}", "--serve", f"udpout:{HOST}:{listen}", "--json",
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+        try:
+            async with SiteLink(f"udpin:{HOST}:{listen}", clock, site_bricks=[s.brick_id for s in layout.site.slots]) as sensor, \
+                    MavlinkLink(fleet.connection_strings[0], clock) as link:
+                sensor_1 = sensor.grasp_sensor(1)
+                assert await sensor_1.wait(30 * SPEEDUP) is not None, "the site process never reported UAV 1"
+                st = layout.site.stock
+                v = fleet.vehicle(1)
+                v.kin.north, v.kin.east = v.kin.tn, v.kin.te = st[0], st[1]
+                await fleet.sleep_sim(1.0)
+                mark = sensor_1.mark()
+                ack = await link.command(1, M.MAV_CMD_DO_GRIPPER, (1, 1), timeout_s=0.5 * SPEEDUP)
+                assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+                got = await sensor_1.wait(3 * SPEEDUP, after=mark, closed=True)
+                assert got is not None and got[0] is True
+                observed = await sensor.site_source(1).observe()
+                assert observed == frozenset()
+        finally:
+            if proc.returncode is None:
+                proc.send_signal(signal.SIGINT)
+            out, err = await asyncio.wait_for(proc.communicate(), 30.0)
+    assert proc.returncode == 0, err.decode()
+    summary = json.loads(out.decode().strip().splitlines()[-1])
+    assert summary["outcomes"] == {"GRABBED": 1} and summary["vehicles"] == [1] and summary["placed"] == 0
