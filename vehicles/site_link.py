@@ -50,14 +50,8 @@ class _Transport:
         self.site = link
         self.uav_id = uav_id
         self.inbox: list[Any] = []
-
-    @property
-    def ack_timeout_s(self) -> float:
-        return self.site.ack_timeout_s
-
-    @property
-    def link_timeout_s(self) -> float:
-        return self.site.link_timeout_s
+        self.ack_timeout_s = link.ack_timeout_s
+        self.link_timeout_s = link.link_timeout_s
 
     async def send_tunnel(self, payload_type: int, payload: bytes) -> None:
         link = self.site.link
@@ -107,7 +101,8 @@ class SiteGraspSensor:
 class SiteLink:
     """The mission's link to the site process at ``url`` (module docstring); ``site_bricks``
     the structure's brick ids in slot order; ``system_id`` the site's. Timeouts (mission
-    seconds of ``clock``) are the vehicles': set :attr:`ack_timeout_s` / :attr:`link_timeout_s`."""
+    seconds of ``clock``) are the vehicles' (``ack_timeout_s``, ``link_timeout_s``: a site source
+    asks for the state ``ack_timeout_s`` at a time, for ``link_timeout_s`` at least)."""
 
     def __init__(self, url: str, clock: Clock, *, site_bricks: Sequence[int], system_id: int = SITE_SYSTEM_ID,
                  ack_timeout_s: float = 1.5, link_timeout_s: float = 3.0) -> None:

@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-SUBPACKAGES = ("planner", "vehicles", "mission", "mock_autopilot")
+SUBPACKAGES = ("planner", "vehicles", "mission", "mock_autopilot", "worksite")
 
 
 def package_tree(root: Path = ROOT) -> Path:
