@@ -99,19 +99,33 @@ async def wait_for_climb(clock: Clock, height_m: Callable[[], float | None], *, 
                          timeout_s: float, uav_id: int, check_alive: Callable[[], None] = lambda: None,
                          period_s: float = 0.5) -> float:
     """Wait until the vehicle is at ``target_m`` (less ``tolerance_m``) or above, or has held
-    one height above 1 m for 2 s (it took off to a height of its own: the first flight brings
-    it to the flight altitude). Returns the height reached; VehicleError after ``timeout_s``."""
+    one height at least 1 m above where it started for 2 s (it took off to a height of its own:
+    the first flight brings it to the flight altitude). Heights are above the site origin, so
+    "where it started" is the first height read, not 0: a vehicle switched on on a platform
+    1 m above the site origin, still on the ground while its motors spin up (ArduCopter
+    waits before it climbs), has not taken off. Returns the height reached; VehicleError
+    after ``timeout_s``.
+
+    >>> import asyncio
+    >>> heights = iter([1.08] * 8 + [1.5, 2.2, 2.9])
+    >>> asyncio.run(wait_for_climb(Clock(1000.0), lambda: next(heights), target_m=3.0, tolerance_m=0.1,
+    ...                            timeout_s=60.0, uav_id=1))
+    2.9
+    """
     end = clock.now() + timeout_s
     last: tuple[float, float] | None = None  # (height, since)
+    start: float | None = None
     while True:
         h = height_m()
         now = clock.now()
         if h is not None:
+            if start is None:
+                start = h
             if h >= target_m - tolerance_m:
                 return h
             if last is None or abs(h - last[0]) > 0.05:
                 last = (h, now)
-            elif h >= 1.0 and now - last[1] >= 2.0:
+            elif h >= start + 1.0 and now - last[1] >= 2.0:
                 return h
         if now >= end:
             at = "no position" if h is None else f"at {h:.1f} m"
