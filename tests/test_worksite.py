@@ -28,6 +28,7 @@ from skymason.mock_autopilot.fleet import MockFleet
 from skymason.mock_autopilot.udp import free_udp_ports
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.flight_profile import FlightProfile
+from skymason.vehicles.geo import DEFAULT_HOME
 from skymason.vehicles.mavlink_link import MavlinkLink
 from skymason.vehicles.site_link import SiteLink
 from skymason.vehicles.site_protocol import SITE_SYSTEM_ID, decode_site_grasp
@@ -262,3 +263,29 @@ async def test_skymason_site_runs_as_its_own_process():
     assert proc.returncode == 0, err.decode()
     summary = json.loads(out.decode().strip().splitlines()[-1])
     assert summary["outcomes"] == {"GRABBED": 1} and summary["vehicles"] == [1] and summary["placed"] == 0
+
+
+@pytest.mark.asyncio
+async def test_the_site_process_refuses_a_bad_peer_in_one_line(caplog):
+    """A 'vehicle' on the watch link sending positions out of range, and a TUNNEL request for
+    another system on the serve link: refused (one log line for the flood), no traceback; the
+    site serves on."""
+    clock = Clock(SPEEDUP)
+    watch, listen = free_udp_ports(2)
+    work = WorkSite(_site())
+    async with SiteProcess(work, DEFAULT_HOME, [f"udpin:{HOST}:{watch}"], f"udpout:{HOST}:{listen}", clock=clock) as site, \
+            SiteLink(f"udpin:{HOST}:{listen}", clock, site_bricks=[s.brick_id for s in SLOTS]) as sensor, \
+            MavlinkLink(f"udpout:{HOST}:{watch}", clock, source_system=7, source_component=1) as bad:
+        with caplog.at_level(logging.WARNING):
+            bad.send(bad.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3))
+            for _ in range(20):
+                bad.send(bad.mav.global_position_int_encode(0, 2_000_000_000, 0, 0, 0, 0, 0, 0, 0))
+                bad.send(bad.mav.servo_output_raw_encode(0, 0, *([1900] * 8)))
+            await asyncio.sleep(0.3)
+            sensor.link.send(sensor.link.mav.tunnel_encode(99, 0, 32800, 0, bytes(128)), SITE_SYSTEM_ID)
+            observed = await sensor.site_source(1).observe()  # the site still answers its own requests
+        assert observed == frozenset()
+        assert site.vehicles == (7,) and work.gripper_closed(7) is None  # no position: nothing decided
+        assert sum("GLOBAL_POSITION_INT from system 7 refused" in m for m in caplog.messages) == 1
+        assert site._watch_links[0].refused_messages == 20
+        assert not any("Traceback" in m for m in caplog.messages)

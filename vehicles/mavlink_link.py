@@ -241,7 +241,10 @@ class MavlinkLink:
         self.heartbeat_period_s = 1.0
         self.on_message: Callable[[SystemState, Any], None] | None = None
         """Told of every message accepted into a system's state (``(state, message)``), e.g. a
-        site process reacting at once; an exception of it is logged in one line, never raised."""
+        site process reacting at once; an exception of it refuses the message: counted in
+        ``refused_messages``, logged in one line (once per system id and message type), never raised."""
+        self.refused_messages = 0
+        self._refused_warned: set[tuple[int, str]] = set()
 
     # -- opening and closing ------------------------------------------------------------------
     async def open(self) -> MavlinkLink:
@@ -427,7 +430,11 @@ class MavlinkLink:
                     self.on_message(s, msg)
                 except Exception as exc:  # a peer's message our handler could not take: one line, no traceback
                     self.bad_packets += 1
-                    logger.warning("%s: %s from system %d refused: %s", self.url, t, sysid, exc)
+                    self.refused_messages += 1
+                    key = (sysid, t)
+                    if key not in self._refused_warned and len(self._refused_warned) < _MAX_WARNED:
+                        self._refused_warned.add(key)  # (once per sender and type: a flood is not a flood of lines)
+                        logger.warning("%s: %s from system %d refused: %s", self.url, t, sysid, exc)
 
     def _may_readdress(self, s: SystemState, msg: Any, now: float) -> bool:
         """Whether ``msg``, with ``s``'s system id from another address than ``s.address``,
