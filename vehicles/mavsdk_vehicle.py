@@ -551,11 +551,15 @@ class MavsdkVehicle(MavlinkActions):
                 raise
 
     async def _read_param(self, name: str) -> float | None:
-        """A float parameter through the Param plugin (best effort: None if it is not answered)."""
+        """A float parameter through the Param plugin (best effort: None if it is not answered).
+        MAVSDK reports an unanswered read as TIMEOUT, which :meth:`_translate` takes for a lost
+        vehicle; ArduPilot answers no PARAM_REQUEST_READ for a name it does not have, so a
+        vehicle still heard from has just not got the parameter (lost only if it is silent)."""
         try:
             return float(await self._call(f"read {name}", self._param.get_param_float, name))
         except VehicleLost:
-            raise
+            self._check_alive()
+            return None
         except VehicleError:
             return None
 
