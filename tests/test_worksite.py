@@ -22,6 +22,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from skymason.mission.config import MissionConfig
+from skymason.mission.events import EventLog
 from skymason.mission.mavlink_backend import fly, mock_layout
 from skymason.mission.prepared import prepare
 from skymason.mock_autopilot.fleet import MockFleet
@@ -178,11 +179,12 @@ SEVEN = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [G, G, G])])
 
 
 async def _mission(strategy: str, backend: str = "mavlink", *, fail_prob: float = 0.25, seed: int = 2
-                   ) -> tuple[Any, SiteProcess, MockFleet]:
+                   ) -> tuple[Any, SiteProcess, MockFleet, EventLog]:
     cfg = MissionConfig(structure=SEVEN, uavs=2, strategy=strategy, fail_prob=fail_prob, seed=seed,
                         max_mission_s=900.0)
-    gcs, serve, listen = free_udp_ports(3)
+    gcs, listen = free_udp_ports(2)
     clock = Clock(SPEEDUP)
+    log = EventLog()
     layout = mock_layout(cfg, prepare(cfg))
     async with mission_fleet(cfg, speedup=SPEEDUP, autopilot="ardupilot", gcs_port=gcs, builtin_site=False,
                              max_wall_rate_hz=200.0) as fleet:
@@ -190,14 +192,13 @@ async def _mission(strategy: str, backend: str = "mavlink", *, fail_prob: float 
         async with SiteProcess(work, fleet.site_origin, [f"udpin:{HOST}:{gcs}"], f"udpout:{HOST}:{listen}",
                                clock=clock) as site:
             urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
-            r = await asyncio.wait_for(fly(cfg, urls, backend=backend, speedup=SPEEDUP, origin=fleet.site_origin,
+            r = await asyncio.wait_for(fly(cfg, urls, backend=backend, speedup=SPEEDUP, origin=fleet.site_origin, log=log,
                                            profile=FlightProfile(grasp="sensor"), site=f"udpin:{HOST}:{listen}"),
                                        timeout=100.0)
-    del serve
-    return r, site, fleet
+    return r, site, fleet, log
 
 
-def _built_as_the_site_saw_it(r: Any, site: SiteProcess, fleet: MockFleet) -> None:
+def _built_as_the_site_saw_it(r: Any, site: SiteProcess, fleet: MockFleet, log: EventLog) -> None:
     s = site.work.site
     ids = [p.brick_id for p in s.placements]
     assert r.complete, r.end_reason
@@ -207,14 +208,19 @@ def _built_as_the_site_saw_it(r: Any, site: SiteProcess, fleet: MockFleet) -> No
     assert fleet.site.placed_brick_ids() == frozenset()  # the mock's own site: off
     outcomes = site.summary()["outcomes"]
     assert outcomes.get("PLACED") == len(s.slots)
+    placed = log.of("place_ok")
+    assert sorted(e["brick"] for e in placed) == sorted(ids), "the mission's placements are the site's"
+    assert {e["confirmed_by"] for e in placed} == {"sensor"}
+    if r.strategy == "decentralized":
+        assert site.summary()["requests"] > 0  # the robots' site observation came from the site
 
 
 @pytest.mark.asyncio
 @pytest.mark.parametrize("strategy,backend", [("centralized", "mavlink"), ("decentralized", "mavlink"),
                                               ("decentralized", "mavsdk")])
 async def test_a_mission_on_a_site_process(strategy, backend):
-    r, site, fleet = await _mission(strategy, backend)
-    _built_as_the_site_saw_it(r, site, fleet)
+    r, site, fleet, log = await _mission(strategy, backend)
+    _built_as_the_site_saw_it(r, site, fleet, log)
     failed = site.summary()["outcomes"]
     assert failed.get("GRAB_FAILED", 0) + failed.get("RELEASE_FAILED", 0) > 0, "p > 0 failed nothing: seed?"
 

@@ -45,7 +45,7 @@ import asyncio
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -127,8 +127,6 @@ class _Watched:
 @dataclass
 class _Serve:
     link: MavlinkLink
-    requests: int = 0
-    sent: dict[str, int] = field(default_factory=lambda: {"site_state": 0, "grasp": 0})
 
 
 class SiteProcess:
@@ -161,6 +159,10 @@ class SiteProcess:
         self.watch_urls = list(watch)
         self.serve_url = serve
         self.events: list[SiteEvent] = []
+        self.requests = 0
+        """TUNNEL site requests answered."""
+        self.sent: dict[str, int] = {"site_state": 0, "grasp": 0}
+        """Messages served: TUNNEL site-state chunks, grasp reports."""
         self._watched: dict[int, _Watched] = {}
         self._watch_links: list[MavlinkLink] = []
         self._serve: _Serve | None = None
@@ -286,8 +288,7 @@ class SiteProcess:
             return
         if msg.target_system not in (0, self.system_id):
             return
-        assert self._serve is not None
-        self._serve.requests += 1
+        self.requests += 1
         self._send_site_state(s.system_id)
 
     def _site_payloads(self) -> list[tuple[int, bytes]]:
@@ -308,7 +309,7 @@ class SiteProcess:
             except OSError as exc:
                 logger.warning("site: cannot send the site state: %s", exc)
                 return
-            sv.sent["site_state"] += 1
+            self.sent["site_state"] += 1
 
     def _send_grasp(self, uav: int) -> None:
         sv = self._serve
@@ -323,7 +324,7 @@ class SiteProcess:
         except OSError as exc:
             logger.warning("site: cannot send UAV %d's grasp report: %s", uav, exc)
             return
-        sv.sent["grasp"] += 1
+        self.sent["grasp"] += 1
 
     async def _report(self) -> None:
         """The periodic reports: the site state and every known grasp sensor, every
@@ -343,4 +344,4 @@ class SiteProcess:
         site = self.work.site
         return {"bricks": len(site), "placed": len(site.placed_brick_ids()), "dropped": site.dropped_bricks,
                 "outcomes": by, "vehicles": list(self.vehicles),
-                "requests": self._serve.requests if self._serve is not None else 0}
+                "requests": self.requests, "sent": dict(self.sent)}
