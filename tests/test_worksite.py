@@ -134,8 +134,9 @@ async def _deployment(kind: str, fail_prob: float) -> AsyncIterator[_Deployment]
     async with MockFleet(1, site=Site(SLOTS, stock=STOCK), speedup=SPEEDUP, autopilot="ardupilot", gcs_port=gcs,
                          builtin_site=False) as fleet:
         work = WorkSite(_site(), fail_prob=fail_prob, seed=3)
-        async with SiteProcess(work, fleet.site_origin, [f"udpin:{HOST}:{gcs}"], f"udpout:{HOST}:{serve}", clock=clock), \
-                SiteLink(f"udpin:{HOST}:{serve}", clock, site_bricks=[s.brick_id for s in SLOTS]) as sensor, \
+        # (the other way round from the missions below: the site listens, the mission's link connects)
+        async with SiteProcess(work, fleet.site_origin, [f"udpin:{HOST}:{gcs}"], f"udpin:{HOST}:{serve}", clock=clock), \
+                SiteLink(f"udpout:{HOST}:{serve}", clock, site_bricks=[s.brick_id for s in SLOTS]) as sensor, \
                 MavlinkLink(fleet.connection_strings[0], clock) as link:
             assert await link.wait_for(1, lambda s: s.heartbeat is not None, 10 * SPEEDUP)
             assert await sensor.grasp_sensor(1).wait(10 * SPEEDUP) is not None, "the site never reported UAV 1"
