@@ -78,7 +78,8 @@ async def _require_site_observation(vehicles: Sequence[Vehicle], who: str = "the
         raise MissionSetupError(
             f"{who} needs to observe the construction, but UAV(s) {ids} gave no site "
             f"state from their {source} ({blind[0][1]}): run a construction-state source that speaks the TUNNEL "
-            "site protocol (vehicles/site_protocol.py; skymason's mock has one), plug in your own "
+            "site protocol (vehicles/site_protocol.py; skymason's mock has one; a site process, 'skymason site', with "
+            "run --site URL), plug in your own "
             "(vehicles/site_source.py, fly(site_source=...))"
             + (", or use --strategy centralized" if who.startswith("the communication-less") else ", or leave out --confirm-place")
             + "; nothing was armed")
