@@ -578,7 +578,7 @@ def cmd_calibrate(a: argparse.Namespace) -> int:
 def cmd_site(a: argparse.Namespace) -> int:
     from skymason.worksite.cli import cmd_site as run
 
-    return run(a)
+    return run(_config(a), a, _origin(a.origin))
 
 
 def cmd_sitl(a: argparse.Namespace) -> int:

@@ -1,4 +1,4 @@
-"""Dependencies point one way: the product (planner, vehicles) never imports the test harness
+"""Dependencies point one way: the product (planner, vehicles, worksite) never imports the test harness
 (mock_autopilot); what both speak lives in vehicles/ (geo, site_protocol). Every module is
 imported by its name in the one namespace, ``skymason``, and no two modules import each other,
 directly or around a circle (counting imports inside functions and under TYPE_CHECKING)."""
@@ -10,7 +10,7 @@ import networkx as nx
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDERS = {"skymason": "skymason", "planner": "skymason.planner", "vehicles": "skymason.vehicles",
-           "mission": "skymason.mission", "mock_autopilot": "skymason.mock_autopilot"}
+           "mission": "skymason.mission", "mock_autopilot": "skymason.mock_autopilot", "worksite": "skymason.worksite"}
 
 
 def imports_of(path: Path) -> set[str]:
@@ -36,7 +36,7 @@ def modules() -> dict[str, Path]:
 def test_planner_and_vehicles_never_import_the_mock():
     offenders = {}
     for name, f in modules().items():
-        if name.startswith(("skymason.planner", "skymason.vehicles")):
+        if name.startswith(("skymason.planner", "skymason.vehicles", "skymason.worksite")):
             bad = sorted(m for m in imports_of(f) if m.startswith("skymason.mock_autopilot"))
             if bad:
                 offenders[name] = bad
@@ -50,7 +50,7 @@ def test_planner_has_no_io_or_asyncio():
 
 
 def test_every_import_of_our_code_goes_through_the_skymason_namespace():
-    bare = ("planner", "vehicles", "mission", "mock_autopilot")
+    bare = ("planner", "vehicles", "mission", "mock_autopilot", "worksite")
     files = [*modules().values(), *sorted((ROOT / "tests").rglob("*.py")), *sorted((ROOT / "bench").glob("*.py")),
              ROOT / "conftest.py"]
     offenders = {str(f.relative_to(ROOT)): sorted(m for m in imports_of(f) if m.split(".")[0] in bare) for f in files}
@@ -88,7 +88,8 @@ def test_the_public_api_is_lazy_and_complete():
     assert out.strip() == "[]", out
     import importlib
 
-    for package in ("skymason", *(f"skymason.{s}" for s in ("planner", "vehicles", "mission", "mock_autopilot"))):
+    for package in ("skymason", *(f"skymason.{s}" for s in ("planner", "vehicles", "mission", "mock_autopilot",
+                                                             "worksite"))):
         mod = importlib.import_module(package)
         for name in mod.__all__:
             value = getattr(mod, name)

@@ -24,7 +24,11 @@ import json
 import signal
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from skymason.mission.config import MissionConfig
+    from skymason.vehicles.geo import GeoOrigin
 
 __all__ = ["add_site_parser", "cmd_site"]
 
@@ -55,21 +59,19 @@ def add_site_parser(sub: argparse._SubParsersAction[Any], add_mission_options: C
     p.add_argument("--json", action="store_true", help="print what the site saw as one JSON object on exit")
 
 
-def cmd_site(a: argparse.Namespace) -> int:
-    from skymason.mission.cli import _origin
-    from skymason.mission.cli_options import _config
+def cmd_site(cfg: MissionConfig, a: argparse.Namespace, origin: GeoOrigin | None) -> int:
+    """``skymason site`` for the mission ``cfg`` (the parsed mission options), ``a`` its
+    options, ``origin`` its ``--origin``."""
     from skymason.mission.config import ConfigError
     from skymason.mission.mavlink_backend import mock_layout
     from skymason.mission.prepared import prepare
     from skymason.vehicles.clock import Clock
-    from skymason.vehicles.geo import GeoOrigin
+    from skymason.vehicles.geo import GeoOrigin  # noqa: F811  (at run time)
     from skymason.worksite.model import WorkSite
     from skymason.worksite.process import GripperServo, SiteProcess
 
-    cfg = _config(a)
     cfg.validate()
     prep = prepare(cfg)
-    origin = _origin(a.origin)
     if origin is None and prep.structure.geo_origin is not None:
         origin = GeoOrigin(*prep.structure.geo_origin)
     if origin is None:
