@@ -1,7 +1,7 @@
 """skymason: a team of UAVs builds a structure of bricks together, robustly, over MAVLink
 (Umili et al., ICUAS 2020).
 
-Four subpackages, each with its own public API (``__all__``):
+Five subpackages, each with its own public API (``__all__``):
 
 - :mod:`skymason.planner`: the sans-IO core (structures, assembly graph, both strategies);
 - :mod:`skymason.vehicles`: the async :class:`~skymason.vehicles.Vehicle` interface and its
@@ -9,6 +9,8 @@ Four subpackages, each with its own public API (``__all__``):
 - :mod:`skymason.mission`: the asyncio runtime (missions on virtual or wall-clock time,
   experiments, the CLI);
 - :mod:`skymason.mock_autopilot`: a SITL-style MAVLink vehicle emulator and its pytest fixtures.
+- :mod:`skymason.worksite`: the construction site as its own component (the site model, and
+  the site process that watches any autopilot's gripper and serves the site observation).
 
 The most used names are re-exported here.
 

@@ -181,8 +181,9 @@ SEVEN = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [G, G, G])])
 
 async def _mission(strategy: str, backend: str = "mavlink", *, fail_prob: float = 0.25, seed: int = 2
                    ) -> tuple[Any, SiteProcess, MockFleet, EventLog]:
+    # (centralized: --confirm-place, so that it too observes the wall through the site)
     cfg = MissionConfig(structure=SEVEN, uavs=2, strategy=strategy, fail_prob=fail_prob, seed=seed,
-                        max_mission_s=900.0)
+                        max_mission_s=900.0, confirm_place=strategy == "centralized")
     gcs, listen = free_udp_ports(2)
     clock = Clock(SPEEDUP)
     log = EventLog()
@@ -211,9 +212,8 @@ def _built_as_the_site_saw_it(r: Any, site: SiteProcess, fleet: MockFleet, log: 
     assert outcomes.get("PLACED") == len(s.slots)
     placed = log.of("place_ok")
     assert sorted(e["brick"] for e in placed) == sorted(ids), "the mission's placements are the site's"
-    assert {e["confirmed_by"] for e in placed} == {"sensor"}
-    if r.strategy == "decentralized":
-        assert site.summary()["requests"] > 0  # the robots' site observation came from the site
+    assert {e["confirmed_by"] for e in placed} <= {"sensor", "site"}
+    assert site.summary()["requests"] > 0  # the robots' site observation came from the site
 
 
 @pytest.mark.asyncio
