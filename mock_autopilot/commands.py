@@ -51,8 +51,10 @@ class CommandsMixin(SafetyMixin):
 
     def _cmd_takeoff(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         if not self.armed:
-            self._statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
-            return M.MAV_RESULT_DENIED
+            if self.px4:
+                self._statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
+                return M.MAV_RESULT_DENIED
+            return M.MAV_RESULT_FAILED  # ArduCopter: Mode::do_user_takeoff refuses a disarmed vehicle, silently
         refused = self._mode_refusal(self.modes.takeoff if self.px4 else self.mode)
         if refused is not None:
             return refused
@@ -63,6 +65,8 @@ class CommandsMixin(SafetyMixin):
         else:
             if self.mode.behavior is not Behavior.SETPOINT:
                 self._statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff requires GUIDED mode")
+                return M.MAV_RESULT_FAILED
+            if not k.on_ground:  # Mode::do_user_takeoff: "can't takeoff again!" (not land_complete)
                 return M.MAV_RESULT_FAILED
             height = alt if (math.isfinite(alt) and alt > 0) else self.takeoff_alt_m
         if self.config.takeoff_to_param:
@@ -83,7 +87,7 @@ class CommandsMixin(SafetyMixin):
         return self._switch(self.modes.land)
 
     def _cmd_rtl(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
-        if not self.armed:
+        if not self.armed and self.px4:  # (ArduCopter switches to RTL disarmed, as DO_SET_MODE RTL does)
             return M.MAV_RESULT_DENIED
         return self._switch(self.modes.rtl)
 
@@ -158,8 +162,8 @@ class CommandsMixin(SafetyMixin):
 
     def _cmd_request_message(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         build = self._builders.get(int(p[0]))
-        if build is None:
-            return M.MAV_RESULT_UNSUPPORTED
+        if build is None:  # ArduPilot: GCS_MAVLINK::handle_command_request_message, try_send_message_by_id fails
+            return M.MAV_RESULT_UNSUPPORTED if self.px4 else M.MAV_RESULT_FAILED
         after.append(build)
         return M.MAV_RESULT_ACCEPTED
 
@@ -180,7 +184,9 @@ class CommandsMixin(SafetyMixin):
             return M.MAV_RESULT_DENIED
         msg_id, interval_us = int(p[0]), p[1]
         rate = None if interval_us == 0 else (0.0 if interval_us < 0 else 1e6 / interval_us)
-        return M.MAV_RESULT_ACCEPTED if self.set_message_rate(msg_id, rate) else M.MAV_RESULT_UNSUPPORTED
+        if self.set_message_rate(msg_id, rate):
+            return M.MAV_RESULT_ACCEPTED
+        return M.MAV_RESULT_UNSUPPORTED if self.px4 else M.MAV_RESULT_DENIED  # ArduPilot: set_message_interval
 
     def _cmd_inject_failure(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         # signed (signing on), or opted in and from a configured link address (signing off)

@@ -21,6 +21,9 @@ from skymason.mock_autopilot.modes import Behavior, FlightMode
 from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M, TILT_PER_M_S, Motion
 
 from skymason.mock_autopilot.vehicle_config import GRIP_GRAB_PWM, GRIP_RELEASE_PWM, M
+
+LAND_ALT_LOW_M = 10.0
+"""ArduCopter's LAND_ALT_LOW default (1000 cm): below it a landing comes down at LAND_SPEED."""
 from skymason.mock_autopilot.vehicle_state import VehicleState
 
 __all__ = ['FlightMixin', 'STICK_MODES', 'MANUAL_YAW_RATE_RAD_S', 'STICK_DEADZONE']
@@ -85,6 +88,8 @@ class FlightMixin(VehicleState):
     def _step(self, dt: float) -> None:
         if dt <= 0:
             return
+        if not self.px4:
+            self._landing_rate()
         self.kin.step(dt, self.armed)
         if self.armed:
             self._flight_time_s += dt
@@ -191,16 +196,24 @@ class FlightMixin(VehicleState):
     def _arm(self) -> int:
         if self.armed:
             return M.MAV_RESULT_ACCEPTED
+        # ArduCopter refuses an arming with MAV_RESULT_FAILED and says why in an "Arm: ..."
+        # STATUSTEXT (AP_Arming: "Arm" for a requested arming, "PreArm" for the periodic checks)
         if not self._prearm_ok():
-            self._statustext(M.MAV_SEVERITY_CRITICAL, "Preflight Fail: estimator not ready")
-            return M.MAV_RESULT_TEMPORARILY_REJECTED
+            if self.px4:
+                self._statustext(M.MAV_SEVERITY_CRITICAL, "Preflight Fail: estimator not ready")
+                return M.MAV_RESULT_TEMPORARILY_REJECTED
+            self._statustext(M.MAV_SEVERITY_CRITICAL, "Arm: Need Position Estimate")
+            return M.MAV_RESULT_FAILED
         if self.mode.behavior in (Behavior.LAND, Behavior.RTL):
-            self._statustext(M.MAV_SEVERITY_CRITICAL, f"Arming denied: mode {self.mode.name} is not armable")
-            return M.MAV_RESULT_DENIED
+            if self.px4:
+                self._statustext(M.MAV_SEVERITY_CRITICAL, f"Arming denied: mode {self.mode.name} is not armable")
+                return M.MAV_RESULT_DENIED
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"Arm: {self.mode.name} mode not armable")
+            return M.MAV_RESULT_FAILED
         self.armed = True
         self._disarm_at = math.inf
         self.kin.hold()
-        self._statustext(M.MAV_SEVERITY_INFO, "Armed")
+        self._statustext(M.MAV_SEVERITY_INFO, "Armed" if self.px4 else "Arming motors")
         if self.px4 and self.mode.behavior is Behavior.SETPOINT:
             self._resume_setpoint()  # PX4 flies the Offboard setpoint streamed before arming
         if self.mode.behavior is Behavior.MISSION:
@@ -220,7 +233,10 @@ class FlightMixin(VehicleState):
             self.kin.down = 0.0
             self.gripper.lose_brick()
         self.kin.hold()
-        self._statustext(M.MAV_SEVERITY_INFO, "Disarmed (landed)" if auto else "Disarmed")
+        if self.px4:
+            self._statustext(M.MAV_SEVERITY_INFO, "Disarmed (landed)" if auto else "Disarmed")
+        else:
+            self._statustext(M.MAV_SEVERITY_INFO, "Disarming motors")
         if auto and self.px4 and self.mode.behavior in (Behavior.LAND, Behavior.RTL):
             self._set_mode(self.modes.hold)
         return M.MAV_RESULT_ACCEPTED
@@ -512,6 +528,15 @@ class FlightMixin(VehicleState):
             self._build_site_state()
         return oc.mav_result
 
+    def _landing_rate(self) -> None:
+        """ArduCopter's landing (LAND, RTL's final descent) comes down at LAND_SPEED below
+        LAND_ALT_LOW (10 m), at WPNAV_SPEED_DN above it (LAND_SPEED_HIGH 0: mode_land.cpp,
+        land_run_vertical_control); every other descent at WPNAV_SPEED_DN."""
+        k = self.kin
+        landing = self.armed and (self.mode.behavior is Behavior.LAND
+                                  or (self.mode.behavior is Behavior.RTL and self._rtl_phase == "descend"))
+        k.descent_rate_m_s = self._land_speed_m_s if landing and -k.down < LAND_ALT_LOW_M else self._descent_m_s
+
     # ================================================================ internals ====
     def _apply_params(self) -> None:
         p = self.params
@@ -526,6 +551,8 @@ class FlightMixin(VehicleState):
         k.horizontal_speed_m_s = get("horizontal_speed_m_s", c.horizontal_speed_m_s, 0.05, self.max_speed_m_s)
         k.climb_rate_m_s = get("climb_rate_m_s", c.climb_rate_m_s, 0.05, self.max_vertical_m_s)
         k.descent_rate_m_s = get("descent_rate_m_s", c.descent_rate_m_s, 0.05, self.max_vertical_m_s)
+        self._descent_m_s = k.descent_rate_m_s
+        self._land_speed_m_s = get("land_speed_m_s", self._descent_m_s, 0.05, self.max_vertical_m_s)  # ArduPilot LAND_SPEED
         self.takeoff_alt_m = get("takeoff_alt_m", c.takeoff_alt_m, 0.5, c.max_altitude_m)
         self.rtl_alt_m = get("rtl_alt_m", 5.0, 1.0, c.max_altitude_m)
         self.acceptance_radius_m = get("acceptance_radius_m", 0.3, 0.05, 1000.0)

@@ -105,6 +105,16 @@ class MissionServer:
         """How many times each list (mission, fence, rally) was replaced or cleared."""
         self._upload: _Upload | None = None
         self.changed = False
+        self.home_item: MissionItem | None = None
+        """ArduPilot: home, which a download of the empty mission lists as item 0 (ArduCopter's
+        AP_Mission keeps home at index 0 of its storage) until the mission is cleared or replaced."""
+
+    def _listed(self, mtype: int) -> list[MissionItem]:
+        """What a download of list ``mtype`` sends."""
+        items = self.lists.get(mtype, [])
+        if mtype == 0 and not items and self.home_item is not None:
+            return [self.home_item]
+        return items
 
     @property
     def items(self) -> list[MissionItem]:
@@ -158,9 +168,9 @@ class MissionServer:
                     return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
             return [mav.mission_request_int_encode(src[0], src[1], len(up.items), mtype)]
         if t == "MISSION_REQUEST_LIST":
-            return [mav.mission_count_encode(src[0], src[1], len(self.lists.get(mtype, ())), mtype)]
+            return [mav.mission_count_encode(src[0], src[1], len(self._listed(mtype)), mtype)]
         if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            items = self.lists.get(mtype, [])
+            items = self._listed(mtype)
             if not 0 <= msg.seq < len(items):
                 return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_INVALID_SEQUENCE, mtype)]
             it = items[msg.seq]
@@ -199,3 +209,4 @@ class MissionServer:
         self.versions[mtype] += 1
         if mtype == 0:
             self.changed = True
+            self.home_item = None  # (cleared or replaced: an uploaded ArduPilot mission has its own item 0)

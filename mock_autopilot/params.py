@@ -26,6 +26,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from skymason.mock_autopilot.errors import ConfigError
+from skymason.mock_autopilot.vehicle_config import GRIP_GRAB_PWM, GRIP_NEUTRAL_PWM, GRIP_RELEASE_PWM
 
 __all__ = ["ParamSpec", "ParamStore", "px4_params", "ardupilot_params", "MAV_PARAM_TYPE_INT32", "MAV_PARAM_TYPE_REAL32"]
 
@@ -167,23 +168,27 @@ def px4_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m_s: fl
     ]
 
 
-def ardupilot_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m_s: float, climb_rate_m_s: float, descent_rate_m_s: float) -> list[ParamSpec]:
-    """An ArduCopter-like parameter set in ArduPilot units (cm, cm/s)."""
-    R, I8, I16 = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_INT16
+def ardupilot_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m_s: float, climb_rate_m_s: float, descent_rate_m_s: float,
+                     speedup: float = 1.0) -> list[ParamSpec]:
+    """An ArduCopter-like parameter set in ArduPilot units (cm, cm/s); names, types and
+    defaults checked against ArduCopter SITL 4.7.0-dev (``tests/test_mock_vs_sitl.py``)."""
+    R, I8, I16, I32 = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_INT16, MAV_PARAM_TYPE_INT32
     return [
-        ParamSpec("SYSID_THISMAV", MAV_PARAM_TYPE_INT16, system_id),
+        ParamSpec("SYSID_THISMAV", MAV_PARAM_TYPE_INT16, system_id),  # (4.7-dev renamed it MAV_SYSID)
         ParamSpec("FRAME_CLASS", I8, 1),
         ParamSpec("PILOT_TKOFF_ALT", R, takeoff_alt_m * 100.0, "takeoff_alt_m", 0.01),
         ParamSpec("WPNAV_SPEED", R, horizontal_speed_m_s * 100.0, "horizontal_speed_m_s", 0.01),
         ParamSpec("WPNAV_SPEED_UP", R, climb_rate_m_s * 100.0, "climb_rate_m_s", 0.01),
         ParamSpec("WPNAV_SPEED_DN", R, descent_rate_m_s * 100.0, "descent_rate_m_s", 0.01),
         ParamSpec("WPNAV_RADIUS", R, 30.0, "acceptance_radius_m", 0.01),
-        ParamSpec("LAND_SPEED", I16, round(descent_rate_m_s * 100.0)),
-        ParamSpec("RTL_ALT", I16, 500, "rtl_alt_m", 0.01),
+        ParamSpec("LAND_SPEED", I16, round(descent_rate_m_s * 100.0), "land_speed_m_s", 0.01),  # below 10 m
+        ParamSpec("WPNAV_ACCEL", R, 250.0),  # read only in effect: the mock has no acceleration
+        ParamSpec("RTL_ALT", I32, 500, "rtl_alt_m", 0.01),
         ParamSpec("DISARM_DELAY", I8, 2, "disarm_delay_s"),
-        ParamSpec("SIM_SPEEDUP", R, 1.0),
+        ParamSpec("SIM_SPEEDUP", R, speedup),
+        ParamSpec("GUID_TIMEOUT", R, 3.0),  # read only in effect: the mock's setpoint timeout is 3 s
         ParamSpec("FS_GCS_ENABLE", I8, 0, "datalink_loss_action"),  # 0 off, 1 RTL, 3 SmartRTL/RTL, 4 SmartRTL/Land, 5 Land, 7 Brake/Land
-        ParamSpec("ARMING_CHECK", I16, 1),
+        ParamSpec("ARMING_CHECK", I32, 1),
         # geofence, failsafes, rally points, gripper (issue 13); real ArduCopter names, types and defaults (4.5+)
         ParamSpec("FENCE_ENABLE", I8, 0, "geofence_enabled"),
         ParamSpec("FENCE_TYPE", I8, 7, "geofence_types"),  # bits: 1 max altitude, 2 circle around home, 4 polygons/circles
@@ -203,9 +208,17 @@ def ardupilot_params(*, system_id: int, takeoff_alt_m: float, horizontal_speed_m
         ParamSpec("BATT_LOW_TIMER", I8, 10, "battery_timer_s"),
         ParamSpec("BATT_CAPACITY", MAV_PARAM_TYPE_INT32, 3300, "battery_capacity_mah"),
         ParamSpec("FS_EKF_ACTION", I8, 1, "position_loss_action"),  # 1 Land, 2 AltHold, 3 Land even in STABILIZE
+        ParamSpec("FS_EKF_THRESH", R, 0.8),  # read only in effect
+        ParamSpec("FS_OPTIONS", I32, 16),  # read only in effect (the mock has no FS_OPTIONS behaviours)
         ParamSpec("RALLY_LIMIT_KM", R, 0.3, "rally_limit_m", 1000.0),
         ParamSpec("RALLY_INCL_HOME", I8, 1, "rally_include_home"),
         ParamSpec("GRIP_ENABLE", I8, 1, "gripper_enabled"),  # real default 0: the mock's vehicle has its gripper set up
+        # the gripper's set-up, read only in effect: a servo gripper (GRIP_TYPE 1) and its PWMs (AP_Gripper defaults)
+        ParamSpec("GRIP_TYPE", I8, 1),
+        ParamSpec("GRIP_GRAB", I16, GRIP_GRAB_PWM),  # (the SERVO_OUTPUT_RAW the mock reports uses the defaults)
+        ParamSpec("GRIP_RELEASE", I16, GRIP_RELEASE_PWM),
+        ParamSpec("GRIP_NEUTRAL", I16, GRIP_NEUTRAL_PWM),
+        ParamSpec("GRIP_REGRAB", I8, 0),
         *_skymason_params(),
     ]
 

@@ -205,7 +205,8 @@ class TelemetryMixin(VehicleState):
                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-                | (M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if self.px4 else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST))
+                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | (M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if self.px4 else 0))  # ArduPilot sets no encoding bit
         version = (1 << 24 | 15 << 16 | 0 << 8 | 255) if self.px4 else (4 << 24 | 5 << 16 | 7 << 8 | 255)
         self._apv = M.MAVLink_autopilot_version_message(caps, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                         0x4D4B, 0x0001, 0x4D4F434B0000 + c.system_id, [0] * 18)

@@ -13,7 +13,7 @@ from skymason.mock_autopilot.errors import ConfigError
 from skymason.planner.separation import SeparationMonitor
 from skymason.vehicles.geo import GeoOrigin, LocalNed, ned_to_global
 from skymason.mock_autopilot.gripper import Gripper
-from skymason.mock_autopilot.mission_protocol import MissionServer
+from skymason.mock_autopilot.mission_protocol import MissionItem, MissionServer
 from skymason.mock_autopilot.modes import FlightMode, mode_table
 from skymason.mock_autopilot.params import ParamStore, ardupilot_params, px4_params
 from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M, Kinematics
@@ -36,6 +36,8 @@ class VehicleState:
     acceptance_radius_m: float
     rtl_alt_m: float
     disarm_delay_s: float
+    _descent_m_s: float  # WPNAV_SPEED_DN / MPC_Z_VEL_MAX_DN
+    _land_speed_m_s: float  # ArduPilot LAND_SPEED (below LAND_ALT_LOW)
     _builders: dict[int, Callable[[], None]]
 
     def __init__(self, config: VehicleConfig, site: Site | None = None, *, now_s: float = 0.0,
@@ -80,7 +82,8 @@ class VehicleState:
         make = px4_params if self.px4 else ardupilot_params
         self.params = ParamStore(make(system_id=c.system_id, takeoff_alt_m=c.takeoff_alt_m,
                                       horizontal_speed_m_s=c.horizontal_speed_m_s, climb_rate_m_s=c.climb_rate_m_s,
-                                      descent_rate_m_s=c.descent_rate_m_s), bytewise=self.px4)
+                                      descent_rate_m_s=c.descent_rate_m_s, **({} if self.px4 else {"speedup": c.speedup})),
+                                 bytewise=self.px4)
         self.modes = mode_table(c.autopilot)
         self.mode: FlightMode = self.modes.initial
         self.armed = False
@@ -115,6 +118,10 @@ class VehicleState:
         self._init_commands()
         self._init_messages()
         self._init_streams(now_s)
+        if not self.px4:  # ArduPilot: home is item 0 of the (empty) mission
+            h = self._homemsg
+            self.mission.home_item = MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                                                 h.latitude, h.longitude, h.altitude / 1000.0)
         # setpoints and manual control (issue 13)
         from skymason.mock_autopilot.physics import Motion  # (here to keep this block in one place)
         stream_floor_s = 0.5 * c.speedup  # 0.5 s wall: clients stream in wall time, whatever the speed-up

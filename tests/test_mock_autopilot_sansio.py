@@ -336,7 +336,7 @@ def test_ardupilot_flavour_modes_and_takeoff():
     assert acked(h.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)) == 0  # LAND
     h.run(6.0)
     assert not h.vehicle.armed and h.vehicle.mode.name == "LAND"
-    assert acked(h.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == M.MAV_RESULT_DENIED  # LAND is not armable
+    assert acked(h.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == M.MAV_RESULT_FAILED  # LAND is not armable ("Arm: LAND mode not armable", as ArduCopter SITL)
     assert acked(h.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 77)) == M.MAV_RESULT_DENIED
     names = [p.name for p in h.vehicle.params.specs]
     assert "WPNAV_SPEED" in names and "SYSID_THISMAV" in names
