@@ -21,12 +21,12 @@ from skymason.mock_autopilot.modes import Behavior, FlightMode
 from skymason.mock_autopilot.physics import ON_GROUND_TOLERANCE_M, TILT_PER_M_S, Motion
 
 from skymason.mock_autopilot.vehicle_config import GRIP_GRAB_PWM, GRIP_RELEASE_PWM, M
-
-LAND_ALT_LOW_M = 10.0
-"""ArduCopter's LAND_ALT_LOW default (1000 cm): below it a landing comes down at LAND_SPEED."""
 from skymason.mock_autopilot.vehicle_state import VehicleState
 
 __all__ = ['FlightMixin', 'STICK_MODES', 'MANUAL_YAW_RATE_RAD_S', 'STICK_DEADZONE']
+
+LAND_ALT_LOW_M = 10.0
+"""ArduCopter's LAND_ALT_LOW default (1000 cm): below it a landing comes down at LAND_SPEED."""
 
 STICK_MODES = frozenset({"POSCTL", "ALTCTL", "LOITER", "ALT_HOLD", "POSHOLD"})
 """Modes that fly MANUAL_CONTROL sticks (PX4 Position / Altitude, ArduCopter LOITER / ALT_HOLD /

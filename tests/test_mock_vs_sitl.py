@@ -3,15 +3,18 @@ pymavlink to the mock's ArduPilot flavour and to one real ArduCopter SITL instan
 client sees of each, fact by fact.
 
 :func:`probe` is the sequence; it returns ``{fact name: value}``. :data:`FACTS` says, for every
-fact, how the mock's value must compare with the firmware's (equal, a ratio band, a known
-deliberate difference). Each fact is its own test (``test_fact[arm.early.result]``), so a
-failure names the fact that differs, with both values. ``test_fact_table`` prints the whole
-table (``-s``). What the mock deliberately does differently is in ``mock_autopilot/README.md``,
-"Differences from ArduCopter SITL".
+fact, how the mock's value must compare with the firmware's (equal by default; a ratio band; a
+subset; a deliberate difference, the mock's own value pinned). Each fact is its own test
+(``test_against_sitl[fact:arm.early.result]``), so a failure names the fact that differs, with
+both values; ``test_against_sitl[table]`` prints the whole table, ``[recorded]`` says when the
+firmware's answers moved from :data:`RECORDED_SITL`. What the mock deliberately does
+differently is in ``mock_autopilot/README.md``, "Differences from ArduCopter SITL".
 
 The SITL binary is ``$SKYMASON_ARDUPILOT_SITL``, else ``../shared/ardupilot/bin/arducopter``
-from the repository; without it the SITL tests are skipped (one line). The mock's side of the
-table runs without SITL too (``test_mock_probe_runs``).
+next to the repository (:class:`~skymason.mission.sitl.SitlFleet` starts it: one instance for the
+module, speed-up 5, about 20 s of wall time); without it the SITL tests are skipped in one line.
+``test_mock_matches_recorded_sitl`` runs without SITL: the mock against the recorded answers.
+``python tests/test_mock_vs_sitl.py mock|sitl`` prints one side's facts as JSON (to record).
 """
 
 from __future__ import annotations
@@ -34,7 +37,6 @@ SITL_BIN = Path(os.environ.get("SKYMASON_ARDUPILOT_SITL") or REPO.parent / "shar
 SPEEDUP = 5.0
 HOME = (47.397742, 8.545594, 488.0)
 
-pytestmark = [pytest.mark.sitl]
 
 # ArduCopter mode numbers (ArduCopter/mode.h)
 MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "POSHOLD": 16, "BRAKE": 17}
@@ -679,7 +681,15 @@ def _probe(which: str) -> dict[str, Any]:
     return _cache[which]
 
 
-needs_sitl = pytest.mark.skipif(not SITL_BIN.is_file(), reason=f"no ArduCopter SITL binary at {SITL_BIN}")
+@pytest.fixture(scope="module")
+def sitl() -> dict[str, Any]:
+    """The SITL instance's facts (probed once for the module), or one skip line without SITL."""
+    from skymason.mission.sitl import sitl_unavailable
+
+    why = sitl_unavailable(SITL_BIN)
+    if why is not None:
+        pytest.skip(why)
+    return _probe("sitl")
 
 
 def format_table(mock: dict[str, Any], sitl: dict[str, Any]) -> str:
@@ -714,28 +724,14 @@ def test_mock_matches_recorded_sitl():
 
 
 # -- with SITL: one instance, probed once for the module
-@needs_sitl
-@pytest.mark.timeout(240)
-def test_fact_table(capsys):
-    mock, sitl = _probe("mock"), _probe("sitl")
+def _fact_table(mock: dict[str, Any], sitl: dict[str, Any], capsys: Any) -> None:
     with capsys.disabled():
         print("\n" + format_table(mock, sitl))
     assert _differences(mock, sitl) == {}
 
 
-@needs_sitl
-@pytest.mark.parametrize("name", sorted(RECORDED_SITL))
-def test_fact(name):
-    """One fact: the mock's value within the tolerance of the live SITL's."""
-    mock, sitl = _probe("mock"), _probe("sitl")
-    bad = fact_rule(name).check(mock.get(name), sitl.get(name))
-    assert bad is None, f"{name}: {bad}"
-
-
-@needs_sitl
-def test_recorded_sitl_is_current():
+def _recorded_is_current(sitl: dict[str, Any]) -> None:
     """The recorded firmware answers are the live SITL's (durations within 25 %)."""
-    sitl = _probe("sitl")
     moved = {}
     for name, value in RECORDED_SITL.items():
         live = sitl.get(name)
@@ -746,6 +742,23 @@ def test_recorded_sitl_is_current():
         if not ok:
             moved[name] = (value, live)
     assert moved == {}, f"SITL answers differ from RECORDED_SITL (recorded, live): {moved}"
+
+
+@pytest.mark.sitl
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("check", ["table", "recorded", *(f"fact:{name}" for name in sorted(RECORDED_SITL))])
+def test_against_sitl(sitl, check, capsys):
+    """``table``: every fact within its tolerance (the table printed); ``recorded``: the live SITL
+    still answers as :data:`RECORDED_SITL`; ``fact:NAME``: that one fact, mock against live SITL."""
+    mock = _probe("mock")
+    if check == "table":
+        _fact_table(mock, sitl, capsys)
+    elif check == "recorded":
+        _recorded_is_current(sitl)
+    else:
+        name = check.removeprefix("fact:")
+        bad = fact_rule(name).check(mock.get(name), sitl.get(name))
+        assert bad is None, f"{name}: {bad}"
 
 
 if __name__ == "__main__":  # python tests/test_mock_vs_sitl.py mock|sitl: one side's facts, as JSON
