@@ -55,6 +55,13 @@ def add_site_parser(sub: argparse._SubParsersAction[Any], add_mission_options: C
     p.add_argument("--grip-neutral", type=int, default=1500, metavar="PWM", help="GRIP_NEUTRAL (default: 1500)")
     p.add_argument("--gripper-offset-m", type=float, default=0.0, metavar="M",
                    help="the gripper point is this far below the vehicle's position (the mission's profile's)")
+    p.add_argument("--stock-radius-m", type=float, default=1.0, metavar="M",
+                   help="the stock zone: gripper within M horizontally of the stock point or a pick pad (default: 1.0)")
+    p.add_argument("--slot-radius-m", type=float, default=0.3, metavar="M",
+                   help="a release matches a slot within M horizontally of its brick centre (default: 0.3)")
+    p.add_argument("--below-slack-m", type=float, default=0.05, metavar="M",
+                   help="how far below the stock point or a brick centre the gripper may be (default: 0.05; a real "
+                        "vehicle's position wanders more than the mock's: raise it, or fly with a release height)")
     p.add_argument("--system-id", type=int, default=251, metavar="ID", help="the site's MAVLink system id (default: 251)")
     p.add_argument("--json", action="store_true", help="print what the site saw as one JSON object on exit")
 
@@ -67,7 +74,7 @@ def cmd_site(cfg: MissionConfig, a: argparse.Namespace, origin: GeoOrigin | None
     from skymason.mission.prepared import prepare
     from skymason.vehicles.clock import Clock
     from skymason.vehicles.geo import GeoOrigin  # noqa: F811  (at run time)
-    from skymason.worksite.model import WorkSite
+    from skymason.worksite.model import GripperTolerances, WorkSite
     from skymason.worksite.process import GripperServo, SiteProcess
 
     cfg.validate()
@@ -78,7 +85,9 @@ def cmd_site(cfg: MissionConfig, a: argparse.Namespace, origin: GeoOrigin | None
         raise ConfigError("skymason site needs the site origin: --origin LAT,LON,ALT (the mission's)")
     if not a.speedup > 0:
         raise ConfigError(f"--speedup must be positive, got {a.speedup:g}")
-    work = WorkSite(mock_layout(cfg, prep).site, fail_prob=cfg.fail_prob, seed=cfg.seed)
+    tol = GripperTolerances(stock_radius_m=a.stock_radius_m, slot_radius_m=a.slot_radius_m,
+                            below_slack_m=a.below_slack_m)
+    work = WorkSite(mock_layout(cfg, prep).site, fail_prob=cfg.fail_prob, seed=cfg.seed, tolerances=tol)
     servo = GripperServo(a.gripper_output, a.grip_grab, a.grip_release, a.grip_neutral)
     site = SiteProcess(work, origin, a.watch, a.serve, clock=Clock(a.speedup), servo=servo, system_id=a.system_id,
                        gripper_offset_m=a.gripper_offset_m)
