@@ -231,6 +231,8 @@ class SiteProcess:
         if w is None:
             return
         if t == "GLOBAL_POSITION_INT":
+            if msg.lat == 0 and msg.lon == 0:
+                return  # no position yet (ArduPilot before its first fix): not the site's null island
             lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3
             if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
                 raise SiteError(f"position out of range (lat {lat}, lon {lon})")
