@@ -38,6 +38,7 @@ class VehicleState:
     disarm_delay_s: float
     _descent_m_s: float  # WPNAV_SPEED_DN / MPC_Z_VEL_MAX_DN
     _land_speed_m_s: float  # ArduPilot LAND_SPEED (below LAND_ALT_LOW)
+    _homemsg: Any  # HOME_POSITION as the telemetry room sends it (set by _init_messages)
     _builders: dict[int, Callable[[], None]]
 
     def __init__(self, config: VehicleConfig, site: Site | None = None, *, now_s: float = 0.0,
