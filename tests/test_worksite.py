@@ -276,7 +276,7 @@ async def test_skymason_site_runs_as_its_own_process():
 async def test_the_site_process_refuses_a_bad_peer_in_one_line(caplog):
     """A 'vehicle' on the watch link sending positions out of range, and a TUNNEL request for
     another system on the serve link: refused (one log line for the flood), no traceback; the
-    site serves on."""
+    site serves on. A vehicle with no position yet is reported open, nothing held."""
     clock = Clock(SPEEDUP)
     watch, listen = free_udp_ports(2)
     work = WorkSite(_site())
@@ -293,6 +293,14 @@ async def test_the_site_process_refuses_a_bad_peer_in_one_line(caplog):
             observed = await sensor.site_source(1).observe()  # the site still answers its own requests
         assert observed == frozenset()
         assert site.vehicles == (7,) and work.gripper_closed(7) is None  # no position: nothing decided
+        # a vehicle without a position yet (before its GPS fix, lat = lon = 0), its gripper open: reported
+        async with MavlinkLink(f"udpout:{HOST}:{watch}", clock, source_system=8, source_component=1) as early:
+            early.send(early.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3))
+            await asyncio.sleep(0.1)
+            early.send(early.mav.global_position_int_encode(0, 0, 0, 0, 0, 0, 0, 0, 0))
+            early.send(early.mav.servo_output_raw_encode(0, 0, *([1500] * 8)))
+            got = await sensor.grasp_sensor(8).wait(2.0 * SPEEDUP)
+        assert got is not None and got[:2] == (False, False)
         assert sum("GLOBAL_POSITION_INT from system 7 refused" in m for m in caplog.messages) == 1
         assert site._watch_links[0].refused_messages == 20
         assert not any("Traceback" in m for m in caplog.messages)

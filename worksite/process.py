@@ -242,7 +242,11 @@ class SiteProcess:
             if int(msg.port) != 0:
                 return  # outputs 17-32 (port 1): not the gripper's
             closed = self.servo.closed(self.servo.pwm_of(msg))
-            if closed is None or w.ned is None:
+            if closed is None:
+                return
+            if w.ned is None:  # no position yet (before the GPS fix): only a first sighting open needs none
+                if not closed and self.work.gripper_closed(sysid) is None:
+                    self._observe(sysid, False, (math.nan, math.nan, math.nan))
                 return
             self._observe(sysid, closed, w.ned)
         elif t == "COMMAND_ACK" and msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
