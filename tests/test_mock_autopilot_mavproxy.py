@@ -66,9 +66,16 @@ async def test_mavproxy_detects_vehicle_and_reads_params(mock_fleet, tmp_path, a
         while fleet.vehicle(1).params.get(param) != pytest.approx(3.0):
             assert asyncio.get_running_loop().time() < deadline, "param set did not reach the vehicle:\n" + "".join(lines)
             await asyncio.sleep(0.05)
-        lines.clear()
-        await command(f"param show {param}")
-        await expect(rf"{param}\s+3(\.0)?\s*$", 15)  # MAVProxy's cache took the PARAM_VALUE echo
+        # MAVProxy's cache takes the PARAM_VALUE echo (on a busy machine, maybe after the next show)
+        deadline = asyncio.get_running_loop().time() + 30
+        while True:
+            lines.clear()
+            await command(f"param show {param}")
+            m = await expect(rf"{param}\s+(\S+)\s*$", 15)
+            if float(m.group(1)) == pytest.approx(3.0):
+                break
+            assert asyncio.get_running_loop().time() < deadline, "MAVProxy's cache never took the echo:\n" + "".join(lines)
+            await asyncio.sleep(0.5)
         if autopilot == "ardupilot":
             await command("mode GUIDED")
             await expect(r"GUIDED>", 15)
@@ -98,7 +105,8 @@ async def test_mavproxy_watches_a_mission_through_the_ground_station_link(tmp_pa
     exe = _mavproxy()
     assert exe is not None, "MAVProxy is not installed: pip install -e '.[test]'"
     [gcs_port] = free_udp_ports(1)
-    cfg = MissionConfig(uavs=2, fail_prob=0.0, max_mission_s=40.0)
+    # 3 bricks take ~38 s on an idle machine: 60 s leaves a busy one room
+    cfg = MissionConfig(uavs=2, fail_prob=0.0, max_mission_s=60.0)
     # the default mission (deconflicted): the mock laid out by its plan's pads and spawns
     async with mission_fleet(cfg, speedup=20.0, gcs_port=gcs_port) as fleet:
         env = dict(os.environ, HOME=str(tmp_path), PYTHONUNBUFFERED="1")
@@ -116,8 +124,12 @@ async def test_mavproxy_watches_a_mission_through_the_ground_station_link(tmp_pa
         reader = asyncio.ensure_future(read())
         try:
             r = await fly(cfg, fleet.connection_strings, origin=fleet.site_origin, speedup=20.0)
-            out = "".join(lines)
-            assert "Detected vehicle 1:1" in out and "Detected vehicle 2:1" in out, out
+            # the vehicles go on beating on the ground-station link: a MAVProxy still starting
+            # on a busy machine (its imports take seconds) sees them late, not never
+            deadline = asyncio.get_running_loop().time() + 60
+            while not all(f"Detected vehicle {k}:1" in "".join(lines) for k in (1, 2)):
+                assert asyncio.get_running_loop().time() < deadline and proc.returncode is None, "".join(lines)
+                await asyncio.sleep(0.2)
             assert r.placed >= 3 and not any(u.lost for u in r.per_uav)
         finally:
             if proc.returncode is None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import re
 import statistics
 
 import pytest
@@ -277,7 +278,10 @@ async def test_gps_loss_lands_the_vehicle_and_the_mission_reallocates_its_task()
         v2 = fleet.vehicle(2)
         assert r.complete and r.per_uav[1].lost and not r.per_uav[0].lost
         errors = [e for e in log if e["event"] == "vehicle_error" and e["uav"] == 2]
-        assert len(errors) == MAX_VEHICLE_ERRORS + 1 and "rejected (MAV_RESULT 1)" in errors[0]["reason"]
+        # TEMPORARILY_REJECTED while it descends; DENIED if the first goto after the loss came
+        # once it had landed (a busy machine: the descent is 0.15 s of wall time at 30x)
+        assert len(errors) == MAX_VEHICLE_ERRORS + 1
+        assert re.search(r"rejected \(MAV_RESULT [12]\)", errors[0]["reason"]), errors[0]
         assert any(e["event"] == "reallocated" and e["reason"] == "lost" for e in log)
         assert v2.kin.on_ground and not v2.armed and v2.failures == {GPS: OFF}
         order = [e["brick"] for e in log if e["event"] == "place_ok"]

@@ -232,10 +232,14 @@ async def fly_deconflicted(tmp_path: Path, n: int, p: float, seed: int, timeout_
     async with standalone_mock(tmp_path, n, *common) as mock:
         plan = the_plan(n, strategy)
         assert all(close(mock.banner.spawns[k], plan.spawn(k).as_tuple()) for k in range(1, n + 1)), mock.banner
-        rc, r, err = await run_mission(mock, n, "--deconflict", *common, timeout_s=timeout_s)
+        events = tmp_path / "events.jsonl"
+        rc, r, err = await run_mission(mock, n, "--deconflict", *common, "--events", str(events), timeout_s=timeout_s)
     summary = mock.summary()
     out = "".join(mock.lines)
-    assert rc == 0 and r["complete"], (r["end_reason"], err[-3000:])
+    if not (rc == 0 and r["complete"]):  # what the mission did last, and each UAV's state: enough to find a stall
+        tail = events.read_text().splitlines()[-40:] if events.exists() else []
+        states = [(u.get("uav"), u.get("state"), u.get("placed")) for u in r.get("per_uav", [])]
+        raise AssertionError(f"{r['end_reason']}; UAVs {states}; last events:\n" + "\n".join(tail) + err[-3000:])
     assert r["placed"] == r["bricks"] == summary["bricks"] == summary["site_placed"]
     assert "took off at" not in err, err  # the mission found every UAV where its plan starts it
     assert summary["separation_watched"] is True
