@@ -41,7 +41,8 @@ def predicted(cfg: MissionConfig, profile: DurationProfile | None) -> float:
     return r.makespan_s
 
 
-async def on_mock(cfg: MissionConfig, speedup: float, profile_file: str | None) -> tuple[DurationProfile, float]:
+async def on_mock(cfg: MissionConfig, speedup: float, profile_file: str | None,
+                  save: str | None = None) -> tuple[DurationProfile, float]:
     from skymason.mock_autopilot.fleet import MockFleet
     from tests.helpers import mission_fleet
 
@@ -51,6 +52,8 @@ async def on_mock(cfg: MissionConfig, speedup: float, profile_file: str | None) 
         async with MockFleet(n=1, speedup=speedup) as one:
             prof, _ = await calibrate(one.connection_strings[0], speedup=speedup,
                                       origin=GeoOrigin(*one.configs[0].home))
+        if save:
+            prof.save(save)
     async with mission_fleet(cfg, speedup=speedup) as fleet:
         r = await fly(prof.apply(cfg), fleet.connection_strings, speedup=speedup,
                       origin=GeoOrigin(*fleet.configs[0].home))
@@ -58,7 +61,8 @@ async def on_mock(cfg: MissionConfig, speedup: float, profile_file: str | None) 
     return prof, r.makespan_s
 
 
-async def on_sitl(cfg: MissionConfig, speedup: float, profile_file: str | None) -> tuple[DurationProfile, float]:
+async def on_sitl(cfg: MissionConfig, speedup: float, profile_file: str | None,
+                  save: str | None = None) -> tuple[DurationProfile, float]:
     from skymason.mission.sitl import SitlFleet, mission_homes
 
     async with SitlFleet(mission_homes(cfg, SITE_ORIGIN), speedup=speedup) as fleet:
@@ -67,6 +71,8 @@ async def on_sitl(cfg: MissionConfig, speedup: float, profile_file: str | None) 
         else:
             prof, _ = await calibrate(fleet.urls[0], speedup=speedup, origin=SITE_ORIGIN,
                                       say=lambda s: print(f"  calibrate: {s}", file=sys.stderr))
+            if save:
+                prof.save(save)
         r = await fly(prof.apply(cfg), fleet.urls, speedup=speedup, origin=SITE_ORIGIN)
     assert r.makespan_s is not None, f"the mission on SITL did not complete ({r.summary()['completion']})"
     return prof, r.makespan_s
@@ -88,9 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     for n in (int(x) for x in a.uavs.split(",")):
         cfg = MissionConfig(structure=a.structure, uavs=n, fail_prob=0.0)
         t0 = time.time()
-        prof, flown = asyncio.run((on_mock if a.target == "mock" else on_sitl)(cfg, speedup, a.profile))
-        if a.save_profile:
-            prof.save(a.save_profile)
+        prof, flown = asyncio.run((on_mock if a.target == "mock" else on_sitl)(cfg, speedup, a.profile, a.save_profile))
         before, after = predicted(cfg, None), predicted(cfg, prof)
         row = {"target": a.target, "uavs": n, "speedup": speedup, "structure": a.structure, "flown_s": round(flown, 1),
                "predicted_default_s": round(before, 1), "error_default_pct": round(100 * (before - flown) / flown, 2),

@@ -14,8 +14,9 @@ The pattern (:data:`PATTERN`), flown from where the vehicle takes off, as the mi
 2. horizontal legs of several lengths, out and back (transit tolerance): the horizontal
    trapezoid (top speed, acceleration) and settle time;
 3. vertical legs of several lengths, up and back down: the vertical trapezoid;
-4. the pick's and the place's descents to a precise point and climbs back, and horizontal
-   legs to precise points: the settle times at the precise tolerances;
+4. the pick's and the place's descents to a precise point and climbs back (each after a
+   horizontal leg and a precise goto where that leg ended, as a place settles over its slot),
+   and horizontal legs to precise points: the settle times at the precise tolerances;
 5. gripper grab/release round trips on the hover: the ACK latencies;
 6. back over the take-off point, and land there.
 
@@ -75,6 +76,9 @@ class Pattern:
     horizontal_m: tuple[float, ...] = (1.0, 2.0, 3.0, 5.0, 8.0, 12.0)
     vertical_m: tuple[float, ...] = (0.5, 0.9, 1.4, 2.0, 2.5)
     precise_horizontal_m: tuple[float, ...] = (1.0, 3.0)
+    approach_leg_m: float = 8.0
+    """The leg before each descent: a place comes from the pick pad, some metres away, and
+    settles over its slot from the speed of that leg."""
     repeats: int = 2
     grip_rounds: int = 3
 
@@ -168,18 +172,17 @@ async def fly_pattern(vehicle: Any, clock: Any, pattern: Pattern = PATTERN, *, p
                 await leg("v", at(d, e))
                 await leg("h", at(0.0, e))
                 await leg("v", at(0.0, 0.0))
-        say("the hold: a goto to where the vehicle is")
-        for _ in range(3):
-            t0 = clock.now()
-            await vehicle.fly_to(here)
-            m.hold_s.append(clock.now() - t0)
         say("precise points: the pick's and the place's descents, and horizontal arrivals")
         for _ in range(pattern.repeats):
             for d in (pick_descent, place_descent):  # after a horizontal leg, as a place is (and a pick, near enough)
                 if d > 0:
-                    await leg("h", at(2.0, 0.0))
-                    await leg("v", at(2.0, -d), precise=True)
-                    await leg("v", at(2.0, 0.0))
+                    x = pattern.approach_leg_m
+                    await leg("h", at(x, 0.0))
+                    t0 = clock.now()  # a place settles there first (over its slot's approach point)
+                    await vehicle._settle_over(at(x, 0.0))
+                    m.hold_s.append(clock.now() - t0)
+                    await leg("v", at(x, -d), precise=True)
+                    await leg("v", at(x, 0.0))
                     await leg("h", at(0.0, 0.0))
             for d in pattern.precise_horizontal_m:
                 await leg("h", at(d, 0.0), precise=True)
@@ -258,7 +261,7 @@ def format_profile(p: DurationProfile) -> str:
     return "\n".join([
         axis("horizontal", f.horizontal), axis("vertical", f.vertical),
         f"  gripper    grab {p.grab_s:.3f} s, release {p.release_s:.3f} s (rms {p.residuals.get('gripper_rms_s', 0):.3f} s); "
-        f"a goto to where it is {p.hold_s:.3f} s",
+        f"settling over a slot {p.hold_s:.3f} s",
         f"  take-off   {take}",
         f"  pick attempt {p.pick_s:.2f} s ({p.pick_descent_m:g} m down and up), place attempt {p.place_s:.2f} s "
         f"({p.place_descent_m:g} m)",

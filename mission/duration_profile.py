@@ -72,8 +72,8 @@ class DurationProfile:
     measured_on: dict[str, Any] = field(default_factory=dict)
     residuals: dict[str, Any] = field(default_factory=dict)
     hold_s: float = 0.0
-    """A goto to where the vehicle already is (a place's first goto, to the approach point it
-    has just reached), seconds."""
+    """A place's first goto: to the approach point it has just reached at the transit
+    tolerances, now at the precise ones (settled over the slot), seconds."""
 
     @property
     def pick_s(self) -> float:
@@ -84,16 +84,21 @@ class DurationProfile:
 
     @property
     def place_s(self) -> float:
-        """One place attempt at the approach point: a goto there (the vehicle is there), down to
+        """One place attempt at the approach point: settling there (:attr:`hold_s`), down to
         the release point (precise), the release's ACK, back up to the approach point."""
         f, d = self.flight, self.place_descent_m
         return self.hold_s + f.leg_s(0.0, d, precise=True) + self.release_s + f.leg_s(0.0, d)
 
     def apply(self, cfg: MissionConfig) -> MissionConfig:
         """``cfg`` with this vehicle's durations: the flight model, the pick and place attempts,
-        and the horizontal top speed as the cruise speed (the bounds' fastest flight)."""
+        and the horizontal top speed as the cruise speed (the bounds' fastest flight). The
+        airspace margin, unless ``cfg`` sets one, is a MAVLink vehicle's (1 m, its arrival
+        tolerance and tracking): a simulator that predicts this vehicle's mission plans its
+        deconfliction as the vehicle's mission does."""
+        from skymason.mission.runner import vehicle_margin_m
+
         return replace(cfg, flight_model=self.flight, cruise_speed_m_s=self.flight.horizontal.speed_m_s,
-                       pick_s=self.pick_s, place_s=self.place_s)
+                       pick_s=self.pick_s, place_s=self.place_s, airspace_margin_m=vehicle_margin_m(cfg))
 
     # -- the file ---------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
