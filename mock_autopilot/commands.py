@@ -186,7 +186,10 @@ class CommandsMixin(SafetyMixin):
         rate = None if interval_us == 0 else (0.0 if interval_us < 0 else 1e6 / interval_us)
         if self.set_message_rate(msg_id, rate):
             return M.MAV_RESULT_ACCEPTED
-        return M.MAV_RESULT_UNSUPPORTED if self.px4 else M.MAV_RESULT_DENIED  # ArduPilot: set_message_interval
+        if self.px4:
+            return M.MAV_RESULT_UNSUPPORTED
+        self._statustext(M.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id})")  # (as ArduCopter 4.7)
+        return M.MAV_RESULT_DENIED
 
     def _cmd_inject_failure(self, p: Params, frame: int, is_int: bool, now_s: float, after: list[Callable[[], None]]) -> int:
         # signed (signing on), or opted in and from a configured link address (signing off)

@@ -25,6 +25,8 @@ from skymason.mock_autopilot.vehicle_state import VehicleState
 
 __all__ = ['FlightMixin', 'STICK_MODES', 'MANUAL_YAW_RATE_RAD_S', 'STICK_DEADZONE']
 
+GRIP_ACTUATION_S = 0.5
+"""ArduPilot's servo gripper: the move is over (``Gripper load grabbed``) 0.5 s after the command."""
 LAND_ALT_LOW_M = 10.0
 """ArduCopter's LAND_ALT_LOW default (1000 cm): below it a landing comes down at LAND_SPEED."""
 
@@ -95,6 +97,9 @@ class FlightMixin(VehicleState):
             self._flight_time_s += dt
 
     def _logic(self, now_s: float) -> None:
+        if self._grip_report is not None and now_s >= self._grip_report[0]:
+            self._statustext(M.MAV_SEVERITY_INFO, self._grip_report[1])
+            self._grip_report = None
         if now_s >= self._disarm_at:
             self._disarm_at = math.inf
             self._disarm(auto=True)
@@ -518,6 +523,10 @@ class FlightMixin(VehicleState):
             if action not in (0, 1):
                 return M.MAV_RESULT_UNSUPPORTED
             self._statustext(M.MAV_SEVERITY_INFO, "Gripper load grabbing" if action == 1 else "Gripper load releasing")
+            # ArduPilot's servo gripper reports the end of the move SERVO_ACTUATION_TIME (0.5 s) later,
+            # unless another command came first (AP_Gripper_Servo::update)
+            self._grip_report = None if self.px4 else (now_s + GRIP_ACTUATION_S, "Gripper load grabbed" if action == 1
+                                                       else "Gripper load released")
             return M.MAV_RESULT_ACCEPTED
         res = self.gripper.command(action, k.north, k.east, k.down + self.config.gripper_offset_m, now_s)
         oc = res.outcome

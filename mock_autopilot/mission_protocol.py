@@ -105,6 +105,8 @@ class MissionServer:
         """How many times each list (mission, fence, rally) was replaced or cleared."""
         self._upload: _Upload | None = None
         self.changed = False
+        self.upload_text: str | None = None
+        """ArduPilot: the STATUSTEXT after a mission upload ("Flight plan received")."""
         self.home_item: MissionItem | None = None
         """ArduPilot: home, which a download of the empty mission lists as item 0 (ArduCopter's
         AP_Mission keeps home at index 0 of its storage) until the mission is cleared or replaced."""
@@ -142,7 +144,7 @@ class MissionServer:
             if msg.count == 0:
                 self._store(mtype, [])
                 self._upload = None
-                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
+                return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype), *self._received(mtype)]
             self._upload = _Upload(src, mtype, msg.count, deadline=now_s + self.timeout_s)
             return [mav.mission_request_int_encode(src[0], src[1], 0, mtype)]
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -165,7 +167,7 @@ class MissionServer:
                         return [mav.statustext_encode(mavlink2.MAV_SEVERITY_WARNING, str(error)[:50].encode()),
                                 mav.mission_ack_encode(src[0], src[1], error.result, mtype)]
                     self._store(mtype, up.items)
-                    return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype)]
+                    return [mav.mission_ack_encode(src[0], src[1], mavlink2.MAV_MISSION_ACCEPTED, mtype), *self._received(mtype)]
             return [mav.mission_request_int_encode(src[0], src[1], len(up.items), mtype)]
         if t == "MISSION_REQUEST_LIST":
             return [mav.mission_count_encode(src[0], src[1], len(self._listed(mtype)), mtype)]
@@ -203,6 +205,12 @@ class MissionServer:
         up.retries += 1
         up.deadline = now_s + self.timeout_s
         return [self.mav.mission_request_int_encode(up.peer[0], up.peer[1], len(up.items), up.mission_type)]
+
+    def _received(self, mtype: int) -> list[Any]:
+        """The STATUSTEXT that follows an accepted mission upload (ArduPilot's), if any."""
+        if mtype != 0 or self.upload_text is None:
+            return []
+        return [self.mav.statustext_encode(mavlink2.MAV_SEVERITY_INFO, self.upload_text.encode())]
 
     def _store(self, mtype: int, items: list[MissionItem]) -> None:
         self.lists[mtype] = items

@@ -102,6 +102,7 @@ class VehicleState:
         self.mission = MissionServer(self._mav, timeout_s=c.protocol_timeout_wall_s * c.speedup)
         self.mission_current = 0
         self._gripper_commands = 0
+        self._grip_report: tuple[float, str] | None = None  # ArduPilot: (sim time, "Gripper load grabbed"/"released")
         self.mission_state = M.MISSION_STATE_NO_MISSION
         self._item_phase: str | None = None
         self._item_hold_until = math.inf
@@ -121,6 +122,7 @@ class VehicleState:
         self._init_streams(now_s)
         if not self.px4:  # ArduPilot: home is item 0 of the (empty) mission
             h = self._homemsg
+            self.mission.upload_text = "Flight plan received"
             self.mission.home_item = MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
                                                  h.latitude, h.longitude, h.altitude / 1000.0)
         # setpoints and manual control (issue 13)

@@ -85,6 +85,25 @@ def test_requests_for_unknown_messages():
     assert result(px4, M.MAV_CMD_SET_MESSAGE_INTERVAL, 12999, 100_000) == M.MAV_RESULT_UNSUPPORTED
 
 
+def test_statustexts_of_an_unknown_interval_a_mission_upload_and_the_gripper():
+    h = make(builtin_site=False)
+    assert result(h, M.MAV_CMD_SET_MESSAGE_INTERVAL, 12999, 100_000) == M.MAV_RESULT_DENIED
+    assert texts(h)[-1] == "No ap_message for mavlink id (12999)"
+    out = h.send(h.gcs.mission_count_encode(1, 1, 0, 0))
+    assert [m.text for m in out if m.get_type() == "STATUSTEXT"] == ["Flight plan received"]
+    n = len(texts(h))
+    assert result(h, M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_GRAB) == M.MAV_RESULT_ACCEPTED
+    h.run(1.0)
+    assert result(h, M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE) == M.MAV_RESULT_ACCEPTED
+    assert result(h, M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_GRAB) == M.MAV_RESULT_ACCEPTED  # before the release is over
+    h.run(1.0)
+    assert texts(h)[n:] == ["Gripper load grabbing", "Gripper load grabbed", "Gripper load releasing",
+                            "Gripper load grabbing", "Gripper load grabbed"]
+    px4 = make("px4")
+    out = px4.send(px4.gcs.mission_count_encode(1, 1, 0, 0))
+    assert [m for m in out if m.get_type() == "STATUSTEXT"] == []
+
+
 def test_autopilot_version_capabilities():
     h = make()
     assert result(h, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED

@@ -176,6 +176,11 @@ def _servo8(c: Client) -> int | None:
     return None if msg is None else msg.servo8_raw
 
 
+def _about(texts: list[str], *words: str) -> tuple[str, ...]:
+    """The STATUSTEXTs that mention one of ``words`` (SITL's start-up chatter, EKF and GPS, left out)."""
+    return tuple(t for t in texts if any(w in t for w in words))
+
+
 def _texts_since(c: Client, n: int) -> list[str]:
     return c.texts[n:]
 
@@ -252,11 +257,17 @@ def probe(url: str, *, speedup: float, home: tuple[float, float, float] = HOME, 
         f["request.EXTENDED_SYS_STATE"] = res
         f["ess.ground.landed_state"] = None if ess is None else ess.landed_state
         f["ess.vtol_state"] = None if ess is None else ess.vtol_state
+        n = len(c.texts)
         f["request.unknown_message"] = c.command(M.MAV_CMD_REQUEST_MESSAGE, UNKNOWN_MESSAGE)
+        c.pump(0.2)
+        f["request.unknown_message.texts"] = _about(c.texts[n:], "message", "mavlink id")
         f["command.unknown"] = c.command(UNKNOWN_COMMAND)
         f["interval.GLOBAL_POSITION_INT"] = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000)
         f["interval.EXTENDED_SYS_STATE"] = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000)
+        n = len(c.texts)
         f["interval.unknown_message"] = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, UNKNOWN_MESSAGE, 100_000)
+        c.pump(0.2)
+        f["interval.unknown_message.texts"] = _about(c.texts[n:], "message", "mavlink id")
         f["interval.LOCAL_POSITION_NED"] = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000)
         c.wait(lambda m: m.get_type() == "GLOBAL_POSITION_INT", 2.0)
         t0, b0 = time.monotonic(), c.counts.get("GLOBAL_POSITION_INT", 0)
@@ -282,23 +293,31 @@ def probe(url: str, *, speedup: float, home: tuple[float, float, float] = HOME, 
         f["mission.item0.command"] = None if item0 is None else item0.command
         f["mission.item0.frame"] = None if item0 is None else item0.frame
         f["mission.item0.is_home"] = None if item0 is None else _distance_m(item0.x, item0.y, home[0], home[1]) < 5.0
+        n = len(c.texts)
         c.m.mav.mission_clear_all_send(1, 1, 0)
         ack = c.wait(lambda m: m.get_type() == "MISSION_ACK", 2.0)
         f["mission.clear.ack"] = None if ack is None else ack.type
+        c.pump(0.2)
+        f["mission.clear.texts"] = _about(c.texts[n:], "ission", "plan")
         f["mission.count.after_clear"] = _mission_list(c)["count"]
+        n = len(c.texts)
         c.m.mav.mission_count_send(1, 1, 0, 0)
         ack = c.wait(lambda m: m.get_type() == "MISSION_ACK", 2.0)
         f["mission.upload_empty.ack"] = None if ack is None else ack.type
+        c.pump(0.2)
+        f["mission.upload_empty.texts"] = _about(c.texts[n:], "ission", "plan")
         f["fence.count"] = _mission_list(c, M.MAV_MISSION_TYPE_FENCE)["count"]
         f["rally.count"] = _mission_list(c, M.MAV_MISSION_TYPE_RALLY)["count"]
 
         # -- on the ground, disarmed
+        n = len(c.texts)
         f["gripper.ground.grab"] = c.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_GRAB)
         c.pump(0.5)  # (SITL's gripper servo moves over a few scheduler loops)
         f["gripper.ground.grab.servo8"] = _servo8(c)
         f["gripper.ground.release"] = c.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)
         c.pump(0.5)
         f["gripper.ground.release.servo8"] = _servo8(c)
+        f["gripper.ground.texts"] = tuple(t for t in c.texts[n:] if "ripper" in t)
         f["takeoff.disarmed"] = c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 5.0)
         for name in ("LAND", "RTL", "BRAKE", "GUIDED"):
             f[f"mode.disarmed.{name}"] = c.set_mode(name)
@@ -511,6 +530,7 @@ RECORDED_SITL: dict[str, Any] = {
     'gripper.ground.grab.servo8': 1900,
     'gripper.ground.release': 'ACCEPTED',
     'gripper.ground.release.servo8': 1100,
+    'gripper.ground.texts': ('Gripper load grabbing', 'Gripper load grabbed', 'Gripper load releasing', 'Gripper load released'),
     'hb.autopilot': 3,
     'hb.mode.boot': 'STABILIZE',
     'hb.type': 2,
@@ -519,17 +539,20 @@ RECORDED_SITL: dict[str, Any] = {
     'interval.GLOBAL_POSITION_INT.sim_hz': 10.0,
     'interval.LOCAL_POSITION_NED': 'ACCEPTED',
     'interval.unknown_message': 'DENIED',
-    'land.descent_sim_s': 10.0,
+    'interval.unknown_message.texts': ('No ap_message for mavlink id (12999)',),
+    'land.descent_sim_s': 9.9,
     'land.disarms': True,
     'land.texts': ('Disarming motors',),
-    'land.touchdown_to_disarm_sim_s': 3.0,
+    'land.touchdown_to_disarm_sim_s': 2.9,
     'mission.clear.ack': 0,
+    'mission.clear.texts': (),
     'mission.count': 1,
     'mission.count.after_clear': 0,
     'mission.item0.command': 16,
     'mission.item0.frame': 0,
     'mission.item0.is_home': True,
     'mission.upload_empty.ack': 0,
+    'mission.upload_empty.texts': ('Flight plan received',),
     'mode.after_landing': 'LAND',
     'mode.after_rtl.disarmed': 'RTL',
     'mode.after_takeoff': 'GUIDED',
@@ -626,12 +649,13 @@ RECORDED_SITL: dict[str, Any] = {
     'request.AUTOPILOT_VERSION': 'ACCEPTED',
     'request.EXTENDED_SYS_STATE': 'ACCEPTED',
     'request.unknown_message': 'FAILED',
+    'request.unknown_message.texts': (),
     'rtl.disarmed': 'ACCEPTED',
     'takeoff.disarmed': 'FAILED',
     'takeoff.guided': 'ACCEPTED',
     'takeoff.in_air': 'FAILED',
     'takeoff.not_guided': 'FAILED',
-    'takeoff.sim_s': 5.3,
+    'takeoff.sim_s': 5.2,
     'version.major': 4,
 }
 """What ArduCopter SITL V4.7.0-dev (``../shared/ardupilot``, speed-up 5) answered to :func:`probe`,
