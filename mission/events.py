@@ -39,7 +39,7 @@ EVENT_NAMES = frozenset({
     "mission_start", "assigned", "wait", "pick_ok", "pick_fail", "at_wall", "hold", "releasing", "place_ok",
     "place_fail", "dropped", "found_placed", "reallocated", "lost", "vehicle_error", "rejoined", "go_home", "observe", "done", "mission_end",
     "gave_up", "stopped", "stalled", "resumed", "separation_loss", "airspace_wait",
-    "airspace_grant", "setup_failed",
+    "airspace_grant", "setup_failed", "grounded",
 })
 
 

@@ -22,6 +22,7 @@ from skymason.mission.events import EventLog
 from skymason.mission.metrics import UavStats, Work
 from skymason.vehicles.base import Vehicle, VehicleError, VehicleLost
 from skymason.vehicles.clock import Clock
+from skymason.vehicles.errors import VehicleGrounded
 
 __all__ = ["Gate", "GateAnswer", "fetch", "deliver", "pick_and_place", "Delivery", "await_return", "with_recovery",
            "GripperGaveUp", "PlacementUnconfirmed", "MAX_UNCONFIRMED_PLACES"]
@@ -330,11 +331,22 @@ async def with_recovery(vehicle: Vehicle, life_cycle: Callable[[], Awaitable[Uav
     failing actions), ``on_lost("lost")`` tells whoever must know (the centralized planner),
     and the robot waits up to ``window_s`` seconds for the vehicle to answer again, then starts
     over; it ends lost for good after that, or after :data:`MAX_VEHICLE_ERRORS` errors. A
-    :class:`GripperGaveUp` retires the robot at once (``on_lost("gave_up")``, then home)."""
+    :class:`GripperGaveUp` retires the robot at once (``on_lost("gave_up")``, then home); so
+    does a vehicle its autopilot has disarmed in flight (:class:`~skymason.vehicles.errors.VehicleGrounded`,
+    a failsafe landed it: ``grounded``, ``on_lost("lost")``; it is on the ground, landed, and
+    the runtime gives its airspace back)."""
     errors = 0
     while True:
         try:
             return await life_cycle()
+        except VehicleGrounded as exc:
+            log.emit(clock.now(), vehicle.uav_id, "grounded", reason=str(exc))
+            if on_lost is not None:
+                await on_lost("lost")
+            stats.lost = True
+            stats.landed = True
+            stats.finished_s = clock.now()
+            return stats
         except GripperGaveUp:
             # the planner re-allocates its task; the UAV goes home and stays out
             if on_lost is not None:

@@ -300,6 +300,10 @@ async def run_mission(
         u = rec["uav"]
         if u is None:
             return
+        if rec["event"] == "grounded":  # disarmed on the ground by its own failsafe: its air is free at once
+            if u in deconflicted_by_id:
+                deconflicted_by_id[u].reservations.release(u)
+            return
         if rec["event"] in ("lost", "reallocated"):
             if u not in pending:
                 pending[u] = clock.call_at(clock.now() + cfg.rejoin_window_s, release_if_silent, u, clock.now())
@@ -315,7 +319,7 @@ async def run_mission(
         u = rec["uav"]
         if u is None:
             return
-        if rec["event"] in ("lost", "vehicle_error", "gave_up", "go_home"):
+        if rec["event"] in ("lost", "vehicle_error", "gave_up", "go_home", "grounded"):
             at_work.discard(u)
         elif rec["event"] == "rejoined" and not rec.get("reason"):
             at_work.add(u)

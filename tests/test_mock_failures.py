@@ -256,7 +256,11 @@ async def test_gps_loss_lands_the_vehicle_and_the_mission_reallocates_its_task()
     (Descend, AUTO.LAND) and refuses gotos (TEMPORARILY_REJECTED, then DENIED once it has landed
     and disarmed); the adapter raises CommandRejected, the mission logs a vehicle error and the
     planner re-allocates the task. The vehicle still answers, so its robot rejoins and is
-    refused again, until MAX_VEHICLE_ERRORS + 1 errors make it lost for good. UAV 1 builds the wall."""
+    refused again while it descends; once its autopilot has disarmed it on the ground the
+    adapter says so (VehicleGrounded: ``grounded``) and the robot retires at once, lost for good
+    (before, it was refused MAX_VEHICLE_ERRORS + 1 times: on ArduCopter SITL, whose LAND
+    takes gotos without acting on them, each refusal was a 35 s goto time-out, and its held
+    airspace stalled the others). UAV 1 builds the wall."""
     s = load_structure("gen:segments=2,layers=2,length=2")
     log = EventLog()
     speedup = 30.0
@@ -280,8 +284,11 @@ async def test_gps_loss_lands_the_vehicle_and_the_mission_reallocates_its_task()
         errors = [e for e in log if e["event"] == "vehicle_error" and e["uav"] == 2]
         # TEMPORARILY_REJECTED while it descends; DENIED if the first goto after the loss came
         # once it had landed (a busy machine: the descent is 0.15 s of wall time at 30x)
-        assert len(errors) == MAX_VEHICLE_ERRORS + 1
-        assert re.search(r"rejected \(MAV_RESULT [12]\)", errors[0]["reason"]), errors[0]
+        assert len(errors) <= MAX_VEHICLE_ERRORS + 1
+        if errors:
+            assert re.search(r"rejected \(MAV_RESULT [12]\)", errors[0]["reason"]), errors[0]
+        grounded = [e for e in log if e["event"] == "grounded" and e["uav"] == 2]
+        assert len(grounded) == 1 and "disarmed by its autopilot in flight" in grounded[0]["reason"]
         assert any(e["event"] == "reallocated" and e["reason"] == "lost" for e in log)
         assert v2.kin.on_ground and not v2.armed and v2.failures == {GPS: OFF}
         order = [e["brick"] for e in log if e["event"] == "place_ok"]

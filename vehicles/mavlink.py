@@ -45,6 +45,7 @@ from skymason.vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
 from skymason.vehicles.site_protocol import pad_payload
 from skymason.planner.geometry import Ned
 from skymason.vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
+from skymason.vehicles.errors import VehicleGrounded, grounded_message
 from skymason.vehicles.flight_profile import FlightProfile, apply_profile
 from skymason.vehicles.grasp import GRASP_SENSOR_NAME
 from skymason.vehicles.mavlink_actions import MavlinkActions
@@ -121,6 +122,7 @@ class MavlinkVehicle(MavlinkActions):
         self._init_actions(site_bricks, site_source)
         self.flavour: str | None = None
         self.warnings: list[str] = []  # what start-up noticed and worked around
+        self._landing = False  # land()/land_here() asked: a disarm is the landing's end (else VehicleGrounded)
 
     # -- helpers ------------------------------------------------------------------------------
     def _silent(self) -> bool:
@@ -129,6 +131,9 @@ class MavlinkVehicle(MavlinkActions):
     def _check_alive(self) -> None:
         if self._silent():
             raise VehicleLost(self.uav_id, f"no message for {self.link_timeout_s:g} s{self.link.refused_note(self.uav_id)}")
+        hb = self._state.heartbeat
+        if self._started and not self._landing and hb is not None and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
+            raise VehicleGrounded(self.uav_id, grounded_message(f"custom mode {hb.custom_mode}"))
 
     async def _until(self, predicate: Callable[[SystemState], bool], timeout_s: float, what: str) -> None:
         """Wait for ``predicate`` on the telemetry; VehicleLost on silence, VehicleError on timeout."""
@@ -361,6 +366,7 @@ class MavlinkVehicle(MavlinkActions):
         return Health(self.uav_id, alive, armed, self._ned_of(s), s.last_heard_s, pct, self._holding)
 
     async def land(self) -> None:
+        self._landing = True  # disarmed from now on is landed, not grounded by a failsafe
         try:
             await self._command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
         except VehicleError:
@@ -368,6 +374,7 @@ class MavlinkVehicle(MavlinkActions):
 
     async def land_here(self) -> None:
         """NAV_LAND where the vehicle is (no return climb)."""
+        self._landing = True
         try:
             await self._command(M.MAV_CMD_NAV_LAND)
         except VehicleError:

@@ -70,6 +70,7 @@ from typing import Any
 from skymason.vehicles.geo import GeoOrigin
 from skymason.planner.geometry import Ned
 from skymason.vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
+from skymason.vehicles.errors import VehicleGrounded, grounded_message
 from skymason.vehicles.flight_profile import FlightProfile, apply_profile
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.grasp import GRASP_SENSOR_NAME
@@ -132,6 +133,7 @@ class MavsdkVehicle(MavlinkActions):
         self._last_heard = float("-inf")
         self._position: Any = None  # latest mavsdk Position
         self._armed = False
+        self._landing = False  # land()/land_here() asked: a disarm is the landing's end (else VehicleGrounded)
         self._battery_pct: float | None = None
         self._tunnel: list[Any] = []
         self._acks: dict[int, int] = {}  # command id -> MAV_RESULT of its last COMMAND_ACK
@@ -246,6 +248,8 @@ class MavsdkVehicle(MavlinkActions):
     def _check_alive(self) -> None:
         if self.clock.now() - self._last_heard > self.link_timeout_s:
             raise VehicleLost(self.uav_id, f"no telemetry for {self.link_timeout_s:g} s")
+        if self._started and not self._landing and not self._armed:
+            raise VehicleGrounded(self.uav_id, grounded_message())
 
     def _translate(self, exc: BaseException, what: str) -> VehicleError:
         """A MAVSDK exception as a skymason one (VehicleLost if no answer came)."""
@@ -616,6 +620,7 @@ class MavsdkVehicle(MavlinkActions):
         return Health(self.uav_id, alive, self._armed, self._ned(), self._last_heard, self._battery_pct, self._holding)
 
     async def land(self) -> None:
+        self._landing = True  # disarmed from now on is landed, not grounded by a failsafe
         try:
             await self._call("return to launch", self._action.return_to_launch)
         except VehicleError:
@@ -623,6 +628,7 @@ class MavsdkVehicle(MavlinkActions):
 
     async def land_here(self) -> None:
         """Action.land: NAV_LAND where the vehicle is (no return climb)."""
+        self._landing = True
         try:
             await self._call("land", self._action.land)
         except VehicleError:
