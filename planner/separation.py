@@ -143,6 +143,12 @@ class SeparationMonitor:
     _crash_s: dict[int, float] = field(default_factory=dict)
     _pair_s: dict[tuple[int, int], float] = field(default_factory=dict)  # a pair checked further than _checked_s
 
+    @property
+    def all_losses(self) -> list[SeparationLoss]:
+        """Every loss seen so far, the open ones (``end_s`` still ``inf`` or still growing)
+        included, by start time."""
+        return sorted([*self.losses, *self._open.values()], key=lambda x: x.start_s)
+
     def place(self, uav: int, t: float, p: Ned) -> None:
         """UAV ``uav`` is at ``p`` from ``t`` (it appears there: a spawn or a jump)."""
         self.move(uav, t, p, t)

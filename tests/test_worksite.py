@@ -22,6 +22,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from skymason.mission.config import MissionConfig
+from skymason.planner.separation import Separation
 from skymason.mission.events import EventLog
 from skymason.mission.mavlink_backend import fly, mock_layout
 from skymason.mission.prepared import prepare
@@ -179,11 +180,11 @@ async def test_a_bad_grasp_report_is_refused_in_one_line(caplog):
 SEVEN = wall([(0, 0.0, [G, G, G, G]), (1, 0.0, [G, G, G])])
 
 
-async def _mission(strategy: str, backend: str = "mavlink", *, fail_prob: float = 0.25, seed: int = 2
-                   ) -> tuple[Any, SiteProcess, MockFleet, EventLog]:
+async def _mission(strategy: str, backend: str = "mavlink", *, fail_prob: float = 0.25, seed: int = 2,
+                   uavs: int = 2, deconflict: bool = True) -> tuple[Any, SiteProcess, MockFleet, EventLog]:
     # (centralized: --confirm-place, so that it too observes the wall through the site)
-    cfg = MissionConfig(structure=SEVEN, uavs=2, strategy=strategy, fail_prob=fail_prob, seed=seed,
-                        max_mission_s=900.0, confirm_place=strategy == "centralized")
+    cfg = MissionConfig(structure=SEVEN, uavs=uavs, strategy=strategy, fail_prob=fail_prob, seed=seed,
+                        max_mission_s=900.0, confirm_place=strategy == "centralized", deconflict=deconflict)
     gcs, listen = free_udp_ports(2)
     clock = Clock(SPEEDUP)
     log = EventLog()
@@ -192,7 +193,7 @@ async def _mission(strategy: str, backend: str = "mavlink", *, fail_prob: float 
                              max_wall_rate_hz=200.0) as fleet:
         work = WorkSite(layout.site, fail_prob=fail_prob, seed=seed)
         async with SiteProcess(work, fleet.site_origin, [f"udpin:{HOST}:{gcs}"], f"udpout:{HOST}:{listen}",
-                               clock=clock) as site:
+                               clock=clock, separation=Separation(cfg.separation_m, cfg.separation_height_m)) as site:
             urls = fleet.connection_strings if backend == "mavlink" else fleet.mavsdk_connection_strings
             r = await asyncio.wait_for(fly(cfg, urls, backend=backend, speedup=SPEEDUP, origin=fleet.site_origin, log=log,
                                            profile=FlightProfile(grasp="sensor"), site=f"udpin:{HOST}:{listen}"),
@@ -224,6 +225,26 @@ async def test_a_mission_on_a_site_process(strategy, backend):
     _built_as_the_site_saw_it(r, site, fleet, log)
     failed = site.summary()["outcomes"]
     assert failed.get("GRAB_FAILED", 0) + failed.get("RELEASE_FAILED", 0) > 0, "p > 0 failed nothing: seed?"
+    # separation, measured by the site from the autopilots' own positions: none lost
+    assert site.summary()["separation_losses"] == 0 == len(fleet.separation_losses)
+    assert site.summary()["min_separation_m"] is not None
+
+
+@pytest.mark.asyncio
+async def test_the_site_sees_the_separation_losses_the_mock_sees():
+    """Without deconfliction three UAVs on seven bricks fly through each other's volumes. The
+    site, which knows only the telemetry (10 Hz samples), sees the losses of the same pairs as
+    the mock's exact monitor, for as long (measured: 82.0 s against 82.2 s); it may split one
+    loss in several where a pair hovers at the boundary, so the counts are not compared."""
+    r, site, fleet, log = await _mission("centralized", uavs=3, deconflict=False, fail_prob=0.0)
+    assert r.complete and site.monitor is not None
+    mock, seen = fleet.separation_losses, site.monitor.all_losses
+    assert mock, "no loss without deconfliction: the test shows nothing"
+    assert {(x.a, x.b) for x in seen} == {(x.a, x.b) for x in mock}
+    mock_s = sum(min(x.end_s, r.makespan_s) - x.start_s for x in mock)
+    seen_s = sum(min(x.end_s, r.makespan_s) - x.start_s for x in seen)
+    assert seen_s == pytest.approx(mock_s, rel=0.15), (seen_s, mock_s)
+    assert site.summary()["separation_losses"] == len(seen) > 0
 
 
 # -- the site as a process ----------------------------------------------------------------------

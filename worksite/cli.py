@@ -74,6 +74,7 @@ def cmd_site(cfg: MissionConfig, a: argparse.Namespace, origin: GeoOrigin | None
     from skymason.mission.prepared import prepare
     from skymason.vehicles.clock import Clock
     from skymason.vehicles.geo import GeoOrigin  # noqa: F811  (at run time)
+    from skymason.planner.separation import Separation
     from skymason.worksite.model import GripperTolerances, WorkSite
     from skymason.worksite.process import GripperServo, SiteProcess
 
@@ -90,7 +91,8 @@ def cmd_site(cfg: MissionConfig, a: argparse.Namespace, origin: GeoOrigin | None
     work = WorkSite(mock_layout(cfg, prep).site, fail_prob=cfg.fail_prob, seed=cfg.seed, tolerances=tol)
     servo = GripperServo(a.gripper_output, a.grip_grab, a.grip_release, a.grip_neutral)
     site = SiteProcess(work, origin, a.watch, a.serve, clock=Clock(a.speedup), servo=servo, system_id=a.system_id,
-                       gripper_offset_m=a.gripper_offset_m)
+                       gripper_offset_m=a.gripper_offset_m,
+                       separation=Separation(cfg.separation_m, cfg.separation_height_m))
 
     async def main() -> dict[str, Any]:
         stop = asyncio.Event()
@@ -110,6 +112,8 @@ def cmd_site(cfg: MissionConfig, a: argparse.Namespace, origin: GeoOrigin | None
     if a.json:
         print(json.dumps(summary))
     else:
+        closest = summary.get("min_separation_m")
         print(f"site: {summary['placed']} of {summary['bricks']} bricks placed, {summary['dropped']} dropped; "
-              f"gripper events {summary['outcomes']}")
+              f"gripper events {summary['outcomes']}; separation losses {summary.get('separation_losses')} "
+              f"(closest {'-' if closest is None else f'{closest:.2f} m'}, from the autopilots' own positions)")
     return 0

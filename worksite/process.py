@@ -50,6 +50,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from skymason.planner.geometry import Ned
+from skymason.planner.separation import Separation, SeparationMonitor
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.geo import GeoOrigin, global_to_ned
 from skymason.vehicles.mavlink_link import MavlinkLink, SystemState
@@ -122,6 +124,7 @@ class _Watched:
     ned: tuple[float, float, float] | None = None
     asked_s: float = -math.inf
     asked_ok: bool = False
+    armed: bool = False
 
 
 @dataclass
@@ -134,12 +137,21 @@ class SiteProcess:
     ``origin``, watching ``watch`` and serving on ``serve``. ``clock`` is the mission clock
     (scaled like the autopilots: ``Clock(speedup)``); ``gripper_offset_m`` how far below a
     vehicle's position its gripper point is. Use it as an async context manager, or
-    :meth:`start` / :meth:`close`. :attr:`events` lists every gripper move decided."""
+    :meth:`start` / :meth:`close`. :attr:`events` lists every gripper move decided.
+
+    ``separation`` (a :class:`~skymason.planner.separation.Separation`): the site also watches
+    the UAVs' protected volumes, from the firmware's own positions (GLOBAL_POSITION_INT at
+    ``position_hz``, each sample held until the next), counting a UAV in the air while its
+    HEARTBEAT says armed (a UAV hovering 0.2 m over a pick pad is in the air; one disarmed
+    on the ground is not): :attr:`monitor` and the
+    summary's ``separation_losses`` / ``min_separation_m``. An observer that is not the
+    mission: its figures do not depend on what the mission believes."""
 
     def __init__(self, work: WorkSite, origin: GeoOrigin, watch: Sequence[str], serve: str, *,
                  clock: Clock | None = None, servo: GripperServo | None = None, system_id: int = SITE_SYSTEM_ID,
                  gripper_offset_m: float = 0.0, position_hz: float = 10.0, servo_hz: float = 10.0,
-                 report_period_s: float = 0.5, reask_s: float = 10.0) -> None:
+                 report_period_s: float = 0.5, reask_s: float = 10.0, separation: Separation | None = None,
+                 ) -> None:
         if not watch:
             raise SiteError("a site process needs at least one link to watch the vehicles on (--watch)")
         if not (1 <= system_id <= 255):
@@ -169,6 +181,8 @@ class SiteProcess:
         self._tasks: list[asyncio.Task[None]] = []
         self._site_version = -1
         self._payloads: list[tuple[int, bytes]] = []
+        self.monitor: SeparationMonitor | None = None if separation is None else SeparationMonitor(separation)
+        self._in_air: set[int] = set()
 
     # -- life -----------------------------------------------------------------------------------
     async def start(self) -> SiteProcess:
@@ -221,6 +235,9 @@ class SiteProcess:
         if sysid == self.system_id:
             return
         if t == "HEARTBEAT":
+            w0 = self._watched.get(sysid)
+            if w0 is not None:
+                w0.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             if msg.type != _GCS and sysid not in self._watched:
                 link = next((lk for lk in self._watch_links if lk.systems.get(sysid) is s), None)
                 if link is not None:
@@ -238,6 +255,7 @@ class SiteProcess:
                 raise SiteError(f"position out of range (lat {lat}, lon {lon})")
             n, e, d = global_to_ned(self.origin, lat, lon, alt)
             w.ned = (n, e, d)
+            self._watch_separation(sysid, w.armed, Ned(n, e, d))
         elif t == "SERVO_OUTPUT_RAW":
             if int(msg.port) != 0:
                 return  # outputs 17-32 (port 1): not the gripper's
@@ -251,6 +269,19 @@ class SiteProcess:
             self._observe(sysid, closed, w.ned)
         elif t == "COMMAND_ACK" and msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             w.asked_ok = w.asked_ok or msg.result == M.MAV_RESULT_ACCEPTED
+
+    def _watch_separation(self, uav: int, armed: bool, p: Ned) -> None:
+        mon = self.monitor
+        if mon is None:
+            return
+        now = self.clock.now()
+        if armed:
+            mon.place(uav, now, p)
+            self._in_air.add(uav)
+        elif uav in self._in_air:
+            mon.remove(uav, now)
+            self._in_air.discard(uav)
+        mon.check_until(now)
 
     def _observe(self, uav: int, closed: bool, ned: tuple[float, float, float]) -> None:
         n, e, d = ned
@@ -348,6 +379,11 @@ class SiteProcess:
         for ev in self.events:
             by[ev.result.outcome.name] = by.get(ev.result.outcome.name, 0) + 1
         site = self.work.site
-        return {"bricks": len(site), "placed": len(site.placed_brick_ids()), "dropped": site.dropped_bricks,
-                "outcomes": by, "vehicles": list(self.vehicles),
-                "requests": self.requests, "sent": dict(self.sent)}
+        out: dict[str, Any] = {"bricks": len(site), "placed": len(site.placed_brick_ids()), "dropped": site.dropped_bricks,
+                               "outcomes": by, "vehicles": list(self.vehicles),
+                               "requests": self.requests, "sent": dict(self.sent)}
+        if self.monitor is not None:
+            closest = self.monitor.min_distance_m
+            out["separation_losses"] = len(self.monitor.all_losses)
+            out["min_separation_m"] = None if math.isinf(closest) else round(closest, 3)
+        return out
