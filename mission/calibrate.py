@@ -237,7 +237,7 @@ async def calibrate(url: str, *, backend: str = "mavlink", uav: int = 1, speedup
         for close in reversed(closers):
             await close()
     where = {"url": url, "backend": backend, "system_id": uav, "autopilot": getattr(v, "flavour", None),
-             "speedup": speedup, "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+             "speedup": speedup, "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
              "skymason": __version__,
              "tolerances_m": {"arrival": fp.arrival_tolerance_m, "vertical": fp.vertical_tolerance_m,
                               "precise": fp.precise_tolerance_m, "precise_vertical": fp.precise_vertical_tolerance_m}}
@@ -271,7 +271,7 @@ def format_profile(p: DurationProfile) -> str:
 # -- the command line --------------------------------------------------------------------------------
 def add_calibrate_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``skymason calibrate`` on the subcommands ``sub``."""
-    p = sub.add_parser("calibrate", help="fly a short pattern on a MAVLink vehicle and write its duration profile "
+    p: argparse.ArgumentParser = sub.add_parser("calibrate", help="fly a short pattern on a MAVLink vehicle and write its duration profile "
                                          "(for run/experiment --profile)")
     p.add_argument("--connect", required=True, metavar="URL",
                    help="MAVLink connection string of the vehicle: udpin:HOST:PORT, tcp:HOST:PORT, ... "

@@ -123,7 +123,7 @@ class AxisFit:
         return float(np.sqrt(np.mean(r * r))) if r.size else 0.0
 
 
-def _axis_times(d: np.ndarray, v: float, k: float) -> np.ndarray:
+def _axis_times(d: np.ndarray, v: float | np.ndarray, k: float | np.ndarray) -> np.ndarray:
     cruise = d >= v * v * k
     return np.where(cruise, d / v + v * k, 2.0 * np.sqrt(np.maximum(d * k, 0.0)))
 

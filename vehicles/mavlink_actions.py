@@ -9,9 +9,11 @@ MAVSDK adapter (:mod:`skymason.vehicles.mavsdk_vehicle`) do alike once the vehic
   budget of 30 s plus three times the flight time at ``expected_speed_m_s``. Arrival is never
   taken from a command acknowledgement;
 - ``pick``: down to the grasp point (``gripper_offset_m`` above the gripper point, refused
-  below ``min_clearance_m``), DO_GRIPPER grab, climb back to where it started;
-- ``place``: the approach point above the slot, down until the gripper point is at the
-  brick's pose, DO_GRIPPER release, climb back to the approach point;
+  below ``min_clearance_m``), DO_GRIPPER grab, climb back to where it started (the point it
+  was last sent to and is within the arrival tolerances of, not a tolerance short of that);
+- ``place``: the approach point above the slot (precise: settled there before the way down),
+  down until the gripper point is at the brick's pose, DO_GRIPPER release, climb back to the
+  approach point;
 - what a grab or a release did, by the profile's grasp source (:mod:`skymason.vehicles.grasp`): the
   ACK, a grasp sensor's NAMED_VALUE_INT ``GRASP`` that arrived after the ACK, or nothing;
 - the site observation through ``site_source`` (by default the TUNNEL site protocol,
@@ -57,6 +59,11 @@ GRIPPER_ACTION_GRAB = 1
 
 logger = logging.getLogger(__name__)
 
+
+SETTLE_DWELL_S = 0.5
+"""How long a vehicle must stay over a slot's approach point before it goes down, mission seconds."""
+SETTLE_TRIES = 4
+"""Precise gotos to the approach point before the way down starts anyway."""
 
 GRASP_ACK_TRIES = 3
 """Times the grasp-ACK parameter is asked for before an autopilot is taken not to have it."""
@@ -109,6 +116,7 @@ class MavlinkActions(Vehicle):
         self.vehicle_speed_m_s: float | None = None  # the autopilot's cruise speed, where it says
         self.site_bricks = tuple(site_bricks)
         self._holding = False
+        self._reached: Ned | None = None  # the target of the last fly_to that arrived
         self.ack_reports_grasp: bool | None = None  # the autopilot's DO_GRIPPER ACK reports grasps (learn_grasp_contract)
         self._jaws_open: bool | None = None  # the gripper was last opened (True), closed (False), or not known
         self.may_be_airborne = False
@@ -271,6 +279,7 @@ class MavlinkActions(Vehicle):
             await self._send_goto(target, deadline)
             try:
                 await self.wait_until(arrived, min(self.resend_s, max(0.1, deadline - self.clock.now())), "arrival")
+                self._reached = target
                 return
             except VehicleLost:
                 raise
@@ -411,8 +420,35 @@ class MavlinkActions(Vehicle):
                                             f"{self.grasp_timeout_s:g} s, even after opening its gripper: is the site "
                                             "process watching this vehicle (its GLOBAL_POSITION_INT and SERVO_OUTPUT_RAW)?")
 
+    def _here_nominally(self) -> Ned:
+        """Where the vehicle is meant to be: the last target it reached, if it is still within
+        the arrival tolerances of it (a climb back there ends where the caller sent it, not up
+        to a tolerance short of a point that was itself a tolerance short), else its position."""
+        p, goal = self.position, self._reached
+        if goal is not None and p.horizontal_distance_to(goal) <= self.arrival_tolerance_m + 1e-9 \
+                and abs(p.down_m - goal.down_m) <= self.vertical_tolerance_m + 1e-9:
+            return goal
+        return p
+
+    async def _settle_over(self, point: Ned) -> None:
+        """At ``point`` within the precise tolerances and still there, moved less than a quarter
+        of the precise tolerance, :data:`SETTLE_DWELL_S` later (a few tries): settled over a
+        slot before the way down. A vehicle counted arrived at the approach point while still
+        braking from a long leg drifts on past the slot on its way down, and near the ground a
+        land detector holds it there (ArduCopter SITL: 0.26 m off, against a 0.2 m tolerance,
+        for good)."""
+        for _ in range(SETTLE_TRIES):
+            await self.fly_to(point, precise=True)
+            before = self.position
+            await self.clock.sleep(SETTLE_DWELL_S)
+            p = self.position
+            if p.horizontal_distance_to(point) <= self.precise_tolerance_m \
+                    and p.horizontal_distance_to(before) <= self.precise_tolerance_m / 4 \
+                    and abs(p.down_m - point.down_m) <= max(self.precise_vertical_tolerance_m, 0.1):
+                return
+
     async def pick(self, brick: Brick, stock: Ned) -> bool:
-        start = self.position
+        start = self._here_nominally()
         await self._open_if_closed()
         await self.fly_to(grasp_point(self, stock.above(self.grasp_height_m), stock.down_m, self.uav_id), precise=True)
         ok = await self._grasp(GRIPPER_ACTION_GRAB)
@@ -426,7 +462,7 @@ class MavlinkActions(Vehicle):
             # failed release is closed on again before it is released once more
             await self._gripper(GRIPPER_ACTION_GRAB)
             self._jaws_open = False
-        await self.fly_to(approach)
+        await self._settle_over(approach)
         await self.fly_to(brick.pose.position.above(self.release_height_m + self.gripper_offset_m), precise=True)
         ok = await self._grasp(GRIPPER_ACTION_RELEASE)
         await self._climb(approach)
