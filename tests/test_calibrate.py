@@ -209,3 +209,49 @@ async def test_calibrate_on_the_mock_predicts_a_short_mission(tmp_path):
     assert r.complete and predicted is not None and r.makespan_s is not None
     assert abs(predicted - r.makespan_s) / r.makespan_s < TOLERANCE, (predicted, r.makespan_s)
     assert not math.isnan(prof.pick_s)
+
+
+def test_the_calibrate_command_writes_a_profile_that_run_takes(tmp_path, capsys):
+    """``skymason calibrate`` against a mock autopilot (served from a thread of its own), then
+    ``skymason run --profile`` on what it wrote."""
+    import threading
+
+    from skymason.mock_autopilot.fleet import MockFleet
+
+    ready, box = threading.Event(), {}
+
+    def serve() -> None:
+        async def go() -> None:
+            async with MockFleet(n=1, speedup=SPEEDUP) as f:
+                box.update(url=f.connection_strings[0], home=f.configs[0].home, stop=asyncio.Event(),
+                           loop=asyncio.get_running_loop())
+                ready.set()
+                await box["stop"].wait()
+
+        asyncio.run(go())
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    assert ready.wait(30)
+    out = tmp_path / "mock.json"
+    h = box["home"]
+    try:
+        rc = main(["calibrate", "--connect", box["url"], "--speedup", str(SPEEDUP), "--repeats", "1",
+                   "--origin", f"{h.lat_deg},{h.lon_deg},{h.alt_m}", "--out", str(out)])
+    finally:
+        box["loop"].call_soon_threadsafe(box["stop"].set)
+        t.join(30)
+    text = capsys.readouterr().out
+    assert rc == 0 and "horizontal" in text and "residuals rms" in text and str(out) in text
+    assert load_profile(out).flight.horizontal.speed_m_s == pytest.approx(2.0, rel=0.15)
+    assert main(["run", "--uavs", "1", "--fail-prob", "0", "--json", "--profile", str(out)]) == 0
+
+
+@pytest.mark.parametrize("argv,says", [
+    (["--uav", "0"], "--uav"), (["--repeats", "0"], "--repeats"), (["--speedup", "-1"], "--speedup"),
+    (["--out", ""], "--out"), (["--origin", "nowhere"], "--origin"),
+])
+def test_calibrate_refuses_bad_options_in_one_line(capsys, argv, says):
+    assert main(["calibrate", "--connect", "udpin:127.0.0.1:9", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err and "Traceback" not in err
