@@ -59,8 +59,8 @@ async def test_two_instances_with_one_system_id_are_refused_before_arming(shared
         cfg = MissionConfig(uavs=2, structure="gen:segments=1,layers=1,length=1.2", fail_prob=0.0, deconflict=False)
         pattern = r"two vehicles answer as system id 1" if shared else r"carries system id 1, not 2"
         with pytest.raises(MissionSetupError, match=pattern):
-            await asyncio.wait_for(fly(cfg, urls, speedup=SPEEDUP, origin=ORIGIN,
-                                       profile=FlightProfile(connect_timeout_s=15.0)), 60.0)
+            await asyncio.wait_for(fly(cfg, urls, speedup=SPEEDUP, origin=ORIGIN,  # (no 10 s wall floor on the wait)
+                                       profile=FlightProfile(connect_timeout_s=15.0, wall_floor_s=0.3)), 60.0)
         await asyncio.sleep(1.0)
         for k in (1, 2):
             hbs = watch.link(k).heartbeats
