@@ -510,3 +510,28 @@ async def test_two_autopilots_with_one_system_id_are_refused():
                 assert not v._armed
             finally:
                 await v.close()
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_an_unanswered_parameter_read_on_a_vehicle_heard_from_is_no_parameter_not_a_lost_vehicle():
+    """ArduCopter SITL answers no PARAM_REQUEST_READ for a name it lacks (SKM_GRASP_ACK): MAVSDK
+    says TIMEOUT, which the adapter translates to VehicleLost; while the vehicle is heard from
+    it is only a missing parameter (None); a silent vehicle is still lost."""
+    from types import SimpleNamespace
+
+    from skymason.vehicles.base import VehicleLost
+    from skymason.vehicles.clock import Clock
+    from skymason.vehicles.mavsdk_vehicle import MavsdkVehicle
+
+    v = MavsdkVehicle("udpin://127.0.0.1:0", 1, clock=Clock(1.0))
+    v._param = SimpleNamespace(get_param_float=None)
+
+    async def no_answer(what, fn, *args):
+        raise VehicleLost(1, f"{what}: no answer (TIMEOUT)")
+
+    v._call = no_answer
+    v._last_heard = v.clock.now()
+    assert await v._read_param("SKM_GRASP_ACK") is None
+    v._last_heard = v.clock.now() - 10 * v.link_timeout_s
+    with pytest.raises(VehicleLost, match="no telemetry"):
+        await v._read_param("SKM_GRASP_ACK")

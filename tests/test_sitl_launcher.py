@@ -67,3 +67,4 @@ def test_the_repository_default_is_the_shared_folder_next_to_it(monkeypatch):
     else:
         with pytest.raises(SitlError, match=str(expected)):
             sitl_binary()
+
