@@ -204,20 +204,25 @@ async def test_a_gps_failure_through_ardupilots_sim_parameters(tier: Tier) -> No
     Land) where it is and disarms it; the adapter sees it disarmed in flight (``grounded``), its
     robot retires and its airspace is given back, and UAVs 2 and 3 complete the wall; every
     UAV ends landed and disarmed, no separation loss among the UAVs in the air. The GPS is
-    switched back on afterwards (the EKF takes it again for the next mission)."""
+    switched back on once UAV 1 is grounded (the EKF takes it again for the next mission)."""
     cfg = _cfg()
     log = EventLog()
     since = time.monotonic()
     at_work = _when_working(log, 1)
 
+    grounded = asyncio.Event()
+    log.listeners.append(lambda rec: grounded.set() if rec["event"] == "grounded" and rec.get("uav") == 1 else None)
+
     async def fail_gps() -> None:
         await at_work.wait()
         await tier.watch.set_param(1, "SIM_GPS1_ENABLE", 0.0)
+        await grounded.wait()  # retired: the GPS back at once, so the EKF has it again by the next mission
+        await tier.watch.set_param(1, "SIM_GPS1_ENABLE", 1.0)
 
     fail = asyncio.ensure_future(fail_gps())
     try:
         r = await asyncio.wait_for(_fly(tier, cfg, "mavlink", log), 130.0)
-        await fail
+        await asyncio.wait_for(fail, 15.0)
         _each_brick_once(r, log)
         assert r.per_uav[0].lost and [e["uav"] for e in log if e["event"] == "grounded"] == [1]
         await _all_down(tier, range(1, N + 1), 60.0)
