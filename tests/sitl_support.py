@@ -179,13 +179,17 @@ class FirmwareWatch:
                    detail: list[Any] | None = None) -> tuple[int, float]:
         """Separation losses (pairs entering an overlap, counted once per entry) and the least
         distance-to-overlap metric (min horizontal distance while vertically within the height),
-        from the firmware's positions after ``since``, paired in bins of ``bin_s`` wall seconds."""
+        from the firmware's positions after ``since``, paired in bins of ``bin_s`` wall seconds.
+        Only UAVs in the air (more than 0.3 m above home) have a protected volume: one on the
+        ground (not yet up, landed, or put down by its failsafe) is not counted."""
         tracks: list[dict[int, tuple[float, float, float]]] = []
         for link in self.links:
             bins: dict[int, tuple[float, float, float]] = {}
             for s in link.positions:
-                if s.t >= since:
+                if s.t >= since and s.relative_alt_m > 0.3:
                     bins[int(s.t / bin_s)] = s.ned
+                elif s.t >= since:
+                    bins.pop(int(s.t / bin_s), None)
             tracks.append(bins)
         losses, min_h = 0, math.inf
         for i in range(len(tracks)):
