@@ -134,6 +134,7 @@ class MavsdkVehicle(MavlinkActions):
         self._position: Any = None  # latest mavsdk Position
         self._armed = False
         self._landing = False  # land()/land_here() asked: a disarm is the landing's end (else VehicleGrounded)
+        self._armed_in_flight = False  # telemetry said armed since take-off
         self._battery_pct: float | None = None
         self._tunnel: list[Any] = []
         self._acks: dict[int, int] = {}  # command id -> MAV_RESULT of its last COMMAND_ACK
@@ -248,8 +249,13 @@ class MavsdkVehicle(MavlinkActions):
     def _check_alive(self) -> None:
         if self.clock.now() - self._last_heard > self.link_timeout_s:
             raise VehicleLost(self.uav_id, f"no telemetry for {self.link_timeout_s:g} s")
-        if self._started and not self._landing and not self._armed:
-            raise VehicleGrounded(self.uav_id, grounded_message())
+        if self._started and not self._landing:
+            # grounded: seen armed in flight, then disarmed (only the change counts, as in the
+            # pymavlink adapter: an autopilot that never reports armed is not grounded)
+            if self._armed:
+                self._armed_in_flight = True
+            elif self._armed_in_flight:
+                raise VehicleGrounded(self.uav_id, grounded_message())
 
     def _translate(self, exc: BaseException, what: str) -> VehicleError:
         """A MAVSDK exception as a skymason one (VehicleLost if no answer came)."""
