@@ -1,0 +1,132 @@
+"""Issue 21's figures: skymason on ArduCopter SITL through the site process.
+
+Three SITL instances (real ArduPilot firmware, :class:`~skymason.mission.sitl.SitlFleet`,
+homes where the mission's plan starts each UAV), the site process
+(:class:`~skymason.worksite.SiteProcess`) watching every instance on its SERIAL1 and deciding
+every grasp with the failure probability p, and skymason flying the mission with the default
+options (deconfliction on) plus ``--grasp sensor --site`` (the site's grasp sensor and, for the
+communication-less strategy, its observation of the wall). Per strategy and seed:
+
+- *completion as the site saw it*: the site's wall holds every brick, each placed once;
+- *separation losses* measured by the site from the firmware's own positions (not the mission's);
+- the makespan flown against the simulator's prediction of the same mission (same structure,
+  strategy, p and seed) with the duration profile ``calibrate`` measured on SITL
+  (``bench/profiles/arducopter-sitl-x5.json`` unless ``--profile``), and with the defaults.
+  The mission itself flies with that profile (``run --profile``: its beliefs from the vehicle).
+
+    .venv/bin/python bench/sitl_campaign.py                      # 2 strategies x 5 seeds, p 0.25
+    .venv/bin/python bench/sitl_campaign.py --seeds 1 --strategies centralized --json
+
+Takes about 1.5 minutes of wall time per mission on two cores (speed-up 5, icuas2020).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from skymason.mission.config import MissionConfig  # noqa: E402
+from skymason.mission.duration_profile import load_profile  # noqa: E402
+from skymason.mission.events import EventLog  # noqa: E402
+from skymason.mission.mavlink_backend import fly, mock_layout  # noqa: E402
+from skymason.mission.prepared import prepare  # noqa: E402
+from skymason.mission.runner import simulate  # noqa: E402
+from skymason.mission.sitl import SitlFleet, free_udp_ports, mission_homes, sitl_unavailable  # noqa: E402
+from skymason.planner.separation import Separation  # noqa: E402
+from skymason.vehicles.clock import Clock  # noqa: E402
+from skymason.vehicles.flight_profile import FlightProfile  # noqa: E402
+from skymason.vehicles.geo import DEFAULT_HOME  # noqa: E402
+from skymason.worksite import SiteProcess, WorkSite  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_PROFILE = ROOT / "bench" / "profiles" / "arducopter-sitl-x5.json"
+
+
+async def one_strategy(strategy: str, seeds: list[int], a: argparse.Namespace) -> list[dict[str, Any]]:
+    prof = load_profile(a.profile)
+    base = MissionConfig(structure=a.structure, uavs=a.uavs, strategy=strategy, fail_prob=a.p, seed=seeds[0])
+    [site_port] = free_udp_ports(1)
+    rows = []
+    async with SitlFleet(mission_homes(base, DEFAULT_HOME), speedup=a.speedup, serial1=[site_port] * a.uavs) as fleet:
+        for seed in seeds:
+            cfg = prof.apply(MissionConfig(structure=a.structure, uavs=a.uavs, strategy=strategy, fail_prob=a.p, seed=seed))
+            [listen] = free_udp_ports(1)
+            work = WorkSite(mock_layout(cfg, prepare(cfg)).site, fail_prob=a.p, seed=seed)
+            log = EventLog()
+            t0 = time.time()
+            async with SiteProcess(work, DEFAULT_HOME, [f"udpin:127.0.0.1:{site_port}"], f"udpout:127.0.0.1:{listen}",
+                                   clock=Clock(a.speedup),
+                                   separation=Separation(cfg.separation_m, cfg.separation_height_m)) as site:
+                r = await fly(cfg, fleet.urls, backend="mavlink", speedup=a.speedup, origin=DEFAULT_HOME, log=log,
+                              profile=FlightProfile(grasp="sensor"), site=f"udpin:127.0.0.1:{listen}")
+                await asyncio.sleep(1.0)  # the last positions of the landing reach the site
+                seen = site.summary()
+            ids = [p.brick_id for p in work.site.placements]
+            built = sorted(ids) == sorted(s.brick_id for s in work.site.slots) and len(ids) == len(set(ids))
+            # (the simulator runs its own virtual-time loop: in a thread, beside this one)
+            predicted = (await asyncio.to_thread(simulate, cfg)).makespan_s
+            default = (await asyncio.to_thread(simulate, MissionConfig(structure=a.structure, uavs=a.uavs,
+                                                                       strategy=strategy, fail_prob=a.p,
+                                                                       seed=seed))).makespan_s
+            flown = r.makespan_s
+            row = {"strategy": strategy, "seed": seed, "complete": bool(r.complete), "built_as_site_saw": built,
+                   "site_placed": seen["placed"], "bricks": seen["bricks"], "site_dropped": seen["dropped"],
+                   "separation_losses": seen.get("separation_losses"), "min_separation_m": seen.get("min_separation_m"),
+                   "flown_s": None if flown is None else round(flown, 1),
+                   "predicted_s": None if predicted is None else round(predicted, 1),
+                   "predicted_default_s": None if default is None else round(default, 1),
+                   "error_pct": None if not (flown and predicted) else round(100 * (predicted - flown) / flown, 1),
+                   "error_default_pct": None if not (flown and default) else round(100 * (default - flown) / flown, 1),
+                   "lost": [u.uav_id for u in r.per_uav if u.lost], "wall_s": round(time.time() - t0, 1)}
+            rows.append(row)
+            if not a.json:
+                print(f"{strategy:13s} seed {seed}: site {seen['placed']}/{seen['bricks']} "
+                      f"({'built' if built else 'NOT built'}), dropped {seen['dropped']}, separation losses "
+                      f"{row['separation_losses']} (closest {row['min_separation_m']} m); flown {row['flown_s']} s, "
+                      f"predicted {row['predicted_s']} s ({row['error_pct']:+} %), default model "
+                      f"{row['predicted_default_s']} s ({row['error_default_pct']:+} %)  [{row['wall_s']:.0f} s wall]",
+                      flush=True)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--strategies", default="centralized,decentralized")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--p", type=float, default=0.25)
+    ap.add_argument("--uavs", type=int, default=3)
+    ap.add_argument("--structure", default="icuas2020")
+    ap.add_argument("--speedup", type=float, default=5.0)
+    ap.add_argument("--profile", default=str(DEFAULT_PROFILE))
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    why = sitl_unavailable()
+    if why is not None:
+        print(f"sitl_campaign: ArduPilot SITL unavailable: {why}", file=sys.stderr)
+        return 2
+    rows: list[dict[str, Any]] = []
+    for strategy in a.strategies.split(","):
+        rows += asyncio.run(one_strategy(strategy, list(range(a.seeds)), a))
+    if a.json:
+        print(json.dumps(rows))
+        return 0
+    for strategy in a.strategies.split(","):
+        mine = [r for r in rows if r["strategy"] == strategy]
+        errs = [abs(r["error_pct"]) for r in mine if r["error_pct"] is not None]
+        print(f"{strategy}: built as the site saw it {sum(r['built_as_site_saw'] for r in mine)}/{len(mine)}; "
+              f"separation losses {sum(r['separation_losses'] or 0 for r in mine)}; "
+              f"|predicted - flown| / flown median {statistics.median(errs) if errs else float('nan'):.1f} % "
+              f"(max {max(errs) if errs else float('nan'):.1f} %)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
