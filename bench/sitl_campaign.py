@@ -13,6 +13,9 @@ communication-less strategy, its observation of the wall). Per strategy and seed
   strategy, p and seed) with the duration profile ``calibrate`` measured on SITL
   (``bench/profiles/arducopter-sitl-x5.json`` unless ``--profile``), and with the defaults.
   The mission itself flies with that profile (``run --profile``: its beliefs from the vehicle).
+  At p > 0 the site and the simulator draw a seed's failures differently, so one seed's two
+  makespans are two draws: the summary compares the flown median with the simulator's median
+  over ``--sim-seeds`` seeds.
 
     .venv/bin/python bench/sitl_campaign.py                      # 2 strategies x 5 seeds, p 0.25
     .venv/bin/python bench/sitl_campaign.py --seeds 1 --strategies centralized --json
@@ -106,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--structure", default="icuas2020")
     ap.add_argument("--speedup", type=float, default=5.0)
     ap.add_argument("--profile", default=str(DEFAULT_PROFILE))
+    ap.add_argument("--sim-seeds", type=int, default=100, help="simulated seeds behind the expected makespan")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     why = sitl_unavailable()
@@ -120,12 +124,24 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for strategy in a.strategies.split(","):
         mine = [r for r in rows if r["strategy"] == strategy]
-        errs = [abs(r["error_pct"]) for r in mine if r["error_pct"] is not None]
+        flown = [r["flown_s"] for r in mine if r["flown_s"] is not None]
+        expected = expected_makespan(a, strategy)
+        med = statistics.median(flown) if flown else float("nan")
         print(f"{strategy}: built as the site saw it {sum(r['built_as_site_saw'] for r in mine)}/{len(mine)}; "
-              f"separation losses {sum(r['separation_losses'] or 0 for r in mine)}; "
-              f"|predicted - flown| / flown median {statistics.median(errs) if errs else float('nan'):.1f} % "
-              f"(max {max(errs) if errs else float('nan'):.1f} %)")
+              f"separation losses {sum(r['separation_losses'] or 0 for r in mine)}; flown median {med:.1f} s over "
+              f"{len(flown)} seeds, simulator median {expected:.1f} s over {a.sim_seeds} seeds with the profile "
+              f"({100 * (expected - med) / med:+.1f} %)")
     return 0
+
+
+def expected_makespan(a: argparse.Namespace, strategy: str) -> float:
+    """The simulator's median makespan over ``a.sim_seeds`` seeds with the profile: at p > 0 a
+    seed's failures are drawn by the site there and by the simulator here, differently, so one
+    seed's flown and simulated makespans are two draws; their medians are what compare."""
+    prof = load_profile(a.profile)
+    got = [simulate(prof.apply(MissionConfig(structure=a.structure, uavs=a.uavs, strategy=strategy, fail_prob=a.p,
+                                             seed=s))).makespan_s for s in range(a.sim_seeds)]
+    return statistics.median(m for m in got if m is not None)
 
 
 if __name__ == "__main__":
