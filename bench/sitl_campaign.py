@@ -70,7 +70,11 @@ async def one_strategy(strategy: str, seeds: list[int], a: argparse.Namespace) -
                                    separation=Separation(cfg.separation_m, cfg.separation_height_m)) as site:
                 r = await fly(cfg, fleet.urls, backend="mavlink", speedup=a.speedup, origin=DEFAULT_HOME, log=log,
                               profile=FlightProfile(grasp="sensor"), site=f"udpin:127.0.0.1:{listen}")
-                await asyncio.sleep(1.0)  # the last positions of the landing reach the site
+                # the next mission starts from the ground: wait (the site watches the firmware's
+                # HEARTBEATs) until every UAV has landed and disarmed after its RTL
+                still = await site.wait_all_disarmed(120.0)
+                if still:
+                    print(f"  UAV(s) {still} still armed 120 s after the mission", file=sys.stderr)
                 seen = site.summary()
             ids = [p.brick_id for p in work.site.placements]
             built = sorted(ids) == sorted(s.brick_id for s in work.site.slots) and len(ids) == len(set(ids))
@@ -88,16 +92,27 @@ async def one_strategy(strategy: str, seeds: list[int], a: argparse.Namespace) -
                    "predicted_default_s": None if default is None else round(default, 1),
                    "error_pct": None if not (flown and predicted) else round(100 * (predicted - flown) / flown, 1),
                    "error_default_pct": None if not (flown and default) else round(100 * (default - flown) / flown, 1),
-                   "lost": [u.uav_id for u in r.per_uav if u.lost], "wall_s": round(time.time() - t0, 1)}
+                   "lost": [u.uav_id for u in r.per_uav if u.lost], "end_reason": r.end_reason,
+                   "wall_s": round(time.time() - t0, 1)}
+            if a.events:
+                await asyncio.to_thread(write_events, log, Path(a.events) / f"{strategy}-seed{seed}.jsonl")
             rows.append(row)
             if not a.json:
+                def pct(v: float | None) -> str:
+                    return "-" if v is None else f"{v:+} %"
+
                 print(f"{strategy:13s} seed {seed}: site {seen['placed']}/{seen['bricks']} "
-                      f"({'built' if built else 'NOT built'}), dropped {seen['dropped']}, separation losses "
-                      f"{row['separation_losses']} (closest {row['min_separation_m']} m); flown {row['flown_s']} s, "
-                      f"predicted {row['predicted_s']} s ({row['error_pct']:+} %), default model "
-                      f"{row['predicted_default_s']} s ({row['error_default_pct']:+} %)  [{row['wall_s']:.0f} s wall]",
+                      f"({'built' if built else 'NOT built: ' + str(r.end_reason)}), dropped {seen['dropped']}, "
+                      f"separation losses {row['separation_losses']} (closest {row['min_separation_m']} m); flown "
+                      f"{row['flown_s']} s, predicted {row['predicted_s']} s ({pct(row['error_pct'])}), default model "
+                      f"{row['predicted_default_s']} s ({pct(row['error_default_pct'])})  [{row['wall_s']:.0f} s wall]",
                       flush=True)
     return rows
+
+
+def write_events(log: EventLog, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    log.write(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speedup", type=float, default=5.0)
     ap.add_argument("--profile", default=str(DEFAULT_PROFILE))
     ap.add_argument("--sim-seeds", type=int, default=100, help="simulated seeds behind the expected makespan")
+    ap.add_argument("--events", default=None, metavar="DIR", help="write each mission's event log here")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     why = sitl_unavailable()

@@ -284,19 +284,18 @@ def add_calibrate_parser(sub: Any) -> argparse.ArgumentParser:
                    help="site origin (default: the vehicle's home; the pattern flies around its take-off point)")
     p.add_argument("--out", default="duration-profile.json", metavar="FILE",
                    help="the profile file, .json or .yaml (default: duration-profile.json)")
-    p.add_argument("--repeats", type=int, default=1, metavar="N", help="times each leg is flown (default: 2)")
+    p.add_argument("--repeats", type=int, default=1, metavar="N", help="times each leg is flown (default: 1)")
     p.add_argument("--json", action="store_true", help="print the profile as JSON")
     return p
 
 
-def cmd_calibrate(a: argparse.Namespace) -> int:
+def cmd_calibrate(a: argparse.Namespace, origin: Any, speedup: float) -> int:
+    """``skymason calibrate`` with its parsed options ``a``, the parsed ``--origin`` and
+    ``--speedup`` (the CLI's, :mod:`skymason.mission.cli`: this module imports nothing of it)."""
     import asyncio
     import json
     from dataclasses import replace
-    from pathlib import Path
 
-    from skymason.mission.cli import _origin
-    from skymason.mission.cli_options import _check_writable, _speedup
     from skymason.vehicles.base import VehicleError
 
     if not 1 <= a.uav <= 250:
@@ -305,12 +304,10 @@ def cmd_calibrate(a: argparse.Namespace) -> int:
         raise ConfigError(f"--repeats: 1..20, got {a.repeats}")
     if not a.out.strip() or "\0" in a.out:
         raise ConfigError("--out: needs a file name")
-    _check_writable("out", Path(a.out))
-    speedup = _speedup(a, 1.0)
     say = (lambda s: None) if a.json else (lambda s: print(f"calibrate: {s}", file=sys.stderr))
     try:
         prof, _ = asyncio.run(calibrate(a.connect, backend=a.backend, uav=a.uav, speedup=speedup,
-                                        origin=_origin(a.origin), pattern=replace(PATTERN, repeats=a.repeats), say=say))
+                                        origin=origin, pattern=replace(PATTERN, repeats=a.repeats), say=say))
     except VehicleError as exc:
         raise ConfigError(f"calibration flight failed: {exc}") from None
     out = prof.save(a.out)

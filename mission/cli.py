@@ -570,9 +570,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def cmd_calibrate(a: argparse.Namespace) -> int:
-    from skymason.mission.calibrate import cmd_calibrate as run
+    from pathlib import Path
 
-    return run(a)
+    from skymason.mission.calibrate import cmd_calibrate as run
+    from skymason.mission.cli_options import _check_writable, _speedup
+
+    origin = _origin(a.origin)
+    if a.out.strip() and "\0" not in a.out:
+        _check_writable("out", Path(a.out))
+    return run(a, origin, _speedup(a, 1.0))
 
 
 def cmd_site(a: argparse.Namespace) -> int:

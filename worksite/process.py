@@ -42,6 +42,7 @@ refused with one log line, never a traceback (:attr:`~skymason.vehicles.mavlink_
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 from collections.abc import Sequence
@@ -183,6 +184,7 @@ class SiteProcess:
         self._payloads: list[tuple[int, bytes]] = []
         self.monitor: SeparationMonitor | None = None if separation is None else SeparationMonitor(separation)
         self._in_air: set[int] = set()
+        self._armed_changed = asyncio.Event()
 
     # -- life -----------------------------------------------------------------------------------
     async def start(self) -> SiteProcess:
@@ -224,6 +226,22 @@ class SiteProcess:
         await self.close()
 
     # -- watching -------------------------------------------------------------------------------
+    def armed_uavs(self) -> list[int]:
+        """The watched vehicles whose last HEARTBEAT said armed (in the air, or about to be)."""
+        return sorted(k for k, w in self._watched.items() if w.armed)
+
+    async def wait_all_disarmed(self, timeout_s: float) -> list[int]:
+        """Wait up to ``timeout_s`` wall seconds until no watched vehicle's HEARTBEAT says
+        armed (every one landed and disarmed); returns those still armed."""
+        async def settle() -> None:
+            while self.armed_uavs():
+                self._armed_changed.clear()
+                await self._armed_changed.wait()
+
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(settle(), timeout_s)
+        return self.armed_uavs()
+
     @property
     def vehicles(self) -> tuple[int, ...]:
         """The system ids of the vehicles watched (heard on a watch link), in order."""
@@ -237,7 +255,10 @@ class SiteProcess:
         if t == "HEARTBEAT":
             w0 = self._watched.get(sysid)
             if w0 is not None:
-                w0.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+                armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+                if armed != w0.armed:
+                    w0.armed = armed
+                    self._armed_changed.set()
             if msg.type != _GCS and sysid not in self._watched:
                 link = next((lk for lk in self._watch_links if lk.systems.get(sysid) is s), None)
                 if link is not None:
