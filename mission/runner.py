@@ -22,7 +22,7 @@ from skymason.planner.centralized import CentralizedPlanner
 from skymason.planner.durations import slot_approach, stock_hover
 from skymason.planner.geometry import Ned
 from skymason.planner.airspace import AirspacePlan, AirspaceReservations
-from skymason.planner.lanes import LanePlan
+from skymason.planner.lanes import FLAG_M, LanePlan, slot_for_flag
 from skymason.planner.separation import Separation, SeparationLoss, SeparationMonitor
 from skymason.planner.structure import Structure
 from skymason.mission.centralized_robot import run_centralized_robot
@@ -109,14 +109,25 @@ def deconfliction_plan(cfg: MissionConfig, prep: Prepared, n: int, margin_m: flo
                        slot_s: float) -> AirspacePlan | LanePlan:
     """The site's deconfliction plan for ``n`` UAVs: the communication-less strategy's lanes
     and turns (:mod:`skymason.planner.lanes`; ``slot_s`` must outlast the lag of the UAVs' view of each
-    other), else the centralized airspace plan (:mod:`skymason.planner.airspace`). Its pads and spawn
+    other, and is made longer if half of it does not outlast their descent to the flag point:
+    :func:`flag_descent_s`), else the centralized airspace plan (:mod:`skymason.planner.airspace`). Its pads and spawn
     points are where the vehicles pick and start."""
     sep = Separation(cfg.separation_m, cfg.separation_height_m)
     if cfg.strategy == "decentralized":
         return LanePlan(prep.structure, n, sep, approach_m=prep.model.approach_m, hover_m=prep.model.hover_m,
-                        margin_m=margin_m, slot_s=slot_s)
+                        margin_m=margin_m, slot_s=slot_for_flag(slot_s, flag_descent_s(cfg)))
     return AirspacePlan(prep.structure, n, sep, margin_m=margin_m, approach_m=prep.model.approach_m,
                         hover_m=prep.model.hover_m)
+
+
+def flag_descent_s(cfg: MissionConfig) -> float:
+    """How long the UAVs take to go down the half metre from where they wait to their flag point
+    (:data:`~skymason.planner.lanes.FLAG_M`), by the durations they fly: the measured flight model
+    (acceleration and settling), else a straight line at cruise speed. The lanes' slot is made
+    long enough for it (:func:`~skymason.planner.lanes.slot_for_flag`)."""
+    if cfg.flight_model is not None:
+        return cfg.flight_model.leg_s(0.0, FLAG_M)
+    return FLAG_M / cfg.cruise_speed_m_s
 
 
 def _site_camera(site: SimulatedSite, clock: Clock) -> Callable[[], dict[int, Ned]]:

@@ -32,12 +32,15 @@ channel as the wall's: where the bricks are, and where the UAVs in the air are).
   keeps alike: GPS time). A UAV with a brick to place decides early in a slot (its first
   quarter): if nobody it sees in the zone may come in the way of its visit, it goes down half
   a metre from where it waits, to its *flag point* (in the zone, so seen by all; still a
-  protected height above every approach point, so in nobody's way). It must be there within three quarters of the slot (else back up). At the slot's end
-  it looks again: every UAV that decided in the same slot and went on is at its flag point by
-  then, and seen, as long as a quarter of a slot outlasts what the observation lags behind. It
-  goes on unless one seen in the way was in the zone already when it decided, or decided in
-  the same slot and has the priority (:meth:`LanePlan.rank`: the UAV whose turn the slot is
-  first, UAV 1, 2, ..., n in turn); else back up, and another slot. A UAV stopped on its way
+  protected height above every approach point, so in nobody's way). It must be there within
+  three quarters of the slot (else back up): half a slot must outlast that descent as the
+  vehicle flies it, acceleration and settling included (:func:`slot_for_flag`), else no UAV is
+  ever there in time and none ever goes in. At the slot's end it looks again: every UAV that
+  decided in the same slot and went on is at its flag point by then, and seen, as long as a
+  quarter of a slot outlasts what the observation lags behind. It goes on unless one seen in
+  the way was in the zone already when it decided, or decided in the same slot and has the
+  priority (:meth:`LanePlan.rank`: the UAV whose turn the slot is first, UAV 1, 2, ..., n in
+  turn); else back up, and another slot. A UAV stopped on its way
   to the flag point (an outage) is thus never in anybody's way, and one stopped past it is
   seen and waited out (or worked around, far enough from it).
 - A UAV goes in only for a brick it saw open and with every dependency on the wall a quarter
@@ -60,11 +63,31 @@ from skymason.planner.geometry import Ned
 from skymason.planner.separation import DEFAULT_SEPARATION, Separation
 from skymason.planner.structure import Brick, Structure
 
-__all__ = ["LanePlan", "FLAG_M", "Piece", "lane_axes", "lane_pads", "pieces_conflict"]
+__all__ = ["LanePlan", "FLAG_M", "Piece", "lane_axes", "lane_pads", "pieces_conflict", "slot_for_flag"]
 
 FLAG_M = 0.5
 """How far below its holding point a UAV's flag point is (metres): in the zone (which starts
 0.3 m below the holding altitude), a protected height above every approach point."""
+
+
+def slot_for_flag(slot_s: float, flag_s: float, step_s: float = 0.25) -> float:
+    """The decision slot to use, at least ``slot_s``, for UAVs that take ``flag_s`` seconds
+    (their own duration model: acceleration and settling included) to go down from where they
+    wait to their flag point. A UAV decides in a slot's first quarter and must be at its flag
+    point three quarters into it (:meth:`LanePlan.decided_in_time`): half a slot must outlast
+    the descent, or no UAV ever gets there in time and none ever goes in. Longer than
+    ``slot_s`` only if it has to be, then rounded up to a multiple of ``step_s``.
+
+    >>> slot_for_flag(1.0, 0.25), slot_for_flag(1.0, 0.93), slot_for_flag(4.0, 0.93)
+    (1.0, 2.0, 4.0)
+    """
+    if not (math.isfinite(flag_s) and flag_s >= 0):
+        raise ValueError(f"a descent to the flag point takes a finite time, got {flag_s!r}")
+    need = 2.0 * flag_s
+    if need <= slot_s - 1e-6:
+        return slot_s
+    return max(slot_s, math.ceil((need + 1e-6) / step_s) * step_s)
+
 
 Piece = tuple[float, float, float, float, float, float]
 """Part of a swept volume: the horizontal segment ``(north1, east1, north2, east2)`` (a point

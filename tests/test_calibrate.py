@@ -8,8 +8,10 @@ import json
 import math
 import random
 import re
+from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from skymason.mission.calibrate import Leg, Measurements, Pattern, calibrate, fit
 from skymason.mission.cli import main
@@ -176,6 +178,53 @@ def test_run_profile_changes_the_planners_beliefs_and_the_simulators_durations(t
     assert profiled["makespan_s"] > 1.5 * default["makespan_s"]
     assert profiled["expected_lower_bound_s"] > default["expected_lower_bound_s"]
     assert profiled["makespan_s"] == pytest.approx(simulate(mine).makespan_s)
+
+
+# -- the communication-less lanes with a measured flight model -------------------------------------
+SITL_PROFILE = Path(__file__).resolve().parent.parent / "bench" / "profiles" / "arducopter-sitl-x5.json"
+
+
+@pytest.mark.parametrize("fail_prob", [0.0, 0.25])
+def test_the_communication_less_simulation_with_the_sitl_profile_completes(fail_prob):
+    """ArduCopter SITL's vertical axis (1.5 m/s, 0.9 m/s²) takes 0.93 s down the half metre to the
+    flag point: more than the three quarters of the simulator's 1 s slot a UAV has to get there,
+    so no UAV ever went in and the mission stalled with nothing placed. The slot is made long
+    enough for the vehicles' own descent."""
+    cfg = load_profile(SITL_PROFILE).apply(MissionConfig(structure="icuas2020", uavs=3, fail_prob=fail_prob,
+                                                         strategy="decentralized", seed=0))
+    r = simulate(cfg)
+    assert r.complete and r.end_reason == "complete", r.end_reason
+    assert r.separation_losses == 0 and r.summary()["premature_placements"] == 0
+    assert 400.0 < r.makespan_s < 800.0  # flown on SITL: 550.8 s
+
+
+def test_the_lanes_slot_leaves_half_of_it_for_the_descent_to_the_flag_point():
+    from skymason.mission.runner import SIMULATED_SLOT_S, deconfliction_plan, flag_descent_s, simulated_margin_m
+    from skymason.planner.lanes import FLAG_M
+
+    sitl = load_profile(SITL_PROFILE).apply(MissionConfig(structure=SHORT, uavs=2, strategy="decentralized"))
+    plain = MissionConfig(structure=SHORT, uavs=2, strategy="decentralized")
+    for cfg, slot in ((plain, SIMULATED_SLOT_S), (sitl, 2.0)):
+        plan = deconfliction_plan(cfg, prepare(cfg), 2, simulated_margin_m(cfg), SIMULATED_SLOT_S)
+        assert plan.slot_s == slot  # the defaults' 1 s kept; longer only when it must be
+        late = plan.slot_s / 4 + flag_descent_s(cfg)  # decided as late as a UAV may, there when the model says
+        assert plan.decided_in_time(1, 0.0, late)
+    assert flag_descent_s(sitl) == pytest.approx(sitl.flight_model.leg_s(0.0, FLAG_M))
+    assert flag_descent_s(sitl) > 0.75  # too long for the 1 s slot
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(0.3, 3.0), st.floats(0.0, 3.0), st.floats(-0.5, 1.0), st.floats(0.5, 6.0), st.floats(0.0, 1.0),
+       st.floats(0.0, 0.25))
+def test_the_communication_less_simulation_completes_whatever_the_flight_model(v_speed, v_inv_accel, v_settle,
+                                                                              h_speed, h_inv_accel, fail_prob):
+    """Whatever the vehicles' accelerations, speeds and settling, the lanes' turns let them in."""
+    flight = FlightModel(AxisModel(h_speed, h_inv_accel, 0.1, 0.3), AxisModel(v_speed, v_inv_accel, v_settle, v_settle))
+    cfg = DurationProfile(flight, 2.0, 2.0, hold_s=0.5).apply(
+        MissionConfig(structure=SHORT, uavs=2, fail_prob=fail_prob, strategy="decentralized", seed=1))
+    r = simulate(cfg)
+    assert r.complete, (r.end_reason, flight)
+    assert r.separation_losses == 0
 
 
 # -- calibrate against the mock --------------------------------------------------------------------
