@@ -170,12 +170,12 @@ class MockProcess:
 
 
 @contextlib.asynccontextmanager
-async def standalone_mock(tmp_path: Path, n: int, *args: str) -> AsyncIterator[MockProcess]:
+async def standalone_mock(tmp_path: Path, n: int, *args: str, speedup: float = SPEEDUP) -> AsyncIterator[MockProcess]:
     """``skymason mock-autopilot`` as a subprocess on free loopback ports; its banner read,
     its stdout drained; stopped with SIGTERM (its summary JSON written then)."""
     summary = tmp_path / "mock.json"
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "skymason.mission", "mock-autopilot", "--vehicles", str(n), "--speedup", str(SPEEDUP),
+        sys.executable, "-m", "skymason.mission", "mock-autopilot", "--vehicles", str(n), "--speedup", str(speedup),
         "--bind-port-base", "0", "--target-port", "0", "--gcs-port", "0", "--summary-json", str(summary), *args,
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     assert proc.stdout is not None
@@ -209,12 +209,13 @@ async def standalone_mock(tmp_path: Path, n: int, *args: str) -> AsyncIterator[M
             await asyncio.wait_for(drain, timeout=10)
 
 
-async def run_mission(mock: MockProcess, n: int, *args: str, timeout_s: float) -> tuple[int, dict, str]:
+async def run_mission(mock: MockProcess, n: int, *args: str, timeout_s: float,
+                      speedup: float = SPEEDUP) -> tuple[int, dict, str]:
     """``skymason run --backend mavlink`` on the mock's vehicles (``udpout:`` to each one's port)."""
     connect = [a for k in sorted(mock.banner.ports) for a in ("--connect", f"udpout:127.0.0.1:{mock.banner.ports[k]}")]
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "skymason.mission", "run", "--backend", "mavlink", "--uavs", str(n),
-        "--speedup", str(SPEEDUP), "--origin", mock.banner.origin, *connect, "--json", *args,
+        "--speedup", str(speedup), "--origin", mock.banner.origin, *connect, "--json", *args,
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         out, err = await asyncio.wait_for(proc.communicate(), timeout=timeout_s)
@@ -227,13 +228,14 @@ async def run_mission(mock: MockProcess, n: int, *args: str, timeout_s: float) -
 
 
 async def fly_deconflicted(tmp_path: Path, n: int, p: float, seed: int, timeout_s: float,
-                           strategy: str = "centralized") -> None:
+                           strategy: str = "centralized", speedup: float = SPEEDUP) -> None:
     common = ["--fail-prob", str(p), "--seed", str(seed), "--strategy", strategy]
-    async with standalone_mock(tmp_path, n, *common) as mock:
+    async with standalone_mock(tmp_path, n, *common, speedup=speedup) as mock:
         plan = the_plan(n, strategy)
         assert all(close(mock.banner.spawns[k], plan.spawn(k).as_tuple()) for k in range(1, n + 1)), mock.banner
         events = tmp_path / "events.jsonl"
-        rc, r, err = await run_mission(mock, n, "--deconflict", *common, "--events", str(events), timeout_s=timeout_s)
+        rc, r, err = await run_mission(mock, n, "--deconflict", *common, "--events", str(events), timeout_s=timeout_s,
+                                       speedup=speedup)
     summary = mock.summary()
     out = "".join(mock.lines)
     if not (rc == 0 and r["complete"]):  # what the mission did last, and each UAV's state: enough to find a stall
@@ -272,6 +274,8 @@ async def test_standalone_mock_and_skymason_run_communication_less(tmp_path):
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("p, seed", [(0.0, 0), (0.25, 2)])
 async def test_standalone_mock_and_skymason_run_ten_uavs(tmp_path, p, seed):
-    """The same with 10 vehicles (~20 s of wall time each; a mission stalled by the
-    deconfliction ends at its own time limit, ~95 s, and fails here saying so)."""
-    await fly_deconflicted(tmp_path, 10, p, seed, timeout_s=240)
+    """The same with 10 vehicles (~35 s of wall time each; a mission stalled by the
+    deconfliction ends at its own time limit and fails here saying so). At half the speed-up:
+    one mock process emulating ten vehicles at x20 on a loaded two-core machine fell behind
+    its own commands (CI: no COMMAND_ACK for the take-off from any of the ten)."""
+    await fly_deconflicted(tmp_path, 10, p, seed, timeout_s=280, speedup=10)
