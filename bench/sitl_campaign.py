@@ -53,14 +53,19 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PROFILE = ROOT / "bench" / "profiles" / "arducopter-sitl-x5.json"
 
 
+def mission(a: argparse.Namespace, strategy: str, seed: int) -> MissionConfig:
+    """The campaign's mission for ``strategy`` and ``seed`` (the defaults otherwise: deconflicted)."""
+    return MissionConfig(structure=a.structure, uavs=a.uavs, strategy=strategy, fail_prob=a.p, seed=seed)
+
+
 async def one_strategy(strategy: str, seeds: list[int], a: argparse.Namespace) -> list[dict[str, Any]]:
     prof = load_profile(a.profile)
-    base = MissionConfig(structure=a.structure, uavs=a.uavs, strategy=strategy, fail_prob=a.p, seed=seeds[0])
+    base = mission(a, strategy, seeds[0])
     [site_port] = free_udp_ports(1)
     rows = []
     async with SitlFleet(mission_homes(base, DEFAULT_HOME), speedup=a.speedup, serial1=[site_port] * a.uavs) as fleet:
         for seed in seeds:
-            cfg = prof.apply(MissionConfig(structure=a.structure, uavs=a.uavs, strategy=strategy, fail_prob=a.p, seed=seed))
+            cfg = prof.apply(mission(a, strategy, seed))
             [listen] = free_udp_ports(1)
             work = WorkSite(mock_layout(cfg, prepare(cfg)).site, fail_prob=a.p, seed=seed)
             log = EventLog()
@@ -80,9 +85,7 @@ async def one_strategy(strategy: str, seeds: list[int], a: argparse.Namespace) -
             built = sorted(ids) == sorted(s.brick_id for s in work.site.slots) and len(ids) == len(set(ids))
             # (the simulator runs its own virtual-time loop: in a thread, beside this one)
             predicted = (await asyncio.to_thread(simulate, cfg)).makespan_s
-            default = (await asyncio.to_thread(simulate, MissionConfig(structure=a.structure, uavs=a.uavs,
-                                                                       strategy=strategy, fail_prob=a.p,
-                                                                       seed=seed))).makespan_s
+            default = (await asyncio.to_thread(simulate, mission(a, strategy, seed))).makespan_s
             flown = r.makespan_s
             row = {"strategy": strategy, "seed": seed, "complete": bool(r.complete), "built_as_site_saw": built,
                    "site_placed": seen["placed"], "bricks": seen["bricks"], "site_dropped": seen["dropped"],
@@ -155,8 +158,7 @@ def expected_makespan(a: argparse.Namespace, strategy: str) -> float:
     seed's failures are drawn by the site there and by the simulator here, differently, so one
     seed's flown and simulated makespans are two draws; their medians are what compare."""
     prof = load_profile(a.profile)
-    got = [simulate(prof.apply(MissionConfig(structure=a.structure, uavs=a.uavs, strategy=strategy, fail_prob=a.p,
-                                             seed=s))).makespan_s for s in range(a.sim_seeds)]
+    got = [simulate(prof.apply(mission(a, strategy, s))).makespan_s for s in range(a.sim_seeds)]
     return statistics.median(m for m in got if m is not None)
 
 

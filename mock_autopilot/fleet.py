@@ -436,7 +436,7 @@ class MockFleet:
         system ids), the open ones included."""
         if self.airspace is None:
             return []
-        return sorted([*self.airspace.losses, *self.airspace._open.values()], key=lambda x: x.start_s)
+        return self.airspace.all_losses
 
     @property
     def min_separation_m(self) -> float:

@@ -45,7 +45,6 @@ from skymason.vehicles.geo import GeoOrigin, global_to_ned, ned_to_global
 from skymason.vehicles.site_protocol import pad_payload
 from skymason.planner.geometry import Ned
 from skymason.vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
-from skymason.vehicles.errors import VehicleGrounded, grounded_message
 from skymason.vehicles.flight_profile import FlightProfile, apply_profile
 from skymason.vehicles.grasp import GRASP_SENSOR_NAME
 from skymason.vehicles.mavlink_actions import MavlinkActions
@@ -122,8 +121,6 @@ class MavlinkVehicle(MavlinkActions):
         self._init_actions(site_bricks, site_source)
         self.flavour: str | None = None
         self.warnings: list[str] = []  # what start-up noticed and worked around
-        self._landing = False  # land()/land_here() asked: a disarm is the landing's end (else VehicleGrounded)
-        self._armed_in_flight = False  # the HEARTBEAT said armed since take-off
 
     # -- helpers ------------------------------------------------------------------------------
     def _silent(self) -> bool:
@@ -133,13 +130,8 @@ class MavlinkVehicle(MavlinkActions):
         if self._silent():
             raise VehicleLost(self.uav_id, f"no message for {self.link_timeout_s:g} s{self.link.refused_note(self.uav_id)}")
         hb = self._state.heartbeat
-        if self._started and not self._landing and hb is not None:
-            # grounded: seen armed in flight, then disarmed. Only the change counts: an autopilot
-            # whose HEARTBEAT never shows the armed flag (MAVSDK's server plugins) is not grounded
-            if hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
-                self._armed_in_flight = True
-            elif self._armed_in_flight:
-                raise VehicleGrounded(self.uav_id, grounded_message(f"custom mode {hb.custom_mode}"))
+        if hb is not None:
+            self._check_grounded(bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), f"custom mode {hb.custom_mode}")
 
     async def _until(self, predicate: Callable[[SystemState], bool], timeout_s: float, what: str) -> None:
         """Wait for ``predicate`` on the telemetry; VehicleLost on silence, VehicleError on timeout."""

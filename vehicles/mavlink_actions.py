@@ -45,6 +45,7 @@ from skymason.planner.geometry import Ned
 from skymason.planner.structure import Brick
 from skymason.vehicles.base import Vehicle, VehicleError, VehicleLost
 from skymason.vehicles.clock import Clock
+from skymason.vehicles.errors import VehicleGrounded, grounded_message
 from skymason.vehicles.flight_profile import FlightProfile, grasp_point
 from skymason.vehicles.geo import GeoOrigin
 from skymason.vehicles.grasp import (GRASP_ACK_PARAM, GRASP_SENSOR_NAME, ack_blind_warning, confirmation_of, grasp_outcome,
@@ -90,6 +91,7 @@ class MavlinkActions(Vehicle):
     flavour: str | None
     warnings: list[str]
     _holding: bool
+    _started: bool  # took off (start() done)
 
     # the FlightProfile fields, set by apply_profile
     profile: FlightProfile
@@ -122,6 +124,8 @@ class MavlinkActions(Vehicle):
         self.may_be_airborne = False
         self.site_source = site_source if site_source is not None else TunnelSiteSource(self, self.site_bricks)
         self.grasp_sensor: Any = None  # a grasp sensor elsewhere (a site process's, vehicles/site_link.py); None: the vehicle's own
+        self._landing = False  # land()/land_here() asked: a disarm is the landing's end (else VehicleGrounded)
+        self._armed_in_flight = False  # the autopilot said armed since take-off
 
     # -- primitives of an adapter ---------------------------------------------------------------
     @abc.abstractmethod
@@ -171,6 +175,18 @@ class MavlinkActions(Vehicle):
     @abc.abstractmethod
     def _check_alive(self) -> None:
         """Raise VehicleLost if the vehicle has been silent for ``link_timeout_s``."""
+
+    def _check_grounded(self, armed: bool, mode: str | None = None) -> None:
+        """After take-off and before a landing asked for: raise VehicleGrounded once the
+        vehicle, seen armed in flight (``armed``: what the autopilot says now), reports itself
+        disarmed (a failsafe brought it down). Only the change counts: an autopilot that never
+        reports armed (MAVSDK's server plugins) is not grounded."""
+        if not self._started or self._landing:
+            return
+        if armed:
+            self._armed_in_flight = True
+        elif self._armed_in_flight:
+            raise VehicleGrounded(self.uav_id, grounded_message(mode))
 
     @abc.abstractmethod
     async def _set_mode(self, mode: str) -> None:

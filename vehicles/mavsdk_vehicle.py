@@ -70,7 +70,6 @@ from typing import Any
 from skymason.vehicles.geo import GeoOrigin
 from skymason.planner.geometry import Ned
 from skymason.vehicles.base import CommandRejected, Health, VehicleError, VehicleLost
-from skymason.vehicles.errors import VehicleGrounded, grounded_message
 from skymason.vehicles.flight_profile import FlightProfile, apply_profile
 from skymason.vehicles.clock import Clock
 from skymason.vehicles.grasp import GRASP_SENSOR_NAME
@@ -133,8 +132,6 @@ class MavsdkVehicle(MavlinkActions):
         self._last_heard = float("-inf")
         self._position: Any = None  # latest mavsdk Position
         self._armed = False
-        self._landing = False  # land()/land_here() asked: a disarm is the landing's end (else VehicleGrounded)
-        self._armed_in_flight = False  # telemetry said armed since take-off
         self._battery_pct: float | None = None
         self._tunnel: list[Any] = []
         self._acks: dict[int, int] = {}  # command id -> MAV_RESULT of its last COMMAND_ACK
@@ -249,13 +246,7 @@ class MavsdkVehicle(MavlinkActions):
     def _check_alive(self) -> None:
         if self.clock.now() - self._last_heard > self.link_timeout_s:
             raise VehicleLost(self.uav_id, f"no telemetry for {self.link_timeout_s:g} s")
-        if self._started and not self._landing:
-            # grounded: seen armed in flight, then disarmed (only the change counts, as in the
-            # pymavlink adapter: an autopilot that never reports armed is not grounded)
-            if self._armed:
-                self._armed_in_flight = True
-            elif self._armed_in_flight:
-                raise VehicleGrounded(self.uav_id, grounded_message())
+        self._check_grounded(self._armed)
 
     def _translate(self, exc: BaseException, what: str) -> VehicleError:
         """A MAVSDK exception as a skymason one (VehicleLost if no answer came)."""
